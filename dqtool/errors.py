@@ -1,0 +1,28 @@
+"""Errors the CLI turns into one line on stderr and exit code 2 (see ``dqtool.cli.main``)."""
+
+from __future__ import annotations
+
+
+class DqtoolError(Exception):
+    """A problem with the user's input or request: shown as one line, never as a traceback.
+
+    Args:
+        message: what is wrong and, where known, where (joint, accessor, vertex).
+        path: the file concerned, or None.
+    """
+
+    def __init__(self, message: str, path: str | None = None):
+        super().__init__(message)
+        self.message = message
+        self.path = path
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.message}" if self.path else self.message
+
+
+class InputError(DqtoolError):
+    """The input file cannot be read or does not hold what the command needs."""
+
+
+class UsageError(DqtoolError):
+    """The options given do not make sense together or for this input."""

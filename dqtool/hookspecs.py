@@ -1,0 +1,54 @@
+"""The whole plugin contract of dqtool: every hook a plugin can implement, one docstring each.
+
+Registry hooks receive a ``register`` callback; the host names, validates and de-duplicates what is registered.
+Built-in features are registered through these same hooks (``dqtool.plugins.DEFAULT_PLUGINS``).
+"""
+
+from __future__ import annotations
+
+import pluggy
+
+hookspec = pluggy.HookspecMarker("dqtool")
+
+
+@hookspec
+def register_skinning_methods(register):
+    """Register skinning methods.
+
+    Call ``register(method)`` once per method, where ``method`` is a :class:`dqtool.skinning.base.SkinningMethod`:
+    it has a unique ``name`` (what ``--method`` takes), a one-line ``description``, a tuple of
+    :class:`dqtool.skinning.base.Param` describing its options, and ``deform(job, **options)`` returning
+    :class:`dqtool.skinning.base.Deformed`.
+    """
+
+
+@hookspec
+def register_readers(register):
+    """Register file readers.
+
+    Call ``register(suffixes, read, name=...)``: ``suffixes`` a tuple like ``(".gltf", ".glb")``, ``read(path)``
+    returning a :class:`dqtool.model.Asset` or raising :class:`dqtool.errors.InputError`.
+    """
+
+
+@hookspec
+def register_writers(register):
+    """Register file writers.
+
+    Call ``register(suffixes, write, name=...)``: ``write(asset, path)`` writes the asset to ``path`` (the host
+    makes it atomic: ``path`` is a temporary file next to the destination, renamed on success).
+    """
+
+
+@hookspec
+def register_rules(register):
+    """Register validation rules for ``dqtool validate``.
+
+    Call ``register(rule)`` with a :class:`dqtool.rig.rules.Rule`: a stable ``code`` (``DQ001``...), a default
+    ``severity``, a ``summary``, a ``fix`` hint, and ``check(context)`` yielding findings.
+    """
+
+
+@hookspec
+def register_commands(cli):
+    """Add click commands to the ``dqtool`` command group: ``cli`` is the :class:`click.Group`."""

@@ -1,0 +1,1 @@
+"""Vectorised quaternion, dual quaternion and transform math."""

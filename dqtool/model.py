@@ -1,0 +1,321 @@
+"""The one rig model every command works on, independent of the file format.
+
+A reader (``dqtool.io``) turns a file into an :class:`Asset`; transforms take an ``Asset`` and return one (or a
+result); a writer turns an ``Asset`` back into a file.  Everything is numpy.
+
+Conventions, fixed for the whole package:
+
+- Quaternions are ``(..., 4)`` float64 in ``(x, y, z, w)`` order (glTF's order).
+- Matrices are ``(..., 4, 4)`` float64 acting on column vectors: ``p' = M @ p``.
+- Node-level arrays are indexed by node index; skin-level arrays by joint index (position in ``Skin.joints``).
+- Vertex arrays are ``(N, C)``; per-frame arrays carry a leading frame axis ``(F, ...)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+TRS_PATHS = ("translation", "rotation", "scale")
+ANIMATION_PATHS = TRS_PATHS + ("weights",)
+INTERPOLATIONS = ("STEP", "LINEAR", "CUBICSPLINE")
+
+
+@dataclass
+class Nodes:
+    """The node hierarchy (glTF nodes, or USD joints and transforms).
+
+    Attributes:
+        names: ``Nn`` node names ("" where the file has none).
+        parents: ``(Nn,)`` int64, parent node index or -1 for a scene root.
+        translation: ``(Nn, 3)`` float64 rest local translation.
+        rotation: ``(Nn, 4)`` float64 rest local rotation, unit quaternion ``xyzw``.
+        scale: ``(Nn, 3)`` float64 rest local scale.
+        matrix: ``(Nn, 4, 4)`` float64 or None.  Where ``has_matrix[i]`` the node's local transform is this matrix
+            (a glTF node given by ``matrix``, possibly with shear) and TRS holds its best decomposition.
+        has_matrix: ``(Nn,)`` bool.
+        extras: per node, the format's data the model does not interpret (glTF: the node dict without the keys the
+            model owns; kept for writing back).
+    """
+
+    names: list[str]
+    parents: np.ndarray
+    translation: np.ndarray
+    rotation: np.ndarray
+    scale: np.ndarray
+    matrix: np.ndarray | None = None
+    has_matrix: np.ndarray | None = None
+    extras: list[dict[str, Any]] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    @property
+    def depth(self) -> np.ndarray:
+        """``(Nn,)`` int64: 0 for a scene root, parent's depth + 1 otherwise."""
+        return hierarchy_depth(self.parents)
+
+
+@dataclass
+class Skin:
+    """A skeleton: the joints one skinned mesh binds to.
+
+    Attributes:
+        name: skin name ("" where none).
+        joints: ``(J,)`` int64 node indices of the joints, in the skin's joint order.
+        inverse_bind: ``(J, 4, 4)`` float64 inverse bind matrices.
+        skeleton: node index of the skeleton root the file names, or None.
+        extras: the format's data the model does not interpret.
+    """
+
+    name: str
+    joints: np.ndarray
+    inverse_bind: np.ndarray
+    skeleton: int | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.joints)
+
+    def joint_parents(self, nodes: Nodes) -> np.ndarray:
+        """``(J,)`` int64: index (into this skin's joints) of each joint's nearest ancestor joint, or -1."""
+        position = {int(n): j for j, n in enumerate(self.joints)}
+        parents = np.full(len(self.joints), -1, dtype=np.int64)
+        for j, node in enumerate(self.joints):
+            ancestor = int(nodes.parents[node])
+            while ancestor >= 0 and ancestor not in position:
+                ancestor = int(nodes.parents[ancestor])
+            if ancestor >= 0:
+                parents[j] = position[ancestor]
+        return parents
+
+    def joint_names(self, nodes: Nodes) -> list[str]:
+        return [nodes.names[int(n)] for n in self.joints]
+
+
+@dataclass
+class Primitive:
+    """One skinned (or static) primitive: vertex arrays and topology.
+
+    Attributes:
+        positions: ``(N, 3)`` float32 bind-space positions.
+        normals: ``(N, 3)`` float32 or None.
+        tangents: ``(N, 4)`` float32 or None (w is the handedness).
+        texcoords: list of ``(N, 2)`` float32, ``TEXCOORD_0..``.
+        colors: list of ``(N, 3|4)`` float32, ``COLOR_0..``.
+        joints: ``(N, K)`` int64 joint indices (into the skin's joints), all ``JOINTS_n`` sets side by side, or None.
+        weights: ``(N, K)`` float32 weights matching ``joints``, or None.
+        indices: ``(M,)`` int64 vertex indices or None (non-indexed).
+        mode: glTF primitive mode (4 = triangles).
+        targets: morph targets, each a dict ``{"POSITION"|"NORMAL"|"TANGENT": (N, 3) float32 delta}``.
+        attributes: other vertex attributes by name (``_DQ_RADIUS`` and any custom ``_FOO``), ``(N,)`` or ``(N, C)``.
+        material: material index or None.
+        extras: the format's data the model does not interpret (glTF primitive extras/extensions).
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray | None = None
+    tangents: np.ndarray | None = None
+    texcoords: list[np.ndarray] = field(default_factory=list)
+    colors: list[np.ndarray] = field(default_factory=list)
+    joints: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    indices: np.ndarray | None = None
+    mode: int = 4
+    targets: list[dict[str, np.ndarray]] = field(default_factory=list)
+    attributes: dict[str, np.ndarray] = field(default_factory=dict)
+    material: int | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def vertex_count(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def max_influences(self) -> int:
+        """Largest number of non-zero weights on one vertex (0 for an unskinned primitive)."""
+        if self.weights is None or self.weights.size == 0:
+            return 0
+        return int((self.weights > 0).sum(axis=1).max(initial=0))
+
+    def triangles(self) -> np.ndarray:
+        """``(T, 3)`` int64 triangle vertex indices for modes 4, 5, 6 (empty for points and lines)."""
+        idx = self.indices if self.indices is not None else np.arange(self.vertex_count, dtype=np.int64)
+        if self.mode == 4:
+            return idx[: len(idx) // 3 * 3].reshape(-1, 3)
+        if self.mode == 5 and len(idx) >= 3:
+            tri = np.stack([idx[:-2], idx[1:-1], idx[2:]], axis=1)
+            odd = np.arange(len(tri)) % 2 == 1
+            tri[odd] = tri[odd][:, [1, 0, 2]]
+            return tri
+        if self.mode == 6 and len(idx) >= 3:
+            return np.stack([np.full(len(idx) - 2, idx[0]), idx[1:-1], idx[2:]], axis=1)
+        return np.zeros((0, 3), dtype=np.int64)
+
+
+@dataclass
+class Mesh:
+    """A mesh: primitives sharing morph-target weights.
+
+    Attributes:
+        name: mesh name.
+        primitives: its primitives.
+        weights: ``(T,)`` float64 default morph target weights (T = target count), empty when none.
+        target_names: optional names of the morph targets (glTF ``extras.targetNames``).
+        extras: the format's data the model does not interpret.
+    """
+
+    name: str
+    primitives: list[Primitive]
+    weights: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    target_names: list[str] = field(default_factory=list)
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Instance:
+    """A node carrying a mesh, with the skin that deforms it (None for a rigid mesh)."""
+
+    node: int
+    mesh: int
+    skin: int | None = None
+
+
+@dataclass
+class Channel:
+    """One animated property of one node.
+
+    Attributes:
+        node: target node index.
+        path: one of ``translation``, ``rotation``, ``scale``, ``weights``.
+        times: ``(T,)`` float64 key times in seconds, strictly increasing.
+        values: ``(T, C)`` float64 for STEP/LINEAR; ``(T, 3, C)`` for CUBICSPLINE (in-tangent, value, out-tangent).
+            C is 3 (translation, scale), 4 (rotation, xyzw) or the morph target count (weights).
+        interpolation: ``STEP``, ``LINEAR`` or ``CUBICSPLINE``.
+    """
+
+    node: int
+    path: str
+    times: np.ndarray
+    values: np.ndarray
+    interpolation: str = "LINEAR"
+
+    @property
+    def key_values(self) -> np.ndarray:
+        """``(T, C)`` the values at the keys (the middle element for CUBICSPLINE)."""
+        return self.values[:, 1] if self.interpolation == "CUBICSPLINE" else self.values
+
+
+@dataclass
+class Animation:
+    """A named set of channels played together."""
+
+    name: str
+    channels: list[Channel]
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def start(self) -> float:
+        return min((float(c.times[0]) for c in self.channels if len(c.times)), default=0.0)
+
+    @property
+    def end(self) -> float:
+        return max((float(c.times[-1]) for c in self.channels if len(c.times)), default=0.0)
+
+    @property
+    def duration(self) -> float:
+        return self.end - self.start if self.channels else 0.0
+
+
+@dataclass
+class Asset:
+    """A loaded file: hierarchy, skins, meshes, animations, and what the format keeps that the model does not.
+
+    Attributes:
+        nodes: the node hierarchy.
+        skins: skeletons.
+        meshes: meshes.
+        instances: which node carries which mesh and skin.
+        animations: animations.
+        scene_roots: node indices at the root of the default scene (all roots when the file has no scene).
+        source_format: "gltf" or "usd" (the reader's name).
+        source_path: the file it came from, or None.
+        passthrough: the format's untouched data, kept so that writing back loses nothing (glTF: the JSON document
+            and the binary payload of images and unmodelled accessors; USD: layer metadata).
+    """
+
+    nodes: Nodes
+    skins: list[Skin] = field(default_factory=list)
+    meshes: list[Mesh] = field(default_factory=list)
+    instances: list[Instance] = field(default_factory=list)
+    animations: list[Animation] = field(default_factory=list)
+    scene_roots: list[int] = field(default_factory=list)
+    source_format: str = ""
+    source_path: str | None = None
+    passthrough: dict[str, Any] = field(default_factory=dict)
+
+    def skinned_instances(self) -> list[Instance]:
+        """Instances with a skin, in node-index order (the order ``pose`` writes vertices in)."""
+        return sorted((i for i in self.instances if i.skin is not None), key=lambda i: i.node)
+
+    def find_animation(self, key: str | int | None) -> int | None:
+        """Index of an animation by name or index (string digits count as an index); None when there are none.
+
+        Raises:
+            KeyError: no such animation.
+        """
+        if not self.animations:
+            if key is None:
+                return None
+            raise KeyError(f"no animation {key!r}: the file has none")
+        if key is None:
+            return 0
+        names = [a.name for a in self.animations]
+        if isinstance(key, str) and key in names:
+            return names.index(key)
+        try:
+            index = int(key)
+        except (TypeError, ValueError):
+            raise KeyError(f"no animation named {key!r} (have: {', '.join(repr(n) for n in names)})") from None
+        if not 0 <= index < len(self.animations):
+            raise KeyError(f"animation index {index} out of range 0..{len(self.animations) - 1}")
+        return index
+
+
+def hierarchy_depth(parents: np.ndarray) -> np.ndarray:
+    """Depth of each element of a parent array.
+
+    Args:
+        parents: ``(J,)`` int, parent index or -1.  Must be acyclic.
+
+    Returns:
+        ``(J,)`` int64, 0 at roots.
+
+    Raises:
+        ValueError: the parent array has a cycle.
+    """
+    parents = np.asarray(parents, dtype=np.int64)
+    depth = np.zeros(len(parents), dtype=np.int64)
+    current = parents.copy()
+    for _ in range(len(parents) + 1):
+        has_parent = current >= 0
+        if not has_parent.any():
+            return depth
+        depth[has_parent] += 1
+        current[has_parent] = parents[current[has_parent]]
+    raise ValueError("the hierarchy has a cycle")
+
+
+def levels(parents: np.ndarray) -> list[np.ndarray]:
+    """Indices grouped by depth, root level first: the order in which global transforms can be composed.
+
+    Args:
+        parents: ``(J,)`` int parent array.
+
+    Returns:
+        list of ``(J_d,)`` int64 index arrays, one per depth.
+    """
+    depth = hierarchy_depth(parents)
+    return [np.flatnonzero(depth == d) for d in range(int(depth.max(initial=-1)) + 1)]
