@@ -99,35 +99,61 @@ def _format_adapter(suffixes, function, name=None):
     return [(s, handler) for s in handler.suffixes]
 
 
+def _named(item) -> list[tuple[str, Any]]:
+    return [(item.name, item)]
+
+
+def _coded(rule) -> list[tuple[str, Any]]:
+    return [(rule.code, rule)]
+
+
+REGISTRY_HOOKS = {
+    "skinning_methods": ("register_skinning_methods", "skinning method", _named),
+    "readers": ("register_readers", "reader for suffix", _format_adapter),
+    "writers": ("register_writers", "writer for suffix", _format_adapter),
+    "rules": ("register_rules", "rule", _coded),
+}
+
+
+def registry(kind: str) -> Registry:
+    """Everything registered through one registry hook (a key of ``REGISTRY_HOOKS``), with owners."""
+    hook_name, label, adapt = REGISTRY_HOOKS[kind]
+    return _collect(hook_name, label, adapt)
+
+
 def skinning_methods() -> dict[str, Any]:
     """Skinning methods by name."""
-    return _collect("register_skinning_methods", "skinning method", lambda m: [(m.name, m)]).items
+    return registry("skinning_methods").items
 
 
 def readers() -> dict[str, FormatHandler]:
     """Readers by lower-case file suffix (``.glb``)."""
-    return _collect("register_readers", "reader for suffix", _format_adapter).items
+    return registry("readers").items
 
 
 def writers() -> dict[str, FormatHandler]:
     """Writers by lower-case file suffix."""
-    return _collect("register_writers", "writer for suffix", _format_adapter).items
+    return registry("writers").items
 
 
 def rules() -> dict[str, Any]:
     """Validation rules by code."""
-    return _collect("register_rules", "rule", lambda r: [(r.code, r)]).items
+    return registry("rules").items
+
+
+def _commands_of(plugin) -> list[str]:
+    """Names of the commands a plugin adds, found by letting it add them to a scratch group."""
+    import click
+
+    scratch = click.Group()
+    plugin.register_commands(cli=scratch)
+    return sorted(scratch.commands)
 
 
 def describe() -> list[dict[str, Any]]:
     """What each loaded plugin provides, for ``dqtool plugins``: a list of ``{name, version, hooks, provides}``."""
     load_plugins()
-    registries = {
-        "skinning_methods": _collect("register_skinning_methods", "skinning method", lambda m: [(m.name, m)]),
-        "readers": _collect("register_readers", "reader for suffix", _format_adapter),
-        "writers": _collect("register_writers", "writer for suffix", _format_adapter),
-        "rules": _collect("register_rules", "rule", lambda r: [(r.code, r)]),
-    }
+    registries = {kind: registry(kind) for kind in REGISTRY_HOOKS}
     versions = {pm.get_name(p): dist.version for p, dist in pm.list_plugin_distinfo()}
     result = []
     for plugin in pm.get_plugins():
@@ -137,7 +163,7 @@ def describe() -> list[dict[str, Any]]:
         }
         hooks = sorted(h.name for h in pm.get_hookcallers(plugin) or [])
         if "register_commands" in hooks:
-            provides["commands"] = sorted(getattr(plugin, "COMMANDS", ()))
+            provides["commands"] = _commands_of(plugin)
         result.append(
             {
                 "name": name,

@@ -1,0 +1,159 @@
+"""Quality benchmark: the bent-cylinder scene of method.md section 5 for every registered skinning method.
+
+Run from the repository root::
+
+    python -m benchmarks.quality            # print the table and replace the "## Quality" section of RESULTS.md
+    python -m benchmarks.quality --no-write # print only
+
+Each case poses the fixture ``fixtures.rigs.bent_cylinder`` at its last key with every method from
+``dqtool.plugins.skinning_methods()`` (default options) and measures, over the vertices within 2 r of the elbow:
+outward bulge (max and mean of the positive part of d - r), collapse (min of d - r), mean |d - r| (all in units of
+r, d the distance to the nearest segment of the bent skeleton), the volume ratio to rest of the whole closed mesh,
+and the seam figure (benchmarks/scene.py).  It then checks the figures method.md promises for ``dqs-bc``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dqtool import plugins
+from dqtool.skinning.pipeline import build_job
+from fixtures.rigs import bent_cylinder
+
+from .scene import SceneFigures, scene_figures
+
+COMMAND = "python -m benchmarks.quality"
+RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
+RADIUS = 1.0
+ELBOW = 1  # joint index of the bending joint in bent_cylinder
+
+CASES: dict[str, dict] = {
+    "45°": {"bend_deg": 45.0},
+    "90°": {"bend_deg": 90.0},
+    "120°": {"bend_deg": 120.0},
+    "90° + 45° twist": {"bend_deg": 90.0, "twist_deg": 45.0},
+    "three-bone 90°": {"bend_deg": 90.0, "three_bone": True},
+}
+COLUMNS = (
+    ("bulge max", "bulge_max", "{:.4f}"),
+    ("bulge mean", "bulge_mean", "{:.4f}"),
+    ("collapse", "collapse", "{:.4f}"),
+    ("mean abs(d-r)", "mean_error", "{:.4f}"),
+    ("volume", "volume_ratio", "{:.4f}"),
+    ("seam", "seam", "{:.4f}"),
+)
+
+
+@dataclass(frozen=True)
+class Row:
+    case: str
+    method: str
+    figures: SceneFigures
+
+
+def pose_case(options: dict, methods: dict) -> dict[str, SceneFigures]:
+    """Figures of every method on one bent-cylinder case, posed at the animation's last key."""
+    asset = bent_cylinder(radius=RADIUS, **options)
+    instance = asset.skinned_instances()[0]
+    primitive = asset.meshes[instance.mesh].primitives[0]
+    times = np.array([asset.animations[0].end])
+    job = build_job(asset, instance, primitive, 0, times)
+    rest = np.asarray(primitive.positions, dtype=np.float64)
+    joint_positions = job.joint_globals[0, :, :3, 3]
+    center = job.bind_globals[ELBOW, :3, 3]
+    triangles = primitive.triangles()
+    figures = {}
+    for name, method in methods.items():
+        posed = method.deform(job).positions[0]
+        figures[name] = scene_figures(rest, posed, triangles, joint_positions, job.joint_parents, center, RADIUS)
+    return figures
+
+
+def run(methods: dict | None = None) -> list[Row]:
+    """Every case for every method, in case order, methods by name."""
+    methods = plugins.skinning_methods() if methods is None else methods
+    methods = dict(sorted(methods.items()))
+    rows = []
+    for case, options in CASES.items():
+        for name, figures in pose_case(options, methods).items():
+            rows.append(Row(case, name, figures))
+    return rows
+
+
+def markdown_table(rows: list[Row]) -> str:
+    header = "| case | method | " + " | ".join(title for title, _, _ in COLUMNS) + " |"
+    rule = "|---|---|" + "---:|" * len(COLUMNS)
+    lines = [header, rule]
+    for row in rows:
+        values = row.figures.as_dict()
+        cells = " | ".join(fmt.format(values[key]) for _, key, fmt in COLUMNS)
+        lines.append(f"| {row.case} | {row.method} | {cells} |")
+    return "\n".join(lines)
+
+
+def required_checks(rows: list[Row]) -> list[tuple[str, bool]]:
+    """method.md's promises for dqs-bc against dqs at the plain 90° bend, as (statement with figures, holds)."""
+    at90 = {row.method: row.figures for row in rows if row.case == "90°"}
+    if "dqs" not in at90 or "dqs-bc" not in at90:
+        return [("dqs and dqs-bc are both registered", False)]
+    dqs, bc = at90["dqs"], at90["dqs-bc"]
+    bulge_cut = 1.0 - bc.bulge_max / dqs.bulge_max if dqs.bulge_max > 0 else float("nan")
+    error_cut = 1.0 - bc.mean_error / dqs.mean_error if dqs.mean_error > 0 else float("nan")
+    return [
+        (f"max outward bulge cut by >= 80%: {bulge_cut:.1%} ({dqs.bulge_max:.4f} r -> {bc.bulge_max:.4f} r)",
+         bulge_cut >= 0.8),
+        (f"mean |d-r| cut by >= 30%: {error_cut:.1%} ({dqs.mean_error:.4f} r -> {bc.mean_error:.4f} r)",
+         error_cut >= 0.3),
+        (f"volume within 2% of rest: {bc.volume_ratio:.4f}", abs(bc.volume_ratio - 1.0) <= 0.02),
+        (f"seam no worse than dqs: {bc.seam:.4f} vs {dqs.seam:.4f}", bc.seam <= dqs.seam + 1e-9),
+    ]  # fmt: skip
+
+
+def quality_section(rows: list[Row]) -> str:
+    checks = "\n".join(f"- {'PASS' if ok else 'FAIL'}: {text}" for text, ok in required_checks(rows))
+    return (
+        "## Quality\n\n"
+        f"Reproduce from the repository root with `{COMMAND}`.\n\n"
+        "Bent cylinder (method.md section 5; `fixtures.rigs.bent_cylinder`, r = 1, length 8 r, 80 rings x 32 "
+        "segments, sigma = 0.63), posed at the last key; every method with its default options. Figures over the "
+        "vertices within 2 r of the elbow (rest pose): bulge max / mean = max and mean of max(d - r, 0), collapse = "
+        "min of d - r, mean abs(d-r), all in units of r, d = distance to the nearest segment of the bent skeleton; "
+        "volume = posed / rest signed volume of the whole closed mesh; seam = largest difference of edge strain "
+        "(posed length / rest length - 1) between two edges sharing a vertex.\n\n"
+        f"{markdown_table(rows)}\n\n"
+        "dqs-bc against dqs at 90° (the figures method.md promises):\n\n"
+        f"{checks}\n"
+    )
+
+
+def replace_section(document: str, section: str, heading: str = "## Quality") -> str:
+    """``document`` with its ``heading`` section (up to the next ``## `` heading) replaced, or appended."""
+    pattern = re.compile(rf"^{re.escape(heading)}\s*$.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
+    if pattern.search(document):
+        return pattern.sub(lambda _: section.rstrip("\n") + "\n\n", document, count=1).rstrip("\n") + "\n"
+    base = document.rstrip("\n") or "# Benchmark results"
+    return f"{base}\n\n{section.rstrip()}\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog=COMMAND, description=__doc__.splitlines()[0])
+    parser.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
+    args = parser.parse_args(argv)
+    rows = run()
+    section = quality_section(rows)
+    print(section)
+    if not args.no_write:
+        existing = RESULTS.read_text(encoding="utf-8") if RESULTS.exists() else ""
+        RESULTS.write_text(replace_section(existing, section), encoding="utf-8")
+        print(f"wrote {RESULTS}")
+    return 0 if all(ok for _, ok in required_checks(rows)) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,5 @@
+"""``python -m dqtool`` runs the command line."""
+
+from dqtool.cli.main import cli
+
+cli()

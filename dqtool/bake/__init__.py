@@ -1,0 +1,1 @@
+"""Baking: compensated animation into glTF morph targets (morph.py) or USD point caches (pointcache.py)."""

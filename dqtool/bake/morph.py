@@ -1,0 +1,311 @@
+"""Bake skinned animation into glTF morph targets, so any viewer shows a method it does not implement.
+
+Two modes, each a plain function over the Asset with its options in :class:`BakeOptions`:
+
+- ``full``: each skinned mesh becomes a static mesh on a new root node; one morph target per frame holds the posed
+  world-space positions (and normals) as deltas from the bind-pose mesh, and a ``weights`` animation selects it.
+- ``corrective``: the skin, skeleton and original animation stay; each frame's target holds bind-space deltas chosen
+  so that the viewer's own linear skinning of ``base + delta`` gives the chosen method's pose at that frame.
+
+Corrective deltas invert each vertex's blended linear-skinning matrix ``A = sum_k w_k M_k``.  Where ``A``'s 3x3 part
+is singular or ill-conditioned (``|det A| < 1e-9 * (|A|_F / sqrt 3)^3``), the fallback is the least-squares solution
+through the pseudo-inverse; those vertex-frames are counted in ``BakeSummary.fallback_vertex_frames``.  Deltas of
+vertices driven by one bone are exactly zero (linear and dual quaternion skinning agree there), and deltas below
+``1e-7`` of the model size are set to zero, so sparse storage pays off.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from .. import animation as anim
+from ..errors import UsageError
+from ..model import Animation, Asset, Channel, Instance, Mesh, Primitive
+from ..posed import _append_root_node
+from ..skinning.pipeline import PosedPrimitive, pose_asset, skinned_primitives
+
+MODES = ("full", "corrective")
+INTERPOLATIONS = {"step": "STEP", "linear": "LINEAR"}
+_ZERO_DELTA = 1e-7  # of the model size
+_ILL_CONDITIONED = 1e-9
+
+
+@dataclass
+class BakeOptions:
+    """Everything ``bake`` can be asked for.
+
+    Attributes:
+        method: skinning method name.
+        method_options: the method's options (raw strings or values, as ``pose`` takes them).
+        fps: frames per second of the sampling (first and last key always included).
+        animations: animation indices to bake (empty: the rest pose as one frame).
+        mode: ``full`` or ``corrective``.
+        interpolation: ``step`` (frame k's target at weight 1) or ``linear`` (adjacent frames blend).
+        batch_frames: frames skinned per batch: peak memory is the output plus one batch.
+    """
+
+    method: str = "dqs-bc"
+    method_options: dict[str, Any] = field(default_factory=dict)
+    fps: float = 30.0
+    animations: list[int] = field(default_factory=list)
+    mode: str = "full"
+    interpolation: str = "step"
+    batch_frames: int = 16
+
+
+@dataclass
+class BakeSummary:
+    """What a bake did: frames per animation, targets written, fallback count."""
+
+    frames: dict[str, int] = field(default_factory=dict)
+    targets: int = 0
+    vertices: int = 0
+    fallback_vertex_frames: int = 0
+    zero_delta_share: float = 0.0
+
+
+@dataclass
+class _Track:
+    """One skinned primitive's baked frames: ``positions``/``normals`` ``(F_total, N, 3)`` float32 deltas."""
+
+    instance: Instance
+    primitive_index: int
+    positions: np.ndarray
+    normals: np.ndarray | None
+
+
+@contextlib.contextmanager
+def _no_progress(description: str, total: int):
+    yield lambda n=1: None
+
+
+def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
+    """Bake ``asset`` as ``options`` say; returns ``(baked Asset, BakeSummary)``. The input is not modified.
+
+    Args:
+        progress: optional ``progress(description, total)`` context manager yielding ``advance(n)``, entered once
+            per animation (``dqtool.cli.common.progress`` draws a rich bar).
+
+    Raises:
+        UsageError: unknown mode or interpolation, or no skinned mesh.
+    """
+    if options.mode not in MODES:
+        raise UsageError(f"unknown bake mode {options.mode!r} (use {' or '.join(MODES)})")
+    if options.interpolation not in INTERPOLATIONS:
+        raise UsageError(f"unknown interpolation {options.interpolation!r} (use step or linear)")
+    clips = _clip_times(asset, options)
+    total = sum(len(t) for _, t in clips)
+    tracks = _empty_tracks(asset, total)
+    summary = BakeSummary(targets=total, vertices=sum(t.positions.shape[1] for t in tracks))
+    size = model_size(asset)
+    offset = 0
+    for animation_index, times in clips:
+        name = asset.animations[animation_index].name if animation_index is not None else "rest"
+        summary.frames[name or f"animation {animation_index}"] = len(times)
+        with (progress or _no_progress)(f"baking {name or animation_index}", len(times)) as advance:
+            for start in range(0, len(times), options.batch_frames):
+                batch = times[start : start + options.batch_frames]
+                posed = pose_asset(asset, options.method, animation_index, batch, options.method_options)
+                frames = slice(offset + start, offset + start + len(batch))
+                summary.fallback_vertex_frames += _store_batch(asset, options, animation_index, batch, posed,
+                                                               tracks, frames, size)
+                advance(len(batch))
+        offset += len(times)
+    nonzero = sum(int(np.count_nonzero(np.any(t.positions != 0, axis=-1))) for t in tracks)
+    summary.zero_delta_share = 1.0 - nonzero / max(total * summary.vertices, 1)
+    build = _build_full if options.mode == "full" else _build_corrective
+    return build(asset, tracks, clips, options), summary
+
+
+def model_size(asset: Asset) -> float:
+    """The diagonal of the bounding box of all skinned bind-pose positions (1.0 when there are none)."""
+    points = [np.asarray(p.positions, np.float64) for _, _, p in skinned_primitives(asset)]
+    if not points:
+        return 1.0
+    stacked = np.concatenate(points)
+    diagonal = float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0)))
+    return diagonal if diagonal > 0 else 1.0
+
+
+def _clip_times(asset: Asset, options: BakeOptions) -> list[tuple[int | None, np.ndarray]]:
+    if not options.animations:
+        return [(None, np.zeros(1))]
+    return [(a, anim.frame_times(asset.animations[a], options.fps)) for a in options.animations]
+
+
+def _empty_tracks(asset: Asset, frames: int) -> list[_Track]:
+    tracks = []
+    for instance, p, primitive in skinned_primitives(asset):
+        n = primitive.vertex_count
+        normals = None if primitive.normals is None else np.zeros((frames, n, 3), np.float32)
+        tracks.append(_Track(instance, p, np.zeros((frames, n, 3), np.float32), normals))
+    if not tracks:
+        raise UsageError("the asset has no skinned mesh to bake", asset.source_path)
+    return tracks
+
+
+def _store_batch(asset, options, animation_index, times, posed: list[PosedPrimitive], tracks, frames, size) -> int:
+    """Write one batch of posed frames into the tracks as deltas; returns the fallback vertex-frame count."""
+    fallbacks = 0
+    for track, item in zip(tracks, posed):
+        primitive = asset.meshes[track.instance.mesh].primitives[track.primitive_index]
+        base = np.asarray(primitive.positions, np.float64)
+        if options.mode == "full":
+            positions = item.deformed.positions - base
+            normals = None if track.normals is None else item.deformed.normals - primitive.normals
+        else:
+            positions, normals, count = corrective_deltas(asset, track.instance, primitive, animation_index, times,
+                                                          item, size)
+            fallbacks += count
+        track.positions[frames] = positions
+        if track.normals is not None and normals is not None:
+            track.normals[frames] = normals
+    return fallbacks
+
+
+def corrective_deltas(asset: Asset, instance: Instance, primitive: Primitive, animation_index, times,
+                      posed: PosedPrimitive, size: float):
+    """Bind-space deltas that make linear skinning of ``base + delta`` reproduce ``posed``.
+
+    Returns:
+        ``(positions (F, N, 3), normals (F, N, 3) | None, fallback count)``.
+    """
+    skin_mats, _ = anim.skin_matrices(asset, instance.skin, animation_index, times)  # (F, J, 4, 4)
+    joints = np.asarray(primitive.joints, np.int64)
+    weights = np.asarray(primitive.weights, np.float64)
+    blended = np.zeros((len(times), len(joints), 3, 4))
+    for k in range(joints.shape[1]):
+        blended += weights[None, :, k, None, None] * skin_mats[:, joints[:, k], :3, :]
+    linear, offset = blended[..., :3], blended[..., 3]
+    scale = np.linalg.norm(linear, axis=(-2, -1)) / np.sqrt(3.0)
+    bad = np.abs(np.linalg.det(linear)) < _ILL_CONDITIONED * scale**3
+    inverse = np.empty_like(linear)
+    inverse[~bad] = np.linalg.inv(linear[~bad])
+    if bad.any():
+        inverse[bad] = np.linalg.pinv(linear[bad])
+    base = np.asarray(primitive.positions, np.float64)
+    target = np.einsum("fnij,fnj->fni", inverse, posed.deformed.positions - offset)
+    positions = target - base
+    single = (weights > 0).sum(axis=1) <= 1
+    positions[:, single] = 0.0
+    positions[np.linalg.norm(positions, axis=-1) < _ZERO_DELTA * size] = 0.0
+    normals = None
+    if primitive.normals is not None and posed.deformed.normals is not None:
+        wanted = np.einsum("fnji,fnj->fni", linear, posed.deformed.normals)  # A^T n*: A^-T of it is along n*
+        wanted /= np.maximum(np.linalg.norm(wanted, axis=-1, keepdims=True), 1e-30)
+        normals = wanted - np.asarray(primitive.normals, np.float64)
+        normals[:, single] = 0.0
+        normals[np.linalg.norm(normals, axis=-1) < 1e-7] = 0.0
+    return positions, normals, int(bad.sum())
+
+
+def _weights_animation(node: int, times: np.ndarray, first: int, total: int, interpolation: str):
+    values = np.zeros((len(times), total))
+    values[np.arange(len(times)), first + np.arange(len(times))] = 1.0
+    return Channel(node=node, path="weights", times=times.copy(), values=values, interpolation=interpolation)
+
+
+def _targets(track: _Track) -> list[dict[str, np.ndarray]]:
+    targets = []
+    for k in range(track.positions.shape[0]):
+        target = {"POSITION": track.positions[k]}
+        if track.normals is not None:
+            target["NORMAL"] = track.normals[k]
+        targets.append(target)
+    return targets
+
+
+def _animations_for(asset, clips, options, node_of_track, total) -> list[tuple[int | None, list[Channel]]]:
+    """Per baked clip, the weights channels that select its frames on each baked node."""
+    interpolation = INTERPOLATIONS[options.interpolation]
+    result, first = [], 0
+    for animation_index, times in clips:
+        channels = [_weights_animation(node, times, first, total, interpolation) for node in node_of_track]
+        result.append((animation_index, channels))
+        first += len(times)
+    return result
+
+
+def _build_full(asset: Asset, tracks: list[_Track], clips, options: BakeOptions) -> Asset:
+    out = copy.deepcopy(asset)
+    baked_keys = {(t.instance.node, t.instance.mesh) for t in tracks}
+    out.instances = [i for i in out.instances if (i.node, i.mesh) not in baked_keys]
+    total = tracks[0].positions.shape[0]
+    by_instance: dict[tuple[int, int], list[_Track]] = {}
+    for track in tracks:
+        by_instance.setdefault((track.instance.node, track.instance.mesh), []).append(track)
+    baked_nodes = []
+    for (node, mesh_index), group in by_instance.items():
+        primitives = []
+        for track in group:
+            primitive = copy.copy(asset.meshes[mesh_index].primitives[track.primitive_index])
+            primitive.joints = primitive.weights = None
+            primitive.tangents = None  # posed tangents are not baked; a viewer derives them
+            primitive.targets = _targets(track)
+            primitive.attributes = {k: v for k, v in primitive.attributes.items() if not k.startswith("_DQ_")}
+            primitives.append(primitive)
+        out.meshes.append(Mesh(name=f"{asset.meshes[mesh_index].name or 'mesh'}_baked", primitives=primitives,
+                               weights=np.zeros(total),
+                               target_names=_frame_names(asset, clips)))
+        new_node = _append_root_node(out, f"{asset.nodes.names[node] or 'node'}_baked")
+        out.instances.append(Instance(node=new_node, mesh=len(out.meshes) - 1, skin=None))
+        baked_nodes.append(new_node)
+    used_skins = {i.skin for i in out.instances if i.skin is not None}
+    out.skins = [s for k, s in enumerate(out.skins) if k in used_skins]
+    remap = {old: new for new, old in enumerate(sorted(used_skins))}
+    for instance in out.instances:
+        instance.skin = None if instance.skin is None else remap[instance.skin]
+    out.animations = _merged_animations(asset, _animations_for(asset, clips, options, baked_nodes, total),
+                                        replaced_nodes={node for node, _ in by_instance})
+    return out
+
+
+def _build_corrective(asset: Asset, tracks: list[_Track], clips, options: BakeOptions) -> Asset:
+    out = copy.deepcopy(asset)
+    total = tracks[0].positions.shape[0]
+    nodes, seen_meshes = [], set()
+    for track in tracks:
+        instance = next(i for i in out.instances if i.node == track.instance.node and i.mesh == track.instance.mesh)
+        if instance.node not in nodes:
+            if instance.mesh in seen_meshes:  # a mesh shared by two skinned nodes needs its own copy
+                out.meshes.append(copy.deepcopy(out.meshes[instance.mesh]))
+                instance.mesh = len(out.meshes) - 1
+            seen_meshes.add(instance.mesh)
+            nodes.append(instance.node)
+            mesh = out.meshes[instance.mesh]
+            mesh.weights = np.zeros(total)
+            mesh.target_names = _frame_names(asset, clips)
+        out.meshes[instance.mesh].primitives[track.primitive_index].targets = _targets(track)
+    for mesh_index in {i.mesh for i in out.instances if i.node in nodes}:
+        for primitive in out.meshes[mesh_index].primitives:  # primitives that were not skinned still need targets
+            if len(primitive.targets) != total:
+                primitive.targets = [{"POSITION": np.zeros_like(primitive.positions)} for _ in range(total)]
+    out.animations = _merged_animations(asset, _animations_for(asset, clips, options, nodes, total),
+                                        replaced_nodes=set(nodes))
+    return out
+
+
+def _merged_animations(asset, weight_channels, replaced_nodes: set[int]) -> list[Animation]:
+    """The baked clips: each source clip's channels, less the morph weights of baked nodes, plus the new ones."""
+    animations = []
+    for animation_index, channels in weight_channels:
+        if animation_index is None:
+            animations.append(Animation(name="rest", channels=channels))
+            continue
+        source = asset.animations[animation_index]
+        kept = [copy.deepcopy(c) for c in source.channels if not (c.path == "weights" and c.node in replaced_nodes)]
+        animations.append(Animation(name=source.name, channels=kept + channels, extras=copy.deepcopy(source.extras)))
+    return animations
+
+
+def _frame_names(asset: Asset, clips) -> list[str]:
+    names = []
+    for animation_index, times in clips:
+        label = "rest" if animation_index is None else (asset.animations[animation_index].name or str(animation_index))
+        names += [f"{label}_{k:04d}" for k in range(len(times))]
+    return names

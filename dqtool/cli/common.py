@@ -1,0 +1,41 @@
+"""Helpers shared by the command modules: output formats, progress bars, option parsing."""
+
+from __future__ import annotations
+
+import json
+import sys
+from contextlib import contextmanager
+from typing import Any, Iterator
+
+import click
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+stdout_console = Console(soft_wrap=True)
+stderr_console = Console(stderr=True)
+
+
+def format_option(*choices: str, default: str = "text"):
+    """A ``--format`` option with the given choices."""
+    return click.option(
+        "--format", "output_format", type=click.Choice(choices), default=default, show_default=True,
+        help="Output format.",
+    )
+
+
+def echo_json(data: Any) -> None:
+    click.echo(json.dumps(data, indent=2, sort_keys=False))
+
+
+@contextmanager
+def progress(description: str, total: int) -> Iterator[Any]:
+    """A rich progress bar on stderr, only when stderr is a terminal; yields ``advance(n)``."""
+    if not sys.stderr.isatty():
+        yield lambda n=1: None
+        return
+    with Progress(
+        TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+        TimeRemainingColumn(), console=stderr_console, transient=True,
+    ) as bar:
+        task = bar.add_task(description, total=total)
+        yield lambda n=1: bar.advance(task, n)

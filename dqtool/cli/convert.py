@@ -1,0 +1,20 @@
+"""``dqtool convert``: move a rig with its animation between glTF and USD (or between glTF flavours)."""
+
+from __future__ import annotations
+
+import click
+
+from ..io import files
+
+
+@click.command()
+@click.argument("source", type=click.Path(dir_okay=False))
+@click.argument("output", type=click.Path(dir_okay=False))
+def command(source: str, output: str) -> None:
+    """Read SOURCE and write it as OUTPUT; the suffix picks the format (.glb .gltf .usda .usdc .usd)."""
+    asset = files.load(source)
+    written = files.save(asset, output, inputs=(source,))
+    for warning in asset.passthrough.get("warnings", []):
+        click.echo(f"warning: {warning}", err=True)
+    click.echo(f"{written[0]}: {len(asset.skins)} skins, {len(asset.meshes)} meshes, "
+               f"{len(asset.animations)} animations", err=True)

@@ -1,0 +1,64 @@
+"""The ``dqtool`` command group: global options, plugin commands, and the exit-code contract.
+
+Exit codes: 0 success; 1 a check found problems (``validate``); 2 a usage or input error, reported as one line on
+stderr that names the file and what is wrong.  ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from .. import __version__, plugins
+from ..errors import DqtoolError
+
+EXIT_OK, EXIT_PROBLEMS, EXIT_INPUT = 0, 1, 2
+
+
+class DqtoolGroup(click.Group):
+    """A click group that turns every failure into one stderr line and exit code 2 (unless ``--debug``)."""
+
+    def main(self, args=None, **kwargs):
+        args = list(sys.argv[1:] if args is None else args)
+        kwargs["standalone_mode"] = False
+        debug = "--debug" in args
+        try:
+            result = super().main(args, **kwargs)
+        except click.exceptions.Exit as done:
+            sys.exit(done.exit_code)
+        except click.Abort:
+            click.echo("dqtool: aborted", err=True)
+            sys.exit(EXIT_INPUT)
+        except click.UsageError as error:
+            hint = f" (see 'dqtool {error.ctx.command_path.partition(' ')[2]} --help')".replace("  ", " ") if error.ctx else ""
+            click.echo(f"dqtool: {error.format_message()}{hint}", err=True)
+            sys.exit(EXIT_INPUT)
+        except click.ClickException as error:
+            click.echo(f"dqtool: {error.format_message()}", err=True)
+            sys.exit(EXIT_INPUT)
+        except DqtoolError as error:
+            if debug:
+                raise
+            click.echo(f"dqtool: {error}", err=True)
+            sys.exit(EXIT_INPUT)
+        except Exception as error:  # anything unforeseen still gets one line, not a traceback
+            if debug:
+                raise
+            click.echo(f"dqtool: internal error: {error.__class__.__name__}: {error} (rerun with --debug)", err=True)
+            sys.exit(EXIT_INPUT)
+        sys.exit(result if isinstance(result, int) else EXIT_OK)
+
+
+@click.group(cls=DqtoolGroup)
+@click.version_option(__version__, "--version", prog_name="dqtool")
+@click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
+def cli(debug: bool) -> None:
+    """Dual quaternion skinning with bulge compensation for skinned glTF and USD assets.
+
+    Exit codes: 0 ok, 1 a check found problems, 2 usage or input error.
+    """
+
+
+plugins.load_plugins()
+plugins.pm.hook.register_commands(cli=cli)

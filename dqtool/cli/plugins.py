@@ -1,0 +1,26 @@
+"""``dqtool plugins``: what plugins are loaded and what each provides."""
+
+from __future__ import annotations
+
+import click
+from rich.table import Table
+
+from .. import plugins
+from .common import echo_json, format_option, stdout_console
+
+
+@click.command()
+@format_option("text", "json")
+def command(output_format: str) -> None:
+    """List loaded plugins (built-in ones included) and what each provides."""
+    described = plugins.describe()
+    if output_format == "json":
+        echo_json(described)
+        return
+    table = Table(title="dqtool plugins")
+    for column in ("name", "version", "provides"):
+        table.add_column(column)
+    for plugin in described:
+        provides = "; ".join(f"{kind}: {', '.join(items)}" for kind, items in plugin["provides"].items())
+        table.add_row(plugin["name"], plugin["version"] or ("built-in" if plugin["builtin"] else "-"), provides or "-")
+    stdout_console.print(table)

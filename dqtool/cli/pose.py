@@ -1,0 +1,57 @@
+"""``dqtool pose``: skin one frame of an asset with any method and write the posed mesh."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .. import posed as posed_outputs
+from ..errors import UsageError
+from ..io import files, meshfiles
+from ..skinning.pipeline import frame_time, pose_asset
+from .skinning_options import (animation_option, collect_method_options, method_options, resolve_animation)
+
+POINT_SUFFIXES = (".npy", ".obj", ".ply")
+
+
+@click.command()
+@click.argument("asset", type=click.Path(dir_okay=False))
+@click.option("--time", "seconds", type=float, default=None, help="Time in seconds.")
+@click.option("--frame", type=click.IntRange(min=0), default=None, help="Frame number (see --fps).")
+@click.option("--fps", type=float, default=None,
+              help="Frames per second for --frame [default: 30; USD input: its time codes].")
+@animation_option
+@method_options
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Output: .npy (float32 (N, 3) world positions), .obj, .ply, or .glb/.gltf (static mesh).")
+def command(asset, seconds, frame, fps, animation_key, method, strength, polynomial, axis, extra_options, output):
+    """Pose ASSET at one time and write the skinned mesh to OUTPUT.
+
+    The .npy output holds the world-space positions of every skinned primitive: node-index order, then primitive
+    order, then vertex order.
+    """
+    if (seconds is None) == (frame is None):
+        raise UsageError("give exactly one of --time or --frame")
+    if fps is not None and frame is None:
+        raise UsageError("--fps goes with --frame")
+    source = files.load(asset)
+    animation_index = resolve_animation(source, animation_key)
+    when = seconds if seconds is not None else frame_time(source, animation_index, frame, fps)
+    options = collect_method_options(strength, polynomial, axis, extra_options)
+    result = pose_asset(source, method, animation_index, [when], options)
+    write_posed(source, result, Path(output), inputs=(asset,))
+
+
+def write_posed(source, result, output: Path, inputs) -> None:
+    suffix = output.suffix.lower()
+    if suffix == ".npy":
+        with files.atomic_output(output, inputs) as staged:
+            meshfiles.write_npy(staged, posed_outputs.stacked_points(source, result))
+    elif suffix in (".obj", ".ply"):
+        positions, triangles, normals = posed_outputs.merged_mesh(source, result)
+        writer = meshfiles.write_obj if suffix == ".obj" else meshfiles.write_ply
+        with files.atomic_output(output, inputs) as staged:
+            writer(staged, positions, triangles, normals)
+    else:
+        files.save(posed_outputs.static_asset(source, result), output, inputs)

@@ -1,0 +1,29 @@
+"""``dqtool radii``: precompute per-vertex joint radii and store them in the asset."""
+
+from __future__ import annotations
+
+import click
+import numpy as np
+
+from ..io import files
+from ..skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii, skinned_primitives
+from .skinning_options import AXES
+
+
+@click.command()
+@click.argument("asset", type=click.Path(dir_okay=False))
+@click.option("--axis", default="+y", show_default=True, type=click.Choice(AXES),
+              help="Signed local limb axis (for end joints' segments).")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="Output asset (.glb/.gltf: vertex attribute _DQ_RADIUS; USD: primvars:dqtool:jointRadius).")
+def command(asset: str, axis: str, output: str) -> None:
+    """Compute each skinned vertex's rest distance to the nearest bone segment and store it.
+
+    dqs-bc then reads the stored radii instead of computing them for every pose.
+    """
+    source = files.load(asset)
+    attach_radii(source, axis=axis)
+    files.save(source, output, inputs=(asset,))
+    radii = np.concatenate([p.attributes[RADIUS_ATTRIBUTE] for _, _, p in skinned_primitives(source)])
+    click.echo(f"{output}: {RADIUS_ATTRIBUTE} on {radii.size} vertices, "
+               f"min {radii.min():.4g}, median {np.median(radii):.4g}, max {radii.max():.4g}", err=True)

@@ -1,0 +1,21 @@
+"""Built-in commands, each a module in ``dqtool.cli`` exposing a click command named ``command``."""
+
+from __future__ import annotations
+
+import importlib
+
+from dqtool import hookimpl
+
+COMMANDS = ("inspect", "plugins", "methods", "pose", "radii", "validate", "reorder", "align", "bake", "convert")
+
+
+@hookimpl
+def register_commands(cli):
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"dqtool.cli.{name}")
+        except ModuleNotFoundError as error:
+            if error.name != f"dqtool.cli.{name}":
+                raise
+            continue
+        cli.add_command(module.command, name=name)

@@ -1,0 +1,15 @@
+"""Built-in validation rules (method.md section 4), registered like any plugin's."""
+
+from __future__ import annotations
+
+from dqtool import hookimpl
+
+
+@hookimpl
+def register_rules(register):
+    try:
+        from dqtool.rig.builtin_rules import BUILTIN_RULES
+    except ModuleNotFoundError:
+        return
+    for rule in BUILTIN_RULES:
+        register(rule)

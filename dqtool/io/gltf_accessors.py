@@ -1,0 +1,378 @@
+"""glTF accessors <-> numpy arrays: decoding (strides, sparse, normalized integers) and the binary buffer builder.
+
+Reading: :func:`read_accessor` turns accessor ``index`` of a document (a plain JSON dict) into an ``(count, C)``
+array, checking every byte range against its bufferView and buffer.  Writing: :class:`BufferBuilder` packs arrays
+into one buffer (4-byte aligned bufferViews, one per accessor) and returns the accessor and bufferView dicts.
+:func:`encode_sparse_if_smaller` decides whether an array (a morph target delta, typically) is cheaper as a sparse
+accessor.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dqtool.errors import InputError
+
+BYTE, UNSIGNED_BYTE, SHORT, UNSIGNED_SHORT, UNSIGNED_INT, FLOAT = 5120, 5121, 5122, 5123, 5125, 5126
+COMPONENT_DTYPES: dict[int, np.dtype] = {
+    BYTE: np.dtype("<i1"),
+    UNSIGNED_BYTE: np.dtype("<u1"),
+    SHORT: np.dtype("<i2"),
+    UNSIGNED_SHORT: np.dtype("<u2"),
+    UNSIGNED_INT: np.dtype("<u4"),
+    FLOAT: np.dtype("<f4"),
+}
+TYPE_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+MATRIX_COLUMNS = {"MAT2": 2, "MAT3": 3, "MAT4": 4}
+COMPONENTS_TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 9: "MAT3", 16: "MAT4"}
+ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
+SPARSE_INDEX_TYPES = (UNSIGNED_BYTE, UNSIGNED_SHORT, UNSIGNED_INT)
+# Largest magnitude of each integer component type, for normalized decoding (glTF 2.0 section 3.11).
+NORMALIZED_DIVISOR = {BYTE: 127.0, UNSIGNED_BYTE: 255.0, SHORT: 32767.0, UNSIGNED_SHORT: 65535.0}
+
+
+# ---------------------------------------------------------------------------------------------------- reading
+
+
+def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: str | Path | None) -> np.ndarray:
+    """Decode one accessor.
+
+    Args:
+        doc: the glTF JSON document as a dict.
+        buffers: the bytes of each ``doc["buffers"]`` entry.
+        index: accessor index.
+        path: the file, for error messages.
+
+    Returns:
+        ``(count, C)`` array, C = component count of the accessor type (16 for MAT4, column-major as stored).
+        Normalized integer accessors come back as float32 in [0, 1] or [-1, 1]; other accessors keep their
+        component dtype (float32, uint8 ... uint32) in native byte order.
+
+    Raises:
+        InputError: a missing or malformed accessor, or a byte range outside its bufferView or buffer.
+    """
+    accessor = _element(doc, "accessors", index, "accessor", path)
+    where = f"accessor {index}"
+    component_type = accessor.get("componentType")
+    if component_type not in COMPONENT_DTYPES:
+        raise InputError(f"{where}: unknown componentType {component_type!r}", _str(path))
+    if accessor.get("type") not in TYPE_COMPONENTS:
+        raise InputError(f"{where}: unknown type {accessor.get('type')!r}", _str(path))
+    count = accessor.get("count")
+    if not isinstance(count, int) or count < 0:
+        raise InputError(f"{where}: invalid count {count!r}", _str(path))
+    components = TYPE_COMPONENTS[accessor["type"]]
+    dtype = COMPONENT_DTYPES[component_type]
+
+    if accessor.get("bufferView") is None:
+        values = np.zeros((count, components), dtype=dtype.newbyteorder("="))
+    else:
+        view_bytes, stride_given = _view_bytes(doc, buffers, accessor["bufferView"], where, path)
+        offset = int(accessor.get("byteOffset", 0))
+        values = _strided_elements(view_bytes, offset, stride_given, count, accessor["type"], dtype, where, path)
+    if accessor.get("sparse") is not None:
+        _apply_sparse(doc, buffers, accessor, values, where, path)
+    if accessor.get("normalized"):
+        return dequantize(values, component_type)
+    return values
+
+
+def dequantize(values: np.ndarray, component_type: int) -> np.ndarray:
+    """Normalized integers -> float32 per glTF 2.0: signed ``max(c / (2^(b-1) - 1), -1)``, unsigned ``c / (2^b - 1)``.
+
+    Args:
+        values: integer array of any shape, stored as ``component_type``.
+        component_type: 5120, 5121, 5122 or 5123 (5126 returns the values as float32 unchanged).
+
+    Returns:
+        float32 array of the same shape.
+    """
+    if component_type == FLOAT:
+        return np.asarray(values, dtype=np.float32)
+    if component_type not in NORMALIZED_DIVISOR:
+        raise ValueError(f"componentType {component_type} cannot be normalized")
+    decoded = np.asarray(values, dtype=np.float64) / NORMALIZED_DIVISOR[component_type]
+    return np.maximum(decoded, -1.0).astype(np.float32)
+
+
+def _element(doc: dict[str, Any], key: str, index: Any, label: str, path: str | Path | None) -> dict[str, Any]:
+    items = doc.get(key, [])
+    if not isinstance(index, int) or not 0 <= index < len(items):
+        raise InputError(f"{label} {index!r} does not exist (the file has {len(items)})", _str(path))
+    return items[index]
+
+
+def _view_bytes(
+    doc: dict[str, Any], buffers: list[bytes], view_index: int, where: str, path: str | Path | None
+) -> tuple[memoryview, int | None]:
+    """The bytes of a bufferView (checked against its buffer) and its byteStride."""
+    view = _element(doc, "bufferViews", view_index, f"{where}: bufferView", path)
+    buffer_index = view.get("buffer")
+    if not isinstance(buffer_index, int) or not 0 <= buffer_index < len(buffers):
+        raise InputError(f"{where}: bufferView {view_index} names missing buffer {buffer_index!r}", _str(path))
+    start = int(view.get("byteOffset", 0))
+    length = int(view.get("byteLength", -1))
+    data = buffers[buffer_index]
+    if length < 0 or start + length > len(data):
+        raise InputError(
+            f"{where}: bufferView {view_index} spans bytes {start}..{start + length} "
+            f"but buffer {buffer_index} holds {len(data)} bytes",
+            _str(path),
+        )
+    return memoryview(data)[start : start + length], view.get("byteStride")
+
+
+def _element_layout(accessor_type: str, dtype: np.dtype) -> tuple[int, int, int]:
+    """(columns, rows per column, padded column size in bytes) of one element.
+
+    Matrix columns are padded to 4 bytes (MAT2 of bytes, MAT3 of bytes or shorts); vectors are one column.
+    """
+    columns = MATRIX_COLUMNS.get(accessor_type, 1)
+    rows = TYPE_COMPONENTS[accessor_type] // columns
+    column_bytes = rows * dtype.itemsize
+    if columns > 1:
+        column_bytes += -column_bytes % 4
+    return columns, rows, column_bytes
+
+
+def _strided_elements(
+    view: memoryview,
+    offset: int,
+    stride: int | None,
+    count: int,
+    accessor_type: str,
+    dtype: np.dtype,
+    where: str,
+    path: str | Path | None,
+) -> np.ndarray:
+    """``(count, C)`` copy of the elements of an accessor inside its bufferView bytes."""
+    columns, rows, column_bytes = _element_layout(accessor_type, dtype)
+    element_bytes = columns * column_bytes
+    stride = int(stride) if stride else element_bytes
+    if stride < element_bytes:
+        raise InputError(
+            f"{where}: byteStride {stride} is smaller than one element ({element_bytes} bytes)", _str(path)
+        )
+    if count == 0:
+        return np.zeros((0, columns * rows), dtype=dtype.newbyteorder("="))
+    end = offset + stride * (count - 1) + element_bytes
+    if offset < 0 or end > len(view):
+        raise InputError(
+            f"{where}: needs bytes {offset}..{end} of its bufferView but the bufferView has {len(view)} bytes",
+            _str(path),
+        )
+    raw = np.frombuffer(view, dtype=np.uint8, count=end - offset, offset=offset)
+    padded = np.zeros(stride * count, dtype=np.uint8)
+    padded[: len(raw)] = raw
+    elements = padded.reshape(count, stride)[:, :element_bytes].reshape(count, columns, column_bytes)
+    values = np.ascontiguousarray(elements[:, :, : rows * dtype.itemsize]).view(dtype)
+    return values.reshape(count, columns * rows).astype(dtype.newbyteorder("="))
+
+
+def _apply_sparse(
+    doc: dict[str, Any],
+    buffers: list[bytes],
+    accessor: dict[str, Any],
+    values: np.ndarray,
+    where: str,
+    path: str | Path | None,
+) -> None:
+    """Overwrite the rows of ``values`` ``(count, C)`` that the accessor's sparse section substitutes (in place)."""
+    sparse = accessor["sparse"]
+    count = int(sparse.get("count", 0))
+    indices_info, values_info = sparse.get("indices") or {}, sparse.get("values") or {}
+    index_type = indices_info.get("componentType")
+    if index_type not in SPARSE_INDEX_TYPES:
+        raise InputError(f"{where}: sparse indices have invalid componentType {index_type!r}", _str(path))
+    index_view, _ = _view_bytes(doc, buffers, indices_info.get("bufferView"), f"{where} sparse indices", path)
+    indices = _strided_elements(
+        index_view, int(indices_info.get("byteOffset", 0)), None, count, "SCALAR",
+        COMPONENT_DTYPES[index_type], f"{where} sparse indices", path,
+    )[:, 0].astype(np.int64)  # fmt: skip
+    value_view, _ = _view_bytes(doc, buffers, values_info.get("bufferView"), f"{where} sparse values", path)
+    substitutes = _strided_elements(
+        value_view, int(values_info.get("byteOffset", 0)), None, count, accessor["type"],
+        COMPONENT_DTYPES[accessor["componentType"]], f"{where} sparse values", path,
+    )  # fmt: skip
+    if count and (indices.min() < 0 or indices.max() >= len(values)):
+        raise InputError(
+            f"{where}: sparse index {int(indices.max())} out of range for {len(values)} elements", _str(path)
+        )
+    values[indices] = substitutes
+
+
+def _str(path: str | Path | None) -> str | None:
+    return None if path is None else str(path)
+
+
+# ---------------------------------------------------------------------------------------------------- writing
+
+
+@dataclass
+class SparseEncoding:
+    """The rows of an array that differ from zero.
+
+    Attributes:
+        indices: ``(S,)`` uint8/uint16/uint32 row indices, increasing (the smallest type that holds them).
+        values: ``(S, C)`` the rows themselves, same dtype as the array.
+        count: row count of the full array.
+    """
+
+    indices: np.ndarray
+    values: np.ndarray
+    count: int
+
+
+def encode_sparse_if_smaller(array: np.ndarray, value_itemsize: int | None = None) -> SparseEncoding | None:
+    """A sparse encoding of ``array`` (non-zero rows over an all-zero base) when it takes fewer bytes than dense.
+
+    Morph target deltas are usually zero on most vertices; bake code can call this to see whether a target will be
+    stored sparse, and :func:`dqtool.io.gltf.write_gltf` calls it for every morph target array and morph weights animation output (``sparse``).
+    An all-zero array gives an encoding with ``S == 0``: the writer then stores an accessor with no data at all.
+
+    Args:
+        array: ``(N,)`` or ``(N, C)`` numeric array.
+        value_itemsize: bytes per component as it will be stored (default: ``array.itemsize``).
+
+    Returns:
+        :class:`SparseEncoding`, or None when the dense layout is as small or smaller.
+    """
+    rows = np.asarray(array)
+    rows = rows.reshape(len(rows), -1)
+    itemsize = value_itemsize or rows.itemsize
+    nonzero = np.flatnonzero(np.any(rows != 0, axis=1))
+    index_dtype = np.uint8 if len(rows) <= 256 else np.uint16 if len(rows) <= 65536 else np.uint32
+    sparse_bytes = _padded(len(nonzero) * np.dtype(index_dtype).itemsize) + _padded(
+        len(nonzero) * rows.shape[1] * itemsize
+    )
+    dense_bytes = _padded(rows.size * itemsize)
+    if sparse_bytes >= dense_bytes:
+        return None
+    return SparseEncoding(nonzero.astype(index_dtype), rows[nonzero], len(rows))
+
+
+def quantize_normalized(array: np.ndarray, component_type: int) -> np.ndarray:
+    """Float values in [-1, 1] (signed) or [0, 1] (unsigned) -> the nearest normalized integers.
+
+    Args:
+        array: float array of any shape.
+        component_type: 5120, 5121, 5122 or 5123.
+
+    Returns:
+        integer array (the component type's dtype) of the same shape.
+    """
+    divisor = NORMALIZED_DIVISOR[component_type]
+    dtype = COMPONENT_DTYPES[component_type]
+    info = np.iinfo(dtype)
+    scaled = np.rint(np.asarray(array, dtype=np.float64) * divisor)
+    return np.clip(scaled, info.min, info.max).astype(dtype.newbyteorder("="))
+
+
+def component_type_of(dtype: np.dtype) -> int:
+    """glTF componentType of a numpy dtype (int8, uint8, int16, uint16, uint32, float32)."""
+    for component_type, candidate in COMPONENT_DTYPES.items():
+        if np.dtype(dtype).newbyteorder("<") == candidate:
+            return component_type
+    raise ValueError(f"no glTF component type for dtype {dtype}")
+
+
+def _padded(size: int) -> int:
+    return size + (-size % 4)
+
+
+class BufferBuilder:
+    """Packs arrays into one binary buffer and collects the matching accessor and bufferView dicts.
+
+    Every accessor gets its own bufferView, 4-byte aligned; vertex attributes whose element size is not a multiple
+    of 4 get a ``byteStride`` (the only case a stride is written).
+    """
+
+    def __init__(self) -> None:
+        self.chunks: list[bytes] = []
+        self.size = 0
+        self.buffer_views: list[dict[str, Any]] = []
+        self.accessors: list[dict[str, Any]] = []
+
+    def blob(self) -> bytes:
+        """The whole buffer."""
+        return b"".join(self.chunks)
+
+    def add_view(self, data: bytes, target: int | None = None, stride: int | None = None) -> int:
+        """Append a bufferView holding ``data`` (padded to 4 bytes); returns its index."""
+        view: dict[str, Any] = {"buffer": 0, "byteOffset": self.size, "byteLength": len(data)}
+        if stride is not None:
+            view["byteStride"] = stride
+        if target is not None:
+            view["target"] = target
+        padding = b"\0" * (-len(data) % 4)
+        self.chunks += [data, padding]
+        self.size += len(data) + len(padding)
+        self.buffer_views.append(view)
+        return len(self.buffer_views) - 1
+
+    def add_accessor(
+        self,
+        array: np.ndarray,
+        *,
+        target: int | None = None,
+        normalized: bool = False,
+        min_max: bool = False,
+        sparse: SparseEncoding | None = None,
+        accessor_type: str | None = None,
+    ) -> int:
+        """Append an accessor for ``array``; returns its index.
+
+        Args:
+            array: ``(N,)`` or ``(N, C)`` of a glTF component dtype (int8 ... uint32, float32); ``(N, 16)`` for MAT4
+                with column-major rows.
+            target: ARRAY_BUFFER for vertex attributes, ELEMENT_ARRAY_BUFFER for indices, None otherwise.
+            normalized: the integers are normalized.
+            min_max: write ``min`` and ``max`` (of the full array, as stored).
+            sparse: store these rows over a zero base instead of ``array`` (from :func:`encode_sparse_if_smaller`).
+            accessor_type: glTF type; default from the column count (1 SCALAR, 2..4 VECn, 9 MAT3, 16 MAT4).
+        """
+        rows = np.asarray(array)
+        rows = rows.reshape(len(rows), -1)
+        component_type = component_type_of(rows.dtype)
+        accessor: dict[str, Any] = {
+            "componentType": component_type,
+            "count": len(rows),
+            "type": accessor_type or COMPONENTS_TYPE[rows.shape[1]],
+        }
+        if normalized:
+            accessor["normalized"] = True
+        if min_max and len(rows):
+            accessor["min"] = rows.min(axis=0).tolist()
+            accessor["max"] = rows.max(axis=0).tolist()
+        if sparse is not None:
+            if len(sparse.indices):
+                accessor["sparse"] = self._sparse_section(sparse, rows.dtype)
+        else:
+            accessor["bufferView"] = self._dense_view(rows, target)
+        self.accessors.append(accessor)
+        return len(self.accessors) - 1
+
+    def _dense_view(self, rows: np.ndarray, target: int | None) -> int:
+        element_bytes = rows.shape[1] * rows.itemsize
+        little = rows.astype(rows.dtype.newbyteorder("<"), copy=False)
+        if target == ARRAY_BUFFER and element_bytes % 4:
+            stride = element_bytes + (-element_bytes % 4)
+            packed = np.zeros((len(rows), stride), dtype=np.uint8)
+            packed[:, :element_bytes] = np.ascontiguousarray(little).view(np.uint8).reshape(len(rows), element_bytes)
+            return self.add_view(packed.tobytes(), target, stride)
+        return self.add_view(np.ascontiguousarray(little).tobytes(), target)
+
+    def _sparse_section(self, sparse: SparseEncoding, dtype: np.dtype) -> dict[str, Any]:
+        indices = np.ascontiguousarray(sparse.indices, dtype=sparse.indices.dtype.newbyteorder("<"))
+        values = np.ascontiguousarray(sparse.values, dtype=np.dtype(dtype).newbyteorder("<"))
+        index_view = self.add_view(indices.tobytes())
+        return {
+            "count": int(len(indices)),
+            "indices": {"bufferView": index_view, "componentType": component_type_of(indices.dtype)},
+            "values": {"bufferView": self.add_view(values.tobytes())},
+        }
+

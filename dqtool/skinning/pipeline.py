@@ -1,0 +1,195 @@
+"""From an Asset to posed vertices: the named steps that feed a skinning method, one skinned primitive at a time.
+
+Steps for each skinned instance (node order) and each of its primitives:
+1. ``joint_transforms``: skinning matrices and joint world transforms for the batch of times (dqtool.animation).
+2. ``morphed_attributes``: morph targets with their (animated) weights applied to positions/normals/tangents.
+3. ``build_job``: the :class:`SkinningJob` with bind globals and stored radii.
+4. the method's ``deform``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Iterator
+
+import numpy as np
+
+from .. import animation as anim
+from .. import plugins
+from ..errors import UsageError
+from ..model import Asset, Instance, Primitive
+from .base import Deformed, SkinningJob
+
+RADIUS_ATTRIBUTE = "_DQ_RADIUS"
+
+
+@dataclass
+class PosedPrimitive:
+    """One skinned primitive posed over F frames: where it came from and the method's result."""
+
+    instance: Instance
+    primitive_index: int
+    deformed: Deformed
+
+
+def get_method(name: str):
+    """The registered skinning method called ``name``.
+
+    Raises:
+        UsageError: no such method (the message lists the registered ones).
+    """
+    methods = plugins.skinning_methods()
+    if name not in methods:
+        raise UsageError(f"unknown skinning method {name!r} (available: {', '.join(sorted(methods))})")
+    return methods[name]
+
+
+def parse_options(method, raw: dict[str, Any]) -> dict[str, Any]:
+    """Check and convert options for ``method``: strings are parsed by each Param, None means the default.
+
+    Raises:
+        UsageError: an option the method does not take, or a value its parser rejects.
+    """
+    params = {p.name: p for p in method.params}
+    options = {}
+    for key, value in raw.items():
+        if value is None:
+            continue
+        if key not in params:
+            takes = ", ".join(params) or "no options"
+            raise UsageError(f"method {method.name!r} does not take {key!r} (it takes: {takes})")
+        try:
+            options[key] = params[key].parse(value) if isinstance(value, str) else value
+        except (ValueError, TypeError) as error:
+            raise UsageError(f"bad value {value!r} for {key}: {error}") from None
+    return options
+
+
+def joint_transforms(asset: Asset, skin_index: int, animation_index: int | None, times: np.ndarray):
+    """``(skin_matrices (F, J, 4, 4), joint_globals (F, J, 4, 4))`` for the batch of ``times`` (F,)."""
+    return anim.skin_matrices(asset, skin_index, animation_index, times)
+
+
+def morphed_attributes(
+    asset: Asset, instance: Instance, primitive: Primitive, animation_index: int | None, times: np.ndarray
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Positions, normals, tangents (xyz) with morph targets applied, as glTF requires before skinning.
+
+    Returns:
+        arrays ``(N, 3)`` float64 when no target has weight, else ``(F, N, 3)`` float64 (None where absent).
+    """
+    base = [primitive.positions, primitive.normals, None if primitive.tangents is None else primitive.tangents[:, :3]]
+    base = [None if a is None else np.asarray(a, dtype=np.float64) for a in base]
+    if not primitive.targets:
+        return tuple(base)
+    weights = anim.morph_weights(asset, instance.node, animation_index, times)  # (F, T)
+    if not np.any(weights):
+        return tuple(base)
+    out = []
+    for array, key in zip(base, ("POSITION", "NORMAL", "TANGENT")):
+        if array is None:
+            out.append(None)
+            continue
+        morphed = np.broadcast_to(array, (len(times),) + array.shape).copy()
+        for t, target in enumerate(primitive.targets):
+            if key in target and t < weights.shape[1]:
+                morphed += weights[:, t, None, None] * np.asarray(target[key], dtype=np.float64)
+        out.append(morphed)
+    return tuple(out)
+
+
+def build_job(
+    asset: Asset, instance: Instance, primitive: Primitive, animation_index: int | None, times: np.ndarray,
+    transforms: tuple[np.ndarray, np.ndarray] | None = None,
+) -> SkinningJob:
+    """The SkinningJob for one skinned primitive over ``times`` (F,) seconds."""
+    skin = asset.skins[instance.skin]
+    skin_mats, joint_globals = transforms or joint_transforms(asset, instance.skin, animation_index, times)
+    positions, normals, tangents = morphed_attributes(asset, instance, primitive, animation_index, times)
+    radii = primitive.attributes.get(RADIUS_ATTRIBUTE)
+    return SkinningJob(
+        positions=positions,
+        normals=normals,
+        tangents=tangents,
+        joints=np.asarray(primitive.joints, dtype=np.int64),
+        weights=np.asarray(primitive.weights, dtype=np.float64),
+        skin_matrices=skin_mats,
+        joint_globals=joint_globals,
+        joint_parents=skin.joint_parents(asset.nodes),
+        bind_globals=np.linalg.inv(skin.inverse_bind),
+        radii=None if radii is None else np.asarray(radii, dtype=np.float64).reshape(-1),
+        triangles=primitive.triangles(),
+    )
+
+
+def skinned_primitives(asset: Asset) -> Iterator[tuple[Instance, int, Primitive]]:
+    """Every skinned primitive in output order: instances by node index, then primitive order."""
+    for instance in asset.skinned_instances():
+        for p, primitive in enumerate(asset.meshes[instance.mesh].primitives):
+            if primitive.joints is not None and primitive.weights is not None:
+                yield instance, p, primitive
+
+
+def pose_asset(
+    asset: Asset, method_name: str, animation_index: int | None, times, options: dict[str, Any] | None = None
+) -> list[PosedPrimitive]:
+    """Skin every skinned primitive of ``asset`` at ``times`` (seconds, (F,) or scalar) with one method.
+
+    Raises:
+        UsageError: unknown method or option; the asset has no skinned mesh.
+    """
+    method = get_method(method_name)
+    options = parse_options(method, options or {})
+    times = np.atleast_1d(np.asarray(times, dtype=np.float64))
+    posed = []
+    transforms = {}
+    for instance, p, primitive in skinned_primitives(asset):
+        if instance.skin not in transforms:
+            transforms[instance.skin] = joint_transforms(asset, instance.skin, animation_index, times)
+        job = build_job(asset, instance, primitive, animation_index, times, transforms[instance.skin])
+        posed.append(PosedPrimitive(instance, p, method.deform(job, **options)))
+    if not posed:
+        raise UsageError("the asset has no skinned mesh to pose", asset.source_path)
+    return posed
+
+
+def frame_time(asset: Asset, animation_index: int | None, frame: int, fps: float | None) -> float:
+    """Seconds of frame ``frame``.
+
+    glTF input: frame k is ``start + k / fps`` of the animation (fps default 30), the same frames ``bake`` samples.
+    USD input without ``fps``: frame k is time code k, i.e. ``k / timeCodesPerSecond`` (USD's own rule).
+    """
+    usd = asset.passthrough.get("usd", {})
+    if fps is None and asset.source_format == "usd":
+        return frame / float(usd.get("timeCodesPerSecond", 24.0))
+    fps = 30.0 if fps is None else fps
+    if fps <= 0:
+        raise UsageError(f"--fps must be positive, got {fps}")
+    start = asset.animations[animation_index].start if animation_index is not None else 0.0
+    return start + frame / fps
+
+
+def attach_radii(asset: Asset, axis: str = "+y") -> Asset:
+    """Store each skinned primitive's rest joint radii (method.md section 3) as its ``_DQ_RADIUS`` attribute.
+
+    Mutates and returns ``asset``.  A mesh used by several skinned instances gets the radii of the first one.
+    """
+    from .radii import joint_radii
+
+    done: set[int] = set()
+    for instance, _, primitive in skinned_primitives(asset):
+        if id(primitive) in done:
+            continue
+        done.add(id(primitive))
+        skin = asset.skins[instance.skin]
+        primitive.attributes[RADIUS_ATTRIBUTE] = joint_radii(
+            np.asarray(primitive.positions, dtype=np.float64),
+            np.asarray(primitive.joints, dtype=np.int64),
+            np.asarray(primitive.weights, dtype=np.float64),
+            np.linalg.inv(skin.inverse_bind),
+            skin.joint_parents(asset.nodes),
+            axis=axis,
+        ).astype(np.float32)
+    if not done:
+        raise UsageError("the asset has no skinned mesh", asset.source_path)
+    return asset
