@@ -138,6 +138,18 @@ def _clip_times(asset: Asset, options: BakeOptions) -> list[tuple[int | None, np
     return [(a, anim.frame_times(asset.animations[a], options.fps)) for a in options.animations]
 
 
+def _key_times(times: np.ndarray) -> np.ndarray:
+    """``(F,)`` float32 key times, each the largest float32 not after its frame time.
+
+    glTF stores key times as float32; rounding up would make a viewer sampling at frame k's exact time show frame
+    k - 1 under STEP interpolation.
+    """
+    keys = times.astype(np.float32)
+    late = keys.astype(np.float64) > times
+    keys[late] = np.nextafter(keys[late], np.float32(-np.inf))
+    return keys
+
+
 def _empty_tracks(asset: Asset, frames: int) -> list[_Track]:
     tracks = []
     for instance, p, primitive in skinned_primitives(asset):
@@ -207,7 +219,8 @@ def corrective_deltas(asset: Asset, instance: Instance, primitive: Primitive, an
 def _weights_animation(node: int, times: np.ndarray, first: int, total: int, interpolation: str):
     values = np.zeros((len(times), total))
     values[np.arange(len(times)), first + np.arange(len(times))] = 1.0
-    return Channel(node=node, path="weights", times=times.copy(), values=values, interpolation=interpolation)
+    return Channel(node=node, path="weights", times=_key_times(times).astype(np.float64), values=values,
+                   interpolation=interpolation)
 
 
 def _targets(track: _Track) -> list[dict[str, np.ndarray]]:

@@ -152,6 +152,15 @@ def _fail(message: str, path: Path) -> InputError:
     return InputError(message, str(path))
 
 
+def read_json(path: str | Path) -> dict[str, Any]:
+    """The JSON document of a ``.gltf`` or ``.glb`` as a plain dict (no buffers read).
+
+    Raises:
+        InputError: not readable, not glTF JSON.
+    """
+    return _load_document(Path(path))[0]
+
+
 def _load_document(path: Path) -> tuple[dict[str, Any], bytes | None]:
     """The JSON document as a plain dict and the GLB binary chunk, if any."""
     try:
