@@ -112,8 +112,7 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
                 batch = times[start : start + options.batch_frames]
                 posed = pose_asset(asset, options.method, animation_index, batch, options.method_options)
                 frames = slice(offset + start, offset + start + len(batch))
-                summary.fallback_vertex_frames += _store_batch(asset, options, animation_index, batch, posed,
-                                                               tracks, frames, size)
+                summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size)
                 advance(len(batch))
         offset += len(times)
     nonzero = sum(int(np.count_nonzero(np.any(t.positions != 0, axis=-1))) for t in tracks)
@@ -161,18 +160,17 @@ def _empty_tracks(asset: Asset, frames: int) -> list[_Track]:
     return tracks
 
 
-def _store_batch(asset, options, animation_index, times, posed: list[PosedPrimitive], tracks, frames, size) -> int:
+def _store_batch(asset, mode: str, posed: list[PosedPrimitive], tracks, frames: slice, size: float) -> int:
     """Write one batch of posed frames into the tracks as deltas; returns the fallback vertex-frame count."""
     fallbacks = 0
     for track, item in zip(tracks, posed):
         primitive = asset.meshes[track.instance.mesh].primitives[track.primitive_index]
         base = np.asarray(primitive.positions, np.float64)
-        if options.mode == "full":
+        if mode == "full":
             positions = item.deformed.positions - base
             normals = None if track.normals is None else item.deformed.normals - primitive.normals
         else:
-            positions, normals, count = corrective_deltas(asset, track.instance, primitive, animation_index, times,
-                                                          item, size)
+            positions, normals, count = corrective_deltas(primitive, item, size)
             fallbacks += count
         track.positions[frames] = positions
         if track.normals is not None and normals is not None:
@@ -180,17 +178,16 @@ def _store_batch(asset, options, animation_index, times, posed: list[PosedPrimit
     return fallbacks
 
 
-def corrective_deltas(asset: Asset, instance: Instance, primitive: Primitive, animation_index, times,
-                      posed: PosedPrimitive, size: float):
-    """Bind-space deltas that make linear skinning of ``base + delta`` reproduce ``posed``.
+def corrective_deltas(primitive: Primitive, posed: PosedPrimitive, size: float):
+    """Bind-space deltas that make linear skinning of ``base + delta`` reproduce ``posed`` (F frames).
 
     Returns:
         ``(positions (F, N, 3), normals (F, N, 3) | None, fallback count)``.
     """
-    skin_mats, _ = anim.skin_matrices(asset, instance.skin, animation_index, times)  # (F, J, 4, 4)
+    skin_mats = posed.skin_matrices  # (F, J, 4, 4)
     joints = np.asarray(primitive.joints, np.int64)
     weights = np.asarray(primitive.weights, np.float64)
-    blended = np.zeros((len(times), len(joints), 3, 4))
+    blended = np.zeros((skin_mats.shape[0], len(joints), 3, 4))
     for k in range(joints.shape[1]):
         blended += weights[None, :, k, None, None] * skin_mats[:, joints[:, k], :3, :]
     linear, offset = blended[..., :3], blended[..., 3]

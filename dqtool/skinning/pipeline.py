@@ -1,7 +1,8 @@
 """From an Asset to posed vertices: the named steps that feed a skinning method, one skinned primitive at a time.
 
-Steps for each skinned instance (node order) and each of its primitives:
-1. ``joint_transforms``: skinning matrices and joint world transforms for the batch of times (dqtool.animation).
+Steps: the world transforms of all nodes for the batch of times (dqtool.animation), once; then for each skinned
+instance (node order) and each of its primitives:
+1. ``joint_transforms``: the skin's skinning matrices and joint world transforms.
 2. ``morphed_attributes``: morph targets with their (animated) weights applied to positions/normals/tangents.
 3. ``build_job``: the :class:`SkinningJob` with bind globals and stored radii.
 4. the method's ``deform``.
@@ -30,6 +31,7 @@ class PosedPrimitive:
     instance: Instance
     primitive_index: int
     deformed: Deformed
+    skin_matrices: np.ndarray  # (F, J, 4, 4) the skin's matrices at the posed times, shared between primitives
 
 
 def get_method(name: str):
@@ -65,9 +67,15 @@ def parse_options(method, raw: dict[str, Any]) -> dict[str, Any]:
     return options
 
 
-def joint_transforms(asset: Asset, skin_index: int, animation_index: int | None, times: np.ndarray):
-    """``(skin_matrices (F, J, 4, 4), joint_globals (F, J, 4, 4))`` for the batch of ``times`` (F,)."""
-    return anim.skin_matrices(asset, skin_index, animation_index, times)
+def joint_transforms(asset: Asset, skin_index: int, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(skin_matrices (F, J, 4, 4), joint_globals (F, J, 4, 4))`` of one skin from all nodes' world transforms.
+
+    Args:
+        world: ``(F, Nn, 4, 4)`` from :func:`dqtool.animation.global_matrices`, computed once for every skin.
+    """
+    skin = asset.skins[skin_index]
+    joint_globals = world[:, np.asarray(skin.joints, dtype=np.int64)]
+    return joint_globals @ np.asarray(skin.inverse_bind, np.float64), joint_globals
 
 
 def morphed_attributes(
@@ -104,7 +112,7 @@ def build_job(
 ) -> SkinningJob:
     """The SkinningJob for one skinned primitive over ``times`` (F,) seconds."""
     skin = asset.skins[instance.skin]
-    skin_mats, joint_globals = transforms or joint_transforms(asset, instance.skin, animation_index, times)
+    skin_mats, joint_globals = transforms or anim.skin_matrices(asset, instance.skin, animation_index, times)
     positions, normals, tangents = morphed_attributes(asset, instance, primitive, animation_index, times)
     radii = primitive.attributes.get(RADIUS_ATTRIBUTE)
     return SkinningJob(
@@ -142,12 +150,13 @@ def pose_asset(
     options = parse_options(method, options or {})
     times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     posed = []
+    world = anim.global_matrices(asset, animation_index, times)
     transforms = {}
     for instance, p, primitive in skinned_primitives(asset):
         if instance.skin not in transforms:
-            transforms[instance.skin] = joint_transforms(asset, instance.skin, animation_index, times)
+            transforms[instance.skin] = joint_transforms(asset, instance.skin, world)
         job = build_job(asset, instance, primitive, animation_index, times, transforms[instance.skin])
-        posed.append(PosedPrimitive(instance, p, method.deform(job, **options)))
+        posed.append(PosedPrimitive(instance, p, method.deform(job, **options), transforms[instance.skin][0]))
     if not posed:
         raise UsageError("the asset has no skinned mesh to pose", asset.source_path)
     return posed
