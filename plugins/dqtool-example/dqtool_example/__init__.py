@@ -33,11 +33,11 @@ class RigidSkinning:
 
 
 def duplicate_joint_names(context):
-    """Yield a finding for every joint name used more than once in a skin."""
+    """Yield a finding for every (non-empty) joint name used more than once in a skin."""
     asset = context.asset
     for s, skin in enumerate(asset.skins):
         for name, count in Counter(skin.joint_names(asset.nodes)).items():
-            if count > 1:
+            if count > 1 and name:
                 yield Finding(message=f"skin {s}: joint name {name!r} is used {count} times", skin=s, name=name)
 
 

@@ -1,0 +1,261 @@
+"""``align(asset, axis)``: re-orient joint frames so the chosen local axis runs along every limb, deformation kept.
+
+Each joint node ``n`` gets a correction rotation ``X_n`` in its own frame: its new world transform is
+``G'_n = G_n · X_n`` at every time.  Keeping every other transform in the world where it was gives:
+
+- local transforms ``L'_n = X_parent⁻¹ · L_n · X_n`` (rest TRS, matrices and every animation key; for a node that
+  is not a joint ``X_n`` is the identity), so translations rotate by ``X_parent⁻¹`` and rotations become
+  ``X_parent⁻¹ · r · X_n``.  Both maps are linear and orthogonal, so they apply to CUBICSPLINE tangents as they
+  are, and spherical interpolation between two rotated keys is the rotated interpolation: the animation is
+  unchanged at every time, not only at the keys;
+- inverse bind matrices ``IBM'_j = X_n⁻¹ · IBM_j``, so every skinning matrix ``G'_n · IBM'_j = G_n · IBM_j`` is
+  unchanged: LBS and DQS give the same vertices, and the mesh (in bind space) is not touched;
+- scale: ``X_n⁻¹ · S · X_n`` is a scale again only when ``S`` is uniform or ``X_n`` is a quarter-turn axis
+  permutation; otherwise it needs a shear that TRS cannot hold, and align refuses with :class:`UsageError`.
+
+Which correction each joint gets (directions from the rest pose, in world space):
+
+- one child: the shortest rotation taking the axis onto the direction to the child (exact alignment);
+- several children: none when the axis already passes the DQ003 check (within the tolerance of their mean
+  direction or of one child: Blender's hips point at the spine, not between spine and legs); otherwise onto their
+  mean direction, or, when the children spread so evenly that the mean points nowhere, onto the child with the
+  largest subtree;
+- no child (a leaf, or children sitting on the joint): the correction of its nearest ancestor joint, so its frame
+  keeps its relation to the parent's (an end joint that continued its parent's limb still does); a leaf root
+  stays as it is.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from ..errors import UsageError
+from ..mathx import quat
+from ..model import Asset, Channel, hierarchy_depth
+from .rules import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, ValidationContext, angle_degrees, axis_vector
+
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+# Corrections below this angle (degrees) are left out: the joint already runs along its limb.
+NEGLIGIBLE_DEG = 1e-7
+# Off-diagonal terms of X⁻¹·S·X up to this share of the largest scale are dropped (float noise in exported scales).
+SHEAR_TOLERANCE = 1e-6
+
+
+def align(asset: Asset, axis: str = "+y", tolerance_deg: float = DEFAULT_TOLERANCE_DEG) -> Asset:
+    """A copy of ``asset`` whose joints' local ``axis`` runs toward their children, deforming exactly as before.
+
+    Args:
+        asset: the asset.
+        axis: ``+x -x +y -y +z -z``.
+        tolerance_deg: the DQ003 tolerance, deciding whether a joint with several children already passes.
+
+    Raises:
+        UsageError: unknown axis; a joint that must turn carries a non-uniform scale (rest or animated), a rigid
+            mesh, a camera or a light.
+    """
+    return reorient(asset, joint_corrections(asset, axis, tolerance_deg))
+
+
+def joint_corrections(asset: Asset, axis: str = "+y", tolerance_deg: float = DEFAULT_TOLERANCE_DEG) -> np.ndarray:
+    """The correction rotation of every node (identity for nodes that are not joints or need none).
+
+    Returns:
+        ``(Nn, 4)`` float64 unit quaternions ``xyzw``, each in its node's own frame.
+    """
+    context = ValidationContext(asset, axis, tolerance_deg=tolerance_deg)
+    local_axis = axis_vector(axis)
+    corrections = np.tile(IDENTITY, (len(asset.nodes), 1))
+    decided: set[int] = set()
+    for s, skin in enumerate(asset.skins):
+        limbs = context.limbs(s)
+        angles = limbs.off_axis_degrees(local_axis)
+        sizes = subtree_sizes(context.joint_parents(s))
+        for j, node in enumerate(int(n) for n in skin.joints):
+            if node in decided or limbs.child_count[j] == 0:
+                continue
+            decided.add(node)
+            target = _target(limbs, j, angles[j], sizes, tolerance_deg)
+            if target is not None:
+                to_local = np.linalg.inv(context.rest_globals[node][:3, :3])
+                corrections[node] = rotation_between(local_axis, to_local @ target)
+    joints = {int(n) for skin in asset.skins for n in skin.joints}
+    _inherit_for_leaves(asset, corrections, joints - decided, joints)
+    return corrections
+
+
+def _target(limbs: Limbs, joint: int, angle: float, sizes: np.ndarray, tolerance_deg: float) -> np.ndarray | None:
+    """The world direction joint ``joint``'s axis should take, or None to keep it."""
+    edges = np.flatnonzero(limbs.edge_parent == joint)
+    if len(edges) == 1:
+        return limbs.edge_direction[edges[0]]
+    if angle <= tolerance_deg:
+        return None
+    mean = limbs.mean_direction[joint]
+    if np.linalg.norm(mean) >= MIN_MEAN_LENGTH:
+        return mean / np.linalg.norm(mean)
+    return limbs.edge_direction[edges[np.argmax(sizes[limbs.edge_child[edges]])]]
+
+
+def _inherit_for_leaves(asset: Asset, corrections: np.ndarray, leaves: set[int], joints: set[int]) -> None:
+    """Give each leaf joint the correction of its nearest ancestor joint (in place), shallowest leaves first."""
+    parents = np.asarray(asset.nodes.parents, dtype=np.int64)
+    depth = hierarchy_depth(parents)
+    for node in sorted(leaves, key=lambda n: depth[n]):
+        ancestor = int(parents[node])
+        while ancestor >= 0 and ancestor not in joints:
+            ancestor = int(parents[ancestor])
+        if ancestor >= 0:
+            corrections[node] = corrections[ancestor]
+
+
+def subtree_sizes(parents: np.ndarray) -> np.ndarray:
+    """``(J,)`` int64 number of joints in each joint's subtree (itself included) from a parent array ``(J,)``."""
+    parents = np.asarray(parents, dtype=np.int64)
+    sizes = np.ones(len(parents), dtype=np.int64)
+    depth = hierarchy_depth(parents)
+    for d in range(int(depth.max(initial=0)), 0, -1):
+        level = np.flatnonzero(depth == d)
+        np.add.at(sizes, parents[level], sizes[level])
+    return sizes
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The shortest rotation ``(4,)`` taking direction ``a`` (3,) onto direction ``b`` (3,); identity if negligible."""
+    a = np.asarray(a, dtype=np.float64) / np.linalg.norm(a)
+    b = np.asarray(b, dtype=np.float64) / np.linalg.norm(b)
+    if angle_degrees(a, b) < NEGLIGIBLE_DEG:
+        return IDENTITY.copy()
+    dot = float(np.dot(a, b))
+    if dot < -1.0 + 1e-12:  # opposite: half a turn about any axis perpendicular to a
+        helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+        perpendicular = np.cross(a, helper)
+        return np.append(perpendicular / np.linalg.norm(perpendicular), 0.0)
+    return quat.normalize(np.append(np.cross(a, b), 1.0 + dot))
+
+
+# --- applying corrections ------------------------------------------------------------------------------------------
+
+
+def reorient(asset: Asset, corrections: np.ndarray) -> Asset:
+    """A copy of ``asset`` with node ``n``'s frame turned by ``corrections[n]``, every world transform of the
+    skinning kept (see the module docstring).
+
+    Args:
+        asset: the asset.
+        corrections: ``(Nn, 4)`` unit quaternions ``xyzw``; identity rows leave a node's own frame alone.
+
+    Raises:
+        UsageError: a node that turns has a non-uniform scale that would need a shear, or carries a rigid mesh, a
+            camera or a light (their world placement would turn with it).
+    """
+    corrections = quat.normalize(np.asarray(corrections, dtype=np.float64))
+    turning = np.abs(corrections[:, 3]) < 1.0 - 1e-15
+    corrections[~turning] = IDENTITY
+    _refuse_attachments(asset, turning)
+    parents = np.asarray(asset.nodes.parents, dtype=np.int64)
+    parent_corrections = np.where((parents >= 0)[:, None], corrections[np.maximum(parents, 0)], IDENTITY)
+    out = copy.deepcopy(asset)
+    _reorient_nodes(out, corrections, parent_corrections, turning)
+    for skin in out.skins:
+        joints = np.asarray(skin.joints, dtype=np.int64)
+        skin.inverse_bind = _rotation_matrices(quat.conjugate(corrections[joints])) @ skin.inverse_bind
+    for a, animation in enumerate(out.animations):
+        for c, channel in enumerate(animation.channels):
+            where = f"in animation {a} channel {c} (scale key or tangent)"
+            _reorient_channel(out, channel, corrections, parent_corrections, where)
+    return out
+
+
+def _reorient_nodes(asset: Asset, corrections: np.ndarray, parent_corrections: np.ndarray, turning: np.ndarray):
+    """Rest TRS and matrices, ``L' = X_parent⁻¹ · L · X``, in place (unaffected nodes keep their exact bits)."""
+    nodes = asset.nodes
+    affected = turning | np.any(parent_corrections != IDENTITY, axis=1)
+    has_matrix = np.zeros(len(nodes), dtype=bool) if nodes.has_matrix is None else np.asarray(nodes.has_matrix, bool)
+    for node in np.flatnonzero(turning & ~has_matrix):
+        nodes.scale[node] = turned_scale(corrections[node], nodes.scale[node], _label(asset, node, "in its rest pose"))
+    undo_parent = quat.conjugate(parent_corrections[affected])
+    nodes.translation[affected] = quat.rotate(undo_parent, nodes.translation[affected])
+    turned = quat.multiply(quat.multiply(undo_parent, nodes.rotation[affected]), corrections[affected])
+    nodes.rotation[affected] = quat.normalize(turned)
+    changed = affected & has_matrix
+    if changed.any():
+        undo = _rotation_matrices(quat.conjugate(parent_corrections[changed]))
+        matrices = undo @ nodes.matrix[changed] @ _rotation_matrices(corrections[changed])
+        nodes.matrix[changed] = matrices
+        nodes.translation[changed], nodes.rotation[changed], nodes.scale[changed] = quat.decompose(matrices)
+
+
+def _reorient_channel(
+    asset: Asset, channel: Channel, corrections: np.ndarray, parent_corrections: np.ndarray, where: str
+) -> None:
+    """One channel's values (and CUBICSPLINE tangents, which transform like them), in place."""
+    node = channel.node
+    values = np.asarray(channel.values, dtype=np.float64)
+    undo_parent = quat.conjugate(parent_corrections[node])
+    if channel.path == "translation":
+        channel.values = quat.rotate(undo_parent, values)
+    elif channel.path == "rotation":
+        channel.values = quat.multiply(quat.multiply(undo_parent, values), corrections[node])
+    elif channel.path == "scale" and np.any(corrections[node] != IDENTITY):
+        flat = values.reshape(-1, 3)
+        channel.values = turned_scale(corrections[node], flat, _label(asset, node, where)).reshape(values.shape)
+
+
+def turned_scale(correction: np.ndarray, scale: np.ndarray, label: str) -> np.ndarray:
+    """The scale ``s'`` with ``diag(s') = X⁻¹ · diag(s) · X`` for rotation ``correction`` (4,).
+
+    Args:
+        scale: ``(3,)`` or ``(M, 3)`` scales (or scale tangents).
+        label: who owns the scale, for the error message.
+
+    Returns:
+        same shape as ``scale``, float64.
+
+    Raises:
+        UsageError: the turned scale has off-diagonal terms (non-uniform scale and a turn that is not a quarter
+            turn permutation of the axes): it would need a shear.
+    """
+    rotation = quat.to_matrix3(correction)
+    scale = np.asarray(scale, dtype=np.float64)
+    flat = scale.reshape(-1, 3)
+    turned = np.einsum("ki,mk,kj->mij", rotation, flat, rotation)
+    diagonal = np.einsum("mii->mi", turned)
+    off = np.abs(turned - diagonal[:, :, None] * np.eye(3)).max(axis=(1, 2))
+    bad = off > SHEAR_TOLERANCE * np.maximum(np.abs(flat).max(axis=1), 1e-30)
+    if bad.any():
+        first = flat[int(np.argmax(bad))]
+        angle = 2 * np.degrees(np.arccos(min(1.0, abs(float(correction[3])))))
+        raise UsageError(
+            f"{label} has non-uniform scale ({', '.join(f'{v:.6g}' for v in first)}): turning its frame by "
+            f"{angle:.1f} degrees to align the limb axis would need a shear, which translation/rotation/scale cannot "
+            f"store; remove the non-uniform scale first (or align to an axis that needs only quarter turns)"
+        )
+    return diagonal.reshape(scale.shape)
+
+
+def _refuse_attachments(asset: Asset, turning: np.ndarray) -> None:
+    """A turning node must not carry what would turn with it in the world: a rigid mesh, a camera, a light."""
+    for instance in asset.instances:
+        if instance.skin is None and turning[instance.node]:
+            raise UsageError(f"{_label(asset, instance.node, '')} carries rigid mesh {instance.mesh}, which would "
+                             f"turn with the joint's frame; move the mesh to a child node first")  # fmt: skip
+    for node in np.flatnonzero(turning):
+        extras = asset.nodes.extras[node] if node < len(asset.nodes.extras) else {}
+        lights = isinstance(extras.get("extensions"), dict) and "KHR_lights_punctual" in extras["extensions"]
+        if "camera" in extras or lights:
+            raise UsageError(f"{_label(asset, int(node), '')} carries a {'camera' if 'camera' in extras else 'light'}, "
+                             f"which would turn with the joint's frame; move it to a child node first")  # fmt: skip
+
+
+def _label(asset: Asset, node: int, where: str) -> str:
+    name = asset.nodes.names[node] if node < len(asset.nodes.names) else ""
+    text = f"joint {name!r} (node {node})" if name else f"joint node {node}"
+    return f"{text} {where}".strip()
+
+
+def _rotation_matrices(rotations: np.ndarray) -> np.ndarray:
+    """``(..., 4)`` unit quaternions -> ``(..., 4, 4)`` rotation matrices."""
+    rotations = np.asarray(rotations, dtype=np.float64)
+    return quat.compose(np.zeros(rotations.shape[:-1] + (3,)), rotations, np.ones(rotations.shape[:-1] + (3,)))

@@ -1,0 +1,379 @@
+"""The rule contract of ``dqtool validate`` and the context every rule's check receives.
+
+A :class:`Rule` has a stable ``code`` (``DQ001``...), a default :class:`Severity`, a one-line ``summary``, a ``fix``
+hint naming the command that repairs it, and ``check(context)``: a function of a :class:`ValidationContext` that
+yields :class:`Finding` objects.  A check may leave a finding's ``code``, ``severity`` and ``fix`` empty; the
+validator fills them in from the rule.  Plugins register rules through the ``register_rules`` hook.
+
+The context holds the asset and the options of the run (limb axis, order rule, tolerance) and computes, once,
+what several rules need: rest-pose world transforms, each skin's joint parents, bind-pose joint transforms and the
+limb geometry (which child each joint points at).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+from functools import cached_property
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+from ..errors import InputError, UsageError
+from ..model import Asset, Primitive, hierarchy_depth
+
+AXES: dict[str, tuple[float, float, float]] = {
+    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
+    "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
+    "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
+}  # fmt: skip
+ORDERS = ("depth", "parents-first")
+DEFAULT_TOLERANCE_DEG = 10.0
+# A bone shorter than this share of the model size has no direction (a child sitting on its joint).
+MIN_BONE_SHARE = 1e-6
+# Below this length the mean of the unit directions to several children points nowhere in particular.
+MIN_MEAN_LENGTH = 0.2
+
+
+class Severity(StrEnum):
+    """How bad a finding is: only ``error`` makes ``validate`` exit 1.  SARIF calls ``info`` ``note``."""
+
+    ERROR = "error"
+    WARNING = "warning"
+    INFO = "info"
+
+
+LOCATION_FIELDS = ("skin", "joint", "node", "name", "mesh", "primitive", "vertex", "animation", "channel", "time")
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One problem found by one rule.
+
+    Attributes:
+        message: one line naming the joint, vertex, accessor or channel concerned.
+        code, severity, fix: filled from the rule when a check leaves them None.
+        skin, joint: skin index and joint index within it (position in ``Skin.joints``).
+        node: node index (the joint's node, or the node a channel targets).
+        name: the joint's or node's name.
+        mesh, primitive, vertex: where in the mesh data.
+        animation, channel, time: where in the animations (time in seconds).
+        data: the figures behind the verdict (angles, counts, shares), JSON-serialisable.
+    """
+
+    message: str
+    code: str | None = None
+    severity: Severity | None = None
+    fix: str | None = None
+    skin: int | None = None
+    joint: int | None = None
+    node: int | None = None
+    name: str | None = None
+    mesh: int | None = None
+    primitive: int | None = None
+    vertex: int | None = None
+    animation: int | None = None
+    channel: int | None = None
+    time: float | None = None
+    data: dict[str, Any] = field(default_factory=dict)
+
+    def location(self) -> dict[str, Any]:
+        """The location fields that are set, by name."""
+        return {k: getattr(self, k) for k in LOCATION_FIELDS if getattr(self, k) is not None}
+
+    def pointer(self) -> str:
+        """A glTF-style JSON pointer to the most specific thing located (``/skins/0/joints/3``), or ``""``."""
+        if self.animation is not None:
+            tail = f"/channels/{self.channel}" if self.channel is not None else ""
+            return f"/animations/{self.animation}{tail}"
+        if self.mesh is not None:
+            tail = f"/primitives/{self.primitive}" if self.primitive is not None else ""
+            return f"/meshes/{self.mesh}{tail}"
+        if self.skin is not None:
+            tail = f"/joints/{self.joint}" if self.joint is not None else ""
+            return f"/skins/{self.skin}{tail}"
+        if self.node is not None:
+            return f"/nodes/{self.node}"
+        return ""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A validation rule.
+
+    Attributes:
+        code: stable identifier, ``DQ001`` for built-ins; plugins should use their own prefix.
+        name: short kebab-case name (``joint-depth-order``).
+        severity: default severity of its findings.
+        summary: one line: what the rule checks.
+        fix: one line: what repairs it (the ``dqtool`` command where there is one).
+        check: ``check(context) -> Iterable[Finding]``.
+        help: a longer explanation (docs, SARIF ``fullDescription``), optional.
+    """
+
+    code: str
+    name: str
+    severity: Severity
+    summary: str
+    fix: str
+    check: Callable[["ValidationContext"], Iterable[Finding]]
+    help: str = ""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "severity", Severity(self.severity))
+
+
+@dataclass(frozen=True)
+class SkinnedPrimitive:
+    """A primitive deformed by a skin: ``asset.meshes[mesh].primitives[index]`` on instance node ``node``."""
+
+    skin: int
+    node: int
+    mesh: int
+    index: int
+    primitive: Primitive
+
+
+@dataclass(frozen=True)
+class Limbs:
+    """Rest-pose limb geometry of one skin: which way each joint's frame and bones point.
+
+    Attributes:
+        origins: ``(J, 3)`` float64 world positions of the joints.
+        frames: ``(J, 3, 3)`` float64 world linear part of each joint's transform.
+        edge_parent: ``(E,)`` int64 joint index at the start of each bone (joint -> child joint, non-zero length).
+        edge_child: ``(E,)`` int64 joint index at its end.
+        edge_direction: ``(E, 3)`` float64 unit world direction of each bone.
+        child_count: ``(J,)`` int64 number of bones starting at each joint.
+        mean_direction: ``(J, 3)`` float64 mean of the unit bone directions of each joint (zero for leaves);
+            its length says how much the children agree on a direction.
+    """
+
+    origins: np.ndarray
+    frames: np.ndarray
+    edge_parent: np.ndarray
+    edge_child: np.ndarray
+    edge_direction: np.ndarray
+    child_count: np.ndarray
+    mean_direction: np.ndarray
+
+    def axis_directions(self, axis: np.ndarray) -> np.ndarray:
+        """``(J, 3)`` float64 unit world direction of the local ``axis`` (3,) of every joint."""
+        return normalized(self.frames @ np.asarray(axis, dtype=np.float64))
+
+    def off_axis_degrees(self, axis: np.ndarray) -> np.ndarray:
+        """How far the local ``axis`` (3,) of each joint is from running along its limb.
+
+        A joint with one child: the angle to that child.  With several: the smaller of the angle to the mean
+        direction of its children (when they agree on one, see ``MIN_MEAN_LENGTH``) and the angle to the nearest
+        child (a Blender bone points at one connected child; the others, such as legs off the hips, sit anywhere).
+
+        Returns:
+            ``(J,)`` float64 degrees, NaN for joints with no child (leaves have no limb to check).
+        """
+        directions = self.axis_directions(axis)
+        angles = np.full(len(self.origins), np.inf)
+        per_edge = angle_degrees(directions[self.edge_parent], self.edge_direction)
+        np.minimum.at(angles, self.edge_parent, per_edge)
+        mean_length = np.linalg.norm(self.mean_direction, axis=1)
+        agreeing = (self.child_count > 1) & (mean_length >= MIN_MEAN_LENGTH)
+        to_mean = angle_degrees(directions[agreeing], self.mean_direction[agreeing])
+        angles[agreeing] = np.minimum(angles[agreeing], to_mean)
+        angles[self.child_count == 0] = np.nan
+        return angles
+
+
+def limb_geometry(parents: np.ndarray, globals_: np.ndarray, min_length: float) -> Limbs:
+    """The :class:`Limbs` of a skin from its joint parents ``(J,)`` int64 and joint world transforms ``(J, 4, 4)``.
+
+    Bones shorter than ``min_length`` (a child on top of its joint) are left out.
+    """
+    parents = np.asarray(parents, dtype=np.int64)
+    origins = globals_[:, :3, 3]
+    child = np.flatnonzero(parents >= 0)
+    parent = parents[child]
+    offset = origins[child] - origins[parent]
+    length = np.linalg.norm(offset, axis=1)
+    keep = length > min_length
+    child, parent, offset, length = child[keep], parent[keep], offset[keep], length[keep]
+    direction = offset / length[:, None]
+    count = np.bincount(parent, minlength=len(parents)).astype(np.int64)
+    mean = np.zeros((len(parents), 3))
+    np.add.at(mean, parent, direction)
+    mean /= np.maximum(count, 1)[:, None]
+    return Limbs(origins, globals_[:, :3, :3].copy(), parent, child, direction, count, mean)
+
+
+def normalized(vectors: np.ndarray) -> np.ndarray:
+    """``(..., 3)`` -> unit vectors (zero vectors stay zero)."""
+    length = np.linalg.norm(vectors, axis=-1, keepdims=True)
+    return np.divide(vectors, length, out=np.zeros_like(vectors, dtype=np.float64), where=length > 0)
+
+
+def angle_degrees(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(..., 3)`` x ``(..., 3)`` -> ``(...)`` float64 angle in degrees between the vectors (robust near 0 and 180)."""
+    a, b = normalized(np.asarray(a, dtype=np.float64)), normalized(np.asarray(b, dtype=np.float64))
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1)))
+
+
+def singular_matrices(matrices: np.ndarray) -> np.ndarray:
+    """``(J, 4, 4)`` -> ``(J,)`` bool: not invertible in practice (condition number above 1e12, whatever the scale)."""
+    if not len(matrices):
+        return np.zeros(0, dtype=bool)
+    return ~(np.linalg.cond(matrices) < 1e12)
+
+
+def axis_vector(axis: str) -> np.ndarray:
+    """``"+y"`` -> ``(3,)`` float64 unit vector.
+
+    Raises:
+        UsageError: not one of ``+x -x +y -y +z -z``.
+    """
+    if axis not in AXES:
+        raise UsageError(f"unknown axis {axis!r} (use one of {', '.join(AXES)})")
+    return np.array(AXES[axis])
+
+
+@dataclass
+class ValidationContext:
+    """What a rule's ``check`` receives: the asset, the run's options and derived data computed once.
+
+    Attributes:
+        asset: the asset under validation.
+        axis: the signed limb axis in force (``"+y"``); with ``--axis auto`` the one detected.
+        order: ``"depth"`` or ``"parents-first"``: the joint-order rule in force.
+        tolerance_deg: how far (degrees) a limb axis may be off its limb.
+        cache: derived data rules share, keyed by tuples that start with the computing function's name (a
+            plugin's rule may memoise here too).
+    """
+
+    asset: Asset
+    axis: str = "+y"
+    order: str = "depth"
+    tolerance_deg: float = DEFAULT_TOLERANCE_DEG
+    cache: dict[tuple, Any] = field(default_factory=dict, repr=False)
+    _limbs: dict[int, Limbs] = field(default_factory=dict, repr=False)
+    _parents: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.order not in ORDERS:
+            raise UsageError(f"unknown order {self.order!r} (use one of {', '.join(ORDERS)})")
+        if not np.isfinite(self.tolerance_deg) or not 0 <= self.tolerance_deg <= 180:
+            raise UsageError(f"the tolerance must be an angle from 0 to 180 degrees, got {self.tolerance_deg!r}")
+
+    @property
+    def axis_vector(self) -> np.ndarray:
+        """``(3,)`` float64 unit vector of ``axis``."""
+        return axis_vector(self.axis)
+
+    @cached_property
+    def node_depth(self) -> np.ndarray:
+        """``(Nn,)`` int64 depth of every node.
+
+        Raises:
+            InputError: the node hierarchy has a cycle.
+        """
+        try:
+            return hierarchy_depth(self.asset.nodes.parents)
+        except ValueError:
+            raise InputError("the node hierarchy has a cycle", self.asset.source_path) from None
+
+    @cached_property
+    def rest_globals(self) -> np.ndarray:
+        """``(Nn, 4, 4)`` float64 world transforms of every node in the rest pose (node TRS or matrix)."""
+        from ..animation import rest_global_matrices
+
+        self.node_depth  # raises InputError on a cycle before composing
+        return rest_global_matrices(self.asset)
+
+    def joint_parents(self, skin: int) -> np.ndarray:
+        """``(J,)`` int64 parent joint index (within the skin) of each joint of skin ``skin``, -1 for its roots."""
+        if skin not in self._parents:
+            self.node_depth  # raises InputError on a cycle (joint_parents would loop)
+            self._parents[skin] = self.asset.skins[skin].joint_parents(self.asset.nodes)
+        return self._parents[skin]
+
+    def skin_depth(self, skin: int) -> np.ndarray:
+        """``(J,)`` int64 depth of each joint in the skin's own joint hierarchy (0 at its roots)."""
+        return hierarchy_depth(self.joint_parents(skin))
+
+    def joint_rest_globals(self, skin: int) -> np.ndarray:
+        """``(J, 4, 4)`` float64 rest world transforms of the skin's joints."""
+        return self.rest_globals[np.asarray(self.asset.skins[skin].joints, dtype=np.int64)]
+
+    def bind_globals(self, skin: int) -> np.ndarray:
+        """``(J, 4, 4)`` float64 world transforms at bind time (inverses of the inverse bind matrices).
+
+        A singular inverse bind matrix gets its pseudo-inverse (DQ011 reports it).
+        """
+        key = ("bind_globals", skin)
+        if key not in self.cache:
+            inverse_bind = np.asarray(self.asset.skins[skin].inverse_bind, dtype=np.float64)
+            singular = singular_matrices(inverse_bind)
+            out = np.empty_like(inverse_bind)
+            out[~singular] = np.linalg.inv(inverse_bind[~singular])
+            out[singular] = np.linalg.pinv(inverse_bind[singular])
+            self.cache[key] = out
+        return self.cache[key]
+
+    def limbs(self, skin: int) -> Limbs:
+        """Rest-pose :class:`Limbs` of skin ``skin``."""
+        if skin not in self._limbs:
+            min_length = MIN_BONE_SHARE * self.model_size
+            self._limbs[skin] = limb_geometry(self.joint_parents(skin), self.joint_rest_globals(skin), min_length)
+        return self._limbs[skin]
+
+    @cached_property
+    def skinned_primitives(self) -> list[SkinnedPrimitive]:
+        """Each (skin, mesh, primitive) deformed by a skin and carrying joints and weights, once."""
+        seen, out = set(), []
+        for instance in self.asset.skinned_instances():
+            if not 0 <= instance.skin < len(self.asset.skins) or not 0 <= instance.mesh < len(self.asset.meshes):
+                continue
+            for index, primitive in enumerate(self.asset.meshes[instance.mesh].primitives):
+                key = (instance.skin, instance.mesh, index)
+                if primitive.joints is None or primitive.weights is None or key in seen:
+                    continue
+                seen.add(key)
+                out.append(SkinnedPrimitive(instance.skin, instance.node, instance.mesh, index, primitive))
+        return out
+
+    @cached_property
+    def weighted_primitives(self) -> list[SkinnedPrimitive]:
+        """Each skinned (mesh, primitive) once (the first skin using it), for rules about the weights alone."""
+        seen, out = set(), []
+        for item in self.skinned_primitives:
+            if (item.mesh, item.index) not in seen:
+                seen.add((item.mesh, item.index))
+                out.append(item)
+        return out
+
+    @cached_property
+    def model_size(self) -> float:
+        """Diagonal of the bounding box of all skinned bind-space vertices (else of the rest joints), > 0."""
+        points = [np.asarray(p.primitive.positions, dtype=np.float64) for p in self.weighted_primitives]
+        if not points and len(self.asset.nodes):
+            points = [self.rest_globals[:, :3, 3]]
+        if not points:
+            return 1.0
+        stacked = np.concatenate(points)
+        stacked = stacked[np.all(np.isfinite(stacked), axis=1)]
+        size = float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0))) if len(stacked) else 0.0
+        return size if size > 0 else 1.0
+
+    def joint_label(self, skin: int, joint: int) -> str:
+        """``joint 3 'LeftArm'`` (``of skin 1`` added when the asset has several skins)."""
+        node = int(self.asset.skins[skin].joints[joint])
+        of_skin = f" of skin {skin}" if len(self.asset.skins) > 1 else ""
+        return f"joint {joint} {self.node_name(node)!r}{of_skin}"
+
+    def node_name(self, node: int) -> str:
+        """The node's name, or ``node N`` when it has none."""
+        names = self.asset.nodes.names
+        return names[node] if 0 <= node < len(names) and names[node] else f"node {node}"
+
+    def primitive_label(self, item: SkinnedPrimitive) -> str:
+        """``mesh 0 'Body' primitive 1``."""
+        mesh = self.asset.meshes[item.mesh]
+        named = f" {mesh.name!r}" if mesh.name else ""
+        return f"mesh {item.mesh}{named} primitive {item.index}"
