@@ -25,8 +25,6 @@ from gltf_validator import errors, validate_many, validator_available
 
 BUILTIN = {rule.code: rule for rule in BUILTIN_RULES}
 TOLERANCE = 1e-5  # of the model size
-# Posing through the pipeline recomputes every node's transform per skin: 84 skins make this one take minutes.
-SLOW_TO_POSE = {"RecursiveSkeletons"}
 
 
 def validate(asset, **options):
@@ -138,8 +136,6 @@ def test_reorder_repairs_a_shuffled_rig_without_moving_a_vertex(name):
     assert validate(repaired, select="DQ001,DQ002").findings == []
     assert_same_lbs(shuffled, repaired)
     assert_same_lbs(original, repaired)
-    if name in SLOW_TO_POSE:
-        return
     assert_same_pose(shuffled, repaired, "dqs")
     # dqs-bc reads the joint order (its sign rule): compared between depth-ordered versions, where the order of
     # two joints differs only when they sit at the same depth.
@@ -204,7 +200,7 @@ def test_align_makes_the_axis_rule_pass_without_moving_a_vertex(name, axis):
     before = global_matrices(original, index, times)[:, joints, :3, 3]
     after = global_matrices(aligned, index, times)[:, joints, :3, 3]
     np.testing.assert_allclose(after, before, atol=TOLERANCE * model_size(original))
-    if name not in SLOW_TO_POSE and axis == "+y":
+    if axis == "+y":
         assert_same_pose(original, aligned, "dqs")
 
 
