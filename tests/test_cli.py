@@ -84,3 +84,43 @@ def test_inspect_text_names_every_joint(path, run_cli):
             name = document.nodes[joint].name
             if name:
                 assert name[:20] in out
+
+
+def _cylinder(tmp_path):
+    from dqtool.io.gltf import write_gltf
+    from fixtures.rigs import bent_cylinder
+
+    path = tmp_path / "cylinder.glb"
+    write_gltf(bent_cylinder(rings=10, segments=6), path)
+    return path
+
+
+def test_a_failed_write_leaves_no_output_and_no_staging_files(tmp_path, run_cli, monkeypatch):
+    source = _cylinder(tmp_path)
+    import dqtool.io.gltf as gltf
+
+    def half_write(asset, path, **options):
+        path.write_bytes(b"partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(gltf, "write_gltf", half_write)
+    code, _, err = run_cli("radii", source, "-o", tmp_path / "out.glb")
+    assert code == 2 and "disk full" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cylinder.glb"]
+
+
+def test_the_input_is_not_overwritten_through_another_name(tmp_path, run_cli):
+    source = _cylinder(tmp_path)
+    before = source.read_bytes()
+    alias = tmp_path / "alias.glb"
+    alias.symlink_to(source)
+    code, _, err = run_cli("radii", source, "-o", alias)
+    assert code == 2 and "refusing to overwrite the input" in err
+    assert source.read_bytes() == before
+    code, _, _ = run_cli("radii", source, "-o", source)  # named as the output explicitly: allowed
+    assert code == 0 and source.read_bytes() != before
+
+
+def test_unknown_output_suffix_is_a_usage_error(tmp_path, run_cli):
+    code, _, err = run_cli("radii", _cylinder(tmp_path), "-o", tmp_path / "out.fbx")
+    assert code == 2 and "no writer for .fbx" in err

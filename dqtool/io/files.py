@@ -74,8 +74,11 @@ def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **
     if handler is None:
         known = ", ".join(sorted(plugins.writers()))
         raise UsageError(f"no writer for {path.suffix or 'files without a suffix'} (writable: {known})", str(path))
-    with atomic_folder(path) as staging:
-        handler.function(asset, staging.path, **options)
+    try:
+        with atomic_folder(path) as staging:
+            handler.function(asset, staging.path, **options)
+    except OSError as error:
+        raise DqtoolError(f"cannot write: {error.strerror or error}", str(path)) from error
     return staging.written
 
 
