@@ -319,3 +319,20 @@ def levels(parents: np.ndarray) -> list[np.ndarray]:
     """
     depth = hierarchy_depth(parents)
     return [np.flatnonzero(depth == d) for d in range(int(depth.max(initial=-1)) + 1)]
+
+
+def model_size(asset: Asset) -> float:
+    """The diagonal of the bounding box of every skinned bind-space vertex (of the rest joints when there is no
+    skinned mesh; 1.0 when there is nothing); the unit of every "to 1e-5 of the model size" tolerance."""
+    points = [np.asarray(p.positions, np.float64) for i in asset.skinned_instances()
+              for p in asset.meshes[i.mesh].primitives if p.weights is not None]
+    if not points and asset.skins:
+        from .animation import rest_global_matrices
+
+        points = [rest_global_matrices(asset)[np.concatenate([s.joints for s in asset.skins]), :3, 3]]
+    if not points:
+        return 1.0
+    stacked = np.concatenate(points)
+    stacked = stacked[np.all(np.isfinite(stacked), axis=1)]
+    size = float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0))) if len(stacked) else 0.0
+    return size if size > 0 else 1.0

@@ -7,7 +7,9 @@ import pytest
 
 from conftest import SHARED_ASSETS
 from dqtool import animation as anim
-from dqtool.bake.morph import BakeOptions, bake, model_size
+from dqtool.bake.morph import bake
+from dqtool.bake.sampling import BakeOptions
+from dqtool.model import model_size
 from dqtool.io.gltf import read_gltf, read_json, write_gltf
 from dqtool.model import Channel
 from dqtool.skinning.pipeline import morphed_attributes, pose_asset

@@ -31,7 +31,9 @@ import pytest
 from blender_oracle import importer_vertex_order, run_blender
 from conftest import SHARED_ASSETS
 from dqtool import animation as anim
-from dqtool.bake.morph import BakeOptions, BakeSummary, bake, model_size
+from dqtool.bake.morph import BakeSummary, bake
+from dqtool.bake.sampling import BakeOptions
+from dqtool.model import model_size
 from dqtool.io.gltf import read_gltf, write_gltf
 from dqtool.mathx import dualquat
 from dqtool.model import Asset

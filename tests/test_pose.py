@@ -7,7 +7,7 @@ import pytest
 
 from conftest import GLTF_ASSETS, asset_id
 from dqtool import animation as anim
-from dqtool.bake.morph import model_size
+from dqtool.model import model_size
 from dqtool.io.gltf import read_gltf, write_gltf
 from dqtool.skinning.pipeline import build_job, joint_transforms, pose_asset, skinned_primitives
 from fixtures.rigs import bent_cylinder

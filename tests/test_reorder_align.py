@@ -15,6 +15,7 @@ from dqtool.animation import global_matrices, skin_matrices
 from dqtool.errors import UsageError
 from dqtool.io.files import load
 from dqtool.io.gltf import read_gltf, write_gltf
+from dqtool.model import model_size
 from dqtool.rig.align import align, joint_corrections
 from dqtool.rig.builtin_rules import BUILTIN_RULES
 from dqtool.rig.reorder import joint_permutation, permute_joints, plan_reorder, reorder
@@ -65,9 +66,6 @@ def lbs_positions(asset, animation_index, times) -> np.ndarray:
     return np.concatenate(out, axis=1)
 
 
-def model_size(asset) -> float:
-    rest = lbs_positions(asset, None, np.zeros(1))[0]
-    return float(np.linalg.norm(np.ptp(rest, axis=0)))
 
 
 def assert_same_lbs(before, after, animations=None):

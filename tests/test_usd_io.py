@@ -18,6 +18,7 @@ from dqtool.errors import InputError, UsageError
 from dqtool.io import files
 from dqtool.io.usd import CacheMesh, StageSettings, read_usd, write_point_cache, write_usd
 from dqtool.io.usd_read import matrix_from_gf
+from dqtool.model import model_size
 
 ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
 USD = ASSETS / "usd"
@@ -67,9 +68,6 @@ def baked_world_points(stage, prim_path: str, code) -> np.ndarray:
     return points @ world[:3, :3].T + world[:3, 3]
 
 
-def model_size(asset) -> float:
-    points = np.concatenate([p.positions for m in asset.meshes for p in m.primitives])
-    return float(np.ptp(points, axis=0).max())
 
 
 def validation_errors(stage) -> set[tuple[str, str]]:

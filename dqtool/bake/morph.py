@@ -16,46 +16,22 @@ vertices driven by one bone are exactly zero (linear and dual quaternion skinnin
 
 from __future__ import annotations
 
-import contextlib
 import copy
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
-from .. import animation as anim
 from ..errors import UsageError
-from ..model import Animation, Asset, Channel, Instance, Mesh, Primitive
+from ..model import Animation, Asset, Channel, Instance, Mesh, Primitive, model_size
 from ..posed import _append_root_node
-from ..skinning.pipeline import PosedPrimitive, pose_asset, skinned_primitives
+from ..skinning.pipeline import PosedPrimitive, skinned_primitives
+from .sampling import BakeOptions, clip_name, clip_times, posed_batches
 
 MODES = ("full", "corrective")
 INTERPOLATIONS = {"step": "STEP", "linear": "LINEAR"}
 _ZERO_DELTA = 1e-7  # of the model size
 _ILL_CONDITIONED = 1e-9
-
-
-@dataclass
-class BakeOptions:
-    """Everything ``bake`` can be asked for.
-
-    Attributes:
-        method: skinning method name.
-        method_options: the method's options (raw strings or values, as ``pose`` takes them).
-        fps: frames per second of the sampling (first and last key always included).
-        animations: animation indices to bake (empty: the rest pose as one frame).
-        mode: ``full`` or ``corrective``.
-        interpolation: ``step`` (frame k's target at weight 1) or ``linear`` (adjacent frames blend).
-        batch_frames: frames skinned per batch: peak memory is the output plus one batch.
-    """
-
-    method: str = "dqs-bc"
-    method_options: dict[str, Any] = field(default_factory=dict)
-    fps: float = 30.0
-    animations: list[int] = field(default_factory=list)
-    mode: str = "full"
-    interpolation: str = "step"
-    batch_frames: int = 16
 
 
 @dataclass
@@ -67,6 +43,7 @@ class BakeSummary:
     vertices: int = 0
     fallback_vertex_frames: int = 0
     zero_delta_share: float = 0.0
+    warnings: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -79,17 +56,11 @@ class _Track:
     normals: np.ndarray | None
 
 
-@contextlib.contextmanager
-def _no_progress(description: str, total: int):
-    yield lambda n=1: None
-
-
 def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
     """Bake ``asset`` as ``options`` say; returns ``(baked Asset, BakeSummary)``. The input is not modified.
 
     Args:
-        progress: optional ``progress(description, total)`` context manager yielding ``advance(n)``, entered once
-            per animation (``dqtool.cli.common.progress`` draws a rich bar).
+        progress: optional progress-bar factory, see :func:`dqtool.bake.sampling.posed_batches`.
 
     Raises:
         UsageError: unknown mode or interpolation, or no skinned mesh.
@@ -98,43 +69,22 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
         raise UsageError(f"unknown bake mode {options.mode!r} (use {' or '.join(MODES)})")
     if options.interpolation not in INTERPOLATIONS:
         raise UsageError(f"unknown interpolation {options.interpolation!r} (use step or linear)")
-    clips = _clip_times(asset, options)
+    clips = clip_times(asset, options)
     total = sum(len(t) for _, t in clips)
     tracks = _empty_tracks(asset, total)
     summary = BakeSummary(targets=total, vertices=sum(t.positions.shape[1] for t in tracks))
     size = model_size(asset)
     offset = 0
     for animation_index, times in clips:
-        name = asset.animations[animation_index].name if animation_index is not None else "rest"
-        summary.frames[name or f"animation {animation_index}"] = len(times)
-        with (progress or _no_progress)(f"baking {name or animation_index}", len(times)) as advance:
-            for start in range(0, len(times), options.batch_frames):
-                batch = times[start : start + options.batch_frames]
-                posed = pose_asset(asset, options.method, animation_index, batch, options.method_options)
-                frames = slice(offset + start, offset + start + len(batch))
-                summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size)
-                advance(len(batch))
+        summary.frames[clip_name(asset, animation_index)] = len(times)
+        for frames, posed in posed_batches(asset, options, animation_index, times, progress):
+            frames = slice(offset + frames.start, offset + frames.stop)
+            summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size)
         offset += len(times)
     nonzero = sum(int(np.count_nonzero(np.any(t.positions != 0, axis=-1))) for t in tracks)
     summary.zero_delta_share = 1.0 - nonzero / max(total * summary.vertices, 1)
     build = _build_full if options.mode == "full" else _build_corrective
     return build(asset, tracks, clips, options), summary
-
-
-def model_size(asset: Asset) -> float:
-    """The diagonal of the bounding box of all skinned bind-pose positions (1.0 when there are none)."""
-    points = [np.asarray(p.positions, np.float64) for _, _, p in skinned_primitives(asset)]
-    if not points:
-        return 1.0
-    stacked = np.concatenate(points)
-    diagonal = float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0)))
-    return diagonal if diagonal > 0 else 1.0
-
-
-def _clip_times(asset: Asset, options: BakeOptions) -> list[tuple[int | None, np.ndarray]]:
-    if not options.animations:
-        return [(None, np.zeros(1))]
-    return [(a, anim.frame_times(asset.animations[a], options.fps)) for a in options.animations]
 
 
 def _key_times(times: np.ndarray) -> np.ndarray:

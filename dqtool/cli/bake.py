@@ -7,7 +7,8 @@ from pathlib import Path
 
 import click
 
-from ..bake.morph import MODES, BakeOptions, bake
+from ..bake.morph import MODES, bake
+from ..bake.sampling import BakeOptions
 from ..errors import UsageError
 from ..io import files
 from .common import progress
@@ -83,6 +84,8 @@ def report(written, summary, seconds: float) -> None:
     total = sum(p.stat().st_size for p in written)
     click.echo(f"{written[0]}: {sum(summary.frames.values())} frames ({frames}), {summary.targets} targets, "
                f"{summary.vertices} vertices, {total} bytes, {seconds:.2f} s", err=True)
+    for warning in summary.warnings:
+        click.echo(f"  warning: {warning}", err=True)
     if summary.fallback_vertex_frames:
         click.echo(f"  {summary.fallback_vertex_frames} vertex-frames had an ill-conditioned skinning matrix "
                    "(pseudo-inverse fallback)", err=True)

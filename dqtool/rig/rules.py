@@ -20,7 +20,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from ..errors import InputError, UsageError
-from ..model import Asset, Primitive, hierarchy_depth
+from ..model import Asset, Primitive, hierarchy_depth, model_size
 
 AXES: dict[str, tuple[float, float, float]] = {
     "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
@@ -350,16 +350,8 @@ class ValidationContext:
 
     @cached_property
     def model_size(self) -> float:
-        """Diagonal of the bounding box of all skinned bind-space vertices (else of the rest joints), > 0."""
-        points = [np.asarray(p.primitive.positions, dtype=np.float64) for p in self.weighted_primitives]
-        if not points and len(self.asset.nodes):
-            points = [self.rest_globals[:, :3, 3]]
-        if not points:
-            return 1.0
-        stacked = np.concatenate(points)
-        stacked = stacked[np.all(np.isfinite(stacked), axis=1)]
-        size = float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0))) if len(stacked) else 0.0
-        return size if size > 0 else 1.0
+        """:func:`dqtool.model.model_size` of the asset, computed once."""
+        return model_size(self.asset)
 
     def joint_label(self, skin: int, joint: int) -> str:
         """``joint 3 'LeftArm'`` (``of skin 1`` added when the asset has several skins)."""

@@ -31,7 +31,7 @@ class PosedPrimitive:
     instance: Instance
     primitive_index: int
     deformed: Deformed
-    skin_matrices: np.ndarray  # (F, J, 4, 4) the skin's matrices at the posed times, shared between primitives
+    skin_matrices: np.ndarray | None = None  # (F, J, 4, 4) at the posed times, shared by a skin's primitives
 
 
 def get_method(name: str):

@@ -1,0 +1,72 @@
+"""What every bake shares: its options, the frames it samples, and posing them in bounded batches."""
+
+from __future__ import annotations
+
+import contextlib
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from .. import animation as anim
+from ..model import Asset
+from ..skinning.pipeline import PosedPrimitive, pose_asset
+
+
+@dataclass
+class BakeOptions:
+    """Everything ``bake`` can be asked for.
+
+    Attributes:
+        method: skinning method name.
+        method_options: the method's options (raw strings or values, as ``pose`` takes them).
+        fps: frames per second of the sampling (first and last key always included).
+        animations: animation indices to bake (empty: the rest pose as one frame).
+        mode: ``full`` or ``corrective`` (morph targets only).
+        interpolation: ``step`` (frame k's target at weight 1) or ``linear`` (adjacent frames blend).
+        batch_frames: frames skinned per batch: peak memory is the output plus one batch.
+    """
+
+    method: str = "dqs-bc"
+    method_options: dict[str, Any] = field(default_factory=dict)
+    fps: float = 30.0
+    animations: list[int] = field(default_factory=list)
+    mode: str = "full"
+    interpolation: str = "step"
+    batch_frames: int = 16
+
+
+@contextlib.contextmanager
+def no_progress(description: str, total: int):
+    yield lambda n=1: None
+
+
+def clip_times(asset: Asset, options: BakeOptions) -> list[tuple[int | None, np.ndarray]]:
+    """``(animation index or None, (F,) float64 frame times)`` per clip to bake; the rest pose when none."""
+    if not options.animations:
+        return [(None, np.zeros(1))]
+    return [(a, anim.frame_times(asset.animations[a], options.fps)) for a in options.animations]
+
+
+def clip_name(asset: Asset, animation_index: int | None) -> str:
+    if animation_index is None:
+        return "rest"
+    return asset.animations[animation_index].name or f"animation {animation_index}"
+
+
+def posed_batches(
+    asset: Asset, options: BakeOptions, animation_index: int | None, times: np.ndarray,
+    progress: Callable | None = None,
+) -> Iterator[tuple[slice, list[PosedPrimitive]]]:
+    """Pose one clip ``options.batch_frames`` frames at a time; yields ``(frames of the clip, posed)``.
+
+    Args:
+        progress: optional ``progress(description, total)`` context manager yielding ``advance(n)``
+            (``dqtool.cli.common.progress`` draws a rich bar on a terminal).
+    """
+    with (progress or no_progress)(f"baking {clip_name(asset, animation_index)}", len(times)) as advance:
+        for start in range(0, len(times), options.batch_frames):
+            batch = times[start : start + options.batch_frames]
+            yield slice(start, start + len(batch)), pose_asset(
+                asset, options.method, animation_index, batch, options.method_options)
+            advance(len(batch))
