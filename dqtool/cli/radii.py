@@ -25,5 +25,6 @@ def command(asset: str, axis: str, output: str) -> None:
     attach_radii(source, axis=axis)
     files.save(source, output, inputs=(asset,))
     radii = np.concatenate([p.attributes[RADIUS_ATTRIBUTE] for _, _, p in skinned_primitives(source)])
-    click.echo(f"{output}: {RADIUS_ATTRIBUTE} on {radii.size} vertices, "
+    stored_as = "primvars:dqtool:jointRadius" if files.suffix_of(output).startswith(".usd") else RADIUS_ATTRIBUTE
+    click.echo(f"{output}: joint radii ({stored_as}) on {radii.size} vertices, "
                f"min {radii.min():.4g}, median {np.median(radii):.4g}, max {radii.max():.4g}", err=True)
