@@ -1,0 +1,271 @@
+"""Bulge compensation after dual quaternion skinning (method ``dqs-bc``), method.md section 2 literally.
+
+Per vertex, with influences ranked ``w1 >= w2 >= w3`` (ties: lower joint index first; a joint listed twice counts
+once with the summed weight) and top joints ``i1, i2``:
+
+- ``RQ = q_i1 · conj(q_i2)`` (rotations of the skinning transforms) with ``RQ.w >= 0``; nothing to do when
+  ``w2 = 0`` or ``|RQ.xyz| < 1e-6``.
+- ``v_axis = RQ.xyz / |RQ.xyz|``; ``d_k`` = world direction of joint k's limb axis (the joint's global 3x3 applied
+  to the signed local axis, normalised; with uniform scale this is the axis rotated by the joint's rotation);
+  ``v_bis = ±normalize(d_i1 + d_i2)``, ``+`` when ``i1 < i2``; nothing to do when ``|d_i1 + d_i2| < 1e-6``.
+- ``v_off = v_bis - v_axis (v_axis · v_bis)``;
+  ``l = f(x) · r · min(1, 2 sqrt(1 - RQ.w)) · (w1 + w2) · (1 - w3 / w2) · s`` with ``x = w2 / (w1 + w2)`` and
+  ``f(x) = c1 x + c2 x² + c3 x³``, ``c3 = -4 c1 - 2 c2``; ``v = v_dqs + l · v_off``.
+
+Everything that depends on the pose depends only on the joint pair ``(i1, i2)``, so it is computed once per pair
+and frame; the per-vertex factor is fixed.  Normals and tangents are the DQS ones, unchanged (method.md leaves the
+choice): the offset varies smoothly along the limb, and recomputing normals from the triangles would discard
+authored normals and hard edges.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError, UsageError
+from ..mathx import dualquat, quat
+from .base import Deformed, Param, SkinningJob
+from .dqs import dqs, joint_dual_quaternions
+from .lbs import check_job, check_options, job_influences
+from .radii import check_axis, joint_radii, parse_axis
+
+POLYNOMIALS: dict[str, tuple[float, float]] = {
+    "paper": (2.2, -8.1),
+    "fit": (2.29, -9.14),
+    "errata": (2.2, -9.6),
+}
+"""Presets ``(c1, c2)``; ``c3 = -4 c1 - 2 c2``.  ``paper`` is the default, ``fit`` the paper's unadjusted fit,
+``errata`` a later set by its author."""
+
+AXIS_EPSILON = 1e-6
+"""Below this, ``|RQ.xyz|`` means no relative rotation and ``|d_i1 + d_i2|`` means opposite limb axes."""
+
+
+def polynomial_coefficients(value: str | tuple[float, float]) -> tuple[float, float, float]:
+    """``(c1, c2, c3)`` from a preset name, a ``"c1,c2"`` string or a ``(c1, c2)`` pair.
+
+    Raises:
+        ValueError: not a preset and not two numbers.
+    """
+    if isinstance(value, str):
+        text = value.strip()
+        if text.lower() in POLYNOMIALS:
+            c1, c2 = POLYNOMIALS[text.lower()]
+        else:
+            parts = text.split(",")
+            try:
+                c1, c2 = (float(p) for p in parts)
+            except ValueError:
+                names = ", ".join(POLYNOMIALS)
+                raise ValueError(f"polynomial must be a preset ({names}) or 'c1,c2', got {value!r}") from None
+    else:
+        c1, c2 = (float(c) for c in value)
+    if not (np.isfinite(c1) and np.isfinite(c2)):
+        raise ValueError(f"polynomial coefficients must be finite, got {value!r}")
+    return c1, c2, -4.0 * c1 - 2.0 * c2
+
+
+def parse_polynomial(text: str) -> str:
+    """Param parser: check a preset name or ``"c1,c2"`` and keep the text."""
+    polynomial_coefficients(text)
+    return text.strip()
+
+
+def bulge_polynomial(x: np.ndarray, coefficients: tuple[float, float, float]) -> np.ndarray:
+    """``f(x) = c1 x + c2 x² + c3 x³`` elementwise (float64, same shape as x)."""
+    c1, c2, c3 = coefficients
+    x = np.asarray(x, dtype=np.float64)
+    return x * (c1 + x * (c2 + x * c3))
+
+
+def ranked_influences(joints: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The top two joints and top three weights of each vertex.
+
+    Args:
+        joints: ``(N, K)`` int64; weights: ``(N, K)`` float64.
+
+    Returns:
+        (i1, i2 ``(N,)`` int64, w1, w2, w3 ``(N,)`` float64); missing ranks get weight 0 and ``i2 = i1``.
+    """
+    joints = np.asarray(joints, dtype=np.int64)
+    weights = np.array(weights, dtype=np.float64)
+    k = joints.shape[1]
+    for a in range(k):  # a joint listed twice is one influence
+        for b in range(a + 1, k):
+            same = (joints[:, a] == joints[:, b]) & (weights[:, b] != 0)
+            weights[same, a] += weights[same, b]
+            weights[same, b] = 0.0
+    order = np.lexsort((joints, -weights), axis=-1)
+    joints = np.take_along_axis(joints, order, axis=1)
+    weights = np.take_along_axis(weights, order, axis=1)
+    pad = np.zeros((len(weights), max(0, 3 - k)))
+    weights = np.concatenate([weights, pad], axis=1)
+    i1 = joints[:, 0]
+    i2 = joints[:, 1] if k > 1 else i1.copy()
+    i2 = np.where(weights[:, 1] > 0, i2, i1)
+    return i1, i2, weights[:, 0], weights[:, 1], weights[:, 2]
+
+
+def vertex_factors(
+    w1: np.ndarray, w2: np.ndarray, w3: np.ndarray, radii: np.ndarray,
+    coefficients: tuple[float, float, float], strength: float,
+) -> np.ndarray:
+    """``f(x) · r · (w1 + w2) · (1 - w3 / w2) · s`` per vertex, 0 where ``w2 <= 0``; all ``(N,)`` float64."""
+    active = w2 > 0
+    safe_w2 = np.where(active, w2, 1.0)
+    x = safe_w2 / np.where(active, w1 + safe_w2, 1.0)
+    factor = bulge_polynomial(x, coefficients) * radii * (w1 + w2) * (1.0 - w3 / safe_w2) * strength
+    return np.where(active, factor, 0.0)
+
+
+def limb_directions(joint_globals: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """``(F, J, 4, 4)`` world transforms, ``(3,)`` local axis -> ``(F, J, 3)`` unit world limb directions."""
+    d = np.einsum("fjab,b->fja", np.asarray(joint_globals, dtype=np.float64)[..., :3, :3], axis)
+    length = np.linalg.norm(d, axis=-1, keepdims=True)
+    return d / np.maximum(length, 1e-300)
+
+
+def pair_offsets(
+    rotations: np.ndarray, directions: np.ndarray, first: np.ndarray, second: np.ndarray
+) -> np.ndarray:
+    """Offset direction times ``min(1, 2 sqrt(1 - RQ.w))`` for each joint pair and frame (0 where nothing to do).
+
+    Args:
+        rotations: ``(F, J, 4)`` unit quaternions of the skinning transforms.
+        directions: ``(F, J, 3)`` unit world limb directions.
+        first, second: ``(P,)`` int64 joints i1, i2 of each pair.
+
+    Returns:
+        ``(F, P, 3)`` float64.
+    """
+    rq = quat.multiply(rotations[:, first], quat.conjugate(rotations[:, second]))
+    rq *= np.where(rq[..., 3:] < 0, -1.0, 1.0)
+    sine = np.linalg.norm(rq[..., :3], axis=-1, keepdims=True)
+    v_axis = rq[..., :3] / np.maximum(sine, 1e-300)
+    bisector = directions[:, first] + directions[:, second]
+    bisector_length = np.linalg.norm(bisector, axis=-1, keepdims=True)
+    sign = np.where(first < second, 1.0, -1.0)[None, :, None]
+    v_bis = sign * bisector / np.maximum(bisector_length, 1e-300)
+    v_off = v_bis - v_axis * np.sum(v_axis * v_bis, axis=-1, keepdims=True)
+    angle_factor = np.minimum(1.0, 2.0 * np.sqrt(np.maximum(1.0 - rq[..., 3:], 0.0)))
+    active = (sine >= AXIS_EPSILON) & (bisector_length >= AXIS_EPSILON)
+    return np.where(active, v_off * angle_factor, 0.0)
+
+
+def check_rig(job: SkinningJob) -> None:
+    """Raise InputError unless joint globals, parents and bind globals match the skin matrices' joints."""
+    frames, joint_count = np.shape(job.skin_matrices)[:2]
+    expected = {"joint_globals": (frames, joint_count, 4, 4), "joint_parents": (joint_count,)}
+    if job.radii is None:
+        expected["bind_globals"] = (joint_count, 4, 4)
+    for name, shape in expected.items():
+        if np.shape(getattr(job, name)) != shape:
+            raise InputError(f"{name} must be {shape} to match the skin matrices, got {np.shape(getattr(job, name))}")
+
+
+def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str) -> np.ndarray:
+    """``(N,)`` float64: the job's stored radii, or radii computed from its rest positions (the first frame's
+    positions when they carry a frame axis)."""
+    n = len(job.joints)
+    if job.radii is not None:
+        radii = np.asarray(job.radii, dtype=np.float64).reshape(-1)
+        if radii.shape != (n,):
+            raise InputError(f"stored joint radii have {radii.size} values for {n} vertices")
+        return radii
+    positions = np.asarray(job.positions, dtype=np.float64)
+    if positions.ndim == 3:
+        positions = positions[0]
+    return joint_radii(positions, joints, weights, job.bind_globals, job.joint_parents, axis=axis)
+
+
+class Compensation:
+    """The compensation of one job, ready to be added block by block (the ``offsets`` hook of
+    :func:`dqtool.skinning.dqs.dqs`).
+
+    Args:
+        job: the job.
+        strength: ``s``; polynomial: preset, ``"c1,c2"`` or ``(c1, c2)``; axis: signed local limb axis.
+        rotations: ``(F, J, 4)`` rotations of the skinning matrices, when the caller has them already.
+
+    Attributes:
+        factors: ``(N,)`` float64 per-vertex length factor ``f(x) r (w1 + w2) (1 - w3 / w2) s``.
+        pair_of_vertex: ``(N,)`` int64 index of the vertex's joint pair ``(i1, i2)``.
+        directions: ``(3, F, P)`` float64 per pair and frame: ``v_off · min(1, 2 sqrt(1 - RQ.w))``.
+    """
+
+    def __init__(self, job: SkinningJob, strength: float = 1.0,
+                 polynomial: str | tuple[float, float] = "paper", axis: str = "+y",
+                 rotations: np.ndarray | None = None):
+        coefficients = polynomial_coefficients(polynomial)
+        joints, weights = job_influences(job)
+        check_rig(job)
+        i1, i2, w1, w2, w3 = ranked_influences(joints, weights)
+        self.factors = vertex_factors(w1, w2, w3, job_radii(job, joints, weights, axis), coefficients,
+                                      float(strength))
+        joint_count = job.skin_matrices.shape[1]
+        pairs, self.pair_of_vertex = np.unique(i1 * joint_count + i2, return_inverse=True)
+        first, second = np.divmod(pairs, joint_count)
+        if rotations is None:
+            rotations = dualquat.from_matrices(np.asarray(job.skin_matrices, dtype=np.float64))[0][..., :4]
+        offsets = pair_offsets(rotations, limb_directions(job.joint_globals, parse_axis(axis)), first, second)
+        self.directions = np.ascontiguousarray(offsets.transpose(2, 0, 1))
+
+    def __call__(self, frames: slice, vertices: np.ndarray | slice) -> np.ndarray:
+        """``(3, F, n)`` float64 offsets of the given frames and vertices."""
+        offsets = self.directions[:, frames][:, :, self.pair_of_vertex[vertices]]
+        offsets *= self.factors[vertices]
+        return offsets
+
+    def stats(self) -> dict[str, Any]:
+        """``compensated_vertices`` (non-zero factor) and ``max_offset`` (largest offset length, world units)."""
+        largest = np.sqrt((self.directions**2).sum(axis=0)).max(axis=0, initial=0.0)
+        return {
+            "compensated_vertices": int(np.count_nonzero(self.factors)),
+            "max_offset": float(np.max(largest[self.pair_of_vertex] * np.abs(self.factors), initial=0.0)),
+        }
+
+
+def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[float, float] = "paper",
+           axis: str = "+y") -> Deformed:
+    """DQS plus the bulge compensation; ``strength == 0`` returns plain :func:`dqs` untouched.
+
+    Returns:
+        Deformed with ``(F, N, 3)`` float64 arrays; normals and tangents are the DQS ones; stats as
+        :meth:`Compensation.stats`.
+    """
+    if strength == 0:
+        deformed = dqs(job)
+        deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0}
+        return deformed
+    check_job(job)
+    split = joint_dual_quaternions(job.skin_matrices)
+    compensation = Compensation(job, strength, polynomial, axis, rotations=split[0][..., :4])
+    deformed = dqs(job, offsets=compensation, split=split)
+    deformed.stats = compensation.stats()
+    return deformed
+
+
+class BulgeCompensatedDqs:
+    """The ``dqs-bc`` method."""
+
+    name = "dqs-bc"
+    description = "Dual quaternion skinning with the bulge compensation of Sulema & Rudenko 2020."
+    params = (
+        Param("strength", 1.0, "compensation strength s (0 gives plain dqs)", float),
+        Param("polynomial", "paper", "bulge polynomial: paper, fit, errata or custom 'c1,c2'", parse_polynomial),
+        Param("axis", "+y", "signed local limb axis (joint toward child): +x -x +y -y +z -z", check_axis),
+    )
+
+    def deform(self, job: SkinningJob, **options: Any) -> Deformed:
+        values = check_options(self, options)
+        try:
+            strength = float(values["strength"])
+            polynomial_coefficients(values["polynomial"])
+            parse_axis(values["axis"])
+        except (TypeError, ValueError) as error:
+            raise UsageError(f"dqs-bc: {error}") from None
+        if not np.isfinite(strength):
+            raise UsageError(f"dqs-bc: strength must be finite, got {strength}")
+        return dqs_bc(job, strength, values["polynomial"], values["axis"])

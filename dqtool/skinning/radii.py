@@ -1,0 +1,147 @@
+"""Joint radii (method.md section 3): each vertex's rest-pose world distance to the nearest bone segment.
+
+Bind space is world space at bind time, so vertices are used as stored and joint ``j`` sits at
+``bind_globals[j][:3, 3]``.  A segment runs from each joint to each of its children; a joint without children
+gets a segment along its limb axis (``bind_globals`` 3x3 applied to the signed local axis, normalised), as long as
+the farthest projection on that axis of the vertices whose top weight is that joint (zero length when none).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from .lbs import top_joint
+
+AXES = {
+    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
+    "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
+    "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
+}  # fmt: skip
+
+PAIRS_PER_CHUNK = 1 << 16
+"""Vertex-segment distances held in memory at once."""
+
+
+def parse_axis(text: str) -> np.ndarray:
+    """``"+y"`` (or ``"y"``) -> ``(3,)`` float64 unit vector.
+
+    Raises:
+        ValueError: not one of ``+x -x +y -y +z -z``.
+    """
+    key = str(text).strip().lower()
+    key = key if key[:1] in "+-" else "+" + key
+    if key not in AXES:
+        raise ValueError(f"axis must be one of {' '.join(AXES)}, got {text!r}")
+    return np.array(AXES[key])
+
+
+def check_axis(text: str) -> str:
+    """Param parser: check an axis name and keep the text."""
+    parse_axis(text)
+    return str(text).strip()
+
+
+def bone_segments(
+    positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, bind_globals: np.ndarray,
+    joint_parents: np.ndarray, axis: str = "+y",
+) -> tuple[np.ndarray, np.ndarray]:
+    """The rest-pose bone segments of a skin.
+
+    Args:
+        positions: ``(N, 3)`` float64 bind positions; joints, weights: ``(N, K)``.
+        bind_globals: ``(J, 4, 4)`` float64 joint world transforms at bind time.
+        joint_parents: ``(J,)`` int64 parent joint or -1.
+        axis: signed local limb axis.
+
+    Returns:
+        (starts ``(S, 3)``, ends ``(S, 3)``) float64.
+    """
+    heads = bind_globals[:, :3, 3]
+    parents = np.asarray(joint_parents, dtype=np.int64)
+    children = np.flatnonzero(parents >= 0)
+    starts, ends = [heads[parents[children]]], [heads[children]]
+
+    leaves = np.setdiff1d(np.arange(len(heads)), parents[children])
+    if len(leaves):
+        direction = np.einsum("jab,b->ja", bind_globals[leaves, :3, :3], parse_axis(axis))
+        direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
+        length = np.zeros(len(heads))
+        dominant = top_joint(joints, weights)
+        slot = np.full(len(heads), -1)
+        slot[leaves] = np.arange(len(leaves))
+        owned = slot[dominant] >= 0
+        owner = slot[dominant[owned]]
+        reach = np.einsum("na,na->n", positions[owned] - heads[leaves][owner], direction[owner])
+        np.maximum.at(length, leaves[owner], reach)
+        starts.append(heads[leaves])
+        ends.append(heads[leaves] + direction * length[leaves, None])
+    return np.concatenate(starts), np.concatenate(ends)
+
+
+def distance_to_segments(points: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """``(N, 3)`` points, ``(S, 3)`` segments -> ``(N,)`` float64 distance to the nearest segment.
+
+    With ``a`` a segment's start, ``D`` its span and ``t`` the clamped projection parameter,
+    ``|p - a - t D|² = |p|² + (|a|² - 2 p·a) + t (t |D|² - 2 (p - a)·D)``; both dot products come from one matrix
+    product each (points padded with a 1), the ``|p|²`` term is added after the minimum.  Coordinates are
+    centred first to keep the expansion accurate.  Chunks hold about PAIRS_PER_CHUNK vertex-segment pairs (and at
+    most a quarter of the vertices, so that small meshes need little memory).
+    """
+    centre = starts.mean(axis=0)
+    points, starts, ends = points - centre, starts - centre, ends - centre
+    span = ends - starts
+    span_sq = np.einsum("sa,sa->s", span, span)
+    inv_span_sq = np.where(span_sq > 0, 1.0 / np.where(span_sq > 0, span_sq, 1.0), 0.0)
+    # padded point (x, y, z, 1) @ these: 2 (p - a)·D  and  |a|² - 2 p·a
+    twice_along = np.vstack([2.0 * span.T, -2.0 * np.einsum("sa,sa->s", starts, span)])
+    start_terms = np.vstack([-2.0 * starts.T, np.einsum("sa,sa->s", starts, starts)])
+    half_inv = 0.5 * inv_span_sq
+    out = np.empty(len(points))
+    chunk = max(1, min(PAIRS_PER_CHUNK // max(1, len(starts)), -(-len(points) // 4)))
+    for begin in range(0, len(points), chunk):
+        p = points[begin : begin + chunk]
+        padded = np.hstack([p, np.ones((len(p), 1))])
+        along2 = padded @ twice_along
+        t = np.multiply(along2, half_inv)
+        np.maximum(t, 0.0, out=t)
+        np.minimum(t, 1.0, out=t)
+        term = np.multiply(t, span_sq)
+        term -= along2
+        term *= t
+        term += padded @ start_terms
+        out[begin : begin + chunk] = term.min(axis=1) + np.einsum("na,na->n", p, p)
+    return np.sqrt(np.maximum(out, 0.0))
+
+
+def joint_radii(
+    positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, bind_globals: np.ndarray,
+    joint_parents: np.ndarray, axis: str = "+y",
+) -> np.ndarray:
+    """Rest-pose world distance from each vertex to the nearest bone segment of the skin.
+
+    Args:
+        positions: ``(N, 3)`` float64 bind-space (= bind-time world) positions.
+        joints: ``(N, K)`` int64; weights: ``(N, K)`` float64.
+        bind_globals: ``(J, 4, 4)`` float64 inverse of the inverse bind matrices.
+        joint_parents: ``(J,)`` int64 parent joint index within the skin, or -1.
+        axis: signed local limb axis for joints without children (``+y``...).
+
+    Returns:
+        ``(N,)`` float64.
+    """
+    positions = np.asarray(positions, dtype=np.float64)
+    bind_globals = np.asarray(bind_globals, dtype=np.float64)
+    joints = np.asarray(joints, dtype=np.int64)
+    weights = np.asarray(weights, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3 or joints.shape[0] != len(positions):
+        raise InputError(f"radii need (N, 3) positions and (N, K) joints, got {positions.shape}, {joints.shape}")
+    if len(bind_globals) == 0 or len(joint_parents) != len(bind_globals):
+        raise InputError(f"{len(joint_parents)} joint parents for {len(bind_globals)} joints")
+    in_range = (joints >= 0) & (joints < len(bind_globals))
+    if np.any(~in_range & (weights != 0)):
+        bad = int(np.argmax((~in_range & (weights != 0)).any(axis=1)))
+        raise InputError(f"vertex {bad}: joint index out of range (the skin has {len(bind_globals)} joints)")
+    joints = np.where(in_range, joints, 0)
+    starts, ends = bone_segments(positions, joints, weights, bind_globals, joint_parents, axis)
+    return distance_to_segments(positions, starts, ends)
