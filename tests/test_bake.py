@@ -186,3 +186,13 @@ def test_bake_cli_writes_a_summary_and_refuses_an_asset_without_skin(run_cli, tm
     code, _, err = run_cli("bake", static, "-o", tmp_path / "again.glb")
     assert code == 2 and "no skinned mesh" in err
     assert not (tmp_path / "again.glb").exists()
+
+
+def test_joint_radii_are_computed_once_per_primitive_across_frame_batches(cylinder, monkeypatch):
+    import dqtool.skinning.compensation as compensation
+
+    calls = []
+    real = compensation.joint_radii
+    monkeypatch.setattr(compensation, "joint_radii", lambda *a, **k: calls.append(1) or real(*a, **k))
+    bake(cylinder, BakeOptions(fps=FPS, animations=[0], batch_frames=3))
+    assert len(calls) == 1

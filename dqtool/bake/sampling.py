@@ -64,9 +64,10 @@ def posed_batches(
         progress: optional ``progress(description, total)`` context manager yielding ``advance(n)``
             (``dqtool.cli.common.progress`` draws a rich bar on a terminal).
     """
+    caches: dict = {}
     with (progress or no_progress)(f"baking {clip_name(asset, animation_index)}", len(times)) as advance:
         for start in range(0, len(times), options.batch_frames):
             batch = times[start : start + options.batch_frames]
             yield slice(start, start + len(batch)), pose_asset(
-                asset, options.method, animation_index, batch, options.method_options)
+                asset, options.method, animation_index, batch, options.method_options, caches)
             advance(len(batch))

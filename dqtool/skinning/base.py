@@ -45,6 +45,8 @@ class SkinningJob:
         bind_globals: ``(J, 4, 4)`` float64 world transforms of the joints at bind time (inverse of the IBMs).
         radii: ``(N,)`` float64 stored joint radii (``_DQ_RADIUS``) or None to compute on demand.
         triangles: ``(T, 3)`` int64 triangles (for methods that recompute normals), possibly empty.
+        cache: scratch space for what a method derives from the rest mesh alone (joint radii, say).  The pipeline
+            hands the same dict to every frame batch of one primitive, so such data is computed once per bake.
     """
 
     positions: np.ndarray
@@ -58,6 +60,7 @@ class SkinningJob:
     bind_globals: np.ndarray
     radii: np.ndarray | None = None
     triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
+    cache: dict[Any, Any] = field(default_factory=dict)
 
     @property
     def frame_count(self) -> int:

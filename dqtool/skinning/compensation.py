@@ -167,17 +167,20 @@ def check_rig(job: SkinningJob) -> None:
 
 def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str) -> np.ndarray:
     """``(N,)`` float64: the job's stored radii, or radii computed from its rest positions (the first frame's
-    positions when they carry a frame axis)."""
+    positions when they carry a frame axis), kept in ``job.cache`` for the primitive's next frame batch."""
     n = len(job.joints)
     if job.radii is not None:
         radii = np.asarray(job.radii, dtype=np.float64).reshape(-1)
         if radii.shape != (n,):
             raise InputError(f"stored joint radii have {radii.size} values for {n} vertices")
         return radii
-    positions = np.asarray(job.positions, dtype=np.float64)
-    if positions.ndim == 3:
-        positions = positions[0]
-    return joint_radii(positions, joints, weights, job.bind_globals, job.joint_parents, axis=axis)
+    key = ("joint radii", axis)
+    if key not in job.cache:
+        positions = np.asarray(job.positions, dtype=np.float64)
+        if positions.ndim == 3:
+            positions = positions[0]
+        job.cache[key] = joint_radii(positions, joints, weights, job.bind_globals, job.joint_parents, axis=axis)
+    return job.cache[key]
 
 
 class Compensation:

@@ -108,9 +108,14 @@ def morphed_attributes(
 
 def build_job(
     asset: Asset, instance: Instance, primitive: Primitive, animation_index: int | None, times: np.ndarray,
-    transforms: tuple[np.ndarray, np.ndarray] | None = None,
+    transforms: tuple[np.ndarray, np.ndarray] | None = None, cache: dict | None = None,
 ) -> SkinningJob:
-    """The SkinningJob for one skinned primitive over ``times`` (F,) seconds."""
+    """The SkinningJob for one skinned primitive over ``times`` (F,) seconds.
+
+    Args:
+        transforms: the skin's ``(skin_matrices, joint_globals)`` when the caller has them (``joint_transforms``).
+        cache: the primitive's method scratch space from an earlier batch (``SkinningJob.cache``).
+    """
     skin = asset.skins[instance.skin]
     skin_mats, joint_globals = transforms or anim.skin_matrices(asset, instance.skin, animation_index, times)
     positions, normals, tangents = morphed_attributes(asset, instance, primitive, animation_index, times)
@@ -127,6 +132,7 @@ def build_job(
         bind_globals=np.linalg.inv(skin.inverse_bind),
         radii=None if radii is None else np.asarray(radii, dtype=np.float64).reshape(-1),
         triangles=primitive.triangles(),
+        cache={} if cache is None else cache,
     )
 
 
@@ -139,9 +145,14 @@ def skinned_primitives(asset: Asset) -> Iterator[tuple[Instance, int, Primitive]
 
 
 def pose_asset(
-    asset: Asset, method_name: str, animation_index: int | None, times, options: dict[str, Any] | None = None
+    asset: Asset, method_name: str, animation_index: int | None, times, options: dict[str, Any] | None = None,
+    caches: dict | None = None,
 ) -> list[PosedPrimitive]:
     """Skin every skinned primitive of ``asset`` at ``times`` (seconds, (F,) or scalar) with one method.
+
+    Args:
+        caches: pass the same dict to several calls on one asset (frame batches of a bake) so that what a method
+            derives from the rest mesh, such as joint radii, is computed once per primitive.
 
     Raises:
         UsageError: unknown method or option; the asset has no skinned mesh.
@@ -155,7 +166,8 @@ def pose_asset(
     for instance, p, primitive in skinned_primitives(asset):
         if instance.skin not in transforms:
             transforms[instance.skin] = joint_transforms(asset, instance.skin, world)
-        job = build_job(asset, instance, primitive, animation_index, times, transforms[instance.skin])
+        cache = caches.setdefault((instance.node, p), {}) if caches is not None else None
+        job = build_job(asset, instance, primitive, animation_index, times, transforms[instance.skin], cache)
         posed.append(PosedPrimitive(instance, p, method.deform(job, **options), transforms[instance.skin][0]))
     if not posed:
         raise UsageError("the asset has no skinned mesh to pose", asset.source_path)
