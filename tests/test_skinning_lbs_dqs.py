@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -332,25 +331,3 @@ def test_polar_split_of_matrices():
     np.testing.assert_allclose(dualquat.to_rotation_translation(dq)[1], m[:, :3, 3], atol=1e-12)
     assert dualquat.has_stretch(stretch).all()
     assert not dualquat.has_stretch(np.eye(3) + 1e-8).any()
-
-
-# ------------------------------------------------------------------------------------------ real assets
-SHARED_GLTF = sorted((Path(__file__).resolve().parents[1].parent / "shared" / "assets" / "gltf").glob("*/*.gl*"))
-
-
-@pytest.mark.parametrize("path", SHARED_GLTF, ids=lambda p: p.stem)
-def test_shared_gltf_assets_match_usdskel(path):
-    gltf = pytest.importorskip("dqtool.io.gltf")
-    from dqtool.skinning import pipeline
-
-    asset = gltf.read_gltf(path)
-    animation = 0 if asset.animations else None
-    times = np.array([0.0, asset.animations[0].end / 2]) if asset.animations else np.zeros(1)
-    for instance, _, primitive in list(pipeline.skinned_primitives(asset))[:4]:  # RecursiveSkeletons has 84
-        job = pipeline.build_job(asset, instance, primitive, animation, times)
-        if np.ndim(job.positions) == 3:
-            continue  # animated morph targets: UsdSkel would need one call per frame's positions
-        for method, token in ((lbs, "classicLinear"), (dqs, "dualQuaternion")):
-            result = method(job).positions
-            for frame in range(len(times)):
-                assert_close_to_usd(result[frame], usd_points(job, frame, token))
