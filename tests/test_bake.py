@@ -196,3 +196,11 @@ def test_joint_radii_are_computed_once_per_primitive_across_frame_batches(cylind
     monkeypatch.setattr(compensation, "joint_radii", lambda *a, **k: calls.append(1) or real(*a, **k))
     bake(cylinder, BakeOptions(fps=FPS, animations=[0], batch_frames=3))
     assert len(calls) == 1
+
+
+def test_corrective_normals_make_linear_skinning_show_the_compensated_normals(cylinder):
+    baked, _ = bake(cylinder, BakeOptions(fps=FPS, animations=[0], mode="corrective"))
+    times = anim.frame_times(cylinder.animations[0], FPS)
+    expected = pose_asset(cylinder, "dqs-bc", 0, times)[0].deformed.normals
+    shown = pose_asset(baked, "lbs", 0, times)[0].deformed.normals
+    assert np.abs(shown - expected).max() < 1e-5

@@ -191,16 +191,11 @@ def test_dqs_normals_match_usdskel_on_rigid_rigs():
         np.testing.assert_allclose(result.normals[frame], usd_normals(job, frame, "dualQuaternion"), atol=2e-6)
 
 
-def test_lbs_normals_match_usdskel_where_a_vertex_moves_rigidly():
-    """UsdSkel blends the moved normals; we transform by the inverse transpose of the blended matrix: the
-    two agree where one rigid joint moves the vertex."""
+def test_lbs_normals_match_usdskel_on_rigid_rigs():
+    """On rigid joints the blend of normal matrices is the blend of rotations, which is what UsdSkel does."""
     job = random_job(4, influences=3, zero_fraction=0.0)
-    weights = job.weights.copy()
-    weights[:200] = [1.0, 0.0, 0.0]
-    job = dataclasses.replace(job, weights=weights)
-    ours = lbs(job).normals[0]
-    theirs = usd_normals(job, 0, "classicLinear")
-    np.testing.assert_allclose(ours[:200], theirs[:200], atol=2e-6)
+    for frame in range(job.frame_count):
+        np.testing.assert_allclose(lbs(job).normals[frame], usd_normals(job, frame, "classicLinear"), atol=2e-6)
 
 
 def test_normals_use_the_inverse_transpose_under_non_uniform_scale():
@@ -222,11 +217,13 @@ def test_normals_use_the_inverse_transpose_under_non_uniform_scale():
         assert np.abs(np.einsum("na,na->n", theirs, unit(tangent_moved))).max() > 0.05
 
 
-def test_lbs_normals_and_tangents_use_the_blended_matrix():
+def test_lbs_normals_blend_the_joint_normal_matrices_and_tangents_the_joint_matrices():
     job = random_job(8, influences=3, stretch=True)
-    blended = np.einsum("nk,nkab->nab", job.weights, job.skin_matrices[1][job.joints][..., :3, :3])
+    upper = job.skin_matrices[1][job.joints][..., :3, :3]  # (N, K, 3, 3)
+    blended = np.einsum("nk,nkab->nab", job.weights, upper)
+    normal_matrices = np.einsum("nk,nkba->nab", job.weights, np.linalg.inv(upper))  # sum_k w_k M_k^-T
     result = lbs(job)
-    expected = unit(np.einsum("nba,nb->na", np.linalg.inv(blended), job.normals))  # A^-T n, sign kept
+    expected = unit(np.einsum("nab,nb->na", normal_matrices, job.normals))
     np.testing.assert_allclose(result.normals[1], expected, atol=1e-8)
     np.testing.assert_allclose(result.tangents[1], unit(np.einsum("nab,nb->na", blended, job.tangents)), atol=1e-8)
 

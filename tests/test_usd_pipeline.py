@@ -62,6 +62,13 @@ def baked_points(path, prim_path: str, codes) -> np.ndarray:
     return np.array([np.array(attr.Get(code), dtype=np.float64) for code in codes])
 
 
+def baked_normals(path, prim_path: str, codes) -> np.ndarray:
+    stage = Usd.Stage.Open(str(path))
+    attr = UsdGeom.Mesh(stage.GetPrimAtPath(prim_path)).GetNormalsAttr()
+    unit = [np.array(attr.Get(code), dtype=np.float64) for code in codes if attr.Get(code) is not None]
+    return np.array([n / np.linalg.norm(n, axis=1, keepdims=True) for n in unit])
+
+
 @pytest.mark.parametrize("method,scene", [("lbs", "lbs"), ("dqs", "dqs")])
 def test_bake_to_a_point_cache_matches_usdskel_baseline(method, scene, tmp_path, run_cli):
     source, out = USD / BAKE_SCENE.format(scene), tmp_path / f"{scene}.usda"
@@ -71,7 +78,7 @@ def test_bake_to_a_point_cache_matches_usdskel_baseline(method, scene, tmp_path,
     stage = Usd.Stage.Open(str(baseline))
     cache = Usd.Stage.Open(str(out))
     assert cache.GetTimeCodesPerSecond() == stage.GetTimeCodesPerSecond()
-    compared = 0
+    compared = compared_normals = 0
     for prim in stage.Traverse():
         if not prim.IsA(UsdGeom.Mesh) or not cache.GetPrimAtPath(prim.GetPath()):
             continue
@@ -82,7 +89,13 @@ def test_bake_to_a_point_cache_matches_usdskel_baseline(method, scene, tmp_path,
         got = baked_points(out, str(prim.GetPath()), codes)
         assert np.abs(got - want).max() <= 1e-5 * max(np.ptp(want.reshape(-1, 3), axis=0).max(), 1.0)
         compared += 1
-    assert compared >= 1
+        if UsdGeom.Mesh(prim).GetNormalsInterpolation() == UsdGeom.Tokens.vertex:
+            want_n = baked_normals(baseline, str(prim.GetPath()), codes)
+            got_n = baked_normals(out, str(prim.GetPath()), codes)
+            if len(want_n) and want_n.shape == got_n.shape:
+                assert np.abs(got_n - want_n).max() <= 1e-5  # a rigid rig: UsdSkel and dqtool agree on normals
+                compared_normals += 1
+    assert compared >= 1 and compared_normals >= 1
     assert not any(p.HasAPI(pxr.UsdSkel.BindingAPI) for p in cache.Traverse())
     validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
     found = UsdValidation.ValidationContext(validators).Validate(cache)

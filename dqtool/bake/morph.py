@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import UsageError
 from ..model import Animation, Asset, Channel, Instance, Mesh, Primitive, model_size
 from ..posed import _append_root_node
+from ..skinning.lbs import joint_normal_matrices
 from ..skinning.pipeline import PosedPrimitive, skinned_primitives
 from .sampling import BakeOptions, clip_name, clip_times, posed_batches
 
@@ -131,36 +132,53 @@ def _store_batch(asset, mode: str, posed: list[PosedPrimitive], tracks, frames: 
 def corrective_deltas(primitive: Primitive, posed: PosedPrimitive, size: float):
     """Bind-space deltas that make linear skinning of ``base + delta`` reproduce ``posed`` (F frames).
 
+    Positions: ``delta = A^-1 (p* - b) - p`` with ``[A | b] = sum_k w_k M_k``.  Normals: a viewer moves
+    ``n + delta_n`` by ``B = sum_k w_k M_k^-T`` (see :func:`dqtool.skinning.lbs.lbs`), so
+    ``delta_n = normalize(B^-1 n*) - n``.
+
     Returns:
         ``(positions (F, N, 3), normals (F, N, 3) | None, fallback count)``.
     """
-    skin_mats = posed.skin_matrices  # (F, J, 4, 4)
     joints = np.asarray(primitive.joints, np.int64)
     weights = np.asarray(primitive.weights, np.float64)
-    blended = np.zeros((skin_mats.shape[0], len(joints), 3, 4))
-    for k in range(joints.shape[1]):
-        blended += weights[None, :, k, None, None] * skin_mats[:, joints[:, k], :3, :]
-    linear, offset = blended[..., :3], blended[..., 3]
-    scale = np.linalg.norm(linear, axis=(-2, -1)) / np.sqrt(3.0)
-    bad = np.abs(np.linalg.det(linear)) < _ILL_CONDITIONED * scale**3
-    inverse = np.empty_like(linear)
-    inverse[~bad] = np.linalg.inv(linear[~bad])
-    if bad.any():
-        inverse[bad] = np.linalg.pinv(linear[bad])
+    skin_mats = posed.skin_matrices  # (F, J, 4, 4)
+    blended = _blend(skin_mats[:, :, :3, :], joints, weights)  # (F, N, 3, 4)
+    inverse, bad = _inverse_or_pseudo_inverse(blended[..., :3])
     base = np.asarray(primitive.positions, np.float64)
-    target = np.einsum("fnij,fnj->fni", inverse, posed.deformed.positions - offset)
-    positions = target - base
+    positions = np.einsum("fnij,fnj->fni", inverse, posed.deformed.positions - blended[..., 3]) - base
     single = (weights > 0).sum(axis=1) <= 1
     positions[:, single] = 0.0
     positions[np.linalg.norm(positions, axis=-1) < _ZERO_DELTA * size] = 0.0
     normals = None
     if primitive.normals is not None and posed.deformed.normals is not None:
-        wanted = np.einsum("fnji,fnj->fni", linear, posed.deformed.normals)  # A^T n*: A^-T of it is along n*
+        frames, joint_count = skin_mats.shape[:2]
+        per_joint = joint_normal_matrices(skin_mats).reshape(3, 3, frames, joint_count)
+        normal_inverse, _ = _inverse_or_pseudo_inverse(_blend(np.moveaxis(per_joint, (0, 1), (2, 3)), joints, weights))
+        wanted = np.einsum("fnij,fnj->fni", normal_inverse, posed.deformed.normals)
         wanted /= np.maximum(np.linalg.norm(wanted, axis=-1, keepdims=True), 1e-30)
         normals = wanted - np.asarray(primitive.normals, np.float64)
         normals[:, single] = 0.0
         normals[np.linalg.norm(normals, axis=-1) < 1e-7] = 0.0
     return positions, normals, int(bad.sum())
+
+
+def _blend(per_joint: np.ndarray, joints: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``(F, J, a, b)`` per-joint matrices -> ``(F, N, a, b)`` weighted by each vertex's ``(N, K)`` influences."""
+    out = np.zeros((per_joint.shape[0], len(joints)) + per_joint.shape[2:])
+    for k in range(joints.shape[1]):
+        out += weights[None, :, k, None, None] * per_joint[:, joints[:, k]]
+    return out
+
+
+def _inverse_or_pseudo_inverse(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(..., 3, 3)`` -> (inverses, ``(...)`` bool ill-conditioned mask); ill-conditioned ones get the pinv."""
+    scale = np.linalg.norm(matrices, axis=(-2, -1)) / np.sqrt(3.0)
+    bad = np.abs(np.linalg.det(matrices)) < _ILL_CONDITIONED * scale**3
+    inverse = np.empty_like(matrices)
+    inverse[~bad] = np.linalg.inv(matrices[~bad])
+    if bad.any():
+        inverse[bad] = np.linalg.pinv(matrices[bad])
+    return inverse, bad
 
 
 def _weights_animation(node: int, times: np.ndarray, first: int, total: int, interpolation: str):

@@ -330,11 +330,25 @@ def normal_transform(rows, normal):
     return normalized(nx * sign, ny * sign, nz * sign)
 
 
+def joint_normal_matrices(mats: np.ndarray) -> np.ndarray:
+    """Each joint's normal matrix ``M^-T`` (upper 3x3), rows component-major: ``(9, F, J)`` float64.
+
+    A singular joint (scaled to zero) gets its cofactor matrix, which still points normals the right way where
+    the surface has one.
+    """
+    upper = mats[..., :3, :3]
+    rows = tuple(tuple(upper[..., i, k] for k in range(3)) for i in range(3))
+    cofactors, det = cofactor_rows(*rows)
+    scale = np.where(np.abs(det) > TINY, 1.0 / np.where(np.abs(det) > TINY, det, 1.0), 1.0)
+    return np.stack([c * scale for row in cofactors for c in row])
+
+
 def lbs(job: SkinningJob) -> Deformed:
     """Linear blend skinning: ``p' = Σ_k w_k M_jk p``.
 
-    Normals move by the inverse transpose of the blended 3x3, tangents by the blended 3x3; both renormalised.
-    Weights are used as stored.
+    Normals move by the blend of the joints' normal matrices, ``Σ_k w_k M_jk^-T n`` (the glTF Sample Viewer's rule;
+    on rigid joints it is UsdSkel's and three.js's ``Σ_k w_k R_jk n``), tangents by the blended 3x3; both
+    renormalised.  Weights are used as stored.
 
     Args:
         job: positions ``(N, 3)`` or ``(F, N, 3)``; skin matrices ``(F, J, 4, 4)``.
@@ -349,6 +363,7 @@ def lbs(job: SkinningJob) -> Deformed:
     blocks = plan_blocks(joints, weights, top_joint(joints, weights), frames)
     # rows 0..2 of every matrix, component-major: (12, F, J) with component index 4*row + column
     table = np.ascontiguousarray(mats[:, :, :3, :].reshape(frames, -1, 12).transpose(2, 0, 1))
+    normal_table = None if job.normals is None else joint_normal_matrices(mats)
     for fr in frame_ranges(frames):
         for block in blocks:
             dense = block.dense_weights()
@@ -359,7 +374,9 @@ def lbs(job: SkinningJob) -> Deformed:
             store(positions, fr, block.vertices, *(moved[i] + a[4 * i + 3] for i in range(3)))
             n = vertex_components(job.normals, fr, block.vertices)
             if n is not None:
-                store(normals, fr, block.vertices, *normal_transform(rows, n))
+                b = blend(np.ascontiguousarray(normal_table[:, fr][:, :, block.columns]), dense)
+                normal_rows = tuple((b[3 * i], b[3 * i + 1], b[3 * i + 2]) for i in range(3))
+                store(normals, fr, block.vertices, *normalized(*matrix_times(normal_rows, n)))
             t = vertex_components(job.tangents, fr, block.vertices)
             if t is not None:
                 store(tangents, fr, block.vertices, *normalized(*matrix_times(rows, t)))
