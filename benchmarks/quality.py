@@ -15,10 +15,8 @@ and the seam figure (benchmarks/scene.py).  It then checks the figures method.md
 from __future__ import annotations
 
 import argparse
-import re
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -26,10 +24,10 @@ from dqtool import plugins
 from dqtool.skinning.pipeline import build_job
 from fixtures.rigs import bent_cylinder
 
+from .results import RESULTS, write_section
 from .scene import SceneFigures, scene_figures
 
 COMMAND = "python -m benchmarks.quality"
-RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 RADIUS = 1.0
 ELBOW = 1  # joint index of the bending joint in bent_cylinder
 
@@ -132,15 +130,6 @@ def quality_section(rows: list[Row]) -> str:
     )
 
 
-def replace_section(document: str, section: str, heading: str = "## Quality") -> str:
-    """``document`` with its ``heading`` section (up to the next ``## `` heading) replaced, or appended."""
-    pattern = re.compile(rf"^{re.escape(heading)}\s*$.*?(?=^## |\Z)", re.MULTILINE | re.DOTALL)
-    if pattern.search(document):
-        return pattern.sub(lambda _: section.rstrip("\n") + "\n\n", document, count=1).rstrip("\n") + "\n"
-    base = document.rstrip("\n") or "# Benchmark results"
-    return f"{base}\n\n{section.rstrip()}\n"
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=COMMAND, description=__doc__.splitlines()[0])
     parser.add_argument("--no-write", action="store_true", help="print only; leave RESULTS.md alone")
@@ -149,8 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     section = quality_section(rows)
     print(section)
     if not args.no_write:
-        existing = RESULTS.read_text(encoding="utf-8") if RESULTS.exists() else ""
-        RESULTS.write_text(replace_section(existing, section), encoding="utf-8")
+        write_section(section, "## Quality")
         print(f"wrote {RESULTS}")
     return 0 if all(ok for _, ok in required_checks(rows)) else 1
 

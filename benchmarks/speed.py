@@ -13,7 +13,7 @@ Rigs (J joints on a random tree, K influences per vertex, random poses with rota
 
 Run from the repository root::
 
-    python benchmarks/speed.py --write       # also replace the "## Speed" section of benchmarks/RESULTS.md
+    python -m benchmarks.speed --write       # also replace the "## Speed" section of benchmarks/RESULTS.md
 
 By default numpy's BLAS runs on one thread (``--threads``), so dqtool is compared with serial UsdSkel like for
 like; UsdSkel's parallel figure is reported too.
@@ -52,6 +52,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from benchmarks.results import RESULTS, write_section  # noqa: E402
 from dqtool.mathx import quat  # noqa: E402
 from dqtool.skinning.base import SkinningJob  # noqa: E402
 from dqtool.skinning.compensation import BulgeCompensatedDqs  # noqa: E402
@@ -60,7 +61,6 @@ from dqtool.skinning.lbs import LinearBlendSkinning  # noqa: E402
 from dqtool.skinning.radii import joint_radii  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-RESULTS = REPO / "benchmarks" / "RESULTS.md"
 SHARED_GLTF = REPO.parent / "shared" / "assets" / "gltf"
 STORED_RADII = "dqs-bc, stored radii"
 METHODS = {
@@ -253,7 +253,7 @@ def section(args: argparse.Namespace, tables: list[str]) -> str:
 
     header = [
         "## Speed", "",
-        f"Command: `python benchmarks/speed.py --write{options}` (from the repository root; {args.threads} BLAS "
+        f"Command: `python -m benchmarks.speed --write{options}` (from the repository root; {args.threads} BLAS "
         f"thread(s); {os.cpu_count()} CPUs, {platform.machine()}, numpy {np.__version__}; the machine was shared "
         "with other jobs: figures move by 10-20% between runs).", "",
         f"{args.frames} frames per batch; best of {args.repeat} batches (more for small rigs) after a warm-up. "
@@ -263,19 +263,6 @@ def section(args: argparse.Namespace, tables: list[str]) -> str:
         "output.", "",
     ]
     return "\n".join(header + tables)
-
-
-def write_section(text: str) -> None:
-    """Replace (or append) the ``## Speed`` section of RESULTS.md, leaving every other section alone."""
-    old = RESULTS.read_text() if RESULTS.exists() else "# Benchmark results\n"
-    lines = old.splitlines()
-    start = next((i for i, line in enumerate(lines) if line.strip() == "## Speed"), None)
-    if start is None:
-        new = old.rstrip("\n") + "\n\n" + text.rstrip("\n") + "\n"
-    else:
-        end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-        new = "\n".join(lines[:start] + text.rstrip("\n").splitlines() + [""] + lines[end:]).rstrip("\n") + "\n"
-    RESULTS.write_text(new)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -303,7 +290,7 @@ def main(args: argparse.Namespace) -> int:
         print("\n".join(lines))
         tables.extend(lines)
     if args.write:
-        write_section(section(args, tables))
+        write_section(section(args, tables), "## Speed")
         print(f"wrote {RESULTS}", file=sys.stderr)
     return 0
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
@@ -204,3 +206,37 @@ def test_corrective_normals_make_linear_skinning_show_the_compensated_normals(cy
     expected = pose_asset(cylinder, "dqs-bc", 0, times)[0].deformed.normals
     shown = pose_asset(baked, "lbs", 0, times)[0].deformed.normals
     assert np.abs(shown - expected).max() < 1e-5
+
+
+def test_all_animations_bake_into_one_target_list_with_a_clip_each(cylinder, tmp_path):
+    two = copy.deepcopy(cylinder)
+    back = copy.deepcopy(two.animations[0])
+    back.name = "unbend"
+    for channel in back.channels:
+        channel.values = channel.values[::-1].copy()
+    two.animations.append(back)
+    baked, summary = bake(two, BakeOptions(fps=FPS, animations=[0, 1]))
+    assert summary.frames == {"bend": 11, "unbend": 11} and summary.targets == 22
+    path = tmp_path / "two.glb"
+    write_gltf(baked, path)
+    reread = read_gltf(path)
+    assert [a.name for a in reread.animations] == ["bend", "unbend"]
+    times, expected = reference_frames(two, 1)
+    node = reread.instances[-1].node
+    weights = anim.morph_weights(reread, node, 1, times)
+    assert np.all(weights[:, :11] == 0) and np.allclose(weights[:, 11:], np.eye(11))
+    instance = reread.instances[-1]
+    shown, _, _ = morphed_attributes(reread, instance, reread.meshes[instance.mesh].primitives[0], 1, times)
+    assert np.abs(shown - expected).max() < 1e-5 * model_size(two)
+
+
+def test_corrective_inverse_is_exact_and_falls_back_to_the_pseudo_inverse_on_singular_matrices():
+    from dqtool.bake.morph import _inverse_or_pseudo_inverse
+
+    rng = np.random.default_rng(5)
+    matrices = rng.normal(size=(4, 50, 3, 3))
+    matrices[0, 0] = np.diag([1.0, 1.0, 0.0])  # a vertex whose blended skinning collapses a direction
+    inverse, bad = _inverse_or_pseudo_inverse(matrices)
+    assert bad.sum() == 1 and bad[0, 0]
+    np.testing.assert_allclose(inverse[~bad], np.linalg.inv(matrices[~bad]), rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(inverse[0, 0], np.diag([1.0, 1.0, 0.0]))

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from benchmarks import quality
+from benchmarks.results import replace_section
 from benchmarks.scene import (
     bone_segments,
     distance_to_segments,
@@ -318,11 +319,11 @@ def scene_figures_stub(bulge, error, volume, seam):
 
 def test_replace_section_keeps_other_sections():
     document = "# Benchmark results\n\n## Speed\n\nfast\n\n## Quality\n\nold table\n\n## Notes\n\nkeep\n"
-    replaced = quality.replace_section(document, "## Quality\n\nnew table\n")
+    replaced = replace_section(document, "## Quality\n\nnew table\n", "## Quality")
     assert replaced == "# Benchmark results\n\n## Speed\n\nfast\n\n## Quality\n\nnew table\n\n## Notes\n\nkeep\n"
-    appended = quality.replace_section("# Benchmark results\n\n## Speed\n\nfast\n", "## Quality\n\nnew\n")
+    appended = replace_section("# Benchmark results\n\n## Speed\n\nfast\n", "## Quality\n\nnew\n", "## Quality")
     assert appended.endswith("## Speed\n\nfast\n\n## Quality\n\nnew\n")
-    assert quality.replace_section("", "## Quality\n\nx\n") == "# Benchmark results\n\n## Quality\n\nx\n"
+    assert replace_section("", "## Quality\n\nx\n", "## Quality") == "# Benchmark results\n\n## Quality\n\nx\n"
 
 
 def test_registered_methods_behave_as_method_md_says_at_90_degrees():

@@ -171,11 +171,17 @@ def _blend(per_joint: np.ndarray, joints: np.ndarray, weights: np.ndarray) -> np
 
 
 def _inverse_or_pseudo_inverse(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(..., 3, 3)`` -> (inverses, ``(...)`` bool ill-conditioned mask); ill-conditioned ones get the pinv."""
+    """``(..., 3, 3)`` -> (inverses, ``(...)`` bool ill-conditioned mask); ill-conditioned ones get the pinv.
+
+    The inverse's columns are the cross products of the rows over the determinant (closed form: LAPACK's
+    per-matrix call is five times slower on millions of 3x3 matrices).
+    """
+    r0, r1, r2 = matrices[..., 0, :], matrices[..., 1, :], matrices[..., 2, :]
+    adjugate = np.stack([np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)], axis=-1)
+    det = np.sum(r0 * adjugate[..., 0], axis=-1)
     scale = np.linalg.norm(matrices, axis=(-2, -1)) / np.sqrt(3.0)
-    bad = np.abs(np.linalg.det(matrices)) < _ILL_CONDITIONED * scale**3
-    inverse = np.empty_like(matrices)
-    inverse[~bad] = np.linalg.inv(matrices[~bad])
+    bad = np.abs(det) < _ILL_CONDITIONED * scale**3
+    inverse = adjugate / np.where(bad, 1.0, det)[..., None, None]
     if bad.any():
         inverse[bad] = np.linalg.pinv(matrices[bad])
     return inverse, bad

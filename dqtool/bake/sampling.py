@@ -10,7 +10,7 @@ import numpy as np
 
 from .. import animation as anim
 from ..model import Asset
-from ..skinning.pipeline import PosedPrimitive, pose_asset
+from ..skinning.pipeline import PosedPrimitive, pose_asset, skinned_primitives
 
 
 @dataclass
@@ -24,7 +24,8 @@ class BakeOptions:
         animations: animation indices to bake (empty: the rest pose as one frame).
         mode: ``full`` or ``corrective`` (morph targets only).
         interpolation: ``step`` (frame k's target at weight 1) or ``linear`` (adjacent frames blend).
-        batch_frames: frames skinned per batch: peak memory is the output plus one batch.
+        batch_frames: frames skinned per batch (None: about ``BATCH_VERTEX_FRAMES`` vertex-frames per batch);
+            peak memory is the output plus one batch's working set.
     """
 
     method: str = "dqs-bc"
@@ -33,7 +34,19 @@ class BakeOptions:
     animations: list[int] = field(default_factory=list)
     mode: str = "full"
     interpolation: str = "step"
-    batch_frames: int = 16
+    batch_frames: int | None = None
+
+
+BATCH_VERTEX_FRAMES = 1 << 18
+"""Vertex-frames skinned at once by default: a batch's float64 working set stays near 100 MB for any mesh."""
+
+
+def frames_per_batch(asset: Asset, options: BakeOptions) -> int:
+    """``options.batch_frames``, or as many frames as make ``BATCH_VERTEX_FRAMES`` for this asset's vertices."""
+    if options.batch_frames is not None:
+        return options.batch_frames
+    vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
+    return max(1, BATCH_VERTEX_FRAMES // max(vertices, 1))
 
 
 @contextlib.contextmanager
@@ -58,16 +71,17 @@ def posed_batches(
     asset: Asset, options: BakeOptions, animation_index: int | None, times: np.ndarray,
     progress: Callable | None = None,
 ) -> Iterator[tuple[slice, list[PosedPrimitive]]]:
-    """Pose one clip ``options.batch_frames`` frames at a time; yields ``(frames of the clip, posed)``.
+    """Pose one clip a batch of frames at a time (:func:`frames_per_batch`); yields ``(frames of the clip, posed)``.
 
     Args:
         progress: optional ``progress(description, total)`` context manager yielding ``advance(n)``
             (``dqtool.cli.common.progress`` draws a rich bar on a terminal).
     """
     caches: dict = {}
+    size = frames_per_batch(asset, options)
     with (progress or no_progress)(f"baking {clip_name(asset, animation_index)}", len(times)) as advance:
-        for start in range(0, len(times), options.batch_frames):
-            batch = times[start : start + options.batch_frames]
+        for start in range(0, len(times), size):
+            batch = times[start : start + size]
             yield slice(start, start + len(batch)), pose_asset(
                 asset, options.method, animation_index, batch, options.method_options, caches)
             advance(len(batch))

@@ -31,8 +31,8 @@ USD_SUFFIXES = (".usda", ".usdc", ".usd")
 @click.option("--sparse/--no-sparse", default=True, show_default=True,
               help="Store targets and the weights animation as sparse accessors where smaller.")
 @click.option("--quantize", is_flag=True, help="Store target deltas with KHR_mesh_quantization (int16).")
-@click.option("--batch-frames", type=click.IntRange(min=1), default=16, show_default=True,
-              help="Frames skinned at once (bounds peak memory).")
+@click.option("--batch-frames", type=click.IntRange(min=1), default=None,
+              help="Frames skinned at once, which bounds peak memory [default: about 262,000 vertex-frames].")
 def command(asset, output, method, strength, polynomial, axis, extra_options, fps, animation_key, mode,
             interpolation, sparse, quantize, batch_frames):
     """Bake ASSET's animation, skinned with --method, so any viewer plays it.

@@ -41,6 +41,8 @@ def command(asset, seconds, frame, fps, animation_key, method, strength, polynom
     options = collect_method_options(strength, polynomial, axis, extra_options)
     result = pose_asset(source, method, animation_index, [when], options)
     write_posed(source, result, Path(output), inputs=(asset,))
+    vertices = sum(item.deformed.positions.shape[1] for item in result)
+    click.echo(f"{output}: {vertices} vertices posed with {method} at {when:.6g} s", err=True)
 
 
 def write_posed(source, result, output: Path, inputs) -> None:
