@@ -423,9 +423,10 @@ def test_sparse_accessors_with_and_without_buffer_view(tmp_path):
     assert_same_asset(asset, again)
     document = json.loads(path.read_text())
     target = document["meshes"][0]["primitives"][0]["targets"][0]
-    target_accessors = [document["accessors"][i] for i in target.values()]
-    assert all("bufferView" not in a and "byteOffset" not in a for a in target_accessors)
-    assert any("sparse" in a for a in target_accessors)
+    zero_target = document["accessors"][target["NORMAL"]]
+    assert "bufferView" not in zero_target and "byteOffset" not in zero_target and "sparse" not in zero_target
+    # one non-zero row of four: dense (48 bytes) beats sparse once its JSON is counted
+    assert "sparse" not in document["accessors"][target["POSITION"]]
     check_layout(document)
     if validator_available():
         assert errors(validate(path)) == []

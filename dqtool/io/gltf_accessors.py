@@ -227,6 +227,10 @@ class SparseEncoding:
     count: int
 
 
+SPARSE_JSON_BYTES = 120
+"""What a sparse accessor adds to the JSON (its ``sparse`` object, a second bufferView), counted against it."""
+
+
 def encode_sparse_if_smaller(array: np.ndarray, value_itemsize: int | None = None) -> SparseEncoding | None:
     """A sparse encoding of ``array`` (non-zero rows over an all-zero base) when it takes fewer bytes than dense.
 
@@ -246,7 +250,8 @@ def encode_sparse_if_smaller(array: np.ndarray, value_itemsize: int | None = Non
     itemsize = value_itemsize or rows.itemsize
     nonzero = np.flatnonzero(np.any(rows != 0, axis=1))
     index_dtype = np.uint8 if len(rows) <= 256 else np.uint16 if len(rows) <= 65536 else np.uint32
-    sparse_bytes = _padded(len(nonzero) * np.dtype(index_dtype).itemsize) + _padded(
+    json_bytes = SPARSE_JSON_BYTES if len(nonzero) else 0  # all zero: an accessor with no data at all
+    sparse_bytes = json_bytes + _padded(len(nonzero) * np.dtype(index_dtype).itemsize) + _padded(
         len(nonzero) * rows.shape[1] * itemsize
     )
     dense_bytes = _padded(rows.size * itemsize)
