@@ -173,6 +173,12 @@ def test_every_bake_output_passes_the_khronos_validator(cylinder, tmp_path):
             path = tmp_path / f"cesium-{mode}.gltf"
             write_gltf(baked, path)
             paths.append(path)
+    if FIGURE.exists():
+        baked, _ = bake(read_gltf(FIGURE), BakeOptions(fps=FPS, animations=[0], mode="corrective"))
+        path = tmp_path / "figure-corrective.glb"
+        write_gltf(baked, path)
+        assert any("sparse" in a and "bufferView" not in a for a in read_json(path)["accessors"])
+        paths.append(path)
     for path, report in zip(paths, validate_many(paths)):
         assert errors(report) == [], path.name
 
