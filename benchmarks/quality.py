@@ -64,7 +64,7 @@ def pose_case(options: dict, methods: dict) -> dict[str, SceneFigures]:
     job = build_job(asset, instance, primitive, 0, times)
     rest = np.asarray(primitive.positions, dtype=np.float64)
     joint_positions = job.joint_globals[0, :, :3, 3]
-    center = job.bind_globals[ELBOW, :3, 3]
+    center = job.rest_globals[ELBOW, :3, 3]
     triangles = primitive.triangles()
     figures = {}
     for name, method in methods.items():

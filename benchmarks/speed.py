@@ -143,7 +143,7 @@ def gltf_rig(frames: int) -> tuple[SkinningJob, str] | None:
     times = np.linspace(asset.animations[0].start if asset.animations else 0.0, end, frames)
     job = dataclasses.replace(pipeline.build_job(asset, instance, primitive, animation, times),
                               normals=None, tangents=None)  # positions only, like UsdSkel.SkinPoints
-    return job, f"{path.name} ({primitive.vertex_count} vertices, {len(job.bind_globals)} joints)"
+    return job, f"{path.name} ({primitive.vertex_count} vertices, {len(job.rest_globals)} joints)"
 
 
 # ------------------------------------------------------------------------------------------------ measuring
@@ -204,7 +204,7 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
     vertex_frames = job.frame_count * len(job.joints)
     stored = dataclasses.replace(job, radii=joint_radii(
         np.asarray(job.positions)[0] if np.ndim(job.positions) == 3 else job.positions,
-        job.joints, job.weights, job.bind_globals, job.joint_parents))
+        job.joints, job.weights, job.rest_globals, job.joint_parents))
     Work.SetConcurrencyLimit(1)
     usd = {name: vertex_frames / best_seconds(usd_runner(job, token, True), repeat)
            for name, token in USD_METHODS.items()}

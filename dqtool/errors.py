@@ -26,3 +26,7 @@ class InputError(DqtoolError):
 
 class UsageError(DqtoolError):
     """The options given do not make sense together or for this input."""
+
+
+class PluginError(DqtoolError):
+    """A plugin registered something the host cannot use (a duplicate name, a wrong ``register`` call)."""

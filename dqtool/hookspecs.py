@@ -35,8 +35,11 @@ def register_readers(register):
 def register_writers(register):
     """Register file writers.
 
-    Call ``register(suffixes, write, name=...)``: ``write(asset, path)`` writes the asset to ``path`` (the host
-    makes it atomic: ``path`` is a temporary file next to the destination, renamed on success).
+    Call ``register(suffixes, write, name=...)``: ``write(asset, path, **options)`` writes the asset to ``path``.
+    ``options`` are what the command asks of any writer (``bake`` passes ``sparse`` and ``quantize_targets``);
+    ignore those that mean nothing to your format.  The host makes writing atomic: ``path`` carries the
+    destination's name inside a temporary folder beside it, and every file the writer creates in that folder is
+    renamed into place when it returns.
     """
 
 
@@ -44,8 +47,9 @@ def register_writers(register):
 def register_rules(register):
     """Register validation rules for ``dqtool validate``.
 
-    Call ``register(rule)`` with a :class:`dqtool.rig.rules.Rule`: a stable ``code`` (``DQ001``...), a default
-    ``severity``, a ``summary``, a ``fix`` hint, and ``check(context)`` yielding findings.
+    Call ``register(rule)`` with a :class:`dqtool.rig.rules.Rule`: a stable ``code`` (``DQ001``... for built-ins;
+    use your own prefix), a ``name``, a default ``severity``, a ``summary``, a ``fix`` hint, and
+    ``check(context)`` yielding :class:`dqtool.rig.rules.Finding` objects.
     """
 
 

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import importlib
 import os
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import pluggy
 
 from . import hookspecs
+from .errors import PluginError
 
 DEFAULT_PLUGINS = (
     "dqtool.default_plugins.formats",
@@ -26,28 +28,57 @@ pm = pluggy.PluginManager("dqtool")
 pm.add_hookspecs(hookspecs)
 
 _loaded = False
+_versions: dict[str, str] = {}
+load_failures: list[dict[str, str]] = []
+"""``{name, error}`` per installed plugin that failed to load or to add its commands (``dqtool plugins`` lists
+them); each was skipped with a warning on stderr."""
+
+
+def _report_failure(name: str, what: str, error: Exception) -> None:
+    message = f"{what}: {error.__class__.__name__}: {error}"
+    load_failures.append({"name": name, "error": message})
+    print(f"dqtool: warning: plugin {name!r} skipped: {message}", file=sys.stderr)
 
 
 def load_plugins() -> pluggy.PluginManager:
-    """Register the default plugins and the allowed entry-point plugins, once."""
+    """Register the default plugins and the allowed entry-point plugins, once.
+
+    A plugin that fails to import is skipped with a one-line warning on stderr, so one broken package does not
+    take every command down with it.
+    """
     global _loaded
     if _loaded:
         return pm
     _loaded = True
     for name in DEFAULT_PLUGINS:
         pm.register(importlib.import_module(name), name=name)
-    allow = os.environ.get("DQTOOL_LOAD_PLUGINS")
-    if allow is None:
-        pm.load_setuptools_entrypoints("dqtool")
-    else:
-        wanted = {n.strip() for n in allow.split(",") if n.strip()}
-        if wanted:
-            from importlib.metadata import entry_points
-
-            for ep in entry_points(group="dqtool"):
-                if ep.dist is not None and ep.dist.name in wanted and pm.get_plugin(ep.name) is None:
-                    pm.register(ep.load(), name=ep.name)
+    for entry_point in _allowed_entry_points():
+        load_entry_point(entry_point)
     return pm
+
+
+def load_entry_point(entry_point) -> bool:
+    """Import and register one installed plugin; on failure report it and return False."""
+    try:
+        pm.register(entry_point.load(), name=entry_point.name)
+    except Exception as error:  # a third party's bug: report it, keep the tool usable
+        _report_failure(entry_point.name, "it failed to load", error)
+        return False
+    if entry_point.dist is not None:
+        _versions[entry_point.name] = entry_point.dist.version
+    return True
+
+
+def _allowed_entry_points() -> list:
+    """Entry points of group ``dqtool`` not yet registered, filtered by ``DQTOOL_LOAD_PLUGINS`` when it is set."""
+    from importlib.metadata import entry_points
+
+    allow = os.environ.get("DQTOOL_LOAD_PLUGINS")
+    wanted = None if allow is None else {n.strip() for n in allow.split(",") if n.strip()}
+    return [
+        ep for ep in entry_points(group="dqtool")
+        if pm.get_plugin(ep.name) is None and (wanted is None or (ep.dist is not None and ep.dist.name in wanted))
+    ]
 
 
 @dataclass
@@ -60,26 +91,41 @@ class Registry:
 
     def add(self, key: str, item: Any, owner: str) -> None:
         if key in self.items:
-            raise ValueError(f"{self.kind} {key!r} registered twice: by {self.owners[key]} and by {owner}")
+            raise PluginError(f"{self.kind} {key!r} registered twice: by {self.owners[key]} and by {owner}")
         self.items[key] = item
         self.owners[key] = owner
 
 
-def _collect(hook_name: str, kind: str, adapt: Callable[..., list[tuple[str, Any]]]) -> Registry:
-    """Call one registry hook on every plugin, one plugin at a time so each item knows its owner."""
+def implementations(hook_name: str) -> list[tuple[str, Callable]]:
+    """``(plugin name, hook function)`` of every implementation of a hook, built-in plugins first.
+
+    Goes through pluggy's own records, so an implementation registered under another name (``specname=``)
+    counts too.
+    """
     load_plugins()
+    impls = getattr(pm.hook, hook_name).get_hookimpls()
+    ordered = sorted(impls, key=lambda impl: impl.plugin_name not in DEFAULT_PLUGINS)
+    return [(impl.plugin_name, impl.function) for impl in ordered]
+
+
+def _collect(hook_name: str, kind: str, adapt: Callable[..., list[tuple[str, Any]]]) -> Registry:
+    """Call one registry hook on every plugin, one plugin at a time so each item knows its owner.
+
+    Raises:
+        PluginError: a plugin registered a key twice or called ``register`` with the wrong arguments.
+    """
     registry = Registry(kind)
-    for plugin in pm.get_plugins():
-        impl = getattr(plugin, hook_name, None)
-        if impl is None or not getattr(impl, "dqtool_impl", None):
-            continue
-        owner = pm.get_name(plugin) or repr(plugin)
+    for owner, function in implementations(hook_name):
 
         def register(*args, **kwargs):
-            for key, item in adapt(*args, **kwargs):
+            try:
+                pairs = adapt(*args, **kwargs)
+            except TypeError as error:
+                raise PluginError(f"plugin {owner}: bad call to register() in {hook_name}: {error}") from None
+            for key, item in pairs:
                 registry.add(key, item, owner)
 
-        impl(register=register)
+        function(register=register)
     return registry
 
 
@@ -141,20 +187,31 @@ def rules() -> dict[str, Any]:
     return registry("rules").items
 
 
-def _commands_of(plugin) -> list[str]:
-    """Names of the commands a plugin adds, found by letting it add them to a scratch group."""
+def plugin_commands() -> list[tuple[str, dict[str, Any]]]:
+    """``(plugin name, {command name: click command})`` per plugin, each plugin's commands gathered on its own.
+
+    A plugin whose ``register_commands`` fails is reported on stderr and contributes nothing.
+    """
     import click
 
-    scratch = click.Group()
-    plugin.register_commands(cli=scratch)
-    return sorted(scratch.commands)
+    result = []
+    for owner, function in implementations("register_commands"):
+        scratch = click.Group()
+        try:
+            function(cli=scratch)
+        except Exception as error:  # a third party's bug: the other commands must still work
+            _report_failure(owner, "it failed to add its commands", error)
+            continue
+        result.append((owner, dict(scratch.commands)))
+    return result
 
 
 def describe() -> list[dict[str, Any]]:
-    """What each loaded plugin provides, for ``dqtool plugins``: a list of ``{name, version, hooks, provides}``."""
+    """What each plugin provides, for ``dqtool plugins``: a list of ``{name, version, builtin, loaded, hooks,
+    provides}``, then ``{name, loaded: false, error}`` for each plugin that was skipped."""
     load_plugins()
     registries = {kind: registry(kind) for kind in REGISTRY_HOOKS}
-    versions = {pm.get_name(p): dist.version for p, dist in pm.list_plugin_distinfo()}
+    commands = dict(plugin_commands())
     result = []
     for plugin in pm.get_plugins():
         name = pm.get_name(plugin)
@@ -162,15 +219,16 @@ def describe() -> list[dict[str, Any]]:
             kind: sorted(k for k, owner in reg.owners.items() if owner == name) for kind, reg in registries.items()
         }
         hooks = sorted(h.name for h in pm.get_hookcallers(plugin) or [])
-        if "register_commands" in hooks:
-            provides["commands"] = _commands_of(plugin)
+        provides["commands"] = sorted(commands.get(name, {}))
         result.append(
             {
                 "name": name,
-                "version": versions.get(name),
+                "version": _versions.get(name),
                 "builtin": name in DEFAULT_PLUGINS,
+                "loaded": True,
                 "hooks": hooks,
                 "provides": {k: v for k, v in provides.items() if v},
             }
         )
-    return sorted(result, key=lambda p: (not p["builtin"], p["name"]))
+    failed = [{"name": f["name"], "loaded": False, "error": f["error"]} for f in load_failures]
+    return sorted(result, key=lambda p: (not p["builtin"], p["name"])) + failed

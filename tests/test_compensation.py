@@ -59,7 +59,7 @@ def cylinder_job(bend: float = 90.0, radius: float = 1.0, length: float = 5.0, s
         positions=positions, normals=None, tangents=None,
         joints=np.tile([0, 1], (len(positions), 1)), weights=np.stack([1.0 - child, child], axis=1),
         skin_matrices=(posed @ np.linalg.inv(bind))[None], joint_globals=posed[None],
-        joint_parents=np.array([-1, 0, 1]), bind_globals=bind,
+        joint_parents=np.array([-1, 0, 1]), rest_globals=bind,
     )
     return job, (posed[:2, :3, 3], posed[1:, :3, 3])
 
@@ -76,7 +76,7 @@ def random_job(seed: int, vertices: int = 300, joints: int = 6, frames: int = 2)
         positions=rng.normal(size=(vertices, 3)), normals=rng.normal(size=(vertices, 3)), tangents=None,
         joints=np.argsort(rng.random((vertices, joints)), axis=1)[:, :4], weights=weights,
         skin_matrices=globals_ @ np.linalg.inv(bind), joint_globals=globals_, joint_parents=parents,
-        bind_globals=bind, radii=rng.uniform(0.5, 2.0, vertices),
+        rest_globals=bind, radii=rng.uniform(0.5, 2.0, vertices),
     )
 
 
@@ -102,7 +102,11 @@ def expected_offset(job: SkinningJob, frame: int, vertex: int, coefficients, str
     d = [job.joint_globals[frame, k, :3, :3] @ axis for k in (i1, i2)]
     d = [v / np.linalg.norm(v) for v in d]
     v_bis = (d[0] + d[1]) / np.linalg.norm(d[0] + d[1])
-    v_bis = v_bis if i1 < i2 else -v_bis
+    depth = [0] * len(job.joint_parents)
+    for j, parent in enumerate(job.joint_parents):  # parents come first in these rigs
+        depth[j] = 0 if parent < 0 else depth[parent] + 1
+    depth_order = sorted(range(len(depth)), key=lambda j: (depth[j], j))
+    v_bis = v_bis if depth_order.index(i1) < depth_order.index(i2) else -v_bis
     v_off = v_bis - v_axis * np.dot(v_axis, v_bis)
     c1, c2 = coefficients
     x = w2 / (w1 + w2)
@@ -241,3 +245,18 @@ def test_rig_arrays_must_match_the_skin():
         dqs_bc(dataclasses.replace(job, joint_globals=job.joint_globals[:, :3]))
     with pytest.raises(InputError, match="stored joint radii"):
         dqs_bc(dataclasses.replace(job, radii=job.radii[:-1]))
+
+
+def test_the_sign_rule_follows_the_hierarchy_not_the_listed_order():
+    """A rig listed child-first (here: every joint index reversed) compensates exactly like its depth-ordered self;
+    comparing raw indices would double the bulge instead (method.md section 2, step 5)."""
+    job, _ = cylinder_job()
+    count = job.skin_matrices.shape[1]
+    flip = np.arange(count)[::-1]  # new index of each old joint
+    parents = np.full(count, -1)
+    parents[flip[job.joint_parents >= 0]] = flip[job.joint_parents[job.joint_parents >= 0]]
+    relabelled = dataclasses.replace(
+        job, joints=flip[job.joints], skin_matrices=job.skin_matrices[:, ::-1], joint_globals=job.joint_globals[:, ::-1],
+        joint_parents=parents, rest_globals=job.rest_globals[::-1],
+    )
+    np.testing.assert_allclose(offsets(relabelled), offsets(job), atol=1e-12)

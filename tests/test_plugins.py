@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 
+import click
 import numpy as np
 import pytest
 
 import dqtool
 from dqtool import hookspecs, plugins
+from dqtool.errors import PluginError
 from dqtool.skinning.base import Deformed, Param
 
 
@@ -66,17 +68,75 @@ def test_a_registered_plugin_method_is_listed(test_plugin, run_cli):
     assert entry["provides"]["skinning_methods"] == ["twice"]
 
 
-def test_a_method_registered_twice_is_refused(test_plugin):
+def test_a_method_registered_twice_is_one_line_naming_both_plugins(test_plugin, run_cli, tmp_path):
     class Again(_TestPlugin):
         pass
 
     again = Again()
     plugins.pm.register(again, name="dqtool-test-plugin-again")
     try:
-        with pytest.raises(ValueError, match="registered twice"):
+        with pytest.raises(PluginError, match="registered twice: by dqtool-test-plugin and by dqtool-test-plugin-again"):
             plugins.skinning_methods()
+        code, _, err = run_cli("methods")
+        assert code == 2 and "registered twice" in err and len(err.strip().splitlines()) == 1
     finally:
         plugins.pm.unregister(again)
+
+
+def test_a_plugin_that_fails_to_import_is_skipped_with_a_warning(capsys):
+    class BrokenEntryPoint:
+        name, dist = "dqtool-broken", None
+
+        def load(self):
+            raise ImportError("No module named 'numpyy'")
+
+    before = len(plugins.load_failures)
+    try:
+        assert plugins.load_entry_point(BrokenEntryPoint()) is False
+        assert "plugin 'dqtool-broken' skipped: it failed to load: ImportError" in capsys.readouterr().err
+        failed = [p for p in plugins.describe() if not p["loaded"]]
+        assert failed[-1]["name"] == "dqtool-broken" and "numpyy" in failed[-1]["error"]
+        assert "lbs" in plugins.skinning_methods()  # everything else still works
+    finally:
+        del plugins.load_failures[before:]
+
+
+class _CommandPlugin:
+    def __init__(self, name, fail=False):
+        self.name, self.fail = name, fail
+
+    @dqtool.hookimpl
+    def register_commands(self, cli):
+        if self.fail:
+            raise RuntimeError("boom")
+
+        @click.command(name=self.name)
+        def command():
+            click.echo("plugin command")
+
+        cli.add_command(command)
+
+
+def test_plugin_commands_cannot_replace_builtins_and_a_failing_one_is_skipped(capsys):
+    from dqtool.cli.main import add_plugin_commands
+
+    clash, broken, fresh = _CommandPlugin("pose"), _CommandPlugin("x", fail=True), _CommandPlugin("hello")
+    names = ["dqtool-clash", "dqtool-failing", "dqtool-fresh"]
+    before = len(plugins.load_failures)
+    for plugin, name in zip((clash, broken, fresh), names):
+        plugins.pm.register(plugin, name=name)
+    try:
+        group = click.Group()
+        add_plugin_commands(group)
+        err = capsys.readouterr().err
+        assert "plugin 'dqtool-clash': command 'pose' is already provided by 'dqtool.default_plugins.commands'" in err
+        assert "plugin 'dqtool-failing' skipped: it failed to add its commands: RuntimeError: boom" in err
+        assert group.commands["pose"].callback.__module__ == "dqtool.cli.pose"
+        assert "hello" in group.commands
+    finally:
+        for name in names:
+            plugins.pm.unregister(name=name)
+        del plugins.load_failures[before:]
 
 
 def test_the_example_plugin_is_installed_and_loaded(run_cli):

@@ -55,7 +55,7 @@ def random_job(
     return SkinningJob(
         positions=f32(rng.normal(scale=2.0, size=(vertices, 3))), normals=normals, tangents=tangents,
         joints=rng.integers(0, joints, (vertices, influences)), weights=weights, skin_matrices=skin,
-        joint_globals=skin @ bind, joint_parents=np.full(joints, -1), bind_globals=bind,
+        joint_globals=skin @ bind, joint_parents=np.full(joints, -1), rest_globals=bind,
     )
 
 
@@ -147,7 +147,7 @@ def test_dqs_hemisphere_fix_past_180_degrees():
     job = SkinningJob(
         positions=np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.5]]), normals=None, tangents=None,
         joints=np.array([[0, 1], [1, 0]]), weights=np.array([[0.5, 0.5], [0.5, 0.5]]), skin_matrices=skin,
-        joint_globals=skin, joint_parents=np.array([-1, -1]), bind_globals=np.tile(np.eye(4), (2, 1, 1)),
+        joint_globals=skin, joint_parents=np.array([-1, -1]), rest_globals=np.tile(np.eye(4), (2, 1, 1)),
     )
     result = dqs(job).positions[0]
     np.testing.assert_allclose(result, [[-1.0, 0.0, 0.0], [0.0, -2.0, 0.5]], atol=1e-12)
@@ -175,7 +175,7 @@ def test_dqs_pivot_tie_does_not_depend_on_order():
     skin = quat.compose(np.array([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]]), rotations[None], np.ones(3))
     base = dict(
         positions=np.array([[0.3, 0.2, 0.1]] * 2), normals=None, tangents=None, skin_matrices=skin,
-        joint_globals=skin, joint_parents=np.full(3, -1), bind_globals=np.tile(np.eye(4), (3, 1, 1)),
+        joint_globals=skin, joint_parents=np.full(3, -1), rest_globals=np.tile(np.eye(4), (3, 1, 1)),
     )
     job = SkinningJob(joints=np.array([[0, 1, 2], [2, 1, 0]]), weights=np.array([[0.4, 0.4, 0.2], [0.2, 0.4, 0.4]]),
                       **base)

@@ -60,5 +60,17 @@ def cli(debug: bool) -> None:
     """
 
 
-plugins.load_plugins()
-plugins.pm.hook.register_commands(cli=cli)
+def add_plugin_commands(group: click.Group) -> None:
+    """Every plugin's commands, built-ins first; a name already taken is reported on stderr and not replaced."""
+    owners: dict[str, str] = {}
+    for owner, commands in plugins.plugin_commands():
+        for name, command in commands.items():
+            if name in owners:
+                click.echo(f"dqtool: warning: plugin {owner!r}: command {name!r} is already provided by "
+                           f"{owners[name]!r}; skipped", err=True)
+                continue
+            owners[name] = owner
+            group.add_command(command, name=name)
+
+
+add_plugin_commands(cli)

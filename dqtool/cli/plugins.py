@@ -21,6 +21,9 @@ def command(output_format: str) -> None:
     for column in ("name", "version", "provides"):
         table.add_column(column)
     for plugin in described:
+        if not plugin["loaded"]:
+            table.add_row(plugin["name"], "-", f"[red]not loaded[/red]: {plugin['error']}")
+            continue
         provides = "; ".join(f"{kind}: {', '.join(items)}" for kind, items in plugin["provides"].items())
         table.add_row(plugin["name"], plugin["version"] or ("built-in" if plugin["builtin"] else "-"), provides or "-")
     stdout_console.print(table)

@@ -12,10 +12,4 @@ COMMANDS = ("inspect", "plugins", "methods", "pose", "radii", "validate", "reord
 @hookimpl
 def register_commands(cli):
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"dqtool.cli.{name}")
-        except ModuleNotFoundError as error:
-            if error.name != f"dqtool.cli.{name}":
-                raise
-            continue
-        cli.add_command(module.command, name=name)
+        cli.add_command(importlib.import_module(f"dqtool.cli.{name}").command, name=name)

@@ -7,9 +7,7 @@ from dqtool import hookimpl
 
 @hookimpl
 def register_rules(register):
-    try:
-        from dqtool.rig.builtin_rules import BUILTIN_RULES
-    except ModuleNotFoundError:
-        return
+    from dqtool.rig.builtin_rules import BUILTIN_RULES
+
     for rule in BUILTIN_RULES:
         register(rule)

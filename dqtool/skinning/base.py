@@ -42,7 +42,9 @@ class SkinningJob:
         skin_matrices: ``(F, J, 4, 4)`` float64 ``global · inverseBind`` per joint.
         joint_globals: ``(F, J, 4, 4)`` float64 world transforms of the joints.
         joint_parents: ``(J,)`` int64 parent joint index within the skin, or -1.
-        bind_globals: ``(J, 4, 4)`` float64 world transforms of the joints at bind time (inverse of the IBMs).
+        rest_globals: ``(J, 4, 4)`` float64 world transforms of the joints in the rest pose.
+        rest_positions: ``(N, 3)`` float64 world positions of the vertices in the rest pose (the unmorphed mesh
+            skinned with the rest-pose matrices), or None: then the (first frame's) ``positions`` stand in.
         radii: ``(N,)`` float64 stored joint radii (``_DQ_RADIUS``) or None to compute on demand.
         triangles: ``(T, 3)`` int64 triangles (for methods that recompute normals), possibly empty.
         cache: scratch space for what a method derives from the rest mesh alone (joint radii, say).  The pipeline
@@ -57,7 +59,8 @@ class SkinningJob:
     skin_matrices: np.ndarray
     joint_globals: np.ndarray
     joint_parents: np.ndarray
-    bind_globals: np.ndarray
+    rest_globals: np.ndarray
+    rest_positions: np.ndarray | None = None
     radii: np.ndarray | None = None
     triangles: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
     cache: dict[Any, Any] = field(default_factory=dict)

@@ -7,7 +7,9 @@ once with the summed weight) and top joints ``i1, i2``:
   ``w2 = 0`` or ``|RQ.xyz| < 1e-6``.
 - ``v_axis = RQ.xyz / |RQ.xyz|``; ``d_k`` = world direction of joint k's limb axis (the joint's global 3x3 applied
   to the signed local axis, normalised; with uniform scale this is the axis rotated by the joint's rotation);
-  ``v_bis = ±normalize(d_i1 + d_i2)``, ``+`` when ``i1 < i2``; nothing to do when ``|d_i1 + d_i2| < 1e-6``.
+  ``v_bis = ±normalize(d_i1 + d_i2)``, ``+`` when ``i1`` comes before ``i2`` in the depth order of method.md
+  section 4 (computed from the joint parents, so a rig listed in another order gets the same result);
+  nothing to do when ``|d_i1 + d_i2| < 1e-6``.
 - ``v_off = v_bis - v_axis (v_axis · v_bis)``;
   ``l = f(x) · r · min(1, 2 sqrt(1 - RQ.w)) · (w1 + w2) · (1 - w3 / w2) · s`` with ``x = w2 / (w1 + w2)`` and
   ``f(x) = c1 x + c2 x² + c3 x³``, ``c3 = -4 c1 - 2 c2``; ``v = v_dqs + l · v_off``.
@@ -26,6 +28,7 @@ import numpy as np
 
 from ..errors import InputError, UsageError
 from ..mathx import dualquat, quat
+from ..model import hierarchy_depth
 from .base import Deformed, Param, SkinningJob
 from .dqs import dqs, joint_dual_quaternions
 from .lbs import check_job, check_options, job_influences
@@ -127,8 +130,18 @@ def limb_directions(joint_globals: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return d / np.maximum(length, 1e-300)
 
 
+def depth_order_rank(joint_parents: np.ndarray) -> np.ndarray:
+    """``(J,)`` int64: each joint's index in the depth order of method.md section 4 (stable: ties keep their order).
+
+    The sign rule compares joints in this order, so the result does not depend on how the file lists them; on a
+    depth-ordered rig the rank is the joint index itself.
+    """
+    depth = hierarchy_depth(np.asarray(joint_parents, dtype=np.int64))
+    return np.argsort(np.argsort(depth, kind="stable"), kind="stable")
+
+
 def pair_offsets(
-    rotations: np.ndarray, directions: np.ndarray, first: np.ndarray, second: np.ndarray
+    rotations: np.ndarray, directions: np.ndarray, first: np.ndarray, second: np.ndarray, rank: np.ndarray,
 ) -> np.ndarray:
     """Offset direction times ``min(1, 2 sqrt(1 - RQ.w))`` for each joint pair and frame (0 where nothing to do).
 
@@ -136,6 +149,7 @@ def pair_offsets(
         rotations: ``(F, J, 4)`` unit quaternions of the skinning transforms.
         directions: ``(F, J, 3)`` unit world limb directions.
         first, second: ``(P,)`` int64 joints i1, i2 of each pair.
+        rank: ``(J,)`` int64 :func:`depth_order_rank` of the joints (the sign rule's order).
 
     Returns:
         ``(F, P, 3)`` float64.
@@ -146,7 +160,7 @@ def pair_offsets(
     v_axis = rq[..., :3] / np.maximum(sine, 1e-300)
     bisector = directions[:, first] + directions[:, second]
     bisector_length = np.linalg.norm(bisector, axis=-1, keepdims=True)
-    sign = np.where(first < second, 1.0, -1.0)[None, :, None]
+    sign = np.where(rank[first] < rank[second], 1.0, -1.0)[None, :, None]
     v_bis = sign * bisector / np.maximum(bisector_length, 1e-300)
     v_off = v_bis - v_axis * np.sum(v_axis * v_bis, axis=-1, keepdims=True)
     angle_factor = np.minimum(1.0, 2.0 * np.sqrt(np.maximum(1.0 - rq[..., 3:], 0.0)))
@@ -159,15 +173,16 @@ def check_rig(job: SkinningJob) -> None:
     frames, joint_count = np.shape(job.skin_matrices)[:2]
     expected = {"joint_globals": (frames, joint_count, 4, 4), "joint_parents": (joint_count,)}
     if job.radii is None:
-        expected["bind_globals"] = (joint_count, 4, 4)
+        expected["rest_globals"] = (joint_count, 4, 4)
     for name, shape in expected.items():
         if np.shape(getattr(job, name)) != shape:
             raise InputError(f"{name} must be {shape} to match the skin matrices, got {np.shape(getattr(job, name))}")
 
 
 def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str) -> np.ndarray:
-    """``(N,)`` float64: the job's stored radii, or radii computed from its rest positions (the first frame's
-    positions when they carry a frame axis), kept in ``job.cache`` for the primitive's next frame batch."""
+    """``(N,)`` float64: the job's stored radii, or radii computed from its rest pose (``job.rest_positions``; for a
+    job without them, its positions, the first frame's when they carry a frame axis), kept in ``job.cache`` for the
+    primitive's next frame batch."""
     n = len(job.joints)
     if job.radii is not None:
         radii = np.asarray(job.radii, dtype=np.float64).reshape(-1)
@@ -176,10 +191,10 @@ def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: s
         return radii
     key = ("joint radii", axis)
     if key not in job.cache:
-        positions = np.asarray(job.positions, dtype=np.float64)
+        positions = np.asarray(job.positions if job.rest_positions is None else job.rest_positions, np.float64)
         if positions.ndim == 3:
             positions = positions[0]
-        job.cache[key] = joint_radii(positions, joints, weights, job.bind_globals, job.joint_parents, axis=axis)
+        job.cache[key] = joint_radii(positions, joints, weights, job.rest_globals, job.joint_parents, axis=axis)
     return job.cache[key]
 
 
@@ -212,7 +227,8 @@ class Compensation:
         first, second = np.divmod(pairs, joint_count)
         if rotations is None:
             rotations = dualquat.from_matrices(np.asarray(job.skin_matrices, dtype=np.float64))[0][..., :4]
-        offsets = pair_offsets(rotations, limb_directions(job.joint_globals, parse_axis(axis)), first, second)
+        offsets = pair_offsets(rotations, limb_directions(job.joint_globals, parse_axis(axis)), first, second,
+                               depth_order_rank(job.joint_parents))
         self.directions = np.ascontiguousarray(offsets.transpose(2, 0, 1))
 
     def __call__(self, frames: slice, vertices: np.ndarray | slice) -> np.ndarray:

@@ -78,6 +78,23 @@ def joint_transforms(asset: Asset, skin_index: int, world: np.ndarray) -> tuple[
     return joint_globals @ np.asarray(skin.inverse_bind, np.float64), joint_globals
 
 
+def rest_positions(primitive: Primitive, rest_skin_matrices: np.ndarray) -> np.ndarray:
+    """``(N, 3)`` float64 world positions of the unmorphed mesh skinned (linearly) with the rest-pose matrices.
+
+    Args:
+        rest_skin_matrices: ``(J, 4, 4)`` the skin's ``global · inverseBind`` in the rest pose; the identity for
+            most exports, a scale for a centimetre mesh under a 0.01-scaled root.
+    """
+    positions = np.asarray(primitive.positions, dtype=np.float64)
+    joints = np.asarray(primitive.joints, dtype=np.int64)
+    weights = np.asarray(primitive.weights, dtype=np.float64)
+    out = np.zeros_like(positions)
+    for k in range(joints.shape[1]):
+        matrices = rest_skin_matrices[joints[:, k]]
+        out += weights[:, k, None] * (np.einsum("nab,nb->na", matrices[:, :3, :3], positions) + matrices[:, :3, 3])
+    return out
+
+
 def morphed_attributes(
     asset: Asset, instance: Instance, primitive: Primitive, animation_index: int | None, times: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
@@ -109,15 +126,18 @@ def morphed_attributes(
 def build_job(
     asset: Asset, instance: Instance, primitive: Primitive, animation_index: int | None, times: np.ndarray,
     transforms: tuple[np.ndarray, np.ndarray] | None = None, cache: dict | None = None,
+    rest: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> SkinningJob:
     """The SkinningJob for one skinned primitive over ``times`` (F,) seconds.
 
     Args:
         transforms: the skin's ``(skin_matrices, joint_globals)`` when the caller has them (``joint_transforms``).
         cache: the primitive's method scratch space from an earlier batch (``SkinningJob.cache``).
+        rest: the skin's rest-pose ``(skin_matrices (J, 4, 4), joint_globals (J, 4, 4))`` when the caller has them.
     """
     skin = asset.skins[instance.skin]
     skin_mats, joint_globals = transforms or anim.skin_matrices(asset, instance.skin, animation_index, times)
+    rest_skin, rest_globals = rest or (m[0] for m in anim.skin_matrices(asset, instance.skin, None, np.zeros(1)))
     positions, normals, tangents = morphed_attributes(asset, instance, primitive, animation_index, times)
     radii = primitive.attributes.get(RADIUS_ATTRIBUTE)
     return SkinningJob(
@@ -129,7 +149,8 @@ def build_job(
         skin_matrices=skin_mats,
         joint_globals=joint_globals,
         joint_parents=skin.joint_parents(asset.nodes),
-        bind_globals=np.linalg.inv(skin.inverse_bind),
+        rest_globals=rest_globals,
+        rest_positions=rest_positions(primitive, rest_skin),
         radii=None if radii is None else np.asarray(radii, dtype=np.float64).reshape(-1),
         triangles=primitive.triangles(),
         cache={} if cache is None else cache,
@@ -162,12 +183,15 @@ def pose_asset(
     times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     posed = []
     world = anim.global_matrices(asset, animation_index, times)
-    transforms = {}
+    rest_world = anim.global_matrices(asset, None, np.zeros(1))
+    transforms, rest = {}, {}
     for instance, p, primitive in skinned_primitives(asset):
         if instance.skin not in transforms:
             transforms[instance.skin] = joint_transforms(asset, instance.skin, world)
+            rest[instance.skin] = tuple(m[0] for m in joint_transforms(asset, instance.skin, rest_world))
         cache = caches.setdefault((instance.node, p), {}) if caches is not None else None
-        job = build_job(asset, instance, primitive, animation_index, times, transforms[instance.skin], cache)
+        job = build_job(asset, instance, primitive, animation_index, times, transforms[instance.skin], cache,
+                        rest[instance.skin])
         posed.append(PosedPrimitive(instance, p, method.deform(job, **options), transforms[instance.skin][0]))
     if not posed:
         raise UsageError("the asset has no skinned mesh to pose", asset.source_path)
@@ -191,24 +215,26 @@ def frame_time(asset: Asset, animation_index: int | None, frame: int, fps: float
 
 
 def attach_radii(asset: Asset, axis: str = "+y") -> Asset:
-    """Store each skinned primitive's rest joint radii (method.md section 3) as its ``_DQ_RADIUS`` attribute.
+    """Store each skinned primitive's rest joint radii (method.md section 3, measured in rest-pose world space as
+    ``pose`` measures them) as its ``_DQ_RADIUS`` attribute.
 
     Mutates and returns ``asset``.  A mesh used by several skinned instances gets the radii of the first one.
     """
     from .radii import joint_radii
 
     done: set[int] = set()
+    rest_world = anim.global_matrices(asset, None, np.zeros(1))
     for instance, _, primitive in skinned_primitives(asset):
         if id(primitive) in done:
             continue
         done.add(id(primitive))
-        skin = asset.skins[instance.skin]
+        rest_skin, rest_globals = (m[0] for m in joint_transforms(asset, instance.skin, rest_world))
         primitive.attributes[RADIUS_ATTRIBUTE] = joint_radii(
-            np.asarray(primitive.positions, dtype=np.float64),
+            rest_positions(primitive, rest_skin),
             np.asarray(primitive.joints, dtype=np.int64),
             np.asarray(primitive.weights, dtype=np.float64),
-            np.linalg.inv(skin.inverse_bind),
-            skin.joint_parents(asset.nodes),
+            rest_globals,
+            asset.skins[instance.skin].joint_parents(asset.nodes),
             axis=axis,
         ).astype(np.float32)
     if not done:

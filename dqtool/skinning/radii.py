@@ -1,9 +1,11 @@
 """Joint radii (method.md section 3): each vertex's rest-pose world distance to the nearest bone segment.
 
-Bind space is world space at bind time, so vertices are used as stored and joint ``j`` sits at
-``bind_globals[j][:3, 3]``.  A segment runs from each joint to each of its children; a joint without children
-gets a segment along its limb axis (``bind_globals`` 3x3 applied to the signed local axis, normalised), as long as
-the farthest projection on that axis of the vertices whose top weight is that joint (zero length when none).
+Everything is measured in world space with the skeleton at its rest pose, the space the compensation's offset is
+added in: vertices are their rest-pose skinned positions and joint ``j`` sits at ``rest_globals[j][:3, 3]``
+(``dqtool.skinning.pipeline.rest_pose`` makes both), so a centimetre mesh under a 0.01-scaled root gets radii in
+metres.  A segment runs from each joint to each of its children; a joint without children gets a segment along
+its limb axis (``rest_globals`` 3x3 applied to the signed local axis, normalised), as long as the farthest
+projection on that axis of the vertices whose top weight is that joint (zero length when none).
 """
 
 from __future__ import annotations
@@ -43,28 +45,28 @@ def check_axis(text: str) -> str:
 
 
 def bone_segments(
-    positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, bind_globals: np.ndarray,
+    positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, rest_globals: np.ndarray,
     joint_parents: np.ndarray, axis: str = "+y",
 ) -> tuple[np.ndarray, np.ndarray]:
     """The rest-pose bone segments of a skin.
 
     Args:
-        positions: ``(N, 3)`` float64 bind positions; joints, weights: ``(N, K)``.
-        bind_globals: ``(J, 4, 4)`` float64 joint world transforms at bind time.
+        positions: ``(N, 3)`` float64 rest-pose world positions; joints, weights: ``(N, K)``.
+        rest_globals: ``(J, 4, 4)`` float64 joint world transforms in the rest pose.
         joint_parents: ``(J,)`` int64 parent joint or -1.
         axis: signed local limb axis.
 
     Returns:
         (starts ``(S, 3)``, ends ``(S, 3)``) float64.
     """
-    heads = bind_globals[:, :3, 3]
+    heads = rest_globals[:, :3, 3]
     parents = np.asarray(joint_parents, dtype=np.int64)
     children = np.flatnonzero(parents >= 0)
     starts, ends = [heads[parents[children]]], [heads[children]]
 
     leaves = np.setdiff1d(np.arange(len(heads)), parents[children])
     if len(leaves):
-        direction = np.einsum("jab,b->ja", bind_globals[leaves, :3, :3], parse_axis(axis))
+        direction = np.einsum("jab,b->ja", rest_globals[leaves, :3, :3], parse_axis(axis))
         direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
         length = np.zeros(len(heads))
         dominant = top_joint(joints, weights)
@@ -115,15 +117,15 @@ def distance_to_segments(points: np.ndarray, starts: np.ndarray, ends: np.ndarra
 
 
 def joint_radii(
-    positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, bind_globals: np.ndarray,
+    positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, rest_globals: np.ndarray,
     joint_parents: np.ndarray, axis: str = "+y",
 ) -> np.ndarray:
     """Rest-pose world distance from each vertex to the nearest bone segment of the skin.
 
     Args:
-        positions: ``(N, 3)`` float64 bind-space (= bind-time world) positions.
+        positions: ``(N, 3)`` float64 rest-pose world positions.
         joints: ``(N, K)`` int64; weights: ``(N, K)`` float64.
-        bind_globals: ``(J, 4, 4)`` float64 inverse of the inverse bind matrices.
+        rest_globals: ``(J, 4, 4)`` float64 joint world transforms in the rest pose.
         joint_parents: ``(J,)`` int64 parent joint index within the skin, or -1.
         axis: signed local limb axis for joints without children (``+y``...).
 
@@ -131,17 +133,17 @@ def joint_radii(
         ``(N,)`` float64.
     """
     positions = np.asarray(positions, dtype=np.float64)
-    bind_globals = np.asarray(bind_globals, dtype=np.float64)
+    rest_globals = np.asarray(rest_globals, dtype=np.float64)
     joints = np.asarray(joints, dtype=np.int64)
     weights = np.asarray(weights, dtype=np.float64)
     if positions.ndim != 2 or positions.shape[1] != 3 or joints.shape[0] != len(positions):
         raise InputError(f"radii need (N, 3) positions and (N, K) joints, got {positions.shape}, {joints.shape}")
-    if len(bind_globals) == 0 or len(joint_parents) != len(bind_globals):
-        raise InputError(f"{len(joint_parents)} joint parents for {len(bind_globals)} joints")
-    in_range = (joints >= 0) & (joints < len(bind_globals))
+    if len(rest_globals) == 0 or len(joint_parents) != len(rest_globals):
+        raise InputError(f"{len(joint_parents)} joint parents for {len(rest_globals)} joints")
+    in_range = (joints >= 0) & (joints < len(rest_globals))
     if np.any(~in_range & (weights != 0)):
         bad = int(np.argmax((~in_range & (weights != 0)).any(axis=1)))
-        raise InputError(f"vertex {bad}: joint index out of range (the skin has {len(bind_globals)} joints)")
+        raise InputError(f"vertex {bad}: joint index out of range (the skin has {len(rest_globals)} joints)")
     joints = np.where(in_range, joints, 0)
-    starts, ends = bone_segments(positions, joints, weights, bind_globals, joint_parents, axis)
+    starts, ends = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis)
     return distance_to_segments(positions, starts, ends)

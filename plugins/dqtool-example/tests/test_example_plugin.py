@@ -20,7 +20,7 @@ def rigid_job(frames: int = 2) -> SkinningJob:
         normals=None, tangents=None,
         joints=np.array([[0, 1], [1, 0]]), weights=np.array([[0.7, 0.3], [0.6, 0.4]]),
         skin_matrices=turn, joint_globals=turn, joint_parents=np.array([-1, 0]),
-        bind_globals=np.eye(4)[None].repeat(2, 0),
+        rest_globals=np.eye(4)[None].repeat(2, 0),
     )
 
 
