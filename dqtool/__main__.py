@@ -2,4 +2,4 @@
 
 from dqtool.cli.main import cli
 
-cli()
+cli(prog_name="dqtool")

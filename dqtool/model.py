@@ -18,6 +18,16 @@ from typing import Any
 
 import numpy as np
 
+AXES: dict[str, tuple[float, float, float]] = {
+    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
+    "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
+    "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
+}  # fmt: skip
+"""The signed local axes a limb axis can be (method.md section 4), as unit vectors."""
+
+RADIUS_ATTRIBUTE = "_DQ_RADIUS"
+"""The per-vertex attribute holding precomputed joint radii (``dqtool radii``; USD: primvars:dqtool:jointRadius)."""
+
 TRS_PATHS = ("translation", "rotation", "scale")
 ANIMATION_PATHS = TRS_PATHS + ("weights",)
 INTERPOLATIONS = ("STEP", "LINEAR", "CUBICSPLINE")

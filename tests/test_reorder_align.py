@@ -318,11 +318,11 @@ def test_cli_reorder_and_align(run_cli, tmp_path):
     shuffled = tmp_path / "shuffled.glb"
     write_gltf(shuffled_joints(shared("RiggedSimple")), shuffled)
     assert run_cli("validate", shuffled, "--axis", "+z", "--select", "DQ")[0] == 1
-    code, out, _ = run_cli("reorder", shuffled, "-o", tmp_path / "ordered.glb")
-    assert code == 0 and "joints moved" in out
+    code, _, err = run_cli("reorder", shuffled, "-o", tmp_path / "ordered.glb")
+    assert code == 0 and "joints moved" in err
     assert run_cli("validate", tmp_path / "ordered.glb", "--axis", "+z", "--select", "DQ")[0] == 0
-    code, out, _ = run_cli("align", tmp_path / "ordered.glb", "-o", tmp_path / "aligned.gltf", "--axis", "+y")
-    assert code == 0 and "re-oriented" in out
+    code, _, err = run_cli("align", tmp_path / "ordered.glb", "-o", tmp_path / "aligned.gltf", "--axis", "+y")
+    assert code == 0 and "aligned.gltf: " in err and "re-oriented" in err
     assert run_cli("validate", tmp_path / "aligned.gltf", "--select", "DQ")[0] == 0
     assert_same_lbs(shared("RiggedSimple"), read_gltf(tmp_path / "aligned.gltf"))
     scaled = tmp_path / "scaled.glb"

@@ -23,8 +23,8 @@ from typing import Callable
 import numpy as np
 
 from ..errors import UsageError
-from ..model import Animation, Asset, Channel, Instance, Mesh, Primitive, model_size
-from ..posed import _append_root_node
+from ..model import Animation, Asset, Channel, Instance, Primitive, model_size
+from ..posed import with_static_meshes
 from ..skinning.lbs import joint_normal_matrices
 from ..skinning.pipeline import PosedPrimitive, skinned_primitives
 from .sampling import BakeOptions, clip_name, clip_times, posed_batches
@@ -204,7 +204,7 @@ def _targets(track: _Track) -> list[dict[str, np.ndarray]]:
     return targets
 
 
-def _animations_for(asset, clips, options, node_of_track, total) -> list[tuple[int | None, list[Channel]]]:
+def _animations_for(clips, options, node_of_track, total) -> list[tuple[int | None, list[Channel]]]:
     """Per baked clip, the weights channels that select its frames on each baked node."""
     interpolation = INTERPOLATIONS[options.interpolation]
     result, first = [], 0
@@ -216,36 +216,19 @@ def _animations_for(asset, clips, options, node_of_track, total) -> list[tuple[i
 
 
 def _build_full(asset: Asset, tracks: list[_Track], clips, options: BakeOptions) -> Asset:
-    out = copy.deepcopy(asset)
-    baked_keys = {(t.instance.node, t.instance.mesh) for t in tracks}
-    out.instances = [i for i in out.instances if (i.node, i.mesh) not in baked_keys]
     total = tracks[0].positions.shape[0]
-    by_instance: dict[tuple[int, int], list[_Track]] = {}
-    for track in tracks:
-        by_instance.setdefault((track.instance.node, track.instance.mesh), []).append(track)
-    baked_nodes = []
-    for (node, mesh_index), group in by_instance.items():
-        primitives = []
-        for track in group:
-            primitive = copy.copy(asset.meshes[mesh_index].primitives[track.primitive_index])
-            primitive.joints = primitive.weights = None
-            primitive.tangents = None  # posed tangents are not baked; a viewer derives them
-            primitive.targets = _targets(track)
-            primitive.attributes = {k: v for k, v in primitive.attributes.items() if not k.startswith("_DQ_")}
-            primitives.append(primitive)
-        out.meshes.append(Mesh(name=f"{asset.meshes[mesh_index].name or 'mesh'}_baked", primitives=primitives,
-                               weights=np.zeros(total),
-                               target_names=_frame_names(asset, clips)))
-        new_node = _append_root_node(out, f"{asset.nodes.names[node] or 'node'}_baked")
-        out.instances.append(Instance(node=new_node, mesh=len(out.meshes) - 1, skin=None))
-        baked_nodes.append(new_node)
-    used_skins = {i.skin for i in out.instances if i.skin is not None}
-    out.skins = [s for k, s in enumerate(out.skins) if k in used_skins]
-    remap = {old: new for new, old in enumerate(sorted(used_skins))}
-    for instance in out.instances:
-        instance.skin = None if instance.skin is None else remap[instance.skin]
-    out.animations = _merged_animations(asset, _animations_for(asset, clips, options, baked_nodes, total),
-                                        replaced_nodes={node for node, _ in by_instance})
+
+    def baked_copy(track: _Track, primitive: Primitive) -> Primitive:
+        primitive.tangents = None  # posed tangents are not baked; a viewer derives them
+        primitive.targets = _targets(track)
+        return primitive
+
+    out, new_nodes = with_static_meshes(asset, tracks, baked_copy, "baked")
+    for node in new_nodes.values():
+        mesh = out.meshes[next(i.mesh for i in out.instances if i.node == node)]
+        mesh.weights, mesh.target_names = np.zeros(total), _frame_names(asset, clips)
+    out.animations = _merged_animations(asset, _animations_for(clips, options, list(new_nodes.values()), total),
+                                        replaced_nodes=set(new_nodes))
     return out
 
 
@@ -253,8 +236,9 @@ def _build_corrective(asset: Asset, tracks: list[_Track], clips, options: BakeOp
     out = copy.deepcopy(asset)
     total = tracks[0].positions.shape[0]
     nodes, seen_meshes = [], set()
+    instance_of = {(i.node, i.mesh): i for i in out.instances}  # keyed before a shared mesh gets its own copy
     for track in tracks:
-        instance = next(i for i in out.instances if i.node == track.instance.node and i.mesh == track.instance.mesh)
+        instance = instance_of[(track.instance.node, track.instance.mesh)]
         if instance.node not in nodes:
             if instance.mesh in seen_meshes:  # a mesh shared by two skinned nodes needs its own copy
                 out.meshes.append(copy.deepcopy(out.meshes[instance.mesh]))
@@ -269,7 +253,7 @@ def _build_corrective(asset: Asset, tracks: list[_Track], clips, options: BakeOp
         for primitive in out.meshes[mesh_index].primitives:  # primitives that were not skinned still need targets
             if len(primitive.targets) != total:
                 primitive.targets = [{"POSITION": np.zeros_like(primitive.positions)} for _ in range(total)]
-    out.animations = _merged_animations(asset, _animations_for(asset, clips, options, nodes, total),
+    out.animations = _merged_animations(asset, _animations_for(clips, options, nodes, total),
                                         replaced_nodes=set(nodes))
     return out
 

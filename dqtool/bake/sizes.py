@@ -5,17 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-COMPONENT_BYTES = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
-COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+from ..io.gltf_accessors import COMPONENT_DTYPES, TYPE_COMPONENTS
 
 
 def accessor_bytes(accessor: dict[str, Any]) -> int:
     """Bytes an accessor's data takes: dense elements, plus sparse indices and values."""
-    element = COMPONENT_BYTES[accessor["componentType"]] * COMPONENTS[accessor["type"]]
+    element = COMPONENT_DTYPES[accessor["componentType"]].itemsize * TYPE_COMPONENTS[accessor["type"]]
     size = element * accessor["count"] if "bufferView" in accessor else 0
     sparse = accessor.get("sparse")
     if sparse:
-        size += sparse["count"] * (COMPONENT_BYTES[sparse["indices"]["componentType"]] + element)
+        size += sparse["count"] * (COMPONENT_DTYPES[sparse["indices"]["componentType"]].itemsize + element)
     return size
 
 

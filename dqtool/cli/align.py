@@ -6,7 +6,7 @@ import click
 import numpy as np
 
 from ..io import files
-from ..rig.align import align, joint_corrections
+from ..rig.align import joint_corrections, reorient
 from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG
 
 
@@ -26,9 +26,8 @@ def command(asset: str, output: str, axis: str, tolerance_deg: float) -> None:
     """
     source = files.load(asset)
     corrections = joint_corrections(source, axis, tolerance_deg)
-    result = align(source, axis, tolerance_deg)
-    files.save(result, output, inputs=(asset,))
+    written = files.save(reorient(source, corrections), output, inputs=(asset,))
     turned = np.abs(corrections[:, 3]) < 1.0 - 1e-15
     joints = {int(n) for skin in source.skins for n in skin.joints}
-    click.echo(f"{int(turned.sum())} of {len(joints)} joints re-oriented so that {axis} runs along the limb")
-    click.echo(f"wrote {output}")
+    click.echo(f"{written[0]}: {int(turned.sum())} of {len(joints)} joints re-oriented so that {axis} runs along "
+               "the limb", err=True)

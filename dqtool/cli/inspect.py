@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import click
+from rich.markup import escape
 from rich.table import Table
 
 from ..describe import describe
@@ -27,22 +28,22 @@ def command(asset: str, output_format: str) -> None:
 
 def render(report: dict) -> None:
     console = stdout_console
-    console.print(f"[bold]{report['file']}[/bold] ({report['format']})")
+    console.print(f"[bold]{escape(str(report['file']))}[/bold] ({report['format']})")
     for skin in report["skins"]:
-        table = Table(title=f"skin {skin['index']} {skin['name']!r}: {skin['joint_count']} joints, "
-                            f"root {skin['root']!r}, depth {skin['max_depth']}")
+        table = Table(title=escape(f"skin {skin['index']} {skin['name']!r}: {skin['joint_count']} joints, "
+                                   f"root {skin['root']!r}, depth {skin['max_depth']}"))
         for column in ("#", "joint", "parent", "depth"):
             table.add_column(column)
         for j, joint in enumerate(skin["joints"]):
             parent = "-" if joint["parent"] is None else str(joint["parent"])
-            table.add_row(str(j), joint["name"], parent, str(joint["depth"]))
+            table.add_row(str(j), escape(joint["name"]), parent, str(joint["depth"]))
         console.print(table)
     table = Table(title="meshes")
     for column in ("mesh", "prim", "vertices", "triangles", "max infl.", "morph targets", "attributes"):
         table.add_column(column)
     for mesh in report["meshes"]:
         for p, prim in enumerate(mesh["primitives"]):
-            table.add_row(f"{mesh['index']} {mesh['name']}", str(p), str(prim["vertex_count"]),
+            table.add_row(escape(f"{mesh['index']} {mesh['name']}"), str(p), str(prim["vertex_count"]),
                           str(prim["triangle_count"]), str(prim["max_influences"]), str(prim["morph_target_count"]),
                           " ".join(prim["attributes"]))
     console.print(table)
@@ -52,7 +53,7 @@ def render(report: dict) -> None:
             table.add_column(column)
         for anim in report["animations"]:
             kinds = ", ".join(f"{k} {n}" for k, n in anim["interpolations"].items())
-            table.add_row(str(anim["index"]), anim["name"], f"{anim['duration']:.3f}", str(anim["channel_count"]), kinds)
+            table.add_row(str(anim["index"]), escape(anim["name"]), f"{anim['duration']:.3f}", str(anim["channel_count"]), kinds)
         console.print(table)
     for warning in report["warnings"]:
-        console.print(f"[yellow]warning:[/yellow] {warning}")
+        console.print(f"[yellow]warning:[/yellow] {escape(warning)}")

@@ -13,7 +13,7 @@ import click
 from .. import __version__, plugins
 from ..errors import DqtoolError
 
-EXIT_OK, EXIT_PROBLEMS, EXIT_INPUT = 0, 1, 2
+EXIT_OK, EXIT_INPUT = 0, 2  # 1 (a check found problems) is validate's to return
 
 
 class DqtoolGroup(click.Group):
@@ -31,7 +31,7 @@ class DqtoolGroup(click.Group):
             click.echo("dqtool: aborted", err=True)
             sys.exit(EXIT_INPUT)
         except click.UsageError as error:
-            hint = f" (see 'dqtool {error.ctx.command_path.partition(' ')[2]} --help')".replace("  ", " ") if error.ctx else ""
+            hint = f" (see '{error.ctx.command_path} --help')" if error.ctx else ""
             click.echo(f"dqtool: {error.format_message()}{hint}", err=True)
             sys.exit(EXIT_INPUT)
         except click.ClickException as error:

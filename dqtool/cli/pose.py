@@ -40,20 +40,20 @@ def command(asset, seconds, frame, fps, animation_key, method, strength, polynom
     when = seconds if seconds is not None else frame_time(source, animation_index, frame, fps)
     options = collect_method_options(strength, polynomial, axis, extra_options)
     result = pose_asset(source, method, animation_index, [when], options)
-    write_posed(source, result, Path(output), inputs=(asset,))
+    write_posed(source, result, Path(output), (asset,), animation_index, when)
     vertices = sum(item.deformed.positions.shape[1] for item in result)
     click.echo(f"{output}: {vertices} vertices posed with {method} at {when:.6g} s", err=True)
 
 
-def write_posed(source, result, output: Path, inputs) -> None:
+def write_posed(source, result, output: Path, inputs, animation_index, when: float) -> None:
     suffix = output.suffix.lower()
     if suffix == ".npy":
         with files.atomic_output(output, inputs) as staged:
-            meshfiles.write_npy(staged, posed_outputs.stacked_points(source, result))
+            meshfiles.write_npy(staged, posed_outputs.stacked_points(result))
     elif suffix in (".obj", ".ply"):
         positions, triangles, normals = posed_outputs.merged_mesh(source, result)
         writer = meshfiles.write_obj if suffix == ".obj" else meshfiles.write_ply
         with files.atomic_output(output, inputs) as staged:
             writer(staged, positions, triangles, normals)
     else:
-        files.save(posed_outputs.static_asset(source, result), output, inputs)
+        files.save(posed_outputs.static_asset(source, result, animation_index, when), output, inputs)

@@ -6,7 +6,7 @@ import click
 import numpy as np
 
 from ..io import files
-from ..rig.reorder import plan_reorder, reorder
+from ..rig.reorder import permute_joints, plan_reorder
 from ..rig.rules import ORDERS
 
 
@@ -23,10 +23,9 @@ def command(asset: str, output: str, order: str) -> None:
     """
     source = files.load(asset)
     plans = plan_reorder(source, order)
-    result = reorder(source, order)
-    files.save(result, output, inputs=(asset,))
+    written = files.save(permute_joints(source, plans), output, inputs=(asset,))
     for s, new_to_old in enumerate(plans):
         moved = int(np.count_nonzero(new_to_old != np.arange(len(new_to_old))))
         name = f" {source.skins[s].name!r}" if source.skins[s].name else ""
-        click.echo(f"skin {s}{name}: {moved} of {len(new_to_old)} joints moved ({order} order)")
-    click.echo(f"wrote {output}")
+        click.echo(f"{written[0]}: skin {s}{name}: {moved} of {len(new_to_old)} joints moved ({order} order)",
+                   err=True)

@@ -6,9 +6,10 @@ from __future__ import annotations
 import click
 
 from ..errors import UsageError
+from ..model import AXES as SIGNED_AXES
 from ..model import Asset
 
-AXES = ("+x", "-x", "+y", "-y", "+z", "-z")
+AXES = tuple(SIGNED_AXES)
 
 
 def method_options(function):

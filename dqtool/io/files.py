@@ -7,6 +7,7 @@ renamed into place only when it succeeded, so a failed write leaves neither a ha
 from __future__ import annotations
 
 import contextlib
+import inspect
 import os
 import shutil
 import tempfile
@@ -40,7 +41,7 @@ def load(path: str | Path) -> Asset:
     except DqtoolError as error:
         error.path = error.path or str(path)
         raise
-    except (OSError, ValueError, KeyError, IndexError, TypeError) as error:
+    except (OSError, ValueError, KeyError, IndexError, TypeError, AttributeError) as error:
         raise InputError(f"cannot read: {error.__class__.__name__}: {error}", str(path)) from error
 
 
@@ -60,26 +61,41 @@ def check_output(output: str | Path, inputs: tuple[str | Path, ...] = ()) -> Pat
     return output
 
 
+def referenced_files(asset: Asset) -> list[Path]:
+    """Files the asset was read from besides its own (a ``.gltf``'s external buffers and images)."""
+    return [Path(p) for p in asset.passthrough.get("referenced_files", [])]
+
+
 def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **options) -> list[Path]:
-    """Write ``asset`` to ``path`` with the writer registered for its suffix; returns the files written.
+    """Write ``asset`` to ``path`` with the writer registered for its suffix; returns the files written, ``path``
+    first.
 
     Args:
         asset: what to write.
         path: destination; its suffix picks the writer.
-        inputs: files the command read, which must not be replaced through another name.
-        options: passed to the writer (e.g. ``quantize_targets`` for glTF).
+        inputs: files the command read, which must not be replaced through another name; the files they
+            reference (``referenced_files``) must not be replaced at all.
+        options: passed to the writer where its signature takes them (``sparse``, ``quantize_targets`` for glTF);
+            ``destination`` (the final path) is always offered.
     """
     path = check_output(path, inputs)
     handler = plugins.writers().get(suffix_of(path))
     if handler is None:
         known = ", ".join(sorted(plugins.writers()))
         raise UsageError(f"no writer for {path.suffix or 'files without a suffix'} (writable: {known})", str(path))
-    try:
-        with atomic_folder(path) as staging:
-            handler.function(asset, staging.path, **options)
-    except OSError as error:
-        raise DqtoolError(f"cannot write: {error.strerror or error}", str(path)) from error
+    options = accepted_options(handler.function, {"destination": path, **options})
+    with atomic_folder(path, protected=referenced_files(asset)) as staging:
+        handler.function(asset, staging.path, **options)
     return staging.written
+
+
+def accepted_options(function, options: dict) -> dict:
+    """The options ``function`` can take by keyword (all of them when it has ``**kwargs``)."""
+    parameters = inspect.signature(function).parameters.values()
+    if any(p.kind is p.VAR_KEYWORD for p in parameters):
+        return options
+    names = {p.name for p in parameters if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)}
+    return {k: v for k, v in options.items() if k in names}
 
 
 class StagedOutput:
@@ -92,21 +108,43 @@ class StagedOutput:
 
 
 @contextlib.contextmanager
-def atomic_folder(path: Path) -> Iterator[StagedOutput]:
+def atomic_folder(path: Path, protected: list[Path] = ()) -> Iterator[StagedOutput]:
     """Stage a write in a temporary folder beside ``path``; on success move every file it holds into place.
 
-    Every file created in the temporary folder (a ``.gltf`` and its ``.bin``, say) is renamed into ``path``'s folder.
+    Every file created in the temporary folder (a ``.gltf`` and its ``.bin``, say) is renamed into ``path``'s
+    folder, ``path`` last, so a reader never finds the main file before what it refers to.  Nothing is moved when
+    the write fails or when a file would replace one of ``protected``.
+
+    Raises:
+        DqtoolError: the write failed on the file system or produced what the format cannot hold (one line).
+        UsageError: an output file would replace a protected one.
     """
     path = Path(path)
-    folder = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        folder = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    except OSError as error:
+        raise DqtoolError(f"cannot write: {error.strerror or error}", str(path)) from error
     staging = StagedOutput(path, folder)
     try:
         yield staging
-        for staged in sorted(folder.iterdir()):
-            os.replace(staged, path.parent / staged.name)
-            staging.written.append(path.parent / staged.name)
+        staged = sorted(folder.iterdir(), key=lambda p: (p.name == path.name, p.name))
+        _refuse_protected([path.parent / p.name for p in staged], protected)
+        for item in staged:
+            os.replace(item, path.parent / item.name)
+        staging.written = [path.parent / p.name for p in reversed(staged)]
+    except OSError as error:
+        raise DqtoolError(f"cannot write: {error.strerror or error}", str(path)) from error
+    except ValueError as error:  # a writer's "this cannot be expressed in the format"
+        raise DqtoolError(f"cannot write: {error}", str(path)) from error
     finally:
         shutil.rmtree(folder, ignore_errors=True)
+
+
+def _refuse_protected(finals: list[Path], protected: list[Path]) -> None:
+    for final in finals:
+        for kept in protected:
+            if final.exists() and kept.exists() and final.samefile(kept):
+                raise UsageError(f"refusing to overwrite {kept}, which an input refers to", str(final))
 
 
 @contextlib.contextmanager

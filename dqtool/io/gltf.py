@@ -29,6 +29,7 @@ import base64
 import binascii
 import copy
 import json
+import os
 import re
 import struct
 from pathlib import Path
@@ -144,8 +145,19 @@ def read_gltf(path: str | Path) -> Asset:
         scene_roots=_scene_roots(doc, nodes, path),
         source_format="gltf",
         source_path=str(path),
-        passthrough={"gltf": parts, "gltf_image_bytes": image_bytes},
+        passthrough={"gltf": parts, "gltf_image_bytes": image_bytes, "gltf_folder": str(path.parent.absolute()),
+                     "referenced_files": _referenced_files(doc, path)},
     )
+
+
+def _referenced_files(doc: dict[str, Any], path: Path) -> list[str]:
+    """Absolute paths of the external buffers and images a document refers to (not data URIs)."""
+    uris = [item.get("uri") for key in ("buffers", "images") for item in doc.get(key, []) if isinstance(item, dict)]
+    return [str((path.parent / unquote(u)).absolute()) for u in uris if isinstance(u, str) and _is_relative_file(u)]
+
+
+def _is_relative_file(uri: str) -> bool:
+    return not uri.startswith("data:") and "://" not in uri and not uri.startswith("/")
 
 
 def _fail(message: str, path: Path) -> InputError:
@@ -591,7 +603,8 @@ def _element(doc: dict[str, Any], key: str, index: Any, label: str, path: Path) 
 
 
 def write_gltf(
-    asset: Asset, path: str | Path, *, quantize_targets: bool = False, sparse: bool = True
+    asset: Asset, path: str | Path, *, quantize_targets: bool = False, sparse: bool = True,
+    destination: str | Path | None = None,
 ) -> None:
     """Write ``asset`` as ``.glb`` (one binary file) or ``.gltf`` (JSON plus ``<stem>.bin`` beside it).
 
@@ -606,6 +619,8 @@ def write_gltf(
         sparse: store a morph target delta, or a morph weights animation output, as a sparse accessor when that
             is smaller (:func:`encode_sparse_if_smaller`): baked targets are zero on most vertices, and a baked
             weights animation has one non-zero weight per key.
+        destination: where the file will finally live when ``path`` is a staging path (``dqtool.io.files.save``);
+            relative image URIs are rewritten to point from there to the images the input referred to.
 
     Raises:
         UsageError: the suffix is neither ``.gltf`` nor ``.glb``.
@@ -622,6 +637,7 @@ def write_gltf(
     doc.update({key: parts[key] for key in ("materials", "textures", "samplers", "cameras") if parts.get(key)})
     doc.update(_kept(parts, EXTENSIBLE_KEYS))
     doc["images"] = _images(parts, asset.passthrough.get("gltf_image_bytes", {}), builder)
+    _rebase_image_uris(doc["images"], asset.passthrough.get("gltf_folder"), Path(destination or path).parent)
     material_count = len(parts.get("materials", []))
     doc["meshes"] = [writer.mesh(mesh, material_count) for mesh in asset.meshes]
     doc["skins"] = [writer.skin(skin) for skin in asset.skins]
@@ -660,6 +676,19 @@ def _images(parts: dict[str, Any], image_bytes: dict[int, bytes], builder: Buffe
             image.pop("uri", None)
             image["bufferView"] = builder.add_view(bytes(image_bytes[i]))
     return images
+
+
+def _rebase_image_uris(images: list[dict[str, Any]], source_folder: str | None, folder: Path) -> None:
+    """Make relative image URIs point from ``folder`` to the files they named next to the source document (those
+    that exist: a missing texture keeps its URI as the source had it)."""
+    if source_folder is None or Path(source_folder) == folder.absolute():
+        return
+    for image in images:
+        uri = image.get("uri")
+        if isinstance(uri, str) and _is_relative_file(uri):
+            target = Path(source_folder) / unquote(uri)
+            if target.is_file():
+                image["uri"] = quote(Path(os.path.relpath(target, folder.absolute())).as_posix())
 
 
 def _extension_lists(parts: dict[str, Any], quantized: bool) -> tuple[list[str], list[str]]:

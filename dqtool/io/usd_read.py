@@ -50,7 +50,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..mathx import quat
-from ..model import Animation, Asset, Channel, Instance, Mesh, Nodes, Primitive, Skin
+from ..model import RADIUS_ATTRIBUTE, Animation, Asset, Channel, Instance, Mesh, Nodes, Primitive, Skin
 
 # Tolerances for the repairs the reader makes (and reports).
 QUATERNION_TOLERANCE = 1e-6
@@ -62,7 +62,6 @@ _CORNERS_AGREE = 1e-6
 _DIAGNOSTIC = re.compile(r"^[A-Za-z ]+: in \S+ at line \d+ of \S+ -- ")
 
 RADIUS_PRIMVAR = "dqtool:jointRadius"
-RADIUS_ATTRIBUTE = "_DQ_RADIUS"
 DQTOOL_PRIMVAR_NAMESPACE = "dqtool:"
 
 

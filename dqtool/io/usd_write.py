@@ -52,15 +52,15 @@ import numpy as np
 
 from .. import animation as anim
 from ..errors import UsageError
-from ..model import Asset, Primitive
-from .usd_read import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_ATTRIBUTE, RADIUS_PRIMVAR, transform_points
+from ..model import RADIUS_ATTRIBUTE, Asset, Primitive
+from .usd_read import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, transform_points
 
 DEFAULT_TIME_CODES_PER_SECOND = 30.0
 ROOT_NAME = "Root"
 MORPH_SKELETON_NAME = "Morphs"
 HALF_SCALE_TOLERANCE = 1e-4
 # Options other writers take that mean nothing for USD (files.save passes them through).
-_FOREIGN_OPTIONS = frozenset({"sparse", "sparse_targets", "quantize_targets"})
+_FOREIGN_OPTIONS = frozenset({"sparse", "quantize_targets", "destination"})  # what other writers are offered
 
 
 def write_usd(

@@ -20,13 +20,8 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 from ..errors import InputError, UsageError
-from ..model import Asset, Primitive, hierarchy_depth, model_size
+from ..model import AXES, Asset, Primitive, hierarchy_depth, model_size
 
-AXES: dict[str, tuple[float, float, float]] = {
-    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
-    "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
-    "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
-}  # fmt: skip
 ORDERS = ("depth", "parents-first")
 DEFAULT_TOLERANCE_DEG = 10.0
 # A bone shorter than this share of the model size has no direction (a child sitting on its joint).

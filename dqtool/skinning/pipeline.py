@@ -18,10 +18,9 @@ import numpy as np
 from .. import animation as anim
 from .. import plugins
 from ..errors import UsageError
-from ..model import Asset, Instance, Primitive
+from ..model import RADIUS_ATTRIBUTE, Asset, Instance, Primitive
 from .base import Deformed, SkinningJob
 
-RADIUS_ATTRIBUTE = "_DQ_RADIUS"
 
 
 @dataclass

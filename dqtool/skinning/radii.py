@@ -13,13 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
+from ..model import AXES
 from .lbs import top_joint
-
-AXES = {
-    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
-    "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
-    "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
-}  # fmt: skip
 
 PAIRS_PER_CHUNK = 1 << 16
 """Vertex-segment distances held in memory at once."""
