@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pygltflib
 import pytest
 
@@ -124,3 +125,30 @@ def test_the_input_is_not_overwritten_through_another_name(tmp_path, run_cli):
 def test_unknown_output_suffix_is_a_usage_error(tmp_path, run_cli):
     code, _, err = run_cli("radii", _cylinder(tmp_path), "-o", tmp_path / "out.fbx")
     assert code == 2 and "no writer for .fbx" in err
+
+
+def test_non_finite_input_and_options_are_one_line_errors(tmp_path, run_cli):
+    from dqtool.io.gltf import write_gltf
+    from fixtures.rigs import bent_cylinder
+
+    bad = tmp_path / "nan.gltf"
+    write_gltf(bent_cylinder(rings=10, segments=6), bad)
+    document = json.loads(bad.read_text())
+    accessor = document["accessors"][document["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]
+    view = document["bufferViews"][accessor["bufferView"]]
+    data = bytearray((tmp_path / "nan.bin").read_bytes())
+    at = view.get("byteOffset", 0) + accessor.get("byteOffset", 0) + 7 * view.get("byteStride", 12) + 4
+    data[at : at + 4] = np.float32(np.nan).tobytes()  # vertex 7, y
+    (tmp_path / "nan.bin").write_bytes(bytes(data))
+    code, _, err = run_cli("inspect", bad)
+    assert code == 2 and "non-finite value at vertex 7" in err and len(err.strip().splitlines()) == 1
+    good = _cylinder(tmp_path)
+    for option in (["--time", "nan"], ["--frame", "1", "--fps", "inf"]):
+        code, _, err = run_cli("pose", good, *option, "-o", tmp_path / "x.npy")
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+
+
+def test_a_point_cache_refuses_morph_target_options(tmp_path, run_cli):
+    code, _, err = run_cli("bake", _cylinder(tmp_path), "-o", tmp_path / "c.usda", "--mode", "corrective")
+    assert code == 2 and "--mode shape glTF morph targets" in err
+    assert not (tmp_path / "c.usda").exists()

@@ -53,6 +53,7 @@ def command(asset, output, method, strength, polynomial, axis, extra_options, fp
     )
     output = Path(output)
     if output.suffix.lower() in USD_SUFFIXES:
+        refuse_morph_options(click.get_current_context())
         from ..bake.pointcache import bake_point_cache
 
         written, summary = bake_point_cache(source, options, output, inputs=(asset,), progress=progress)
@@ -60,6 +61,14 @@ def command(asset, output, method, strength, polynomial, axis, extra_options, fp
         baked, summary = bake(source, options, progress=progress)
         written = files.save(baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize)
     report(written, summary, time.perf_counter() - started)
+
+
+def refuse_morph_options(context: click.Context) -> None:
+    """A point cache has no morph targets: say so rather than ignore options that only shape them."""
+    given = [f"--{name.replace('_', '-')}" for name in ("mode", "interpolation", "sparse", "quantize")
+             if context.get_parameter_source(name) is click.core.ParameterSource.COMMANDLINE]
+    if given:
+        raise UsageError(f"{', '.join(given)} shape glTF morph targets; a USD point cache takes none of them")
 
 
 def _default_fps(source) -> float:

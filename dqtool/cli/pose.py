@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+import numpy as np
 
 from .. import posed as posed_outputs
 from ..errors import UsageError
@@ -35,6 +36,8 @@ def command(asset, seconds, frame, fps, animation_key, method, strength, polynom
         raise UsageError("give exactly one of --time or --frame")
     if fps is not None and frame is None:
         raise UsageError("--fps goes with --frame")
+    if seconds is not None and not np.isfinite(seconds):
+        raise UsageError(f"--time must be a finite number of seconds, got {seconds}")
     source = files.load(asset)
     animation_index = resolve_animation(source, animation_key)
     when = seconds if seconds is not None else frame_time(source, animation_index, frame, fps)

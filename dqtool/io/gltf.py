@@ -387,7 +387,14 @@ def _read_primitive(primitive: dict[str, Any], where: str, read: Callable, path:
     attributes = dict(primitive.get("attributes", {}))
     if "POSITION" not in attributes:
         raise _fail(f"{where} has no POSITION attribute", path)
-    vertex_count = len(read(attributes["POSITION"]))
+    positions = read(attributes["POSITION"])
+    vertex_count = len(positions)
+    if vertex_count == 0:
+        raise _fail(f"{where}: POSITION accessor {attributes['POSITION']} has no vertices", path)
+    if not np.all(np.isfinite(positions)):
+        first = int(np.argmax(~np.all(np.isfinite(positions), axis=1)))
+        raise _fail(f"{where}: POSITION accessor {attributes['POSITION']} has a non-finite value at vertex {first}",
+                    path)
 
     def attribute(name: str, accessor: int, components: tuple[int, ...] | None = None) -> np.ndarray:
         values = read(accessor)

@@ -22,12 +22,18 @@ def write_obj(path: str | Path, positions: np.ndarray, triangles: np.ndarray, no
     faces = np.asarray(triangles, dtype=np.int64) + 1
     with open(path, "w", encoding="ascii") as handle:
         handle.write("# written by dqtool pose\n")
-        np.savetxt(handle, positions, fmt="v %.9g %.9g %.9g")
+        handle.write(_lines("v %.9g %.9g %.9g\n", positions))
         if normals is not None:
-            np.savetxt(handle, normals, fmt="vn %.6g %.6g %.6g")
-            np.savetxt(handle, np.repeat(faces, 2, axis=1), fmt="f %d//%d %d//%d %d//%d")
+            handle.write(_lines("vn %.6g %.6g %.6g\n", normals))
+            handle.write(_lines("f %d//%d %d//%d %d//%d\n", np.repeat(faces, 2, axis=1)))
         else:
-            np.savetxt(handle, faces, fmt="f %d %d %d")
+            handle.write(_lines("f %d %d %d\n", faces))
+
+
+def _lines(line_format: str, rows: np.ndarray) -> str:
+    """All rows through one %-format at once (``np.savetxt`` formats row by row in Python)."""
+    rows = np.asarray(rows)
+    return (line_format * len(rows)) % tuple(rows.ravel().tolist())
 
 
 def write_ply(path: str | Path, positions: np.ndarray, triangles: np.ndarray, normals: np.ndarray | None) -> None:

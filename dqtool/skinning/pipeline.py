@@ -207,8 +207,8 @@ def frame_time(asset: Asset, animation_index: int | None, frame: int, fps: float
     if fps is None and asset.source_format == "usd":
         return frame / float(usd.get("timeCodesPerSecond", 24.0))
     fps = 30.0 if fps is None else fps
-    if fps <= 0:
-        raise UsageError(f"--fps must be positive, got {fps}")
+    if not np.isfinite(fps) or fps <= 0:
+        raise UsageError(f"--fps must be a positive number, got {fps}")
     start = asset.animations[animation_index].start if animation_index is not None else 0.0
     return start + frame / fps
 
