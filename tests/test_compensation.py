@@ -19,7 +19,7 @@ from dqtool.skinning.compensation import (
     polynomial_coefficients,
 )
 from dqtool.skinning.dqs import dqs
-from dqtool.skinning.radii import distance_to_segments
+from dqtool.skinning.radii import distance_to_segments, joint_radii
 
 SIGMA = 0.63
 
@@ -216,10 +216,11 @@ def test_offset_scales_with_the_model_through_the_radius():
 
 def test_stored_radii_are_used():
     job, _ = cylinder_job()
-    computed = Compensation(job).factors
-    doubled = dataclasses.replace(job, radii=np.full(len(job.joints), 2.0))
+    computed = joint_radii(job.rest_positions if job.rest_positions is not None else job.positions, job.joints,
+                           job.weights, job.rest_globals, job.joint_parents)
+    doubled = dataclasses.replace(job, radii=2.0 * computed)
     np.testing.assert_allclose(offsets(doubled), 2.0 * offsets(job), atol=1e-12)
-    assert computed.shape == (len(job.joints),)
+    assert np.abs(offsets(job)).max() > 1e-3
 
 
 def test_strength_scales_linearly():

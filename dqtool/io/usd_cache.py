@@ -31,6 +31,7 @@ from .usd_read import matrix_from_gf
 from .usd_write import (
     ROOT_NAME,
     StageSettings,
+    author_extent,
     author_texcoords,
     author_topology,
     existing_root,
@@ -214,8 +215,8 @@ def _samples(mesh, cached: CacheMesh, codes: np.ndarray, worlds: np.ndarray | No
 
     positions = np.asarray(cached.positions, np.float64)
     normals = None if cached.normals is None else np.asarray(cached.normals, np.float64)
-    points_attr, extent_attr = mesh.CreatePointsAttr(), mesh.CreateExtentAttr()
-    for attr in (points_attr, extent_attr):
+    points_attr = mesh.CreatePointsAttr()
+    for attr in (points_attr, mesh.CreateExtentAttr()):
         attr.Clear()
     api = UsdGeom.PrimvarsAPI(mesh)
     if api.HasPrimvar("normals"):
@@ -232,7 +233,7 @@ def _samples(mesh, cached: CacheMesh, codes: np.ndarray, worlds: np.ndarray | No
         inverse = np.linalg.inv(world)
         points = positions[f] @ inverse[:3, :3].T + inverse[:3, 3]
         points_attr.Set(vt_array("Vec3f", points), float(code))
-        extent_attr.Set(vt_array("Vec3f", np.stack([points.min(axis=0), points.max(axis=0)])), float(code))
+        author_extent(mesh, points, float(code))
         if normals is not None:
             local = normals[f] @ world[:3, :3]
             length = np.linalg.norm(local, axis=1, keepdims=True)

@@ -147,7 +147,7 @@ def check_weight_sum(context: ValidationContext) -> Iterator[Finding]:
             first = int(np.argmax(empty))
             yield Finding(
                 f"{label}: {int(empty.sum())} of {len(total)} vertices have no weight (first: vertex {first}); "
-                f"skinning collapses them to the origin",
+                f"linear skinning collapses them to the origin (DQS leaves them at rest)",
                 severity=Severity.ERROR, vertex=first, data={"count": int(empty.sum())}, **_where(item),
             )  # fmt: skip
         if off.any():
