@@ -13,7 +13,6 @@ from dqtool.mathx import dualquat, quat
 from dqtool.skinning.base import SkinningJob
 from dqtool.skinning.compensation import (
     BulgeCompensatedDqs,
-    Compensation,
     bulge_polynomial,
     dqs_bc,
     polynomial_coefficients,
