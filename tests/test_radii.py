@@ -87,7 +87,7 @@ def test_bone_segments_of_a_small_tree():
     bind = np.stack([frame([0, 0, 0]), frame([0, 1, 0]), frame([1, 1, 0]), frame([-1, 1, 0])])
     parents = np.array([-1, 0, 1, 1])
     points = np.array([[1.0, 1.7, 0.0], [-1.0, 1.2, 0.0]])
-    starts, ends = bone_segments(points, np.array([[2], [3]]), np.ones((2, 1)), bind, parents)
+    starts, ends, _ = bone_segments(points, np.array([[2], [3]]), np.ones((2, 1)), bind, parents)
     segments = {(tuple(a), tuple(b)) for a, b in zip(starts.round(12), ends.round(12))}
     assert segments == {
         ((0, 0, 0), (0, 1, 0)), ((0, 1, 0), (1, 1, 0)), ((0, 1, 0), (-1, 1, 0)),

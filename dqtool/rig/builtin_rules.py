@@ -12,8 +12,10 @@ from typing import Iterator
 import numpy as np
 
 from ..model import levels
+from ..skinning.lbs import top_joint
+from ..skinning.radii import bone_segments
 from .rules import (
-    Finding, Limbs, Rule, Severity, SkinnedPrimitive, ValidationContext, normalized, singular_matrices,
+    Finding, Limbs, Rule, Severity, SkinnedPrimitive, ValidationContext, singular_matrices,
 )
 
 # DQ004: a vertex's weights may miss 1 by this much (float and 8/16-bit normalised storage stay well inside it).
@@ -341,8 +343,9 @@ def check_rigid_binding(context: ValidationContext) -> Iterator[Finding]:
 
 
 def _top_joints(joints: np.ndarray, weights: np.ndarray, count: int) -> np.ndarray:
-    """``(N,)`` int64 the top-weighted joint of each vertex, -1 where it has no weight or names no joint."""
-    top = joints[np.arange(len(joints)), np.argmax(weights, axis=1)]
+    """``(N,)`` int64 the top-weighted joint of each vertex (ties as dqs-bc breaks them), -1 where it has no
+    weight or names no joint."""
+    top = top_joint(joints, weights)
     valid = (weights.max(axis=1, initial=0.0) > 0) & (top >= 0) & (top < count)
     return np.where(valid, top, -1)
 
@@ -364,43 +367,18 @@ def bone_distances(context: ValidationContext, item: SkinnedPrimitive) -> np.nda
     positions = np.asarray(item.primitive.positions, dtype=np.float64)
     per_joint = np.full((len(positions), count), np.inf)
     if count:
-        starts, ends, owners = bone_segments(context, item.skin, positions, _top_joints(joints, weights, count))
+        usable = np.where((joints >= 0) & (joints < count), joints, 0)
+        starts, ends, owners = bone_segments(positions, usable, np.where(usable == joints, weights, 0.0),
+                                             context.bind_globals(item.skin), context.joint_parents(item.skin),
+                                             context.axis)
+        order = np.argsort(owners, kind="stable")
+        starts, ends, owners = starts[order], ends[order], owners[order]
         group_starts = np.searchsorted(owners, np.arange(count))
         for lo in range(0, len(positions), CHUNK):
             distance = segment_distances(positions[lo : lo + CHUNK], starts, ends)
             per_joint[lo : lo + CHUNK] = np.minimum.reduceat(distance, group_starts, axis=1)
     context.cache[key] = per_joint
     return per_joint
-
-
-def bone_segments(
-    context: ValidationContext, skin: int, positions: np.ndarray, top: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Bind-space bone segments of a skin, sorted by owning joint (every joint owns at least one).
-
-    Args:
-        positions: ``(N, 3)`` float64 bind-space vertices; top: ``(N,)`` int64 top-weighted joint, -1 for none.
-
-    Returns:
-        ``(starts (S, 3), ends (S, 3), owners (S,) int64)``.
-    """
-    bind = context.bind_globals(skin)
-    origins = bind[:, :3, 3]
-    parents = context.joint_parents(skin)
-    children = np.flatnonzero(parents >= 0)
-    leaves = np.setdiff1d(np.arange(len(parents)), parents[children])
-    direction = normalized(bind[leaves, :3, :3] @ context.axis_vector)
-    extent = np.zeros(len(leaves))
-    dominated = np.isin(top, leaves)
-    if dominated.any():
-        slot = np.searchsorted(leaves, top[dominated])
-        along = np.einsum("ij,ij->i", positions[dominated] - origins[top[dominated]], direction[slot])
-        np.maximum.at(extent, slot, along)
-    starts = np.concatenate([origins[parents[children]], origins[leaves]])
-    ends = np.concatenate([origins[children], origins[leaves] + direction * extent[:, None]])
-    owners = np.concatenate([parents[children], leaves])
-    order = np.argsort(owners, kind="stable")
-    return starts[order], ends[order], owners[order]
 
 
 def segment_distances(points: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:

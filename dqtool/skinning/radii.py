@@ -42,8 +42,8 @@ def check_axis(text: str) -> str:
 def bone_segments(
     positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, rest_globals: np.ndarray,
     joint_parents: np.ndarray, axis: str = "+y",
-) -> tuple[np.ndarray, np.ndarray]:
-    """The rest-pose bone segments of a skin.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rest-pose bone segments of a skin (``dqtool validate``'s nearest-bone rule uses them too).
 
     Args:
         positions: ``(N, 3)`` float64 rest-pose world positions; joints, weights: ``(N, K)``.
@@ -52,12 +52,12 @@ def bone_segments(
         axis: signed local limb axis.
 
     Returns:
-        (starts ``(S, 3)``, ends ``(S, 3)``) float64.
+        (starts ``(S, 3)``, ends ``(S, 3)``) float64 and owners ``(S,)`` int64, the joint each segment starts at.
     """
     heads = rest_globals[:, :3, 3]
     parents = np.asarray(joint_parents, dtype=np.int64)
     children = np.flatnonzero(parents >= 0)
-    starts, ends = [heads[parents[children]]], [heads[children]]
+    starts, ends, owners = [heads[parents[children]]], [heads[children]], [parents[children]]
 
     leaves = np.setdiff1d(np.arange(len(heads)), parents[children])
     if len(leaves):
@@ -73,7 +73,8 @@ def bone_segments(
         np.maximum.at(length, leaves[owner], reach)
         starts.append(heads[leaves])
         ends.append(heads[leaves] + direction * length[leaves, None])
-    return np.concatenate(starts), np.concatenate(ends)
+        owners.append(leaves)
+    return np.concatenate(starts), np.concatenate(ends), np.concatenate(owners)
 
 
 def distance_to_segments(points: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
@@ -140,5 +141,5 @@ def joint_radii(
         bad = int(np.argmax((~in_range & (weights != 0)).any(axis=1)))
         raise InputError(f"vertex {bad}: joint index out of range (the skin has {len(rest_globals)} joints)")
     joints = np.where(in_range, joints, 0)
-    starts, ends = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis)
+    starts, ends, _ = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis)
     return distance_to_segments(positions, starts, ends)
