@@ -552,8 +552,9 @@ BUILTIN_RULES: tuple[Rule, ...] = (
          "joints are not in depth order (a joint farther from the root must have the larger index)",
          REORDER_FIX, check_depth_order,
          "The paper's compensation picks its sign from the joint indices: the joint farther from the root must have "
-         "the larger index. Checked as depth order within each skin (ties in any order). Not checked with "
-         "--order parents-first."),
+         "the larger index. dqtool's own dqs-bc derives that order from the hierarchy, but runtimes that implement "
+         "the paper on the GPU read the indices as stored. Checked as depth order within each skin (ties in any "
+         "order). Not checked with --order parents-first."),
     Rule("DQ002", "parent-before-child", Severity.ERROR, "a joint comes before its parent joint",
          "dqtool reorder ASSET -o OUT (--order parents-first is enough for this rule)", check_parents_first,
          "Parents before children is the weaker order the compensation strictly needs for parent/child pairs."),
