@@ -132,3 +132,9 @@ def test_a_point_cache_holds_one_animation(tmp_path, run_cli):
     path = SHARED_ASSETS / "gltf" / "KenneyMiniCharacterFemaleA" / "character-female-a.glb"
     code, _, err = run_cli("bake", path, "-o", tmp_path / "all.usda", "--animation", "all")
     assert code == 2 and "one animation" in err
+
+
+def test_commands_say_what_the_reader_repaired(tmp_path, run_cli):
+    source = USD / "usdImaging__usdImagingGL__testenv__testUsdImagingGLUsdSkel__arm.usda"
+    code, _, err = run_cli("pose", source, "--frame", "3", "-o", tmp_path / "p.npy")
+    assert code == 0 and "dqtool: warning:" in err and "not unit quaternions (normalised" in err

@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 import numpy as np
 
-from ..io import files
+from .common import load_asset, save_asset
 from ..rig.align import joint_corrections, reorient
 from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG
 
@@ -24,9 +24,9 @@ def command(asset: str, output: str, axis: str, tolerance_deg: float) -> None:
     exactly as before.  Leaf joints take their parent's correction.  Refused (exit 2) when a joint that must turn
     has a non-uniform scale, which the turned frame could only hold as a shear.
     """
-    source = files.load(asset)
+    source = load_asset(asset)
     corrections = joint_corrections(source, axis, tolerance_deg)
-    written = files.save(reorient(source, corrections), output, inputs=(asset,))
+    written = save_asset(reorient(source, corrections), output, inputs=(asset,))
     turned = np.abs(corrections[:, 3]) < 1.0 - 1e-15
     joints = {int(n) for skin in source.skins for n in skin.joints}
     click.echo(f"{written[0]}: {int(turned.sum())} of {len(joints)} joints re-oriented so that {axis} runs along "

@@ -10,8 +10,7 @@ import click
 from ..bake.morph import MODES, bake
 from ..bake.sampling import BakeOptions
 from ..errors import UsageError
-from ..io import files
-from .common import progress
+from .common import load_asset, progress, save_asset
 from .skinning_options import collect_method_options, method_options, resolve_animation
 
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
@@ -41,7 +40,7 @@ def command(asset, output, method, strength, polynomial, axis, extra_options, fp
     as a UsdGeomMesh with time-sampled points, normals and extent.
     """
     started = time.perf_counter()
-    source = files.load(asset)
+    source = load_asset(asset)
     options = BakeOptions(
         method=method,
         method_options=collect_method_options(strength, polynomial, axis, extra_options),
@@ -59,7 +58,7 @@ def command(asset, output, method, strength, polynomial, axis, extra_options, fp
         written, summary = bake_point_cache(source, options, output, inputs=(asset,), progress=progress)
     else:
         baked, summary = bake(source, options, progress=progress)
-        written = files.save(baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize)
+        written = save_asset(baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize)
     report(written, summary, time.perf_counter() - started)
 
 

@@ -39,3 +39,28 @@ def progress(description: str, total: int) -> Iterator[Any]:
     ) as bar:
         task = bar.add_task(description, total=total)
         yield lambda n=1: bar.advance(task, n)
+
+
+def load_asset(path) -> Any:
+    """``dqtool.io.files.load``, with what the reader repaired or noticed on the way in said on stderr."""
+    from ..io import files
+
+    asset = files.load(path)
+    echo_warnings(asset.passthrough.get("warnings", []))
+    return asset
+
+
+def save_asset(asset, output, inputs=(), **options) -> list:
+    """``dqtool.io.files.save``, with the writer's own warnings (what it could not keep) said on stderr."""
+    from ..io import files
+
+    warnings = asset.passthrough.setdefault("warnings", [])
+    already = len(warnings)
+    written = files.save(asset, output, inputs=inputs, **options)
+    echo_warnings(warnings[already:])
+    return written
+
+
+def echo_warnings(warnings: list[str]) -> None:
+    for warning in warnings:
+        click.echo(f"dqtool: warning: {warning}", err=True)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from ..io import files
+from .common import load_asset, save_asset
 
 
 @click.command()
@@ -12,9 +12,7 @@ from ..io import files
 @click.argument("output", type=click.Path(dir_okay=False))
 def command(source: str, output: str) -> None:
     """Read SOURCE and write it as OUTPUT; the suffix picks the format (.glb .gltf .usda .usdc .usd)."""
-    asset = files.load(source)
-    written = files.save(asset, output, inputs=(source,))
-    for warning in asset.passthrough.get("warnings", []):
-        click.echo(f"warning: {warning}", err=True)
+    asset = load_asset(source)
+    written = save_asset(asset, output, inputs=(source,))
     click.echo(f"{written[0]}: {len(asset.skins)} skins, {len(asset.meshes)} meshes, "
                f"{len(asset.animations)} animations", err=True)

@@ -10,6 +10,7 @@ import numpy as np
 from .. import posed as posed_outputs
 from ..errors import UsageError
 from ..io import files, meshfiles
+from .common import load_asset, save_asset
 from ..skinning.pipeline import frame_time, pose_asset
 from .skinning_options import (animation_option, collect_method_options, method_options, resolve_animation)
 
@@ -38,7 +39,7 @@ def command(asset, seconds, frame, fps, animation_key, method, strength, polynom
         raise UsageError("--fps goes with --frame")
     if seconds is not None and not np.isfinite(seconds):
         raise UsageError(f"--time must be a finite number of seconds, got {seconds}")
-    source = files.load(asset)
+    source = load_asset(asset)
     animation_index = resolve_animation(source, animation_key)
     when = seconds if seconds is not None else frame_time(source, animation_index, frame, fps)
     options = collect_method_options(strength, polynomial, axis, extra_options)
@@ -59,4 +60,4 @@ def write_posed(source, result, output: Path, inputs, animation_index, when: flo
         with files.atomic_output(output, inputs) as staged:
             writer(staged, positions, triangles, normals)
     else:
-        files.save(posed_outputs.static_asset(source, result, animation_index, when), output, inputs)
+        save_asset(posed_outputs.static_asset(source, result, animation_index, when), output, inputs)

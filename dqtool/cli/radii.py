@@ -6,6 +6,7 @@ import click
 import numpy as np
 
 from ..io import files
+from .common import load_asset, save_asset
 from ..skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii, skinned_primitives
 from .skinning_options import AXES
 
@@ -21,9 +22,9 @@ def command(asset: str, axis: str, output: str) -> None:
 
     dqs-bc then reads the stored radii instead of computing them for every pose.
     """
-    source = files.load(asset)
+    source = load_asset(asset)
     attach_radii(source, axis=axis)
-    files.save(source, output, inputs=(asset,))
+    save_asset(source, output, inputs=(asset,))
     radii = np.concatenate([p.attributes[RADIUS_ATTRIBUTE] for _, _, p in skinned_primitives(source)])
     stored_as = "primvars:dqtool:jointRadius" if files.suffix_of(output).startswith(".usd") else RADIUS_ATTRIBUTE
     click.echo(f"{output}: joint radii ({stored_as}) on {radii.size} vertices, "

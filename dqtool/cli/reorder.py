@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 import numpy as np
 
-from ..io import files
+from .common import load_asset, save_asset
 from ..rig.reorder import permute_joints, plan_reorder
 from ..rig.rules import ORDERS
 
@@ -21,9 +21,9 @@ def command(asset: str, output: str, order: str) -> None:
     Inverse bind matrices and every JOINTS_n value follow the joints, so every pose deforms exactly as before.
     Ties keep their old order; a skin already in order is left as it is.
     """
-    source = files.load(asset)
+    source = load_asset(asset)
     plans = plan_reorder(source, order)
-    written = files.save(permute_joints(source, plans), output, inputs=(asset,))
+    written = save_asset(permute_joints(source, plans), output, inputs=(asset,))
     for s, new_to_old in enumerate(plans):
         moved = int(np.count_nonzero(new_to_old != np.arange(len(new_to_old))))
         name = f" {source.skins[s].name!r}" if source.skins[s].name else ""
