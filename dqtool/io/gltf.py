@@ -652,6 +652,10 @@ def write_gltf(
     doc["nodes"] = _node_dicts(asset)
     doc["scenes"], doc["scene"] = _scenes(asset, parts)
     doc["extensionsUsed"], doc["extensionsRequired"] = _extension_lists(parts, writer.quantized)
+    dropped = sorted(REBUILT_DATA_EXTENSIONS.intersection(parts.get("extensionsUsed", [])))
+    if dropped:
+        asset.passthrough.setdefault("warnings", []).append(
+            f"{', '.join(dropped)} not written: its data refers to accessors that the rewrite renumbers")
     blob = builder.blob()
     doc["accessors"], doc["bufferViews"] = builder.accessors, builder.buffer_views
     if blob:
