@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -29,3 +30,16 @@ def run_cli():
         return result.exit_code, result.stdout, result.stderr
 
     return run
+
+
+@contextmanager
+def registered_plugin(plugin, name: str):
+    """Register a test plugin with dqtool's plugin manager for the duration of a ``with`` block."""
+    from dqtool import plugins
+
+    plugins.load_plugins()
+    plugins.pm.register(plugin, name=name)
+    try:
+        yield plugin
+    finally:
+        plugins.pm.unregister(plugin)

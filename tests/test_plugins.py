@@ -13,6 +13,8 @@ from dqtool import hookspecs, plugins
 from dqtool.errors import PluginError
 from dqtool.skinning.base import Deformed, Param
 
+from conftest import registered_plugin
+
 
 def test_builtin_features_come_through_the_hooks():
     plugins.load_plugins()
@@ -49,13 +51,8 @@ class _TestPlugin:
 
 @pytest.fixture
 def test_plugin():
-    plugin = _TestPlugin()
-    plugins.load_plugins()
-    plugins.pm.register(plugin, name="dqtool-test-plugin")
-    try:
+    with registered_plugin(_TestPlugin(), "dqtool-test-plugin") as plugin:
         yield plugin
-    finally:
-        plugins.pm.unregister(plugin)
 
 
 def test_a_registered_plugin_method_is_listed(test_plugin, run_cli):
@@ -72,15 +69,11 @@ def test_a_method_registered_twice_is_one_line_naming_both_plugins(test_plugin, 
     class Again(_TestPlugin):
         pass
 
-    again = Again()
-    plugins.pm.register(again, name="dqtool-test-plugin-again")
-    try:
+    with registered_plugin(Again(), "dqtool-test-plugin-again"):
         with pytest.raises(PluginError, match="registered twice: by dqtool-test-plugin and by dqtool-test-plugin-again"):
             plugins.skinning_methods()
         code, _, err = run_cli("methods")
         assert code == 2 and "registered twice" in err and len(err.strip().splitlines()) == 1
-    finally:
-        plugins.pm.unregister(again)
 
 
 def test_a_plugin_that_fails_to_import_is_skipped_with_a_warning(capsys):

@@ -14,7 +14,7 @@ import pytest
 import dqtool
 from broken_rigs import BREAKERS, joint_outside_hierarchy, non_uniform_scale_key, shuffled_joints
 from broken_rigs import unaligned_axis, unnormalised_weights
-from conftest import GLTF_ASSETS, USD_ASSETS, asset_id
+from conftest import GLTF_ASSETS, USD_ASSETS, asset_id, registered_plugin
 from dqtool import plugins
 from dqtool.errors import UsageError
 from dqtool.rig.align import align
@@ -307,13 +307,8 @@ class _RulePlugin:
 
 @pytest.fixture
 def rule_plugin():
-    plugin = _RulePlugin()
-    plugins.load_plugins()
-    plugins.pm.register(plugin, name="dqtool-test-rule-plugin")
-    try:
+    with registered_plugin(_RulePlugin(), "dqtool-test-rule-plugin") as plugin:
         yield plugin
-    finally:
-        plugins.pm.unregister(plugin)
 
 
 def test_a_plugin_rule_fires(rule_plugin, run_cli, tmp_path):
