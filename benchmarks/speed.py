@@ -211,7 +211,9 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
     rows: dict[str, dict[str, float]] = {}
     for name, method in METHODS.items():
         job_used = stored if name == STORED_RADII else job
-        speed = vertex_frames / best_seconds(lambda: method.deform(job_used), repeat)
+        # a fresh cache each call: dqs-bc without stored radii computes them every time, as one `pose` call does
+        speed = vertex_frames / best_seconds(
+            lambda: method.deform(dataclasses.replace(job_used, cache={})), repeat)
         rows[name] = {
             "speed": speed,
             "vs_usd_dqs": speed / usd["dqs"],
