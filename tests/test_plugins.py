@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 
 import click
 import numpy as np
@@ -141,3 +144,15 @@ def test_the_example_plugin_is_installed_and_loaded(run_cli):
     assert example["provides"]["skinning_methods"] == ["rigid"]
     assert example["provides"]["rules"] == ["EX001"]
     assert example["provides"]["commands"] == ["joints"]
+
+
+@pytest.mark.parametrize("allow, loaded", [("", False), ("dqtool-example", True), ("someone-else", False)])
+def test_the_allow_list_decides_which_installed_plugins_load(allow, loaded):
+    pytest.importorskip("dqtool_example")
+    env = {**os.environ, "DQTOOL_LOAD_PLUGINS": allow}
+    done = subprocess.run([sys.executable, "-m", "dqtool", "plugins", "--format", "json"], env=env,
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    names = {p["name"] for p in json.loads(done.stdout)}
+    assert ("dqtool-example" in names) is loaded
+    assert set(plugins.DEFAULT_PLUGINS) <= names
