@@ -247,8 +247,8 @@ def test_bad_input_raises_one_line_naming_the_prim(tmp_path, body, expected):
 def test_influences_subsets_geom_bind_and_normalisation(arm_asset):
     _, asset = arm_asset
     arm = next(m.primitives[0] for m in asset.meshes if m.name == "Arm")
-    # skel:joints ["A/B", "A/B/C", "A"] maps mesh joint k onto skeleton joints [1, 2, 0].
-    np.testing.assert_array_equal(arm.joints, [[0, 1], [0, 1], [1, 2], [2, 1]])
+    # skel:joints ["A/B", "A/B/C", "A"] maps mesh joint k onto skeleton joints [1, 2, 0]; a zero-weight slot names 0.
+    np.testing.assert_array_equal(arm.joints, [[0, 0], [0, 1], [1, 2], [2, 1]])
     np.testing.assert_allclose(arm.weights, [[1, 0], [0.5, 0.5], [0.5, 0.5], [0.75, 0.25]])
     np.testing.assert_allclose(arm.positions, [[0.5, 0, 0], [1.5, 0, 1], [1.5, 0, 3], [0.5, 0, 4]])
     assert arm.extras["usd:skinningMethod"] == "classicLinear"

@@ -491,7 +491,9 @@ class _StageReader:
         if not np.all(np.isfinite(weights)):
             raise self.fail(where, f"jointWeights of point {int(np.argwhere(~np.isfinite(weights))[0, 0])} "
                                    "is not finite")
-        return order[indices], self._normalised_weights(weights, where)
+        weights = self._normalised_weights(weights, where)
+        # a slot without weight names joint 0: USD allows any index there, glTF validators flag a used one
+        return np.where(weights != 0, order[indices], 0), weights
 
     def _mesh_joint_order(self, query, record: _SkeletonRecord, where: str) -> np.ndarray:
         """``(J_mesh,)`` int64: skeleton joint index of each entry of the mesh's joint order (skel:joints)."""
