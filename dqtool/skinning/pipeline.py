@@ -193,7 +193,7 @@ def pose_asset(
                         rest[instance.skin])
         posed.append(PosedPrimitive(instance, p, method.deform(job, **options), transforms[instance.skin][0]))
     if not posed:
-        raise UsageError("the asset has no skinned mesh to pose", asset.source_path)
+        raise UsageError("the asset has no skinned mesh", asset.source_path)
     return posed
 
 
