@@ -138,3 +138,26 @@ def test_commands_say_what_the_reader_repaired(tmp_path, run_cli):
     source = USD / "usdImaging__usdImagingGL__testenv__testUsdImagingGLUsdSkel__arm.usda"
     code, _, err = run_cli("pose", source, "--frame", "3", "-o", tmp_path / "p.npy")
     assert code == 0 and "dqtool: warning:" in err and "not unit quaternions (normalised" in err
+
+
+def test_a_prim_added_under_a_moved_source_root_lands_where_its_node_is(tmp_path):
+    """The writer adds prims under the source's root prim; their transform is relative to that prim's world."""
+    from dqtool.io.usd import write_usd
+    from dqtool.posed import with_static_meshes
+
+    stage = Usd.Stage.Open(str(USD / "usdImaging__usdImagingGL__testenv__testUsdImagingGLUsdSkel__arm.usda"))
+    stage.GetRootLayer().Export(str(tmp_path / "arm.usda"))
+    moved = Usd.Stage.Open(str(tmp_path / "arm.usda"))
+    UsdGeom.Xformable(moved.GetPrimAtPath("/Model")).AddTranslateOp(UsdGeom.XformOp.PrecisionDouble, "moved").Set((10, 0, 0))
+    moved.Save()
+    asset = files.load(tmp_path / "arm.usda")
+    posed = pose_asset(asset, "lbs", 0, [0.0])
+    static, new_nodes = with_static_meshes(asset, posed, lambda item, p: p, "copy")  # rest-pose copies
+    write_usd(static, tmp_path / "out.usda")
+    out = Usd.Stage.Open(str(tmp_path / "out.usda"))
+    cache = UsdGeom.XformCache()
+    added = [p for p in out.Traverse() if p.GetName().endswith("_copy") and p.IsA(UsdGeom.Mesh)]
+    assert added
+    for prim in added:
+        world = np.array(cache.GetLocalToWorldTransform(prim)).T  # column-vector convention
+        np.testing.assert_allclose(world, np.eye(4), atol=1e-9)  # new root nodes are at the world origin

@@ -53,7 +53,7 @@ import numpy as np
 from .. import animation as anim
 from ..errors import UsageError
 from ..model import RADIUS_ATTRIBUTE, Asset, Primitive
-from .usd_read import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, transform_points
+from .usd_read import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, matrix_from_gf, transform_points
 
 DEFAULT_TIME_CODES_PER_SECOND = 30.0
 ROOT_NAME = "Root"
@@ -575,16 +575,23 @@ class _RigWriter:
                              "by one static matrix")
 
     def _author_transform(self, prim, node: int) -> None:
-        """``xformOp:transform`` of a new prim: ``node``'s world, time-sampled if the bound animation moves it."""
-        from pxr import UsdGeom
+        """``xformOp:transform`` of a new prim so that its world is ``node``'s, time-sampled if the bound animation
+        moves it: relative to the world of the prim it is added under (an Xform copied from a source may move)."""
+        from pxr import Usd, UsdGeom
 
         op = UsdGeom.Xformable(prim).MakeMatrixXform()
+        parent = prim.GetParent()
+
+        def local(world: np.ndarray, code) -> np.ndarray:
+            parent_world = matrix_from_gf(UsdGeom.XformCache(code).GetLocalToWorldTransform(parent))
+            return np.linalg.inv(parent_world) @ world
+
         if self.bound is not None and self._moves(node, self.bound):
             codes, worlds = self._dense_worlds(self.bound)
             for code, world in zip(codes, worlds[:, node]):
-                op.Set(gf_matrix(world), float(code))
+                op.Set(gf_matrix(local(world, float(code))), float(code))
         else:
-            op.Set(gf_matrix(self.rest_world[node]))
+            op.Set(gf_matrix(local(self.rest_world[node], Usd.TimeCode.Default())))
         for a in range(len(self.asset.animations)):
             if a != self.bound and self._moves(node, a):
                 self.warnings.append(f"{prim.GetPath()}: animation {self.asset.animations[a].name!r} moves this "
