@@ -10,6 +10,7 @@ import click
 from ..bake.morph import MODES, bake
 from ..bake.sampling import BakeOptions
 from ..errors import UsageError
+from ..skinning.pipeline import default_fps
 from .common import load_asset, progress, save_asset
 from .skinning_options import collect_method_options, method_options, resolve_animation
 
@@ -44,7 +45,7 @@ def command(asset, output, method, strength, polynomial, axis, extra_options, fp
     options = BakeOptions(
         method=method,
         method_options=collect_method_options(strength, polynomial, axis, extra_options),
-        fps=fps if fps is not None else _default_fps(source),
+        fps=fps if fps is not None else default_fps(source),
         animations=_animations(source, animation_key),
         mode=mode,
         interpolation=interpolation,
@@ -68,12 +69,6 @@ def refuse_morph_options(context: click.Context) -> None:
              if context.get_parameter_source(name) is click.core.ParameterSource.COMMANDLINE]
     if given:
         raise UsageError(f"{', '.join(given)} shape glTF morph targets; a USD point cache takes none of them")
-
-
-def _default_fps(source) -> float:
-    if source.source_format == "usd":
-        return float(source.passthrough.get("usd", {}).get("timeCodesPerSecond", 24.0))
-    return 30.0
 
 
 def _animations(source, key) -> list[int]:

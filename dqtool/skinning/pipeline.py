@@ -197,16 +197,23 @@ def pose_asset(
     return posed
 
 
+def default_fps(asset: Asset) -> float:
+    """Frames per second when none is asked for: a USD input's timeCodesPerSecond (its frames are its time codes),
+    30 otherwise."""
+    if asset.source_format == "usd":
+        return float(asset.passthrough.get("usd", {}).get("timeCodesPerSecond", 24.0))
+    return 30.0
+
+
 def frame_time(asset: Asset, animation_index: int | None, frame: int, fps: float | None) -> float:
     """Seconds of frame ``frame``.
 
     glTF input: frame k is ``start + k / fps`` of the animation (fps default 30), the same frames ``bake`` samples.
     USD input without ``fps``: frame k is time code k, i.e. ``k / timeCodesPerSecond`` (USD's own rule).
     """
-    usd = asset.passthrough.get("usd", {})
     if fps is None and asset.source_format == "usd":
-        return frame / float(usd.get("timeCodesPerSecond", 24.0))
-    fps = 30.0 if fps is None else fps
+        return frame / default_fps(asset)
+    fps = default_fps(asset) if fps is None else fps
     if not np.isfinite(fps) or fps <= 0:
         raise UsageError(f"--fps must be a positive number, got {fps}")
     start = asset.animations[animation_index].start if animation_index is not None else 0.0
