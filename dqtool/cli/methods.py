@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import click
+from rich.markup import escape
 from rich.table import Table
 
 from .. import plugins
@@ -35,5 +36,5 @@ def command(output_format: str) -> None:
         table.add_column(column)
     for m in methods:
         params = "\n".join(f"{p['name']} = {p['default']}: {p['help']}" for p in m["parameters"]) or "-"
-        table.add_row(m["name"], m["description"], params, m["plugin"])
+        table.add_row(escape(m["name"]), escape(m["description"]), escape(params), escape(m["plugin"]))
     stdout_console.print(table)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import click
+from rich.markup import escape
 from rich.table import Table
 
 from .. import plugins
@@ -22,8 +23,9 @@ def command(output_format: str) -> None:
         table.add_column(column)
     for plugin in described:
         if not plugin["loaded"]:
-            table.add_row(plugin["name"], "-", f"[red]not loaded[/red]: {plugin['error']}")
+            table.add_row(escape(plugin["name"]), "-", f"[red]not loaded[/red]: {escape(plugin['error'])}")
             continue
         provides = "; ".join(f"{kind}: {', '.join(items)}" for kind, items in plugin["provides"].items())
-        table.add_row(plugin["name"], plugin["version"] or ("built-in" if plugin["builtin"] else "-"), provides or "-")
+        version = plugin["version"] or ("built-in" if plugin["builtin"] else "-")
+        table.add_row(escape(plugin["name"]), version, escape(provides) or "-")
     stdout_console.print(table)
