@@ -20,7 +20,7 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any
 
-from .model import Asset, Primitive
+from .model import Asset, Primitive, hierarchy_depth
 
 
 def describe(asset: Asset) -> dict[str, Any]:
@@ -36,8 +36,6 @@ def describe(asset: Asset) -> dict[str, Any]:
 
 
 def _skin(asset: Asset, index: int) -> dict[str, Any]:
-    from .model import hierarchy_depth
-
     skin = asset.skins[index]
     parents = skin.joint_parents(asset.nodes)
     depth = hierarchy_depth(parents)

@@ -14,23 +14,9 @@ from fixtures.rigs import bent_cylinder
 from gltf_validator import errors, validate, validator_available
 
 pxr = pytest.importorskip("pxr")
-from pxr import Gf, UsdSkel, Vt  # noqa: E402
+from usdskel_oracle import skin_points  # noqa: E402
 
 SKINNED_ASSETS = [p for p in GLTF_ASSETS if read_gltf(p).skinned_instances()]
-
-
-def usdskel_points(job, frame: int, method: str) -> np.ndarray:
-    """UsdSkel's C++ skinning of one frame of a job (row-vector matrices: transposed)."""
-    positions = job.positions if job.positions.ndim == 2 else job.positions[frame]
-    points = Vt.Vec3fArray.FromNumpy(np.asarray(positions, dtype=np.float32))
-    xforms = Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(job.skin_matrices[frame].transpose(0, 2, 1)))
-    ok = UsdSkel.SkinPoints(
-        getattr(UsdSkel.Tokens, method), Gf.Matrix4d(1), xforms,
-        Vt.IntArray.FromNumpy(job.joints.astype(np.int32).ravel()),
-        Vt.FloatArray.FromNumpy(job.weights.astype(np.float32).ravel()), job.joints.shape[1], points, True,
-    )
-    assert ok
-    return np.array(points, dtype=np.float64)
 
 
 def sample_times(asset, count: int = 5) -> tuple[int | None, np.ndarray]:
@@ -52,7 +38,7 @@ def test_pose_matches_usdskel_on_shared_assets(path, method, token):
         transforms = joint_transforms(asset, instance.skin, world)
         job = build_job(asset, instance, primitive, animation_index, times, transforms)
         for frame in range(len(times)):
-            expected = usdskel_points(job, frame, token)
+            expected = skin_points(job, frame, token)
             assert np.abs(item.deformed.positions[frame] - expected).max() <= 1e-5 * size
 
 

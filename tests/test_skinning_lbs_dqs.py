@@ -16,7 +16,7 @@ from dqtool.skinning.dqs import dqs
 from dqtool.skinning.lbs import lbs
 
 pxr = pytest.importorskip("pxr")
-from pxr import Gf, UsdSkel, Vt  # noqa: E402
+from usdskel_oracle import skin_normals, skin_points  # noqa: E402
 
 F32 = np.float32
 
@@ -59,31 +59,6 @@ def random_job(
     )
 
 
-def usd_points(job: SkinningJob, frame: int, method: str) -> np.ndarray:
-    points = Vt.Vec3fArray.FromNumpy(np.asarray(job.positions, dtype=F32))
-    xforms = Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(job.skin_matrices[frame].transpose(0, 2, 1)))
-    ok = UsdSkel.SkinPoints(
-        getattr(UsdSkel.Tokens, method), Gf.Matrix4d(1), xforms,
-        Vt.IntArray.FromNumpy(job.joints.astype(np.int32).ravel()),
-        Vt.FloatArray.FromNumpy(job.weights.astype(F32).ravel()), job.joints.shape[1], points, True,
-    )
-    assert ok
-    return np.array(points, dtype=np.float64)
-
-
-def usd_normals(job: SkinningJob, frame: int, method: str) -> np.ndarray:
-    """UsdSkel.SkinNormals given each joint's upper 3x3 (row-vector convention: transposed)."""
-    normals = Vt.Vec3fArray.FromNumpy(np.asarray(job.normals, dtype=F32))
-    xforms = Vt.Matrix3dArray.FromNumpy(np.ascontiguousarray(job.skin_matrices[frame, :, :3, :3].transpose(0, 2, 1)))
-    ok = UsdSkel.SkinNormals(
-        getattr(UsdSkel.Tokens, method), Gf.Matrix3d(1), xforms,
-        Vt.IntArray.FromNumpy(job.joints.astype(np.int32).ravel()),
-        Vt.FloatArray.FromNumpy(job.weights.astype(F32).ravel()), job.joints.shape[1], normals, True,
-    )
-    assert ok
-    return np.array(normals, dtype=np.float64)
-
-
 def assert_close_to_usd(ours: np.ndarray, theirs: np.ndarray) -> None:
     scale = max(1.0, float(np.abs(theirs).max()))
     np.testing.assert_allclose(ours, theirs, rtol=1e-5, atol=1e-5 * scale)
@@ -96,7 +71,7 @@ def test_lbs_matches_usdskel(seed, influences):
     job = random_job(seed, influences=influences, stretch=seed == 2)
     result = lbs(job)
     for frame in range(job.frame_count):
-        assert_close_to_usd(result.positions[frame], usd_points(job, frame, "classicLinear"))
+        assert_close_to_usd(result.positions[frame], skin_points(job, frame, "classicLinear"))
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
@@ -106,7 +81,7 @@ def test_dqs_matches_usdskel(seed, influences, stretch):
     job = random_job(seed, influences=influences, stretch=stretch)
     result = dqs(job)
     for frame in range(job.frame_count):
-        assert_close_to_usd(result.positions[frame], usd_points(job, frame, "dualQuaternion"))
+        assert_close_to_usd(result.positions[frame], skin_points(job, frame, "dualQuaternion"))
 
 
 def test_dqs_matches_usdskel_in_both_block_plans():
@@ -120,7 +95,7 @@ def test_dqs_matches_usdskel_in_both_block_plans():
         assert isinstance(blocks[0].vertices, kind)
         result = dqs(job)
         for frame in range(job.frame_count):
-            assert_close_to_usd(result.positions[frame], usd_points(job, frame, "dualQuaternion"))
+            assert_close_to_usd(result.positions[frame], skin_points(job, frame, "dualQuaternion"))
 
 
 def test_dqs_two_phase_scale_per_frame_like_usdskel():
@@ -133,7 +108,7 @@ def test_dqs_two_phase_scale_per_frame_like_usdskel():
     job = dataclasses.replace(job, skin_matrices=skin)
     result = dqs(job)
     for frame in range(2):
-        assert_close_to_usd(result.positions[frame], usd_points(job, frame, "dualQuaternion"))
+        assert_close_to_usd(result.positions[frame], skin_points(job, frame, "dualQuaternion"))
 
 
 def test_dqs_hemisphere_fix_past_180_degrees():
@@ -151,7 +126,7 @@ def test_dqs_hemisphere_fix_past_180_degrees():
     )
     result = dqs(job).positions[0]
     np.testing.assert_allclose(result, [[-1.0, 0.0, 0.0], [0.0, -2.0, 0.5]], atol=1e-12)
-    assert_close_to_usd(result, usd_points(job, 0, "dualQuaternion"))
+    assert_close_to_usd(result, skin_points(job, 0, "dualQuaternion"))
     dq, _ = dualquat.from_matrices(skin[0])
     assert np.dot(dq[0, :4], dq[1, :4]) < 0
 
@@ -188,14 +163,14 @@ def test_dqs_normals_match_usdskel_on_rigid_rigs():
     job = random_job(3, influences=4)
     result = dqs(job)
     for frame in range(job.frame_count):
-        np.testing.assert_allclose(result.normals[frame], usd_normals(job, frame, "dualQuaternion"), atol=2e-6)
+        np.testing.assert_allclose(result.normals[frame], skin_normals(job, frame, "dualQuaternion"), atol=2e-6)
 
 
 def test_lbs_normals_match_usdskel_on_rigid_rigs():
     """On rigid joints the blend of normal matrices is the blend of rotations, which is what UsdSkel does."""
     job = random_job(4, influences=3, zero_fraction=0.0)
     for frame in range(job.frame_count):
-        np.testing.assert_allclose(lbs(job).normals[frame], usd_normals(job, frame, "classicLinear"), atol=2e-6)
+        np.testing.assert_allclose(lbs(job).normals[frame], skin_normals(job, frame, "classicLinear"), atol=2e-6)
 
 
 def test_normals_use_the_inverse_transpose_under_non_uniform_scale():
@@ -212,7 +187,7 @@ def test_normals_use_the_inverse_transpose_under_non_uniform_scale():
         np.testing.assert_allclose(np.einsum("na,na->n", result.normals[0], unit(tangent_moved)), 0.0, atol=1e-6)
         np.testing.assert_allclose(result.tangents[0], unit(tangent_moved), atol=1e-9)
     for token in ("dualQuaternion", "classicLinear"):
-        theirs = usd_normals(job, 0, token)
+        theirs = skin_normals(job, 0, token)
         assert np.abs(theirs - expected).max() > 0.05
         assert np.abs(np.einsum("na,na->n", theirs, unit(tangent_moved))).max() > 0.05
 
@@ -248,7 +223,7 @@ def test_more_frames_than_one_chunk(monkeypatch):
     for method, token in ((lbs, "classicLinear"), (dqs, "dualQuaternion")):
         result = method(job)
         for frame in (0, 4, 8):
-            assert_close_to_usd(result.positions[frame], usd_points(job, frame, token))
+            assert_close_to_usd(result.positions[frame], skin_points(job, frame, token))
 
 
 def test_zero_weight_slots_may_hold_any_joint_index():
@@ -293,7 +268,7 @@ def test_vertices_without_weight_like_usdskel():
     for method, token in ((lbs, "classicLinear"), (dqs, "dualQuaternion")):
         result = method(job)
         for frame in range(job.frame_count):
-            assert_close_to_usd(result.positions[frame], usd_points(job, frame, token))
+            assert_close_to_usd(result.positions[frame], skin_points(job, frame, token))
     np.testing.assert_array_equal(dqs(job).positions[:, :10], np.broadcast_to(job.positions[:10], (2, 10, 3)))
 
 

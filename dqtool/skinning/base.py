@@ -48,7 +48,8 @@ class SkinningJob:
         radii: ``(N,)`` float64 stored joint radii (``_DQ_RADIUS``) or None to compute on demand.
         triangles: ``(T, 3)`` int64 triangles (for methods that recompute normals), possibly empty.
         cache: scratch space for what a method derives from the rest mesh alone (joint radii, say).  The pipeline
-            hands the same dict to every frame batch of one primitive, so such data is computed once per bake.
+            hands the same dict to every frame batch of one primitive, so such data is computed once per bake
+            (the pipeline keeps its own per-primitive data there too, under keys starting with ``"pipeline"``).
     """
 
     positions: np.ndarray

@@ -87,6 +87,8 @@ def rest_positions(primitive: Primitive, rest_skin_matrices: np.ndarray) -> np.n
     positions = np.asarray(primitive.positions, dtype=np.float64)
     joints = np.asarray(primitive.joints, dtype=np.int64)
     weights = np.asarray(primitive.weights, dtype=np.float64)
+    if np.array_equal(rest_skin_matrices, np.broadcast_to(np.eye(4), rest_skin_matrices.shape)):
+        return positions * weights.sum(axis=1, keepdims=True)  # the same sum, without gathering N matrices
     out = np.zeros_like(positions)
     for k in range(joints.shape[1]):
         matrices = rest_skin_matrices[joints[:, k]]
@@ -149,11 +151,21 @@ def build_job(
         joint_globals=joint_globals,
         joint_parents=skin.joint_parents(asset.nodes),
         rest_globals=rest_globals,
-        rest_positions=rest_positions(primitive, rest_skin),
+        rest_positions=_cached(cache, "rest positions", lambda: rest_positions(primitive, rest_skin)),
         radii=None if radii is None else np.asarray(radii, dtype=np.float64).reshape(-1),
         triangles=primitive.triangles(),
         cache={} if cache is None else cache,
     )
+
+
+def _cached(cache: dict | None, key: str, compute):
+    """``compute()``, kept in the primitive's cache (when there is one) for its next frame batch."""
+    if cache is None:
+        return compute()
+    key = ("pipeline", key)
+    if key not in cache:
+        cache[key] = compute()
+    return cache[key]
 
 
 def skinned_primitives(asset: Asset) -> Iterator[tuple[Instance, int, Primitive]]:
