@@ -19,6 +19,10 @@ class DqtoolError(Exception):
     def __str__(self) -> str:
         return f"{self.path}: {self.message}" if self.path else self.message
 
+    def lines(self) -> list[str]:
+        """The lines the CLI prints, each as ``dqtool: LINE`` on stderr (one, unless a subclass collects several)."""
+        return [str(self)]
+
 
 class InputError(DqtoolError):
     """The input file cannot be read or does not hold what the command needs."""

@@ -40,7 +40,8 @@ class DqtoolGroup(click.Group):
         except DqtoolError as error:
             if debug:
                 raise
-            click.echo(f"dqtool: {error}", err=True)
+            for line in error.lines():
+                click.echo(f"dqtool: {line}", err=True)
             sys.exit(EXIT_INPUT)
         except Exception as error:  # anything unforeseen still gets one line, not a traceback
             if debug:

@@ -6,7 +6,8 @@ import importlib
 
 from dqtool import hookimpl
 
-COMMANDS = ("inspect", "plugins", "methods", "pose", "radii", "validate", "reorder", "align", "bake", "convert")
+COMMANDS = ("inspect", "plugins", "methods", "pose", "radii", "validate", "reorder", "align", "bake", "convert",
+            "profiles", "measure", "individualize")
 
 
 @hookimpl

@@ -111,6 +111,7 @@ class StageSettings:
         frames_per_second: playback rate hint.
         default_prim: name of the root prim (a new stage's SkelRoot or Xform).
         source: the USD file the asset was read from, when it still exists: writers start from a flattened copy.
+        custom_layer_data: entries for the root layer's customLayerData (``passthrough["usd_custom_layer_data"]``).
     """
 
     up_axis: str = "Y"
@@ -119,6 +120,7 @@ class StageSettings:
     frames_per_second: float = DEFAULT_TIME_CODES_PER_SECOND
     default_prim: str = ROOT_NAME
     source: str | None = None
+    custom_layer_data: dict[str, str] = field(default_factory=dict)
 
     @classmethod
     def for_asset(cls, asset: Asset, time_codes_per_second=None, up_axis=None, meters_per_unit=None,
@@ -137,6 +139,7 @@ class StageSettings:
             frames_per_second=float(frames_per_second or usd.get("framesPerSecond") or tcps),
             default_prim=identifier(usd.get("defaultPrim") or ROOT_NAME),
             source=str(usd["source"]) if usd.get("source") and Path(usd["source"]).is_file() else None,
+            custom_layer_data=dict(asset.passthrough.get("usd_custom_layer_data", {})),
         )
         if settings.up_axis not in ("Y", "Z"):
             raise UsageError(f"up axis must be Y or Z, not {settings.up_axis!r}")
@@ -161,6 +164,9 @@ class StageSettings:
         root = stage.GetPrimAtPath(f"/{self.default_prim}")
         if root:
             stage.SetDefaultPrim(root)
+        if self.custom_layer_data:
+            layer = stage.GetRootLayer()
+            layer.customLayerData = {**dict(layer.customLayerData), **self.custom_layer_data}
 
 
 def _bound_animation(asset: Asset, key) -> int | None:

@@ -1,0 +1,102 @@
+"""``dqtool individualize``: fit a template rig to one patient's measurements; write the twin and a report."""
+
+from __future__ import annotations
+
+import json
+
+import click
+from rich.markup import escape
+from rich.table import Table
+
+from ..errors import InputError
+from ..io.files import atomic_output
+from .common import echo_json, echo_warnings, format_option, load_asset, save_asset, stdout_console
+from .measure import choose_profile
+
+
+@click.command()
+@click.argument("template", type=click.Path(dir_okay=False))
+@click.argument("measurements", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
+              help="The twin (.glb/.gltf/.usda/.usdc/.usd).")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
+              help="Write the report as JSON (all lengths in mm).")
+@click.option("--profile", "profile_name", default=None,
+              help="Profile name or file; overrides the measurement file's 'profile' (default: that, else detected).")
+@click.option("--allow-outside-reference", "allow_reason", metavar="REASON", default=None,
+              help="Accept values far outside the adult reference ranges, for this reason (recorded in the report).")
+@click.option("--embed-measurements", is_flag=True,
+              help="Record the subject code and the targets in the twin's metadata (off by default: privacy).")
+@format_option("text", "json")
+def command(template: str, measurements: str, output: str, report_path: str | None, profile_name: str | None,
+            allow_reason: str | None, embed_measurements: bool, output_format: str) -> None:
+    """Fit TEMPLATE to the sizes in MEASUREMENTS (a dqtool-measurements/1 YAML file).
+
+    Lengths scale bones along themselves, girths scale the surface round them, stature sets every unmeasured
+    segment; the twin is re-measured and the report says how close each measurement came.  Exit code 1 when a
+    measurement misses its tolerance (lengths 0.5% or 1 mm, girths 2% or 3 mm, stature 1%).
+    """
+    from ..individualize.fit import Request, individualize
+    from ..individualize.measurements import peek_profile
+    from ..individualize.report import build_report, embed_measurements as embed, missed
+
+    if allow_reason is not None and not allow_reason.strip():
+        raise InputError("--allow-outside-reference needs a reason")
+    source = load_asset(template)
+    profile = choose_profile(source, profile_name or peek_profile(measurements), relative_to=measurements)
+    patient = read_checked(measurements, profile, source, allow_reason)
+    echo_warnings(patient.warnings)
+    requests = [Request(t.name, t.side, t.value_mm) for t in patient.targets]
+    twin, result = individualize(source, profile, requests)
+    if embed_measurements:
+        embed(twin, {"subject": patient.subject, "profile": profile.name, "units": "mm",
+                     "targets": [{"name": t.name, "side": t.side, "value": t.value_mm} for t in patient.targets]})
+    save_asset(twin, output, inputs=(template, measurements))
+    report = build_report(template=template, measurements_file=measurements, subject=patient.subject,
+                          profile=profile, result=result, output=output, allow_outside_reference=allow_reason,
+                          warnings=patient.warnings)
+    if report_path:
+        with atomic_output(report_path, inputs=(template, measurements, output)) as staged:
+            staged.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    echo_warnings(result.warnings)
+    if output_format == "json":
+        echo_json(report)
+    else:
+        render_table(report, output)
+    misses = missed(report)
+    if misses:
+        names = ", ".join(f"{m['name']} ({m['side']})" for m in misses)
+        click.echo(f"dqtool: {output}: {len(misses)} measurement(s) outside tolerance: {names}", err=True)
+        return 1
+    return 0
+
+
+def read_checked(measurements: str, profile, asset, allow_reason: str | None):
+    """The measurement file read against ``profile``, with the profile joints ``asset`` lacks reported in the
+    same error (every problem at once)."""
+    from ..individualize.measure import check_joints
+    from ..individualize.measurements import MeasurementErrors, peek_measurement_names, read_measurements
+
+    problems: list[str] = []
+    patient = None
+    try:
+        patient = read_measurements(measurements, known=profile.known_sides(), allow_outside_reference=allow_reason)
+    except MeasurementErrors as error:
+        problems += error.lines()
+    names = sorted(set(peek_measurement_names(measurements)) & set(profile.definitions))
+    problems += [f"{asset.source_path}: {p}" for p in check_joints(profile, asset, names)]
+    if problems:
+        raise MeasurementErrors(problems, path=measurements)
+    return patient
+
+
+def render_table(report: dict, output: str) -> None:
+    table = Table(title=f"{output}: profile {report['profile']['name']}, mm")
+    columns = ("measurement", "side", "target", "template", "achieved", "residual", "%", "ok")
+    for column in columns:
+        table.add_column(column, justify="left" if column in ("measurement", "side") else "right", no_wrap=True)
+    for row in report["measurements"]:
+        table.add_row(escape(row["name"]), row["side"], f"{row['target']:.1f}", f"{row['template']:.1f}",
+                      f"{row['achieved']:.1f}", f"{row['residual']:+.2f}", f"{row['residual_percent']:+.3f}",
+                      "yes" if row["within_tolerance"] else "NO")
+    stdout_console.print(table)

@@ -1,0 +1,306 @@
+"""Fit a template rig to one patient's measurements (``dqtool individualize``).
+
+The rules (docs/individualize.md):
+
+- each measured length scales the segments between its two joints along their bones (bone directions never
+  change, joints stay connected, so the re-measured length equals the target);
+- each extent (a foot's heel-to-toe length) scales its chain like a length, by the factor that makes the
+  re-measured extent come out right;
+- each girth sets the radial factor round its bone at ``at``, blended over the surface by the skin weights
+  (:mod:`dqtool.individualize.deform`); girths are met by a few rounds of re-measuring and correcting, because a
+  vertex near a joint also follows the neighbouring bone (extents and stature are solved in the same rounds);
+- every other segment of the skeleton, and the radial size of bones with no girth, takes one global factor ``k``:
+  the factor that makes the stature (a ``height`` measurement) come out right when it is given; otherwise the
+  geometric mean of the measured length ratios (1 when no length is given), and the stature follows;
+- rest transforms (node translations) and inverse bind matrices are rebuilt, joint radii recomputed when the asset
+  stores them, morph targets scaled with their region;
+- animations: a translation key of a joint scales with its parent's bone; the skeleton root's motion scales with
+  its height above the floor (leg length), so a walk does not slide; with a height measurement the soles stay on
+  the floor they stood on.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import animation as anim
+from ..errors import InputError
+from ..model import Asset
+from ..skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii
+from .deform import SkinModel, fit_primitive, joint_factors, new_bind_positions, skin_model
+from .measure import RestGeometry, check_joints, measure_site, rest_geometry
+from .profiles import Profile, Site
+from .segments import Goal, SegmentPlan, plan_segments
+
+CONVERGED = 2e-4
+"""Relative residual under which a girth or the stature counts as met (a tenth of the tightest tolerance)."""
+MAX_ROUNDS = 25
+
+
+@dataclass(frozen=True)
+class Request:
+    """One requested value: a measurement name, a side (``left``, ``right``, or ``both`` for every side the
+    profile defines) and the value in millimetres."""
+
+    name: str
+    side: str
+    value_mm: float
+
+
+@dataclass
+class FitResult:
+    """What a fit did.
+
+    Attributes:
+        goals: every target, with the template's value.
+        achieved_mm: per goal, the fitted rig's re-measured value.
+        k: the global factor.
+        rounds: re-measuring rounds used.
+        warnings: one line each.
+    """
+
+    goals: list[Goal]
+    achieved_mm: list[float]
+    k: float
+    rounds: int
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class _Parameters:
+    """What the re-measuring rounds solve for: the global factor, a radial factor per girth, a segment factor per
+    extent."""
+
+    k: float
+    radial: np.ndarray
+    extent: np.ndarray
+
+
+def resolve_goals(asset: Asset, profile: Profile, requests: list[Request], geometry: RestGeometry) -> list[Goal]:
+    """One goal per requested side, with the template's value measured on ``geometry``.
+
+    Raises:
+        InputError: a name the profile lacks, a side it does not define, joints the rig lacks (all at once).
+    """
+    problems = check_joints(profile, asset, sorted({r.name for r in requests if r.name in profile.definitions}))
+    goals = []
+    for request in requests:
+        definition = profile.definitions.get(request.name)
+        if definition is None:
+            problems.append(f"profile {profile.name!r} defines no measurement {request.name!r}")
+            continue
+        sites = definition.sites if request.side == "both" else [s for s in definition.sites if s.side == request.side]
+        if not sites:
+            problems.append(f"{request.name}: profile {profile.name!r} defines no {request.side} side")
+        if problems:
+            continue
+        for site in sites:
+            template, _ = measure_site(geometry, definition.kind, site)
+            if template <= 0:
+                problems.append(f"{request.name}: the template measures 0 there ({', '.join(site.joints)})")
+                continue
+            nodes = tuple(geometry.lookup[j] for j in site.joints)
+            goals.append(Goal(request.name, site.side, definition.kind, nodes, site.at, request.value_mm, template,
+                              site.joints, site.horizontal))
+    if problems:
+        raise FitErrors([f"{asset.source_path or 'template'}: {p}" for p in problems])
+    return goals
+
+
+class FitErrors(InputError):
+    """Every problem a fit found before it started, one line each."""
+
+    def __init__(self, problems: list[str]):
+        super().__init__("; ".join(problems))
+        self.problems = problems
+
+    def lines(self) -> list[str]:
+        return list(self.problems)
+
+
+def individualize(asset: Asset, profile: Profile, requests: list[Request]) -> tuple[Asset, FitResult]:
+    """A fitted copy of ``asset`` and what the fit achieved (the input is not changed)."""
+    template = rest_geometry(asset, profile)
+    goals = resolve_goals(asset, profile, requests, template)
+    lengths, girths, extents = ([g for g in goals if g.kind == kind] for kind in ("length", "girth", "extent"))
+    height = next((g for g in goals if g.kind == "height"), None)
+    profile_nodes = {template.lookup[j] for j in profile.all_joints() if j in template.lookup}
+    plan = plan_segments(asset, lengths + extents, profile_nodes)
+    models = {s: skin_model(asset, s, plan, girths) for s in range(len(asset.skins))}
+    keep_floor = any(d.kind == "height" for d in profile.definitions.values())
+    parameters = _Parameters(_initial_k(lengths, height), np.array([g.ratio for g in girths]),
+                             np.array([g.ratio for g in extents]))
+    history: list[tuple[np.ndarray, np.ndarray]] = []
+    for rounds in range(1, MAX_ROUNDS + 1):
+        for goal, factor in zip(extents, parameters.extent):
+            plan.set_factor(goal, factor)
+        fitted = apply_fit(asset, plan, models, parameters, template, keep_floor)
+        geometry = rest_geometry(fitted, profile)
+        achieved = [_measure_goal(geometry, g) for g in goals]
+        if _converged(goals, achieved) or rounds == MAX_ROUNDS:
+            break
+        _update(parameters, girths, extents, height, goals, achieved, history)
+    warnings = _warnings(goals, achieved, height, history)
+    if RADIUS_ATTRIBUTE in _attribute_names(fitted):
+        attach_radii(fitted, axis=_stored_axis(asset))
+    return fitted, FitResult(goals, achieved, parameters.k, rounds, warnings)
+
+
+def _initial_k(lengths: list[Goal], height: Goal | None) -> float:
+    if height is not None:
+        return height.ratio
+    if lengths:
+        return float(np.exp(np.mean([np.log(g.ratio) for g in lengths])))
+    return 1.0
+
+
+def _measure_goal(geometry: RestGeometry, goal: Goal) -> float:
+    site = Site(goal.side, *(goal.joints or (None, None)), at=goal.at, horizontal=goal.horizontal)
+    return measure_site(geometry, goal.kind, site)[0]
+
+
+def _converged(goals: list[Goal], achieved: list[float]) -> bool:
+    return all(abs(a / g.target_mm - 1.0) < CONVERGED for g, a in zip(goals, achieved) if g.kind != "length")
+
+
+def _update(parameters: _Parameters, girths: list[Goal], extents: list[Goal], height: Goal | None,
+            goals: list[Goal], achieved: list[float], history: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    """One correcting round: a diagonal secant step in log space on every solved factor (radial by its girth's
+    miss, extent by its extent's, ``k`` by the stature's).  The first round assumes each value follows its factor
+    one to one."""
+    achieved_of = {id(g): a for g, a in zip(goals, achieved)}
+    steered = girths + extents + ([height] if height is not None else [])
+    x = np.log(np.concatenate([parameters.radial, parameters.extent, [parameters.k]])[: len(steered)])
+    miss = np.log(np.array([max(achieved_of[id(g)], 1e-12) / g.target_mm for g in steered]))
+    history.append((x, miss))
+    slope = np.ones(len(steered))
+    if len(history) >= 2:
+        dx, dm = history[-1][0] - history[-2][0], history[-1][1] - history[-2][1]
+        moved = np.abs(dx) > 1e-12
+        slope[moved] = np.clip(dm[moved] / dx[moved], 0.05, 2.0)
+    x = np.exp(x - np.clip(miss / slope, -0.3, 0.3))
+    parameters.radial = x[: len(girths)]
+    parameters.extent = x[len(girths): len(girths) + len(extents)]
+    if height is not None:
+        parameters.k = float(x[-1])
+
+
+def _warnings(goals: list[Goal], achieved: list[float], height: Goal | None,
+              history: list[tuple[np.ndarray, np.ndarray]]) -> list[str]:
+    out = []
+    if height is not None and history and abs(history[-1][1][-1]) > CONVERGED:
+        out.append("stature: the unmeasured segments cannot make up the difference (the measured lengths fix "
+                   "most of the height)")
+    return out
+
+
+def _attribute_names(asset: Asset) -> set[str]:
+    return {name for mesh in asset.meshes for p in mesh.primitives for name in p.attributes}
+
+
+def _stored_axis(asset: Asset) -> str:
+    from ..rig.rules import ValidationContext
+    from ..rig.validate import detect_axis
+
+    return detect_axis(ValidationContext(asset))[0]
+
+
+# --- applying one set of parameters ---------------------------------------------------------------------------------
+
+
+def apply_fit(asset: Asset, plan: SegmentPlan, models: dict[int, SkinModel], parameters: _Parameters,
+              template: RestGeometry, keep_floor: bool) -> Asset:
+    """A copy of ``asset`` with the joints moved, the meshes fitted, the inverse binds and animations rebuilt."""
+    fitted = copy.copy(asset)
+    fitted.nodes = copy.deepcopy(asset.nodes)
+    factors = plan.factors(parameters.k)
+    _scale_translations(fitted, factors)
+    fitted.skins = [copy.copy(skin) for skin in asset.skins]
+    fitted.meshes = [copy.copy(mesh) for mesh in asset.meshes]
+    for mesh in fitted.meshes:
+        mesh.primitives = list(mesh.primitives)
+    fitted_primitives: set[tuple[int, int]] = set()
+    for skin_index, model in models.items():
+        moved = new_bind_positions(model, factors)
+        fitted.skins[skin_index].inverse_bind = _inverse_binds(model.bind, moved)
+        along, isotropic = joint_factors(model, asset, factors, parameters.k, plan.top_joints)
+        for instance in asset.instances:
+            if instance.skin != skin_index:
+                continue
+            for p, primitive in enumerate(asset.meshes[instance.mesh].primitives):
+                if primitive.joints is None or primitive.weights is None or (instance.mesh, p) in fitted_primitives:
+                    continue
+                fitted_primitives.add((instance.mesh, p))
+                fitted.meshes[instance.mesh].primitives[p] = fit_primitive(
+                    primitive, model, moved, along, isotropic, parameters.radial, parameters.k)
+    fitted.animations = _scaled_animations(asset, factors)
+    _move_roots(fitted, asset, plan, template, keep_floor)
+    return fitted
+
+
+def _scale_translations(asset: Asset, factors: np.ndarray) -> None:
+    nodes = asset.nodes
+    nodes.translation = nodes.translation * factors[:, None]
+    if nodes.matrix is not None and nodes.has_matrix is not None:
+        nodes.matrix = nodes.matrix.copy()
+        nodes.matrix[:, :3, 3] *= factors[:, None]
+
+
+def _inverse_binds(bind: np.ndarray, moved: np.ndarray) -> np.ndarray:
+    new_bind = bind.copy()
+    new_bind[:, :3, 3] = moved
+    return np.linalg.inv(new_bind)
+
+
+def _scaled_animations(asset: Asset, factors: np.ndarray) -> list:
+    animations = []
+    for animation in asset.animations:
+        copied = copy.copy(animation)
+        copied.channels = []
+        for channel in animation.channels:
+            channel = copy.copy(channel)
+            if channel.path == "translation":
+                channel.values = channel.values * factors[channel.node]
+            copied.channels.append(channel)
+        animations.append(copied)
+    return animations
+
+
+def _move_roots(fitted: Asset, asset: Asset, plan: SegmentPlan, template: RestGeometry, keep_floor: bool) -> None:
+    """Put the soles back on the template's floor (``keep_floor``) and scale each skeleton root's motion by its
+    new height above that floor."""
+    if not plan.top_joints:
+        return
+    fitted_geometry = rest_geometry(fitted)
+    up = template.up
+    floor = float((template.points @ up).min())
+    lift = floor - float((fitted_geometry.points @ up).min()) if keep_floor else 0.0
+    world = anim.global_matrices(asset, None, np.zeros(1))[0]
+    for root in plan.top_joints:
+        parent = int(asset.nodes.parents[root])
+        parent_linear = world[parent, :3, :3] if parent >= 0 else np.eye(3)
+        local_lift = np.linalg.solve(parent_linear, lift * up)
+        old_height = float(template.node_positions[root] @ up) - floor
+        new_height = float(fitted_geometry.node_positions[root] @ up) + lift - floor
+        motion = new_height / old_height if old_height > 0 and new_height > 0 else 1.0
+        rest = asset.nodes.translation[root]
+        fitted.nodes.translation[root] = rest + local_lift
+        if fitted.nodes.has_matrix is not None and fitted.nodes.has_matrix[root]:
+            fitted.nodes.matrix[root, :3, 3] += local_lift
+        for animation in fitted.animations:
+            for channel in animation.channels:
+                if channel.node == root and channel.path == "translation":
+                    channel.values = _root_motion(channel, rest, local_lift, motion)
+
+
+def _root_motion(channel, rest: np.ndarray, lift: np.ndarray, motion: float) -> np.ndarray:
+    """Keys as ``rest + lift + motion · (key - rest)`` (CUBICSPLINE tangents scale by ``motion`` alone)."""
+    values = np.asarray(channel.values, dtype=np.float64)
+    if channel.interpolation == "CUBICSPLINE":
+        out = values * motion
+        out[:, 1] = rest + lift + motion * (values[:, 1] - rest)
+        return out
+    return rest + lift + motion * (values - rest)
