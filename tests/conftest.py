@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+
+# Methods that cache precomputed data on disk (the cor plugin) write into a scratch folder, not the user's cache.
+os.environ.setdefault("DQTOOL_CACHE_DIR", tempfile.mkdtemp(prefix="dqtool-test-cache-"))
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_ASSETS = REPO.parent / "shared" / "assets"

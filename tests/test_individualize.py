@@ -239,3 +239,43 @@ def test_two_measurements_of_one_bone_are_refused(box_profile):
     profile = parse_profile(BOX_ARM_PROFILE + "  arm_length: {kind: length, from: shoulder, to: wrist}\n", "p")
     with pytest.raises(InputError, match="both set the length"):
         individualize(simple_arm(), profile, [Request("arm_length", "both", 3000.0), ARM_REQUESTS[0]])
+
+
+# --- a rig nobody here wrote ------------------------------------------------------------------------------------------
+
+FIGURE_PROFILE = """\
+schema: dqtool-profile/1
+name: figure
+measurements:
+  stature: {kind: height}
+  upper_arm_length:
+    kind: length
+    left: {from: arm_joint_L_1, to: arm_joint_L_2}
+    right: {from: arm_joint_R_1, to: arm_joint_R_2}
+  thigh_length:
+    kind: length
+    left: {from: leg_joint_L_1, to: leg_joint_L_2}
+    right: {from: leg_joint_R_1, to: leg_joint_R_2}
+  thigh_girth:
+    kind: girth
+    at: 0.3
+    left: {from: leg_joint_L_1, to: leg_joint_L_2}
+    right: {from: leg_joint_R_1, to: leg_joint_R_2}
+"""
+
+
+def test_a_shared_rig_with_a_users_profile_fits_within_tolerance():
+    from conftest import SHARED_ASSETS
+    from dqtool.io.files import load
+
+    figure = load(SHARED_ASSETS / "gltf" / "RiggedFigure" / "RiggedFigure.glb")  # flat-shaded: split vertices
+    profile = parse_profile(FIGURE_PROFILE, "figure.yaml")
+    template = by_name(measure(figure, profile))
+    assert template[("thigh_girth", "left")] > 0
+    requests = [Request("stature", "both", 1700.0), Request("upper_arm_length", "left", 300.0),
+                Request("upper_arm_length", "right", 310.0), Request("thigh_length", "both", 420.0),
+                Request("thigh_girth", "both", 1.1 * template[("thigh_girth", "left")])]
+    twin, result = individualize(figure, profile, requests)
+    check_met(result)
+    before = {(f.code, f.severity) for f in validate(figure).findings}
+    assert {(f.code, f.severity) for f in validate(twin).findings} <= before

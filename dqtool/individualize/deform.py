@@ -131,12 +131,13 @@ def joint_factors(model: SkinModel, asset: Asset, factors: np.ndarray, k: float,
 
 
 def fit_primitive(primitive: Primitive, model: SkinModel, moved: np.ndarray, along: np.ndarray,
-                  isotropic: np.ndarray, radial: np.ndarray, k: float) -> Primitive:
+                  isotropic: np.ndarray, radial: np.ndarray, k: float, positions_only: bool = False) -> Primitive:
     """A copy of ``primitive`` with bind-space positions, normals, tangents and morph deltas fitted.
 
     Args:
         moved: ``(J, 3)`` new bind positions; along, isotropic: ``(J,)`` from :func:`joint_factors`;
         radial: ``(G,)`` radial factor per girth goal; k: the global factor (radial default).
+        positions_only: fit the positions alone (the re-measuring rounds need nothing else).
     """
     positions = np.asarray(primitive.positions, dtype=np.float64)
     joints = np.asarray(primitive.joints, dtype=np.int64)
@@ -145,19 +146,26 @@ def fit_primitive(primitive: Primitive, model: SkinModel, moved: np.ndarray, alo
     weights = np.divide(weights, total, out=np.zeros_like(weights), where=total > 0)
     unweighted = total[:, 0] <= 0
     out = np.zeros_like(positions)
-    linear = np.zeros((len(positions), 3, 3))
-    for slot in range(joints.shape[1]):
-        mapped, jacobian = _joint_map(positions, joints[:, slot], model, moved, along, isotropic, radial, k)
+    linear = None if positions_only else np.zeros((len(positions), 3, 3))
+    for slot in np.flatnonzero(weights.any(axis=0)):
+        mapped, jacobian = _joint_map(positions, joints[:, slot], model, moved, along, isotropic, radial, k,
+                                      with_jacobian=not positions_only)
         out += weights[:, slot, None] * mapped
-        linear += weights[:, slot, None, None] * jacobian
+        if linear is not None:
+            linear += weights[:, slot, None, None] * jacobian
     out[unweighted] = positions[unweighted]
+    if linear is None:
+        fitted = Primitive(**{**primitive.__dict__})
+        fitted.positions = out.astype(np.float32)
+        return fitted
     linear[unweighted] = np.eye(3)
     return _with_linear_part(primitive, out, linear)
 
 
 def _joint_map(points: np.ndarray, joint: np.ndarray, model: SkinModel, moved: np.ndarray, along: np.ndarray,
-               isotropic: np.ndarray, radial: np.ndarray, k: float) -> tuple[np.ndarray, np.ndarray]:
-    """``F_j(x)`` ``(N, 3)`` and its linear part ``(N, 3, 3)`` for one influence slot (joint ``(N,)``)."""
+               isotropic: np.ndarray, radial: np.ndarray, k: float,
+               with_jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """``F_j(x)`` ``(N, 3)`` and its linear part ``(N, 3, 3)`` (or None) for one influence slot (joint ``(N,)``)."""
     offset = points - model.positions[joint]
     u = model.axis[joint]
     has_bone = np.any(u != 0, axis=1)
@@ -171,13 +179,15 @@ def _joint_map(points: np.ndarray, joint: np.ndarray, model: SkinModel, moved: n
     radial_factor = np.where(has_bone, radial_factor, isotropic[joint])
     lengthwise = projection[:, None] * u
     mapped = moved[joint] + along_factor[:, None] * lengthwise + radial_factor[:, None] * (offset - lengthwise)
+    if not with_jacobian:
+        return mapped, None
     outer = u[:, :, None] * u[:, None, :]
     jacobian = along_factor[:, None, None] * outer + radial_factor[:, None, None] * (np.eye(3) - outer)
     return mapped, jacobian
 
 
 def _with_linear_part(primitive: Primitive, positions: np.ndarray, linear: np.ndarray) -> Primitive:
-    inverse_transpose = np.swapaxes(np.linalg.inv(linear), 1, 2)
+    inverse_transpose = _inverse_transpose(linear)
     fitted = Primitive(**{**primitive.__dict__})
     fitted.positions = positions.astype(np.float32)
     if primitive.normals is not None:
@@ -188,6 +198,14 @@ def _with_linear_part(primitive: Primitive, positions: np.ndarray, linear: np.nd
     fitted.targets = [_fitted_target(target, linear, inverse_transpose) for target in primitive.targets]
     fitted.attributes = dict(primitive.attributes)
     return fitted
+
+
+def _inverse_transpose(matrices: np.ndarray) -> np.ndarray:
+    """``(N, 3, 3)`` inverse transposes by cofactors (an order faster than ``np.linalg.inv`` on many 3x3s)."""
+    a, b, c = matrices[:, 0], matrices[:, 1], matrices[:, 2]
+    cofactors = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=1)
+    determinant = np.einsum("na,na->n", a, cofactors[:, 0])
+    return cofactors / determinant[:, None, None]
 
 
 def _fitted_target(target: dict[str, np.ndarray], linear: np.ndarray, inverse_transpose: np.ndarray) -> dict:

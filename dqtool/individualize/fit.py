@@ -137,12 +137,13 @@ def individualize(asset: Asset, profile: Profile, requests: list[Request]) -> tu
     for rounds in range(1, MAX_ROUNDS + 1):
         for goal, factor in zip(extents, parameters.extent):
             plan.set_factor(goal, factor)
-        fitted = apply_fit(asset, plan, models, parameters, template, keep_floor)
-        geometry = rest_geometry(fitted, profile)
+        fitted = apply_fit(asset, plan, models, parameters, template, keep_floor, positions_only=True)
+        geometry = rest_geometry(fitted, profile, same_topology=template)
         achieved = [_measure_goal(geometry, g) for g in goals]
         if _converged(goals, achieved) or rounds == MAX_ROUNDS:
             break
         _update(parameters, girths, extents, height, goals, achieved, history)
+    fitted = apply_fit(asset, plan, models, parameters, template, keep_floor)
     warnings = _warnings(goals, achieved, height, history)
     if RADIUS_ATTRIBUTE in _attribute_names(fitted):
         attach_radii(fitted, axis=_stored_axis(asset))
@@ -212,8 +213,9 @@ def _stored_axis(asset: Asset) -> str:
 
 
 def apply_fit(asset: Asset, plan: SegmentPlan, models: dict[int, SkinModel], parameters: _Parameters,
-              template: RestGeometry, keep_floor: bool) -> Asset:
-    """A copy of ``asset`` with the joints moved, the meshes fitted, the inverse binds and animations rebuilt."""
+              template: RestGeometry, keep_floor: bool, positions_only: bool = False) -> Asset:
+    """A copy of ``asset`` with the joints moved, the meshes fitted, the inverse binds and animations rebuilt
+    (with ``positions_only``, the meshes' normals, tangents and morph targets left as they were)."""
     fitted = copy.copy(asset)
     fitted.nodes = copy.deepcopy(asset.nodes)
     factors = plan.factors(parameters.k)
@@ -235,7 +237,7 @@ def apply_fit(asset: Asset, plan: SegmentPlan, models: dict[int, SkinModel], par
                     continue
                 fitted_primitives.add((instance.mesh, p))
                 fitted.meshes[instance.mesh].primitives[p] = fit_primitive(
-                    primitive, model, moved, along, isotropic, parameters.radial, parameters.k)
+                    primitive, model, moved, along, isotropic, parameters.radial, parameters.k, positions_only)
     fitted.animations = _scaled_animations(asset, factors)
     _move_roots(fitted, asset, plan, template, keep_floor)
     return fitted
@@ -274,7 +276,7 @@ def _move_roots(fitted: Asset, asset: Asset, plan: SegmentPlan, template: RestGe
     new height above that floor."""
     if not plan.top_joints:
         return
-    fitted_geometry = rest_geometry(fitted)
+    fitted_geometry = rest_geometry(fitted, same_topology=template)
     up = template.up
     floor = float((template.points @ up).min())
     lift = floor - float((fitted_geometry.points @ up).min()) if keep_floor else 0.0

@@ -42,6 +42,8 @@ class RestGeometry:
         lookup: profile joint name -> node index.
         top_nodes: ``(N,)`` int64 node of each vertex's top-weighted joint.
         parents: ``(Nn,)`` int64 node parents.
+        kept: ``(N,)`` int64 which of the asset's skinned vertices (concatenated) each point is: the weld, which
+            an asset with the same topology (a fitted copy) can reuse.
     """
 
     node_positions: np.ndarray
@@ -52,6 +54,7 @@ class RestGeometry:
     lookup: dict[str, int] = field(default_factory=dict)
     top_nodes: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     parents: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    kept: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 @dataclass
@@ -89,8 +92,10 @@ def asset_up(asset: Asset, profile: Profile | None = None) -> np.ndarray:
     return UP_AXES["+y"]
 
 
-def rest_geometry(asset: Asset, profile: Profile | None = None) -> RestGeometry:
-    """The rest-pose geometry of ``asset``.
+def rest_geometry(asset: Asset, profile: Profile | None = None, same_topology: RestGeometry | None = None
+                  ) -> RestGeometry:
+    """The rest-pose geometry of ``asset`` (welded as ``same_topology`` was, when given: a fitted copy of the
+    asset that geometry came from).
 
     Raises:
         InputError: the asset has no skinned mesh.
@@ -106,7 +111,10 @@ def rest_geometry(asset: Asset, profile: Profile | None = None) -> RestGeometry:
         offset += primitive.vertex_count
     if not points:
         raise InputError("the asset has no skinned mesh to measure", asset.source_path)
-    first, faces = weld(np.concatenate(points), np.concatenate(triangles))
+    if same_topology is not None:
+        first, faces = same_topology.kept, same_topology.triangles
+    else:
+        first, faces = weld(np.concatenate(points), np.concatenate(triangles))
     return RestGeometry(
         node_positions=world[0, :, :3, 3].copy(),
         points=np.concatenate(points)[first],
@@ -116,21 +124,24 @@ def rest_geometry(asset: Asset, profile: Profile | None = None) -> RestGeometry:
         lookup=profile_lookup(profile, asset) if profile else joint_lookup(asset),
         top_nodes=np.concatenate(top_nodes)[first],
         parents=np.asarray(asset.nodes.parents, dtype=np.int64),
+        kept=first,
     )
 
 
 def weld(points: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Merge vertices at the same place (to 1e-7 of the extent), so that a mesh split at UV or normal seams, or
+    """Merge vertices at the same place (to 1e-6 of the extent), so that a mesh split at UV or normal seams, or
     flat-shaded with three vertices per triangle, still cuts into closed loops.
 
     Returns:
         ``(first (M,) int64, triangles (T, 3) int64)``: the vertex kept for each place, and the triangles
         indexing the kept vertices.
     """
+    low = points.min(axis=0) if len(points) else np.zeros(3)
     extent = float(np.ptp(points, axis=0).max()) if len(points) else 0.0
-    step = extent * 1e-7 if extent > 0 else 1.0
-    _, first, inverse = np.unique(np.round(points / step).astype(np.int64), axis=0, return_index=True,
-                                  return_inverse=True)
+    step = extent * 1e-6 if extent > 0 else 1.0
+    cells = np.round((points - low) / step).astype(np.int64)  # each axis below 2^20 + 1
+    keys = (cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2]
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     return first, inverse.reshape(-1)[triangles]
 
 

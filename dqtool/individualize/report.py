@@ -7,7 +7,7 @@ per measurement and side: ``name``, ``side``, ``kind``, ``target``, ``template``
 global factor, and ``rounds``), ``allow_outside_reference`` (the reason given, or null), ``output`` (``path``,
 ``sha256``), ``warnings``.
 
-Tolerances: lengths 0.5% or 1 mm, girths 2% or 3 mm (whichever is larger), heights 1%.
+Tolerances: lengths and extents 0.5% or 1 mm, girths 2% or 3 mm (whichever is larger), heights 1%.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from .fit import FitResult
 from .profiles import Profile
 from .segments import Goal
 
-TOLERANCES = {"length": (0.005, 1.0), "girth": (0.02, 3.0), "height": (0.01, 0.0)}
+TOLERANCES = {"length": (0.005, 1.0), "extent": (0.005, 1.0), "girth": (0.02, 3.0), "height": (0.01, 0.0)}
 """kind -> (relative, absolute mm): a measurement is met within the larger of the two."""
 
 

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-HULL_DIRECTIONS = 4096
-"""Directions sampled to find the convex hull's vertices; a hull vertex whose exterior angle is below
-2π/4096 may be missed, which shortens the perimeter by a relative 1e-7 or less."""
+HULL_DIRECTIONS = 1440
+"""Directions sampled to find the convex hull's vertices; a hull vertex whose exterior angle is below a quarter
+degree may be missed, which shortens the perimeter by a relative 3e-6 or less."""
 
 
 @dataclass
@@ -71,8 +71,8 @@ def cut(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray, normal: n
     where = points[edge_a] + fraction[..., None] * (points[edge_b] - points[edge_a])  # (S, 2, 3)
     basis = plane_basis(normal)
     segments = (where - origin) @ basis.T
-    keys = np.sort(np.stack([edge_a, edge_b], axis=-1), axis=-1)  # (S, 2, 2): the mesh edge of each end
-    _, node = np.unique(keys.reshape(-1, 2), axis=0, return_inverse=True)
+    low, high = np.minimum(edge_a, edge_b), np.maximum(edge_a, edge_b)  # (S, 2): the mesh edge of each end
+    _, node = np.unique(low * len(points) + high, return_inverse=True)
     component = connected_components(node.reshape(-1, 2))
     return Section(segments, component, int(component.max()) + 1)
 
@@ -123,6 +123,7 @@ def hull_perimeter(points: np.ndarray) -> float:
     The hull's vertices are the points extreme in some direction; taken in the order of the directions they win,
     consecutive winners are consecutive hull vertices.
     """
+    points = np.unique(points, axis=0)
     if len(points) < 2:
         return 0.0
     angles = np.linspace(0.0, 2 * np.pi, HULL_DIRECTIONS, endpoint=False)
