@@ -5,24 +5,20 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-import numpy as np
 
 from .. import posed as posed_outputs
-from ..errors import UsageError
 from ..io import files, meshfiles
 from .common import load_asset, save_asset
 from ..skinning.pipeline import frame_time, pose_asset
-from .skinning_options import (animation_option, collect_method_options, method_options, resolve_animation)
+from .skinning_options import (animation_option, check_time_options, collect_method_options, method_options,
+                               resolve_animation, time_options)
 
 POINT_SUFFIXES = (".npy", ".obj", ".ply")
 
 
 @click.command()
 @click.argument("asset", type=click.Path(dir_okay=False))
-@click.option("--time", "seconds", type=float, default=None, help="Time in seconds.")
-@click.option("--frame", type=click.IntRange(min=0), default=None, help="Frame number (see --fps).")
-@click.option("--fps", type=float, default=None,
-              help="Frames per second for --frame [default: 30; USD input: its time codes].")
+@time_options
 @animation_option
 @method_options
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
@@ -33,12 +29,7 @@ def command(asset, seconds, frame, fps, animation_key, method, strength, polynom
     The .npy output holds the world-space positions of every skinned primitive: node-index order, then primitive
     order, then vertex order.
     """
-    if (seconds is None) == (frame is None):
-        raise UsageError("give exactly one of --time or --frame")
-    if fps is not None and frame is None:
-        raise UsageError("--fps goes with --frame")
-    if seconds is not None and not np.isfinite(seconds):
-        raise UsageError(f"--time must be a finite number of seconds, got {seconds}")
+    check_time_options(seconds, frame, fps)
     source = load_asset(asset)
     animation_index = resolve_animation(source, animation_key)
     when = seconds if seconds is not None else frame_time(source, animation_index, frame, fps)

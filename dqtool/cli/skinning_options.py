@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-
 import click
+import numpy as np
 
 from ..errors import UsageError
 from ..model import AXES as SIGNED_AXES
@@ -51,3 +51,30 @@ def resolve_animation(asset: Asset, key) -> int | None:
         return asset.find_animation(key)
     except KeyError as error:
         raise UsageError(error.args[0], asset.source_path) from None
+
+
+def time_options(function):
+    """``--time``, ``--frame`` and ``--fps``: when to pose (see :func:`check_time_options`)."""
+    decorators = [
+        click.option("--time", "seconds", type=float, default=None, help="Time in seconds."),
+        click.option("--frame", type=click.IntRange(min=0), default=None, help="Frame number (see --fps)."),
+        click.option("--fps", type=float, default=None,
+                     help="Frames per second for --frame [default: 30; USD input: its time codes]."),
+    ]
+    for decorator in reversed(decorators):
+        function = decorator(function)
+    return function
+
+
+def check_time_options(seconds: float | None, frame: int | None, fps: float | None) -> None:
+    """Exactly one of ``--time`` and ``--frame``; ``--fps`` only with ``--frame``; a finite time.
+
+    Raises:
+        UsageError: otherwise.
+    """
+    if (seconds is None) == (frame is None):
+        raise UsageError("give exactly one of --time or --frame")
+    if fps is not None and frame is None:
+        raise UsageError("--fps goes with --frame")
+    if seconds is not None and not np.isfinite(seconds):
+        raise UsageError(f"--time must be a finite number of seconds, got {seconds}")

@@ -7,7 +7,7 @@ import importlib
 from dqtool import hookimpl
 
 COMMANDS = ("inspect", "plugins", "methods", "pose", "radii", "validate", "reorder", "align", "bake", "convert",
-            "profiles", "measure", "individualize")
+            "profiles", "measure", "individualize", "template", "compare")
 
 
 @hookimpl
