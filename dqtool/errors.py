@@ -34,3 +34,21 @@ class UsageError(DqtoolError):
 
 class PluginError(DqtoolError):
     """A plugin registered something the host cannot use (a duplicate name, a wrong ``register`` call)."""
+
+
+class InputErrors(InputError):
+    """Several problems found at once (a measurement file, a profile, a fit's targets), one line each.
+
+    Args:
+        problems: every problem, each a full line (naming its file and, where known, its line).
+    """
+
+    def __init__(self, problems: list[str], path: str | None = None):
+        super().__init__("\n".join(problems), path)
+        self.problems = list(problems)
+
+    def __str__(self) -> str:
+        return "\n".join(self.problems)
+
+    def lines(self) -> list[str]:
+        return list(self.problems)

@@ -10,7 +10,8 @@ import pytest
 from dqtool import animation as anim
 from dqtool.errors import InputError
 from dqtool.individualize import sections
-from dqtool.individualize.fit import FitErrors, Request, individualize
+from dqtool.errors import InputErrors
+from dqtool.individualize.fit import Request, individualize
 from dqtool.individualize.measure import measure, rest_geometry
 from dqtool.individualize.profiles import builtin_names, detect_profile, load_profile, parse_profile
 from dqtool.individualize.report import tolerance_mm
@@ -229,7 +230,7 @@ def test_fit_recomputes_stored_joint_radii_and_scales_morph_targets(box_profile)
 
 
 def test_problems_before_a_fit_are_reported_together(box_profile):
-    with pytest.raises(FitErrors) as caught:
+    with pytest.raises(InputErrors) as caught:
         individualize(simple_arm(), box_profile,
                       [Request("stature", "both", 1700.0), Request("upper_arm_length", "left", 300.0)])
     assert len(caught.value.lines()) == 2

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import animation as anim
-from ..errors import InputError
+from ..errors import InputError, InputErrors
 from ..model import Asset
 from ..skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii
 from .deform import SkinModel, fit_primitive, joint_factors, new_bind_positions, skin_model
@@ -83,7 +83,7 @@ def resolve_goals(asset: Asset, profile: Profile, requests: list[Request], geome
     """One goal per requested side, with the template's value measured on ``geometry``.
 
     Raises:
-        InputError: a name the profile lacks, a side it does not define, joints the rig lacks (all at once).
+        InputErrors: a name the profile lacks, a side it does not define, joints the rig lacks (all at once).
     """
     problems = check_joints(profile, asset, sorted({r.name for r in requests if r.name in profile.definitions}))
     goals = []
@@ -106,19 +106,8 @@ def resolve_goals(asset: Asset, profile: Profile, requests: list[Request], geome
             goals.append(Goal(request.name, site.side, definition.kind, nodes, site.at, request.value_mm, template,
                               site.joints, site.horizontal))
     if problems:
-        raise FitErrors([f"{asset.source_path or 'template'}: {p}" for p in problems])
+        raise InputErrors([f"{asset.source_path or 'template'}: {p}" for p in problems])
     return goals
-
-
-class FitErrors(InputError):
-    """Every problem a fit found before it started, one line each."""
-
-    def __init__(self, problems: list[str]):
-        super().__init__("; ".join(problems))
-        self.problems = problems
-
-    def lines(self) -> list[str]:
-        return list(self.problems)
 
 
 def individualize(asset: Asset, profile: Profile, requests: list[Request]) -> tuple[Asset, FitResult]:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import animation as anim
-from ..errors import InputError
+from ..errors import InputError, InputErrors
 from ..model import Asset
 from ..skinning.pipeline import joint_transforms, rest_positions, skinned_primitives
 from . import sections
@@ -216,12 +216,12 @@ def measure(asset: Asset, profile: Profile, names: list[str] | None = None,
     """Every measurement of ``profile`` (or the named ones) on ``asset``, one per side, in profile order.
 
     Raises:
-        InputError: a named measurement's joints are missing from the asset.
+        InputErrors: a named measurement's joints are missing from the asset (one line each).
     """
     names = measurable(profile, asset) if names is None else names
     problems = check_joints(profile, asset, names)
     if problems:
-        raise InputError("; ".join(problems), asset.source_path)
+        raise InputErrors([f"{asset.source_path or 'asset'}: {p}" for p in problems])
     geometry = geometry or rest_geometry(asset, profile)
     return [m for name in names for m in measure_definition(geometry, profile.definitions[name])]
 

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from ..errors import InputError, UsageError
+from ..errors import InputError, InputErrors, UsageError
 from .reference import FAR_ABOVE, FAR_BELOW, REFERENCE, Range
 
 UNITS: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}  # millimetres per unit
@@ -108,20 +108,13 @@ class MeasurementFile:
     warnings: list[str] = field(default_factory=list)  # one line each, "FILE:LINE: ..."
 
 
-class MeasurementErrors(InputError):
-    """Every problem of a measurement file, one line each (``FILE:LINE: what is wrong``)."""
+class MeasurementErrors(InputErrors):
+    """Every problem of a measurement file, one line each (``FILE:LINE: what is wrong``), and the warnings found
+    on the way."""
 
     def __init__(self, problems: list[str], path: str | None = None, warnings: list[str] | None = None):
-        super().__init__("\n".join(problems))
-        self.path = path
-        self.problems = list(problems)
+        super().__init__(problems, path)
         self.warnings = list(warnings or [])
-
-    def __str__(self) -> str:
-        return "\n".join(self.problems)
-
-    def lines(self) -> list[str]:
-        return list(self.problems)
 
 
 # --- reading ----------------------------------------------------------------------------------------------------------

@@ -29,7 +29,7 @@ from typing import Any
 
 import yaml
 
-from ..errors import InputError
+from ..errors import InputError, InputErrors
 from ..model import Asset
 
 SCHEMA = "dqtool-profile/1"
@@ -168,21 +168,10 @@ def parse_profile(text: str, path: str, source: str = "built-in") -> Profile:
         problems.append("joint_prefixes must be a list of strings")
         prefixes = []
     if problems:
-        raise ProfileErrors([f"{path}: {p}" for p in problems])
+        raise InputErrors([f"{path}: {p}" for p in problems])
     name = str(document.get("name") or Path(path).stem)
     return Profile(name=name, description=str(document.get("description", "")), definitions=definitions, up=up,
                    joint_prefixes=tuple(prefixes), source=source, text=text)
-
-
-class ProfileErrors(InputError):
-    """Every problem of a profile file, one line each."""
-
-    def __init__(self, problems: list[str]):
-        super().__init__("; ".join(problems))
-        self.problems = problems
-
-    def lines(self) -> list[str]:
-        return list(self.problems)
 
 
 def _definition(name: str, spec: Any, problems: list[str]) -> Definition | None:
