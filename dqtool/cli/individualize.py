@@ -99,4 +99,4 @@ def render_table(report: dict, output: str) -> None:
         table.add_row(escape(row["name"]), row["side"], f"{row['target']:.1f}", f"{row['template']:.1f}",
                       f"{row['achieved']:.1f}", f"{row['residual']:+.2f}", f"{row['residual_percent']:+.3f}",
                       "yes" if row["within_tolerance"] else "NO")
-    stdout_console.print(table)
+    stdout_console.print(table, width=max(stdout_console.width, 100))  # a pipe's 80 columns would cut it
