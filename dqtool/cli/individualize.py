@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import click
+from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
@@ -99,4 +100,5 @@ def render_table(report: dict, output: str) -> None:
         table.add_row(escape(row["name"]), row["side"], f"{row['target']:.1f}", f"{row['template']:.1f}",
                       f"{row['achieved']:.1f}", f"{row['residual']:+.2f}", f"{row['residual_percent']:+.3f}",
                       "yes" if row["within_tolerance"] else "NO")
-    stdout_console.print(table, width=max(stdout_console.width, 100))  # a pipe's 80 columns would cut it
+    wide = stdout_console if stdout_console.is_terminal else Console(width=110)  # a pipe's 80 columns cut it
+    wide.print(table)
