@@ -1,4 +1,4 @@
-"""The built-in skinning methods: ``lbs``, ``dqs`` and ``dqs-bc``, registered like any plugin's."""
+"""The built-in skinning methods: ``lbs``, ``dqs``, ``dqs-bc`` and ``dqs-bcx``, registered like any plugin's."""
 
 from __future__ import annotations
 
@@ -8,9 +8,11 @@ from dqtool import hookimpl
 @hookimpl
 def register_skinning_methods(register):
     from ..skinning.compensation import BulgeCompensatedDqs
+    from ..skinning.compensation_x import ExtendedCompensatedDqs
     from ..skinning.dqs import DualQuaternionSkinning
     from ..skinning.lbs import LinearBlendSkinning
 
     register(LinearBlendSkinning())
     register(DualQuaternionSkinning())
     register(BulgeCompensatedDqs())
+    register(ExtendedCompensatedDqs())
