@@ -36,7 +36,6 @@ from .results import RESULTS, write_section
 from .scene import SceneFigures, scene_figures
 
 IMAGES = Path(__file__).resolve().parents[1] / "docs" / "images"
-PICTURE_WIDTH = 12.0  # inches at 100 dpi: every picture is 1200 px wide whatever the number of methods
 
 COMMAND = "python -m benchmarks.quality"
 RADIUS = 1.0
@@ -127,16 +126,16 @@ def cylinder_comparison(methods: dict) -> session.Comparison:
 
 
 def write_pictures(comparisons: dict[str, session.Comparison]) -> list[Path]:
-    """``docs/images/compare-<scene>.png`` for every comparison, 1200 px wide (needs matplotlib)."""
+    """``docs/images/compare-<scene>.png`` for every comparison, a panel of the default width per method (needs
+    matplotlib)."""
     from dqtool.compare import render
 
     IMAGES.mkdir(parents=True, exist_ok=True)
     written = []
     for name, comparison in comparisons.items():
         path = IMAGES / f"compare-{name}.png"
-        panel = (PICTURE_WIDTH - render.BAR_WIDTH) / len(comparison.results)
         with atomic_output(path) as staged:
-            render.render(comparison, staged, panel_width=panel)
+            render.render(comparison, staged)
         written.append(path)
     return written
 
