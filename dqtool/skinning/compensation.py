@@ -29,6 +29,7 @@ import numpy as np
 from ..errors import InputError, UsageError
 from ..mathx import dualquat, quat
 from ..model import hierarchy_depth
+from . import accel
 from .base import Deformed, Param, SkinningJob
 from .dqs import dqs, joint_dual_quaternions
 from .lbs import check_job, check_options, job_influences
@@ -179,7 +180,8 @@ def check_rig(job: SkinningJob) -> None:
             raise InputError(f"{name} must be {shape} to match the skin matrices, got {np.shape(getattr(job, name))}")
 
 
-def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str) -> np.ndarray:
+def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str,
+              compiled: bool | None = None) -> np.ndarray:
     """``(N,)`` float64: the job's stored radii, or radii computed from its rest pose (``job.rest_positions``; for a
     job without them, its positions, the first frame's when they carry a frame axis), kept in ``job.cache`` for the
     primitive's next frame batch."""
@@ -194,7 +196,8 @@ def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: s
         positions = np.asarray(job.positions if job.rest_positions is None else job.rest_positions, np.float64)
         if positions.ndim == 3:
             positions = positions[0]
-        job.cache[key] = joint_radii(positions, joints, weights, job.rest_globals, job.joint_parents, axis=axis)
+        job.cache[key] = joint_radii(positions, joints, weights, job.rest_globals, job.joint_parents, axis=axis,
+                                     compiled=compiled)
     return job.cache[key]
 
 
@@ -219,11 +222,13 @@ class Compensation:
         coefficients = polynomial_coefficients(polynomial)
         joints, weights = job_influences(job)
         check_rig(job)
-        i1, i2, w1, w2, w3 = ranked_influences(joints, weights)
-        self.factors = vertex_factors(w1, w2, w3, job_radii(job, joints, weights, axis), coefficients,
-                                      float(strength))
         joint_count = job.skin_matrices.shape[1]
-        pairs, self.pair_of_vertex = np.unique(i1 * joint_count + i2, return_inverse=True)
+        compiled = accel.use_kernels(job.frame_count * len(joints), job.cache)
+        radii = job_radii(job, joints, weights, axis, compiled)
+        key = ("compensation set-up", coefficients, float(strength), joint_count)
+        self.factors, pairs, self.pair_of_vertex = accel.influence_cached(  # once per bake
+            job.cache, key, (joints, weights, radii),
+            lambda: _vertex_setup(joints, weights, radii, coefficients, float(strength), joint_count, compiled))
         first, second = np.divmod(pairs, joint_count)
         if rotations is None:
             rotations = dualquat.from_matrices(np.asarray(job.skin_matrices, dtype=np.float64))[0][..., :4]
@@ -237,6 +242,12 @@ class Compensation:
         offsets *= self.factors[vertices]
         return offsets
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(pair_of_vertex (N,) int64, directions (F, P, 3), factors (N,))`` contiguous, for the compiled dqs."""
+        return (np.ascontiguousarray(self.pair_of_vertex, dtype=np.int64),
+                np.ascontiguousarray(self.directions.transpose(1, 2, 0)),
+                np.ascontiguousarray(self.factors, dtype=np.float64))
+
     def stats(self) -> dict[str, Any]:
         """``compensated_vertices`` (non-zero factor) and ``max_offset`` (largest offset length, world units)."""
         largest = np.sqrt((self.directions**2).sum(axis=0)).max(axis=0, initial=0.0)
@@ -244,6 +255,24 @@ class Compensation:
             "compensated_vertices": int(np.count_nonzero(self.factors)),
             "max_offset": float(np.max(largest[self.pair_of_vertex] * np.abs(self.factors), initial=0.0)),
         }
+
+
+def _vertex_setup(joints, weights, radii, coefficients, strength, joint_count, compiled):
+    """``(factors (N,), pairs (P,) codes i1·J + i2 sorted, pair_of_vertex (N,))`` of a primitive."""
+    if compiled and joint_count * joint_count <= (1 << 24):
+        kernels, n = accel.kernels(), len(joints)
+        used = np.zeros(joint_count * joint_count, np.int8)
+        factors, codes = np.empty(n), np.empty(n, np.int64)
+        kernels.run(kernels.ranked_kernel, n, np.ascontiguousarray(joints), np.ascontiguousarray(weights),
+                    np.ascontiguousarray(radii, np.float64), *coefficients, strength, joint_count, factors, codes,
+                    used)
+        present = used.astype(bool)
+        pairs = np.flatnonzero(present)
+        return factors, pairs, (np.cumsum(present, dtype=np.int64) - 1)[codes]
+    i1, i2, w1, w2, w3 = ranked_influences(joints, weights)
+    factors = vertex_factors(w1, w2, w3, radii, coefficients, strength)
+    pairs, pair_of_vertex = np.unique(i1 * joint_count + i2, return_inverse=True)
+    return factors, pairs, pair_of_vertex.reshape(-1)
 
 
 def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[float, float] = "paper",

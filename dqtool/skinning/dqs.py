@@ -21,8 +21,10 @@ from typing import Any, Callable
 import numpy as np
 
 from ..mathx import dualquat
+from . import accel
 from .base import Deformed, Param, SkinningJob
 from .lbs import (
+    as_frames,
     blend,
     check_options,
     empty_outputs,
@@ -127,6 +129,11 @@ def dqs(
     upper = stretch[..., [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]
     stretch_table = np.ascontiguousarray(upper.transpose(2, 0, 1))
 
+    compiled_offsets = offsets is None or hasattr(offsets, "kernel_arrays")
+    if compiled_offsets and accel.use_kernels(frames * len(joints), job.cache):
+        pivot = accel.influence_cached(job.cache, ("dqs pivot",), (joints, weights),
+                                       lambda: _compiled_top_joint(joints, weights))
+        return _dqs_compiled(job, joints, weights, pivot, dq, stretch, frame_has_stretch, offsets)
     pivot = top_joint(joints, weights)
     keys = pivot[:, None] * joint_count + joints
     blocks = plan_blocks(keys, weights, pivot, frames)
@@ -142,6 +149,33 @@ def dqs(
             _skin_block(job, fr, block.vertices, b, scaled if any_stretch else None, extra, positions, normals,
                         tangents)
     _keep_unweighted_in_place(job, ~(weights != 0).any(axis=1), positions, normals, tangents)
+    return Deformed(positions, normals, tangents)
+
+
+def _compiled_top_joint(joints, weights):
+    pivot = np.empty(len(joints), np.int64)
+    kernels = accel.kernels()
+    kernels.run(kernels.top_joint_kernel, len(joints), np.ascontiguousarray(joints), np.ascontiguousarray(weights),
+                pivot)
+    return pivot
+
+
+def _dqs_compiled(job, joints, weights, pivot, dq, stretch, frame_has_stretch, offsets) -> Deformed:
+    """:func:`dqs` on the compiled kernel (same arithmetic, one pass over the vertices, all cores)."""
+    kernels = accel.kernels()
+    positions, normals, tangents = empty_outputs(job)
+    upper = stretch[..., [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]
+    if offsets is None:
+        pair_of_vertex, directions, factors = np.zeros(0, np.int64), np.zeros((0, 0, 3)), np.zeros(0)
+    else:
+        pair_of_vertex, directions, factors = offsets.kernel_arrays()
+    kernels.run(
+        kernels.dqs_kernel, len(joints), as_frames(job.positions), as_frames(job.normals), as_frames(job.tangents),
+        np.ascontiguousarray(joints), np.ascontiguousarray(weights), np.ascontiguousarray(pivot),
+        np.ascontiguousarray(dq), np.ascontiguousarray(upper), np.ascontiguousarray(frame_has_stretch),
+        pair_of_vertex, directions, factors,
+        positions, as_frames(normals), as_frames(tangents),
+    )
     return Deformed(positions, normals, tangents)
 
 

@@ -16,6 +16,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from ..errors import InputError, UsageError
+from . import accel
 from .base import Deformed, Param, SkinningJob
 
 FRAME_CHUNK = 32
@@ -293,6 +294,14 @@ def normalized(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[np.ndarray,
     return x / length, y / length, z / length
 
 
+def as_frames(array: np.ndarray | None) -> np.ndarray:
+    """``(N, 3)`` or ``(F, N, 3)`` -> contiguous float64 ``(1 or F, N, 3)`` for the kernels; None -> ``(0, 0, 3)``."""
+    if array is None:
+        return np.zeros((0, 0, 3))
+    array = np.asarray(array, dtype=np.float64)
+    return np.ascontiguousarray(array[None] if array.ndim == 2 else array)
+
+
 def empty_outputs(job: SkinningJob) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Uninitialised ``(F, N, 3)`` float64 positions and, where the job has them, normals and tangents."""
     shape = (job.frame_count, len(job.joints), 3)
@@ -360,6 +369,15 @@ def lbs(job: SkinningJob) -> Deformed:
     mats = np.asarray(job.skin_matrices, dtype=np.float64)
     frames = mats.shape[0]
     positions, normals, tangents = empty_outputs(job)
+    if accel.use_kernels(frames * len(joints), job.cache):
+        rows = np.ascontiguousarray(mats[:, :, :3, :].reshape(frames, -1, 12))
+        normal_rows = (np.zeros((0, 0, 9)) if job.normals is None
+                       else np.ascontiguousarray(joint_normal_matrices(mats).transpose(1, 2, 0)))
+        kernels = accel.kernels()
+        kernels.run(kernels.lbs_kernel, len(joints), as_frames(job.positions), as_frames(job.normals),
+                    as_frames(job.tangents), np.ascontiguousarray(joints), np.ascontiguousarray(weights), rows,
+                    normal_rows, positions, as_frames(normals), as_frames(tangents))
+        return Deformed(positions, normals, tangents)
     blocks = plan_blocks(joints, weights, top_joint(joints, weights), frames)
     # rows 0..2 of every matrix, component-major: (12, F, J) with component index 4*row + column
     table = np.ascontiguousarray(mats[:, :, :3, :].reshape(frames, -1, 12).transpose(2, 0, 1))

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..model import AXES
+from . import accel
 from .lbs import top_joint
 
 PAIRS_PER_CHUNK = 1 << 16
@@ -114,7 +115,7 @@ def distance_to_segments(points: np.ndarray, starts: np.ndarray, ends: np.ndarra
 
 def joint_radii(
     positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, rest_globals: np.ndarray,
-    joint_parents: np.ndarray, axis: str = "+y",
+    joint_parents: np.ndarray, axis: str = "+y", compiled: bool | None = None,
 ) -> np.ndarray:
     """Rest-pose world distance from each vertex to the nearest bone segment of the skin.
 
@@ -124,6 +125,7 @@ def joint_radii(
         rest_globals: ``(J, 4, 4)`` float64 joint world transforms in the rest pose.
         joint_parents: ``(J,)`` int64 parent joint index within the skin, or -1.
         axis: signed local limb axis for joints without children (``+y``...).
+        compiled: measure on the compiled kernel (:mod:`dqtool.skinning.accel`); None: as it decides for N.
 
     Returns:
         ``(N,)`` float64.
@@ -142,4 +144,9 @@ def joint_radii(
         raise InputError(f"vertex {bad}: joint index out of range (the skin has {len(rest_globals)} joints)")
     joints = np.where(in_range, joints, 0)
     starts, ends, _ = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis)
+    if accel.use_kernels(len(positions)) if compiled is None else compiled:
+        kernels, out = accel.kernels(), np.empty(len(positions))
+        kernels.run(kernels.segment_distance_kernel, len(positions), np.ascontiguousarray(positions),
+                    np.ascontiguousarray(starts), np.ascontiguousarray(ends), out)
+        return out
     return distance_to_segments(positions, starts, ends)

@@ -1,0 +1,394 @@
+"""Compiled skinning kernels (numba): the per-vertex loops of ``lbs``, ``dqs`` and ``dqs-bc`` in machine code.
+
+Imported only by :mod:`dqtool.skinning.accel` when a job is worth it, never by a command that does not skin.  Each
+kernel does the same arithmetic as the numpy path (``lbs.lbs``, ``dqs.dqs``, ``compensation.Compensation``) in
+float64 with fastmath off, so results agree to rounding; only the order of the weighted sums differs.
+
+Every kernel skins a range of vertices and releases the GIL (``nogil``): :func:`run` splits the vertices over a
+thread per core (plain threads, not numba's parallel mode, whose compilation takes several times longer).  Within
+a range, vertices go by blocks of BLOCK and frames run outermost in a block, so every frame's output rows are
+written contiguously and the per-joint tables of one frame stay in cache.  Compiled code is cached on disk
+(``cache=True``, in ``__pycache__``): the first call of a kernel after an install compiles it (about a second
+each), later processes load it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+BLOCK = 512
+TINY = 1e-300
+PIECES_PER_THREAD = 4
+"""Ranges per thread, so that a thread slowed down by other jobs on the machine does not hold up the call."""
+
+
+def threads() -> int:
+    """Threads for the kernels: ``DQTOOL_THREADS`` or the cores this process may use."""
+    import os
+
+    value = os.environ.get("DQTOOL_THREADS", "")
+    if value.strip().isdigit() and int(value) > 0:
+        return int(value)
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+_POOL = None
+
+
+def run(kernel, n: int, *args) -> None:
+    """``kernel(start, stop, *args)`` over ``range(n)`` cut into pieces, on a thread per core."""
+    global _POOL
+    count = threads()
+    pieces = 1 if count == 1 or n < 4 * BLOCK else min(count * PIECES_PER_THREAD, -(-n // BLOCK))
+    if pieces == 1:
+        kernel(0, n, *args)
+        return
+    if _POOL is None or _POOL._max_workers != count:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(count, thread_name_prefix="dqtool-skin")
+    bounds = np.linspace(0, n, pieces + 1).astype(np.int64)
+    bounds = -(-bounds // BLOCK) * BLOCK  # whole blocks
+    bounds[-1] = n
+    futures = [_POOL.submit(kernel, int(a), int(b), *args) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+    for future in futures:
+        future.result()
+
+
+@njit(cache=True, inline="always")
+def _normalize_into(out, f, v, x, y, z):
+    length = np.sqrt(x * x + y * y + z * z)
+    if length < TINY:
+        length = TINY
+    out[f, v, 0] = x / length
+    out[f, v, 1] = y / length
+    out[f, v, 2] = z / length
+
+
+@njit(nogil=True, cache=True)
+def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivots, dq, stretch, frame_stretch,
+               pair_of_vertex, directions, factors, out_p, out_n, out_t):
+    """Dual quaternion skinning (+ compensation offsets) of every vertex and frame.
+
+    Args:
+        start, stop: the vertices to skin (one thread's share).
+        positions, normals, tangents: ``(Fp, N, 3)`` float64 with Fp = 1 or F (normals/tangents may be
+            ``(0, 0, 3)``: absent).
+        joints ``(N, K)`` int64, weights ``(N, K)`` float64, pivots ``(N,)`` int64 (the top joint).
+        dq: ``(F, J, 8)`` unit dual quaternions; stretch ``(F, J, 6)`` (xx, xy, xz, yy, yz, zz);
+            frame_stretch ``(F,)`` bool.
+        pair_of_vertex ``(N,)`` int64, directions ``(F, P, 3)``, factors ``(N,)``: the dqs-bc offsets
+            ``factors[v] · directions[f, pair_of_vertex[v]]`` (``factors`` empty: none).
+        out_p, out_n, out_t: ``(F, N, 3)`` float64 outputs (out_n/out_t ``(0, 0, 3)`` when absent).
+    """
+    frames = dq.shape[0]
+    n = joints.shape[0]
+    k_count = joints.shape[1]
+    has_n = normals.shape[0] > 0
+    has_t = tangents.shape[0] > 0
+    has_offsets = factors.shape[0] > 0
+    for v0 in range(start, min(stop, n), BLOCK):
+        v1 = min(stop, n, v0 + BLOCK)
+        for f in range(frames):
+            fp = f if positions.shape[0] > 1 else 0
+            fn = f if normals.shape[0] > 1 else 0
+            ft = f if tangents.shape[0] > 1 else 0
+            scaled = frame_stretch[f]
+            for v in range(v0, v1):
+                piv = pivots[v]
+                p0 = dq[f, piv, 0]
+                p1 = dq[f, piv, 1]
+                p2 = dq[f, piv, 2]
+                p3 = dq[f, piv, 3]
+                ux = 0.0
+                uy = 0.0
+                uz = 0.0
+                w = 0.0
+                ex = 0.0
+                ey = 0.0
+                ez = 0.0
+                we = 0.0
+                sxx = 0.0
+                sxy = 0.0
+                sxz = 0.0
+                syy = 0.0
+                syz = 0.0
+                szz = 0.0
+                weighted = False
+                for k in range(k_count):
+                    wk = weights[v, k]
+                    if wk == 0.0:
+                        continue
+                    weighted = True
+                    j = joints[v, k]
+                    if scaled:
+                        sxx += wk * stretch[f, j, 0]
+                        sxy += wk * stretch[f, j, 1]
+                        sxz += wk * stretch[f, j, 2]
+                        syy += wk * stretch[f, j, 3]
+                        syz += wk * stretch[f, j, 4]
+                        szz += wk * stretch[f, j, 5]
+                    q0 = dq[f, j, 0]
+                    q1 = dq[f, j, 1]
+                    q2 = dq[f, j, 2]
+                    q3 = dq[f, j, 3]
+                    if q0 * p0 + q1 * p1 + q2 * p2 + q3 * p3 < 0.0:  # the hemisphere fix
+                        wk = -wk
+                    ux += wk * q0
+                    uy += wk * q1
+                    uz += wk * q2
+                    w += wk * q3
+                    ex += wk * dq[f, j, 4]
+                    ey += wk * dq[f, j, 5]
+                    ez += wk * dq[f, j, 6]
+                    we += wk * dq[f, j, 7]
+                if not weighted:  # no weight at all: the bind position, as UsdSkel leaves it
+                    for a in range(3):
+                        out_p[f, v, a] = positions[fp, v, a]
+                        if has_n:
+                            out_n[f, v, a] = normals[fn, v, a]
+                        if has_t:
+                            out_t[f, v, a] = tangents[ft, v, a]
+                    continue
+                px = positions[fp, v, 0]
+                py = positions[fp, v, 1]
+                pz = positions[fp, v, 2]
+                if scaled:
+                    qx = sxx * px + sxy * py + sxz * pz
+                    qy = sxy * px + syy * py + syz * pz
+                    qz = sxz * px + syz * py + szz * pz
+                    px = qx
+                    py = qy
+                    pz = qz
+                norm = ux * ux + uy * uy + uz * uz + w * w
+                if norm < TINY:
+                    norm = TINY
+                kk = 2.0 / norm
+                g = ux * px + uy * py + uz * pz - we
+                s0 = w * px + ex
+                s1 = w * py + ey
+                s2 = w * pz + ez
+                x = (w * s0 + g * ux + (uy * s2 - uz * s1)) * kk - px
+                y = (w * s1 + g * uy + (uz * s0 - ux * s2)) * kk - py
+                z = (w * s2 + g * uz + (ux * s1 - uy * s0)) * kk - pz
+                if has_offsets:
+                    c = factors[v]
+                    pair = pair_of_vertex[v]
+                    x += c * directions[f, pair, 0]
+                    y += c * directions[f, pair, 1]
+                    z += c * directions[f, pair, 2]
+                out_p[f, v, 0] = x
+                out_p[f, v, 1] = y
+                out_p[f, v, 2] = z
+                cq = w * w - (ux * ux + uy * uy + uz * uz)
+                w2 = 2.0 * w
+                if has_n:
+                    nx = normals[fn, v, 0]
+                    ny = normals[fn, v, 1]
+                    nz = normals[fn, v, 2]
+                    if scaled:
+                        # cofactor rows of the (symmetric) stretch, sign of its determinant kept
+                        c0x = syy * szz - syz * syz
+                        c0y = syz * sxz - sxy * szz
+                        c0z = sxy * syz - syy * sxz
+                        c1x = sxz * syz - sxy * szz
+                        c1y = sxx * szz - sxz * sxz
+                        c1z = sxz * sxy - sxx * syz
+                        c2x = sxy * syz - sxz * syy
+                        c2y = sxz * sxy - sxx * syz
+                        c2z = sxx * syy - sxy * sxy
+                        det = sxx * c0x + sxy * c0y + sxz * c0z
+                        sign = -1.0 if det < 0.0 else 1.0
+                        mx = (c0x * nx + c0y * ny + c0z * nz) * sign
+                        my = (c1x * nx + c1y * ny + c1z * nz) * sign
+                        mz = (c2x * nx + c2y * ny + c2z * nz) * sign
+                        length = np.sqrt(mx * mx + my * my + mz * mz)
+                        if length < TINY:
+                            length = TINY
+                        nx = mx / length
+                        ny = my / length
+                        nz = mz / length
+                    d = 2.0 * (ux * nx + uy * ny + uz * nz)
+                    _normalize_into(out_n, f, v,
+                                    cq * nx + d * ux + w2 * (uy * nz - uz * ny),
+                                    cq * ny + d * uy + w2 * (uz * nx - ux * nz),
+                                    cq * nz + d * uz + w2 * (ux * ny - uy * nx))
+                if has_t:
+                    tx = tangents[ft, v, 0]
+                    ty = tangents[ft, v, 1]
+                    tz = tangents[ft, v, 2]
+                    if scaled:
+                        mx = sxx * tx + sxy * ty + sxz * tz
+                        my = sxy * tx + syy * ty + syz * tz
+                        mz = sxz * tx + syz * ty + szz * tz
+                        tx = mx
+                        ty = my
+                        tz = mz
+                    d = 2.0 * (ux * tx + uy * ty + uz * tz)
+                    _normalize_into(out_t, f, v,
+                                    cq * tx + d * ux + w2 * (uy * tz - uz * ty),
+                                    cq * ty + d * uy + w2 * (uz * tx - ux * tz),
+                                    cq * tz + d * uz + w2 * (ux * ty - uy * tx))
+
+
+@njit(nogil=True, cache=True)
+def lbs_kernel(start, stop, positions, normals, tangents, joints, weights, rows, normal_rows, out_p, out_n, out_t):
+    """Linear blend skinning of every vertex and frame.
+
+    Args:
+        start, stop: the vertices to skin (one thread's share).
+        positions, normals, tangents: ``(Fp, N, 3)`` float64, Fp = 1 or F (normals/tangents ``(0, 0, 3)``:
+            absent).
+        joints ``(N, K)`` int64, weights ``(N, K)`` float64.
+        rows: ``(F, J, 12)`` the joints' matrix rows 0..2 (index 4·row + column); normal_rows ``(F, J, 9)``
+            the joints' normal matrices (``(0, 0, 9)`` without normals).
+        out_p, out_n, out_t: ``(F, N, 3)`` float64 outputs.
+    """
+    frames = rows.shape[0]
+    n = joints.shape[0]
+    k_count = joints.shape[1]
+    has_n = normals.shape[0] > 0
+    has_t = tangents.shape[0] > 0
+    for v0 in range(start, min(stop, n), BLOCK):
+        v1 = min(stop, n, v0 + BLOCK)
+        a = np.empty(12)
+        c = np.empty(9)
+        for f in range(frames):
+            fp = f if positions.shape[0] > 1 else 0
+            fn = f if normals.shape[0] > 1 else 0
+            ft = f if tangents.shape[0] > 1 else 0
+            for v in range(v0, v1):
+                for i in range(12):
+                    a[i] = 0.0
+                if has_n:
+                    for i in range(9):
+                        c[i] = 0.0
+                for k in range(k_count):
+                    wk = weights[v, k]
+                    if wk == 0.0:
+                        continue
+                    j = joints[v, k]
+                    for i in range(12):
+                        a[i] += wk * rows[f, j, i]
+                    if has_n:
+                        for i in range(9):
+                            c[i] += wk * normal_rows[f, j, i]
+                px = positions[fp, v, 0]
+                py = positions[fp, v, 1]
+                pz = positions[fp, v, 2]
+                out_p[f, v, 0] = a[0] * px + a[1] * py + a[2] * pz + a[3]
+                out_p[f, v, 1] = a[4] * px + a[5] * py + a[6] * pz + a[7]
+                out_p[f, v, 2] = a[8] * px + a[9] * py + a[10] * pz + a[11]
+                if has_n:
+                    nx = normals[fn, v, 0]
+                    ny = normals[fn, v, 1]
+                    nz = normals[fn, v, 2]
+                    _normalize_into(out_n, f, v, c[0] * nx + c[1] * ny + c[2] * nz,
+                                    c[3] * nx + c[4] * ny + c[5] * nz, c[6] * nx + c[7] * ny + c[8] * nz)
+                if has_t:
+                    tx = tangents[ft, v, 0]
+                    ty = tangents[ft, v, 1]
+                    tz = tangents[ft, v, 2]
+                    _normalize_into(out_t, f, v, a[0] * tx + a[1] * ty + a[2] * tz,
+                                    a[4] * tx + a[5] * ty + a[6] * tz, a[8] * tx + a[9] * ty + a[10] * tz)
+
+
+@njit(nogil=True, cache=True)
+def top_joint_kernel(start, stop, joints, weights, out):
+    """``out[v]``: the joint of the largest weight, ties to the lowest joint (as ``lbs.top_joint``)."""
+    k_count = joints.shape[1]
+    for v in range(start, stop):
+        best_w = weights[v, 0]
+        for k in range(1, k_count):
+            if weights[v, k] > best_w:
+                best_w = weights[v, k]
+        best_j = np.iinfo(np.int64).max
+        for k in range(k_count):
+            if weights[v, k] == best_w and joints[v, k] < best_j:
+                best_j = joints[v, k]
+        out[v] = best_j
+
+
+@njit(nogil=True, cache=True)
+def ranked_kernel(start, stop, joints, weights, radii, c1, c2, c3, strength, joint_count, factors, codes,
+                  pair_codes):
+    """Per vertex the compensation's set-up, as ``compensation.ranked_influences`` and ``vertex_factors``.
+
+    Fills ``factors`` ``(N,)`` float64 and ``codes`` ``(N,)`` int64 (pair code i1·J + i2); ``pair_codes`` is an
+    ``(J·J,)`` int8 table, set to 1 at every code used (so the caller finds the distinct pairs without a sort).
+    """
+    k_count = joints.shape[1]
+    js = np.empty(k_count, np.int64)
+    ws = np.empty(k_count)
+    for v in range(start, stop):
+        for k in range(k_count):
+            js[k] = joints[v, k]
+            ws[k] = weights[v, k]
+        for a in range(k_count):  # a joint listed twice is one influence
+            for b in range(a + 1, k_count):
+                if js[a] == js[b] and ws[b] != 0.0:
+                    ws[a] += ws[b]
+                    ws[b] = 0.0
+        for a in range(1, k_count):  # insertion sort by (-weight, joint)
+            jj = js[a]
+            ww = ws[a]
+            b = a - 1
+            while b >= 0 and (ws[b] < ww or (ws[b] == ww and js[b] > jj)):
+                js[b + 1] = js[b]
+                ws[b + 1] = ws[b]
+                b -= 1
+            js[b + 1] = jj
+            ws[b + 1] = ww
+        w1 = ws[0]
+        w2 = ws[1] if k_count > 1 else 0.0
+        w3 = ws[2] if k_count > 2 else 0.0
+        i1 = js[0]
+        i2 = js[1] if k_count > 1 else i1
+        if not w2 > 0.0:
+            i2 = i1
+        if w2 > 0.0:
+            x = w2 / (w1 + w2)
+            polynomial = x * (c1 + x * (c2 + x * c3))
+            factors[v] = polynomial * radii[v] * (w1 + w2) * (1.0 - w3 / w2) * strength
+        else:
+            factors[v] = 0.0
+        code = i1 * joint_count + i2
+        codes[v] = code
+        pair_codes[code] = 1
+
+
+@njit(nogil=True, cache=True)
+def segment_distance_kernel(start, stop, points, starts, ends, out):
+    """``out[v]``: distance from ``points[v]`` to the nearest of the ``(S, 3)`` segments (``radii``'s rule)."""
+    s_count = starts.shape[0]
+    for v in range(start, stop):
+        px = points[v, 0]
+        py = points[v, 1]
+        pz = points[v, 2]
+        best = np.inf
+        for s in range(s_count):
+            ax = starts[s, 0]
+            ay = starts[s, 1]
+            az = starts[s, 2]
+            dx = ends[s, 0] - ax
+            dy = ends[s, 1] - ay
+            dz = ends[s, 2] - az
+            rx = px - ax
+            ry = py - ay
+            rz = pz - az
+            span = dx * dx + dy * dy + dz * dz
+            t = 0.0
+            if span > 0.0:
+                t = (rx * dx + ry * dy + rz * dz) / span
+                t = min(max(t, 0.0), 1.0)
+            ex = rx - t * dx
+            ey = ry - t * dy
+            ez = rz - t * dz
+            d = ex * ex + ey * ey + ez * ez
+            if d < best:
+                best = d
+        out[v] = np.sqrt(best)

@@ -1,0 +1,131 @@
+"""The compiled kernels (numba) against the numpy path: same results to 1e-6 of the model size on every shared
+asset and on synthetic rigs that hit the corner cases (scale, zero weights, repeated joints, K = 1)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import GLTF_ASSETS, USD_ASSETS, asset_id
+from dqtool.io import files
+from dqtool.model import model_size
+from dqtool.skinning import accel
+from dqtool.skinning.base import SkinningJob
+from dqtool.skinning.compensation import dqs_bc
+from dqtool.skinning.dqs import dqs
+from dqtool.skinning.lbs import lbs
+from dqtool.skinning.pipeline import pose_asset
+from dqtool.skinning.radii import joint_radii
+
+pytest.importorskip("numba")
+
+METHODS = ("lbs", "dqs", "dqs-bc")
+
+
+def posed(asset, method: str, mode: str, monkeypatch) -> list:
+    monkeypatch.setenv(accel.ENV, mode)
+    animation = 0 if asset.animations else None
+    if animation is None:
+        times = np.zeros(1)
+    else:
+        clip = asset.animations[0]
+        times = np.linspace(clip.start, clip.end, 7)
+    return pose_asset(asset, method, animation, times)
+
+
+def usable(paths):
+    for path in paths:
+        try:
+            asset = files.load(path)
+        except Exception:
+            continue
+        if any(True for _ in asset.skinned_instances()):
+            yield pytest.param(path, id=asset_id(path))
+
+
+@pytest.mark.parametrize("path", list(usable(GLTF_ASSETS + USD_ASSETS)))
+def test_kernels_match_numpy_on_every_shared_asset(path, monkeypatch):
+    asset = files.load(path)
+    size = model_size(asset)
+    for method in METHODS:
+        reference = posed(asset, method, "numpy", monkeypatch)
+        compiled = posed(asset, method, "numba", monkeypatch)
+        for a, b in zip(reference, compiled, strict=True):
+            for name in ("positions", "normals", "tangents"):
+                x, y = getattr(a.deformed, name), getattr(b.deformed, name)
+                assert (x is None) == (y is None), (method, name)
+                if x is not None:
+                    scale = size if name == "positions" else 1.0
+                    assert np.abs(x - y).max() <= 1e-6 * scale, (method, name)
+            if method == "dqs-bc":
+                assert a.deformed.stats["compensated_vertices"] == b.deformed.stats["compensated_vertices"]
+                assert a.deformed.stats["max_offset"] == pytest.approx(b.deformed.stats["max_offset"], abs=1e-9)
+
+
+def corner_case_job(influences: int, seed: int = 0) -> SkinningJob:
+    """A random rig with stretched joints on one frame, vertices without weight, one-bone vertices, a joint
+    listed twice, normals and tangents."""
+    from dqtool.mathx import quat
+
+    rng = np.random.default_rng(seed)
+    joints, frames, n = 12, 3, 600
+    parents = np.array([-1] + [int(rng.integers(0, j)) for j in range(1, joints)])
+    bind = quat.compose(rng.normal(size=(joints, 3)), quat.normalize(rng.normal(size=(joints, 4))), np.ones(3))
+    skin = quat.compose(rng.normal(scale=0.2, size=(frames, joints, 3)),
+                        quat.normalize(rng.normal(size=(frames, joints, 4))), np.ones(3))
+    skin[1, 3, :3, :3] = skin[1, 3, :3, :3] @ np.diag([1.5, 0.7, 1.0])
+    skin[1, 5, :3, :3] = skin[1, 5, :3, :3] @ np.diag([-1.0, 1.0, 1.0])  # a mirror
+    ids = np.argsort(rng.random((n, joints)), axis=1)[:, :influences]
+    weights = rng.random((n, influences)) ** 2
+    weights /= weights.sum(axis=1, keepdims=True)
+    weights[:50] = 0.0
+    weights[50:100, 1:] = 0.0
+    if influences > 2:
+        ids[100:150, -1] = ids[100:150, 0]
+    positions = rng.normal(size=(n, 3))
+    return SkinningJob(positions, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), ids, weights, skin,
+                       skin @ bind, parents, bind)
+
+
+@pytest.mark.parametrize("influences", [1, 2, 4, 6])
+def test_kernels_match_numpy_on_corner_cases(influences, monkeypatch):
+    job = corner_case_job(influences)
+    for method in (lbs, dqs, dqs_bc):
+        monkeypatch.setenv(accel.ENV, "numpy")
+        a = method(dataclasses.replace(job, cache={}))
+        monkeypatch.setenv(accel.ENV, "numba")
+        b = method(dataclasses.replace(job, cache={}))
+        for name in ("positions", "normals", "tangents"):
+            assert np.abs(getattr(a, name) - getattr(b, name)).max() <= 1e-9, (method.__name__, name)
+    positions = job.positions
+    numpy_radii = joint_radii(positions, job.joints, job.weights, job.rest_globals, job.joint_parents,
+                              compiled=False)
+    compiled_radii = joint_radii(positions, job.joints, job.weights, job.rest_globals, job.joint_parents,
+                                 compiled=True)
+    assert np.abs(numpy_radii - compiled_radii).max() <= 1e-9
+
+
+def test_morphed_positions_with_a_frame_axis(monkeypatch):
+    job = corner_case_job(4, seed=1)
+    rng = np.random.default_rng(2)
+    job = dataclasses.replace(job, positions=job.positions + rng.normal(scale=0.1, size=(3,) + job.positions.shape))
+    monkeypatch.setenv(accel.ENV, "numpy")
+    a = dqs_bc(dataclasses.replace(job, cache={}))
+    monkeypatch.setenv(accel.ENV, "numba")
+    b = dqs_bc(dataclasses.replace(job, cache={}))
+    assert np.abs(a.positions - b.positions).max() <= 1e-9
+
+
+def test_the_choice(monkeypatch):
+    monkeypatch.setenv(accel.ENV, "numpy")
+    assert not accel.use_kernels(10**9)
+    monkeypatch.setenv(accel.ENV, "numba")
+    assert accel.use_kernels(1)
+    monkeypatch.setenv(accel.ENV, "auto")
+    assert not accel.use_kernels(1000)
+    assert accel.use_kernels(accel.AUTO_VERTEX_FRAMES)
+    cache: dict = {}
+    accel.work_hint(cache, accel.AUTO_VERTEX_FRAMES)
+    assert accel.use_kernels(1000, cache)
