@@ -15,8 +15,10 @@ Run from the repository root::
 
     python -m benchmarks.speed --write       # also replace the "## Speed" section of benchmarks/RESULTS.md
 
-By default numpy's BLAS runs on one thread (``--threads``), so dqtool is compared with serial UsdSkel like for
-like; UsdSkel's parallel figure is reported too.
+dqtool's rows run as ``dqtool pose``/``bake`` would at this size: on the compiled kernels (numba) with a thread per
+core; the rows marked "numpy" force the pure-numpy path (``DQTOOL_ACCELERATOR=numpy``, numpy's BLAS on
+``--threads`` threads).  Ratios are against UsdSkel's parallel figure (all cores) measured in the same run, and
+against its serial figure for reference.
 """
 
 from __future__ import annotations
@@ -63,13 +65,18 @@ from dqtool.skinning.radii import joint_radii  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 SHARED_GLTF = REPO.parent / "shared" / "assets" / "gltf"
 STORED_RADII = "dqs-bc, stored radii"
-METHODS = {
-    "lbs": LinearBlendSkinning(),
-    "dqs": DualQuaternionSkinning(),
-    "dqs-bc": BulgeCompensatedDqs(),
-    STORED_RADII: BulgeCompensatedDqs(),
+METHODS = {  # row -> (method, accelerator, UsdSkel method it is compared with)
+    "lbs": (LinearBlendSkinning(), "auto", "lbs"),
+    "dqs": (DualQuaternionSkinning(), "auto", "dqs"),
+    "dqs-bc": (BulgeCompensatedDqs(), "auto", "dqs"),
+    STORED_RADII: (BulgeCompensatedDqs(), "auto", "dqs"),
+    "lbs, numpy": (LinearBlendSkinning(), "numpy", "lbs"),
+    "dqs, numpy": (DualQuaternionSkinning(), "numpy", "dqs"),
+    "dqs-bc, numpy": (BulgeCompensatedDqs(), "numpy", "dqs"),
 }
 USD_METHODS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}
+TARGETS = {"lbs": ("lbs", 1.0), "dqs": ("dqs", 2.0), "dqs-bc": ("dqs", 1.5)}
+"""Issue 10's floors: row -> (UsdSkel method, least ratio to its parallel figure)."""
 
 
 # ------------------------------------------------------------------------------------------------------ rigs
@@ -147,21 +154,6 @@ def gltf_rig(frames: int) -> tuple[SkinningJob, str] | None:
 
 
 # ------------------------------------------------------------------------------------------------ measuring
-def best_seconds(run, repeat: int, least_seconds: float = 1.0) -> float:
-    """Shortest time of ``repeat`` runs after a warm-up (more runs when that takes under least_seconds).
-
-    The shortest, not the median: on a shared machine other jobs only ever slow a run down."""
-    start = time.perf_counter()
-    run()  # warm-up: first touch of output pages, imports
-    once = time.perf_counter() - start
-    times = []
-    for _ in range(max(repeat, min(50, int(least_seconds / max(once, 1e-9))))):
-        start = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - start)
-    return min(times)
-
-
 def peak_memory_ratio(method, job: SkinningJob) -> float:
     output = job.frame_count * len(job.joints) * 3 * 8
     tracemalloc.start()
@@ -196,8 +188,10 @@ def usd_runner(job: SkinningJob, token: str, serial: bool):
 def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
     """Vertex-frames/s of each method and of UsdSkel (serial and parallel), and dqtool's peak memory ratios.
 
-    Serial runs come first: after a parallel UsdSkel run its worker threads keep spinning for a while and slow
-    whatever runs next on a small machine.
+    The contenders take turns: each round times every one of them once, and each keeps its best round, so a
+    stretch of load from other jobs on the machine hits all of them alike rather than one.  After a parallel
+    UsdSkel run its worker threads keep spinning for a while and would slow whatever runs next on a small
+    machine, so a short pause follows it.
     """
     from pxr import Work
 
@@ -205,26 +199,63 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
     stored = dataclasses.replace(job, radii=joint_radii(
         np.asarray(job.positions)[0] if np.ndim(job.positions) == 3 else job.positions,
         job.joints, job.weights, job.rest_globals, job.joint_parents))
-    Work.SetConcurrencyLimit(1)
-    usd = {name: vertex_frames / best_seconds(usd_runner(job, token, True), repeat)
-           for name, token in USD_METHODS.items()}
-    rows: dict[str, dict[str, float]] = {}
-    for name, method in METHODS.items():
-        job_used = stored if name == STORED_RADII else job
-        # a fresh cache each call: dqs-bc without stored radii computes them every time, as one `pose` call does
-        speed = vertex_frames / best_seconds(
-            lambda: method.deform(dataclasses.replace(job_used, cache={})), repeat)
-        rows[name] = {
-            "speed": speed,
-            "vs_usd_dqs": speed / usd["dqs"],
-            "vs_usd_same": speed / usd[name] if name in USD_METHODS else float("nan"),
-            "memory": peak_memory_ratio(method, job_used),
-        }
-    Work.SetMaximumConcurrencyLimit()
+
+    def dqtool_runner(method, job_used, accelerator):
+        def run():
+            os.environ["DQTOOL_ACCELERATOR"] = accelerator
+            try:  # a fresh cache each call: dqs-bc without stored radii computes them, as one `pose` call does
+                method.deform(dataclasses.replace(job_used, cache={}))
+            finally:
+                os.environ.pop("DQTOOL_ACCELERATOR", None)
+        return run
+
+    def usd_turn(token, serial):
+        skin = usd_runner(job, token, serial)
+
+        def run():
+            if serial:
+                Work.SetConcurrencyLimit(1)
+            else:
+                Work.SetMaximumConcurrencyLimit()
+            try:
+                skin()
+            finally:
+                Work.SetConcurrencyLimit(1)
+        return run
+
+    runners = {}
     for name, token in USD_METHODS.items():
-        parallel = vertex_frames / best_seconds(usd_runner(job, token, False), repeat)
-        rows[f"usd-{name}"] = {"serial": usd[name], "parallel": parallel}
-    Work.SetConcurrencyLimit(1)
+        runners[f"usd-{name} serial"] = usd_turn(token, True)
+        runners[f"usd-{name} parallel"] = usd_turn(token, False)
+    for name, (method, accelerator, _) in METHODS.items():
+        runners[name] = dqtool_runner(method, stored if name == STORED_RADII else job, accelerator)
+    best = {name: float("inf") for name in runners}
+    once = 0.0
+    for name, run in runners.items():  # warm-up: first touch of output pages, imports, compiled kernels
+        start = time.perf_counter()
+        run()
+        once = max(once, time.perf_counter() - start)
+        if name.endswith("parallel"):
+            time.sleep(0.2)
+    for _ in range(max(repeat, min(50, int(1.0 / max(once, 1e-9))))):
+        for name, run in runners.items():
+            start = time.perf_counter()
+            run()
+            best[name] = min(best[name], time.perf_counter() - start)
+            if name.endswith("parallel"):
+                time.sleep(0.2)
+    rows: dict[str, dict[str, float]] = {}
+    for name in USD_METHODS:
+        rows[f"usd-{name}"] = {"serial": vertex_frames / best[f"usd-{name} serial"],
+                               "parallel": vertex_frames / best[f"usd-{name} parallel"]}
+    for name, (method, accelerator, usd_name) in METHODS.items():
+        speed = vertex_frames / best[name]
+        os.environ["DQTOOL_ACCELERATOR"] = accelerator
+        memory = peak_memory_ratio(method, stored if name == STORED_RADII else job)
+        os.environ.pop("DQTOOL_ACCELERATOR", None)
+        rows[name] = {"speed": speed, "memory": memory,
+                      "vs_parallel": speed / rows[f"usd-{usd_name}"]["parallel"],
+                      "vs_serial": speed / rows[f"usd-{usd_name}"]["serial"]}
     return rows
 
 
@@ -232,18 +263,22 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
 def table(title: str, rows: dict[str, dict[str, float]]) -> list[str]:
     lines = [
         f"### {title}", "",
-        "| method | vertex-frames/s | vs UsdSkel dqs serial | vs UsdSkel same method serial | peak memory / output |",
+        "| method | vertex-frames/s | vs UsdSkel parallel | vs UsdSkel serial | peak memory / output |",
         "|---|---:|---:|---:|---:|",
     ]
-    for name in METHODS:
+    for name, (_, _, usd_name) in METHODS.items():
         r = rows[name]
-        same = "" if np.isnan(r["vs_usd_same"]) else f"{r['vs_usd_same']:.2f}x"
-        lines.append(f"| dqtool {name} | {r['speed'] / 1e6:.2f} M | {r['vs_usd_dqs']:.2f}x | {same} "
-                     f"| {r['memory']:.2f}x |")
+        lines.append(f"| dqtool {name} (vs {usd_name}) | {r['speed'] / 1e6:.2f} M | {r['vs_parallel']:.2f}x "
+                     f"| {r['vs_serial']:.2f}x | {r['memory']:.2f}x |")
     for name in USD_METHODS:
         r = rows[f"usd-{name}"]
         speeds = f"{r['serial'] / 1e6:.2f} M / {r['parallel'] / 1e6:.2f} M"
         lines.append(f"| UsdSkel {name} serial / parallel | {speeds} | | | |")
+    lines.append("")
+    for name, (usd_name, floor) in TARGETS.items():
+        ratio = rows[name]["vs_parallel"]
+        verdict = "PASS" if ratio >= floor else "FAIL"
+        lines.append(f"- {verdict}: {name} >= {floor:g}x UsdSkel {usd_name} parallel: {ratio:.2f}x")
     return lines + [""]
 
 
@@ -253,16 +288,28 @@ def section(args: argparse.Namespace, tables: list[str]) -> str:
                       if key != "write" and value != defaults[key])
     import platform
 
+    try:
+        import numba
+
+        accelerator = f"numba {numba.__version__}"
+    except ImportError:
+        accelerator = "no numba"
+    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
     header = [
         "## Speed", "",
-        f"Command: `python -m benchmarks.speed --write{options}` (from the repository root; {args.threads} BLAS "
-        f"thread(s); {os.cpu_count()} CPUs, {platform.machine()}, numpy {np.__version__}; the machine was shared "
-        "with other jobs: figures move by 10-20% between runs).", "",
-        f"{args.frames} frames per batch; best of {args.repeat} batches (more for small rigs) after a warm-up. "
-        "dqtool computes in float64 and returns (F, N, 3) float64; UsdSkel skins float32 points in place, one call "
-        "per frame. Positions only. Peak memory: tracemalloc peak of one deform call over its output size. The "
-        "floor set for dqtool: dqs >= 0.3x and dqs-bc >= 0.2x of UsdSkel dqs serial, peak memory within 3x the "
-        "output.", "",
+        f"Command: `python -m benchmarks.speed --write{options}` (from the repository root; machine: "
+        f"{os.cpu_count()} CPUs, {cpu}, {platform.machine()}, Python {platform.python_version()}, numpy "
+        f"{np.__version__}, {accelerator}; {args.threads} BLAS thread(s) for the numpy rows; the machine was shared "
+        "with other jobs: UsdSkel's own figures move by up to 50% between runs, so only the ratios of one run "
+        "count).", "",
+        f"{args.frames} frames per batch; best of {args.repeat} rounds (more for small rigs) after a warm-up; in "
+        "each round every contender runs once, so load from other jobs falls on all of them alike. "
+        "dqtool computes in float64 and returns (F, N, 3) float64 on a thread per core (the compiled kernels; "
+        "rows marked numpy: the pure-numpy path); UsdSkel skins float32 points in place, one call per frame, "
+        "serially and in parallel. Positions only. Ratios: against UsdSkel's figure for the method in brackets, "
+        "same run. Peak memory: tracemalloc peak of one deform call over its output size. Issue 10's floors: "
+        "dqs-bc >= 1.5x and dqs >= 2x UsdSkel dqs parallel, lbs >= 1x UsdSkel lbs parallel.", "",
     ]
     return "\n".join(header + tables)
 

@@ -7,16 +7,13 @@ range; a glTF input gets timeCodesPerSecond = framesPerSecond = fps, so glTF tim
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Callable
-
-import numpy as np
 
 from ..errors import UsageError
 from ..io import files
 from ..model import Asset
-from ..skinning.base import Deformed
-from ..skinning.pipeline import PosedPrimitive
 from .morph import BakeSummary
 from .sampling import BakeOptions, clip_name, clip_times, posed_batches
 
@@ -24,40 +21,31 @@ from .sampling import BakeOptions, clip_name, clip_times, posed_batches
 def bake_point_cache(asset: Asset, options: BakeOptions, output: str | Path, inputs=(), progress: Callable | None = None):
     """Pose one animation of ``asset`` at ``options.fps`` and write the point cache ``output`` atomically.
 
+    Frames are posed a batch at a time (:func:`dqtool.bake.sampling.posed_batches`) and each batch goes straight
+    into the stage as float32 samples, so the posed float64 frames of the whole clip are never held at once.
+
     Returns:
         ``(files written, BakeSummary)``; the summary's ``warnings`` say what the cache could not keep.
 
     Raises:
         UsageError: several animations asked for (a cache has one timeline), or no skinned mesh.
     """
-    from ..io.usd import StageSettings, cache_meshes, write_point_cache
+    from ..io.usd import PointCacheWriter, StageSettings, cache_meshes
 
     if len(options.animations) > 1:
         raise UsageError("a point cache holds one animation: choose it with --animation NAME|INDEX")
     (animation_index, times), = clip_times(asset, options)
-    posed = _pose_clip(asset, options, animation_index, times, progress)
-    summary = BakeSummary(frames={clip_name(asset, animation_index): len(times)}, targets=0,
-                          vertices=sum(p.deformed.positions.shape[1] for p in posed))
-    with files.atomic_output(output, inputs) as staged:
-        summary.warnings = write_point_cache(staged, StageSettings.for_asset(asset), cache_meshes(asset, posed),
-                                             times, options.fps)
-    return [Path(output)], summary
-
-
-def _pose_clip(asset, options, animation_index, times, progress) -> list[PosedPrimitive]:
-    """Every skinned primitive posed at all ``times``, batch by batch, into preallocated (F, N, 3) arrays."""
-    result: list[PosedPrimitive] = []
+    writer = None
+    vertices = 0
     for frames, batch in posed_batches(asset, options, animation_index, times, progress):
-        if not result:
-            result = [_allocated(item, len(times)) for item in batch]
-        for whole, item in zip(result, batch):
-            whole.deformed.positions[frames] = item.deformed.positions
-            if whole.deformed.normals is not None:
-                whole.deformed.normals[frames] = item.deformed.normals
-    return result
-
-
-def _allocated(item: PosedPrimitive, frames: int) -> PosedPrimitive:
-    shape = (frames,) + item.deformed.positions.shape[1:]
-    normals = None if item.deformed.normals is None else np.empty(shape)
-    return PosedPrimitive(item.instance, item.primitive_index, Deformed(np.empty(shape), normals))
+        meshes = cache_meshes(asset, batch)
+        if writer is None:
+            vertices = sum(p.deformed.positions.shape[1] for p in batch)
+            shells = [dataclasses.replace(m, positions=None, normals=None) for m in meshes]
+            writer = PointCacheWriter(StageSettings.for_asset(asset), shells, times, options.fps,
+                                      normals=[m.normals is not None for m in meshes])
+        writer.write(frames, [m.positions for m in meshes], [m.normals for m in meshes])
+    summary = BakeSummary(frames={clip_name(asset, animation_index): len(times)}, targets=0, vertices=vertices)
+    with files.atomic_output(output, inputs) as staged:
+        summary.warnings = writer.finish(staged)
+    return [Path(output)], summary

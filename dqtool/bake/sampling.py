@@ -10,6 +10,7 @@ import numpy as np
 
 from .. import animation as anim
 from ..model import Asset
+from ..skinning import accel
 from ..skinning.pipeline import PosedPrimitive, pose_asset, skinned_primitives
 
 
@@ -78,6 +79,9 @@ def posed_batches(
             (``dqtool.cli.common.progress`` draws a rich bar on a terminal).
     """
     caches: dict = {}
+    total = sum(p.vertex_count for _, _, p in skinned_primitives(asset)) * len(times)
+    for instance, p, _ in skinned_primitives(asset):  # the kernels' choice goes by the whole clip, not a batch
+        accel.work_hint(caches.setdefault((instance.node, p), {}), total)
     size = frames_per_batch(asset, options)
     with (progress or no_progress)(f"baking {clip_name(asset, animation_index)}", len(times)) as advance:
         for start in range(0, len(times), size):

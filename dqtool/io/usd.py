@@ -4,15 +4,17 @@
   meshes and blend shapes into the rig model.  How USD's spaces map onto the model's glTF conventions, and what
   is repaired or left out, is documented there.
 - :func:`write_usd` (:mod:`dqtool.io.usd_write`): the rig model as a UsdSkel stage.
-- :func:`write_point_cache` (:mod:`dqtool.io.usd_cache`): posed meshes as time-sampled UsdGeom meshes.
+- :func:`write_point_cache` (:mod:`dqtool.io.usd_cache`): posed meshes as time-sampled UsdGeom meshes
+  (:class:`PointCacheWriter` takes them a batch of frames at a time).
 
 usd-core is imported only by these modules, and only when one of these functions runs.
 """
 
 from __future__ import annotations
 
-from .usd_cache import CacheMesh, cache_meshes, write_point_cache
+from .usd_cache import CacheMesh, PointCacheWriter, cache_meshes, write_point_cache
 from .usd_read import read_usd
 from .usd_write import StageSettings, write_usd
 
-__all__ = ["CacheMesh", "StageSettings", "cache_meshes", "read_usd", "write_point_cache", "write_usd"]
+__all__ = ["CacheMesh", "PointCacheWriter", "StageSettings", "cache_meshes", "read_usd", "write_point_cache",
+           "write_usd"]

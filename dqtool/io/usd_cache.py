@@ -31,7 +31,6 @@ from .usd_read import matrix_from_gf
 from .usd_write import (
     ROOT_NAME,
     StageSettings,
-    author_extent,
     author_texcoords,
     author_topology,
     existing_root,
@@ -40,7 +39,6 @@ from .usd_write import (
     open_base,
     snap_time_codes,
     unique_names,
-    vt_array,
 )
 
 REMOVED_TYPES = ("Skeleton", "SkelAnimation", "BlendShape")
@@ -102,30 +100,61 @@ def write_point_cache(
     Raises:
         UsageError: no meshes, a frame count or vertex count that does not fit, or a non-positive fps.
     """
-    times = np.asarray(times_seconds, dtype=np.float64).reshape(-1)
-    _check(meshes, times, fps)
-    stage, layer, from_source = open_base(stage_info.source)
-    tcps = stage_info.time_codes_per_second if from_source else float(fps)
-    codes = snap_time_codes(times * tcps)
-    if len(codes) != len(times):
-        raise UsageError("two cache times fall on the same time code")
-    warnings: list[str] = []
-    if from_source:
-        _strip_skel(stage, warnings)
-        for mesh in meshes:
-            _cache_into_source(stage, mesh, codes, warnings)
-    else:
-        _cache_new(stage, meshes, codes)
-    root = existing_root(stage) if from_source else f"/{ROOT_NAME}"
-    settings = StageSettings(stage_info.up_axis, stage_info.meters_per_unit, tcps, float(fps),
-                             root.strip("/") if root else ROOT_NAME)
-    settings.apply(stage, codes[0], codes[-1])
-    export(layer, Path(path))
-    return warnings
+    writer = PointCacheWriter(stage_info, meshes, times_seconds, fps)
+    writer.write(slice(0, len(writer.codes)), [m.positions for m in meshes], [m.normals for m in meshes])
+    return writer.finish(path)
 
 
-def _check(meshes: list[CacheMesh], times: np.ndarray, fps: float) -> None:
-    if not meshes:
+class PointCacheWriter:
+    """A point cache written a batch of frames at a time, so that posed frames need not all be held at once.
+
+    ``PointCacheWriter(stage_info, meshes, times, fps)`` sets the stage up (the meshes' ``positions`` and
+    ``normals`` may be None; a mesh given normals of None here gets none); ``write(frames, positions, normals)``
+    authors the samples of the frames ``frames`` (a slice of the times) for every mesh; ``finish(path)`` writes the
+    file and returns the warnings.  The samples themselves go into the stage as float32, as USD keeps them.
+    """
+
+    def __init__(self, stage_info: StageSettings, meshes: list[CacheMesh], times_seconds: np.ndarray, fps: float,
+                 normals: list[bool] | None = None):
+        times = np.asarray(times_seconds, dtype=np.float64).reshape(-1)
+        _check([m for m in meshes if m.positions is not None], times, fps, allow_empty=True)
+        if not meshes:
+            raise UsageError("nothing to cache: no posed mesh")
+        self.stage_info, self.fps = stage_info, float(fps)
+        self.stage, self.layer, self.from_source = open_base(stage_info.source)
+        self.tcps = stage_info.time_codes_per_second if self.from_source else float(fps)
+        self.codes = snap_time_codes(times * self.tcps)
+        if len(self.codes) != len(times):
+            raise UsageError("two cache times fall on the same time code")
+        self.warnings: list[str] = []
+        has_normals = normals or [m.normals is not None for m in meshes]
+        self.targets: list[_Target | None] = []
+        if self.from_source:
+            _strip_skel(self.stage, self.warnings)
+            for mesh, with_normals in zip(meshes, has_normals):
+                self.targets.append(_source_target(self.stage, mesh, self.codes, self.warnings, with_normals))
+        else:
+            self.targets = _new_targets(self.stage, meshes, has_normals)
+
+    def write(self, frames: slice, positions: list[np.ndarray], normals: list[np.ndarray | None]) -> None:
+        """Author frames ``frames`` of every mesh: ``positions[i]`` ``(f, N, 3)`` world-space, ``normals[i]`` the
+        same or per corner (or None)."""
+        codes = self.codes[frames]
+        for target, points, directions in zip(self.targets, positions, normals):
+            if target is not None:
+                target.write(codes, None if target.worlds is None else target.worlds[frames], points, directions)
+
+    def finish(self, path: str | Path) -> list[str]:
+        root = existing_root(self.stage) if self.from_source else f"/{ROOT_NAME}"
+        settings = StageSettings(self.stage_info.up_axis, self.stage_info.meters_per_unit, self.tcps, self.fps,
+                                 root.strip("/") if root else ROOT_NAME)
+        settings.apply(self.stage, self.codes[0], self.codes[-1])
+        export(self.layer, Path(path))
+        return self.warnings
+
+
+def _check(meshes: list[CacheMesh], times: np.ndarray, fps: float, allow_empty: bool = False) -> None:
+    if not meshes and not allow_empty:
         raise UsageError("nothing to cache: no posed mesh")
     if not np.isfinite(fps) or fps <= 0:
         raise UsageError(f"fps must be a positive number, got {fps!r}")
@@ -148,22 +177,24 @@ def _check(meshes: list[CacheMesh], times: np.ndarray, fps: float) -> None:
 # ---------------------------------------------------------------------------------------------------- new stage
 
 
-def _cache_new(stage, meshes: list[CacheMesh], codes: np.ndarray) -> None:
+def _new_targets(stage, meshes: list[CacheMesh], has_normals: list[bool]) -> list["_Target"]:
     from pxr import UsdGeom
 
     UsdGeom.Xform.Define(stage, f"/{ROOT_NAME}")
     names = unique_names([identifier(m.name, "mesh") for m in meshes])
-    for name, cached in zip(names, meshes):
+    targets = []
+    for name, cached, with_normals in zip(names, meshes, has_normals):
         mesh = UsdGeom.Mesh.Define(stage, f"/{ROOT_NAME}/{name}")
         author_topology(mesh, cached.primitive, flip_winding=False)
         author_texcoords(mesh, cached.primitive)
-        _samples(mesh, cached, codes, worlds=None)
+        targets.append(_Target(mesh, cached, with_normals, worlds=None))
+    return targets
 
 
 # ------------------------------------------------------------------------------------------------- USD source
 
 
-def _cache_into_source(stage, cached: CacheMesh, codes: np.ndarray, warnings: list[str]) -> None:
+def _source_target(stage, cached: CacheMesh, codes: np.ndarray, warnings: list[str], with_normals: bool):
     from pxr import UsdGeom
 
     path = cached.source_path()
@@ -172,14 +203,14 @@ def _cache_into_source(stage, cached: CacheMesh, codes: np.ndarray, warnings: li
         raise UsageError(f"cache mesh {cached.name!r}: the source has no mesh at {path!r}")
     if prim.IsInstanceProxy():
         warnings.append(f"{path}: inside an instance, which cannot be edited: not cached")
-        return
+        return None
     mesh = UsdGeom.Mesh(prim)
     authored = mesh.GetPointsAttr().Get()
     if authored is not None and len(authored) != cached.primitive.vertex_count:
         raise UsageError(f"cache mesh {cached.name!r}: {cached.primitive.vertex_count} vertices, the source mesh "
                          f"{path} has {len(authored)} points")
-    worlds = [matrix_from_gf(UsdGeom.XformCache(float(c)).GetLocalToWorldTransform(prim)) for c in codes]
-    _samples(mesh, cached, codes, worlds=np.array(worlds))
+    worlds = np.array([matrix_from_gf(UsdGeom.XformCache(float(c)).GetLocalToWorldTransform(prim)) for c in codes])
+    return _Target(mesh, cached, with_normals, worlds=worlds)
 
 
 def _strip_skel(stage, warnings: list[str]) -> None:
@@ -209,32 +240,59 @@ def _strip_skel(stage, warnings: list[str]) -> None:
 # ------------------------------------------------------------------------------------------------------ samples
 
 
-def _samples(mesh, cached: CacheMesh, codes: np.ndarray, worlds: np.ndarray | None) -> None:
-    """Time-sampled points, normals and extent; ``worlds`` ``(F, 4, 4)`` maps the prim's space to world."""
-    from pxr import UsdGeom
+class _Target:
+    """One mesh prim receiving samples: points, normals and extent cleared once, then set frame by frame.
 
-    positions = np.asarray(cached.positions, np.float64)
-    normals = None if cached.normals is None else np.asarray(cached.normals, np.float64)
-    points_attr = mesh.CreatePointsAttr()
-    for attr in (points_attr, mesh.CreateExtentAttr()):
-        attr.Clear()
-    api = UsdGeom.PrimvarsAPI(mesh)
-    if api.HasPrimvar("normals"):
-        api.RemovePrimvar("normals")
-    if normals is None:
-        mesh.GetPrim().RemoveProperty("normals")  # rest normals would be wrong on the posed surface
-    else:
-        normals_attr = mesh.CreateNormalsAttr()
-        normals_attr.Clear()
-        per_point = normals.shape[1] == cached.primitive.vertex_count
-        mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex if per_point else UsdGeom.Tokens.faceVarying)
-    for f, code in enumerate(codes):
-        world = np.eye(4) if worlds is None else worlds[f]
-        inverse = np.linalg.inv(world)
-        points = positions[f] @ inverse[:3, :3].T + inverse[:3, 3]
-        points_attr.Set(vt_array("Vec3f", points), float(code))
-        author_extent(mesh, points, float(code))
-        if normals is not None:
-            local = normals[f] @ world[:3, :3]
-            length = np.linalg.norm(local, axis=1, keepdims=True)
-            normals_attr.Set(vt_array("Vec3f", local / np.where(length > 0, length, 1.0)), float(code))
+    ``worlds`` ``(F, 4, 4)`` maps the prim's space to world (None: world space).
+    """
+
+    def __init__(self, mesh, cached: CacheMesh, with_normals: bool, worlds: np.ndarray | None):
+        from pxr import UsdGeom
+
+        self.mesh, self.cached, self.worlds = mesh, cached, worlds
+        self.points_attr = mesh.CreatePointsAttr()
+        self.extent_attr = mesh.CreateExtentAttr()
+        for attr in (self.points_attr, self.extent_attr):
+            attr.Clear()
+        api = UsdGeom.PrimvarsAPI(mesh)
+        if api.HasPrimvar("normals"):
+            api.RemovePrimvar("normals")
+        self.normals_attr = None
+        if not with_normals:
+            mesh.GetPrim().RemoveProperty("normals")  # rest normals would be wrong on the posed surface
+        else:
+            self.normals_attr = mesh.CreateNormalsAttr()
+            self.normals_attr.Clear()
+            self.per_point = None
+
+    def write(self, codes: np.ndarray, worlds: np.ndarray | None, positions: np.ndarray, normals) -> None:
+        """Samples at ``codes`` (f,) from world-space ``positions`` ``(f, N, 3)`` and ``normals`` (or None)."""
+        from pxr import UsdGeom, Vt
+
+        positions = np.asarray(positions)
+        if worlds is None or np.array_equal(worlds, np.broadcast_to(np.eye(4), worlds.shape)):
+            local = positions.astype(np.float32)  # one conversion for the whole batch
+        else:
+            inverse = np.linalg.inv(worlds)
+            local = (np.einsum("fnb,fab->fna", positions, inverse[:, :3, :3])
+                     + inverse[:, None, :3, 3]).astype(np.float32)
+        if len(local[0]):
+            extents = np.stack([local.min(axis=1), local.max(axis=1)], axis=1)
+        else:
+            extents = np.zeros((len(local), 2, 3), np.float32)
+        if self.normals_attr is not None and normals is not None:
+            normals = np.asarray(normals, dtype=np.float64)
+            if self.per_point is None:
+                self.per_point = normals.shape[1] == self.cached.primitive.vertex_count
+                self.mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex if self.per_point
+                                                  else UsdGeom.Tokens.faceVarying)
+            if worlds is not None:
+                normals = np.einsum("fna,fab->fnb", normals, worlds[:, :3, :3])
+            length = np.sqrt(np.einsum("fna,fna->fn", normals, normals))[..., None]
+            normals = (normals / np.where(length > 0, length, 1.0)).astype(np.float32)
+        for f, code in enumerate(codes):
+            code = float(code)
+            self.points_attr.Set(Vt.Vec3fArray.FromNumpy(local[f]), code)
+            self.extent_attr.Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(extents[f])), code)
+            if self.normals_attr is not None and normals is not None:
+                self.normals_attr.Set(Vt.Vec3fArray.FromNumpy(normals[f]), code)

@@ -32,7 +32,7 @@ from ..model import hierarchy_depth
 from . import accel
 from .base import Deformed, Param, SkinningJob
 from .dqs import dqs, joint_dual_quaternions
-from .lbs import check_job, check_options, job_influences
+from .lbs import check_options, job_influences
 from .radii import check_axis, joint_radii, parse_axis
 
 POLYNOMIALS: dict[str, tuple[float, float]] = {
@@ -209,6 +209,7 @@ class Compensation:
         job: the job.
         strength: ``s``; polynomial: preset, ``"c1,c2"`` or ``(c1, c2)``; axis: signed local limb axis.
         rotations: ``(F, J, 4)`` rotations of the skinning matrices, when the caller has them already.
+        influences: ``job_influences(job)`` when the caller has checked the job already.
 
     Attributes:
         factors: ``(N,)`` float64 per-vertex length factor ``f(x) r (w1 + w2) (1 - w3 / w2) s``.
@@ -218,9 +219,9 @@ class Compensation:
 
     def __init__(self, job: SkinningJob, strength: float = 1.0,
                  polynomial: str | tuple[float, float] = "paper", axis: str = "+y",
-                 rotations: np.ndarray | None = None):
+                 rotations: np.ndarray | None = None, influences: tuple[np.ndarray, np.ndarray] | None = None):
         coefficients = polynomial_coefficients(polynomial)
-        joints, weights = job_influences(job)
+        joints, weights = influences or job_influences(job)
         check_rig(job)
         joint_count = job.skin_matrices.shape[1]
         compiled = accel.use_kernels(job.frame_count * len(joints), job.cache)
@@ -287,10 +288,10 @@ def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[floa
         deformed = dqs(job)
         deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0}
         return deformed
-    check_job(job)
+    influences = job_influences(job)
     split = joint_dual_quaternions(job.skin_matrices)
-    compensation = Compensation(job, strength, polynomial, axis, rotations=split[0][..., :4])
-    deformed = dqs(job, offsets=compensation, split=split)
+    compensation = Compensation(job, strength, polynomial, axis, rotations=split[0][..., :4], influences=influences)
+    deformed = dqs(job, offsets=compensation, split=split, influences=influences)
     deformed.stats = compensation.stats()
     return deformed
 

@@ -107,6 +107,7 @@ def dqs(
     job: SkinningJob,
     offsets: Callable[[slice, np.ndarray | slice], np.ndarray] | None = None,
     split: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    influences: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Deformed:
     """Dual quaternion skinning of a job (method.md section 1).
 
@@ -115,12 +116,13 @@ def dqs(
         offsets: optional ``offsets(frames, vertices) -> (3, F, n)`` float64 world-space displacements added to
             the skinned positions of those frames and vertices (the hook dqs-bc uses).
         split: ``joint_dual_quaternions(job.skin_matrices)`` when the caller has it already.
+        influences: ``job_influences(job)`` when the caller has checked the job already.
 
     Returns:
         Deformed with ``(F, N, 3)`` float64 positions (and normals/tangents where the job has them).  A vertex
         whose weights are all zero stays at its bind position (UsdSkel does the same).
     """
-    joints, weights = job_influences(job)
+    joints, weights = influences or job_influences(job)
     dq, stretch, frame_has_stretch = split or joint_dual_quaternions(job.skin_matrices)
     frames, joint_count = dq.shape[:2]
     # component-major tables (C, F, J)

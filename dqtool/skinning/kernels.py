@@ -2,7 +2,7 @@
 
 Imported only by :mod:`dqtool.skinning.accel` when a job is worth it, never by a command that does not skin.  Each
 kernel does the same arithmetic as the numpy path (``lbs.lbs``, ``dqs.dqs``, ``compensation.Compensation``) in
-float64 with fastmath off, so results agree to rounding; only the order of the weighted sums differs.
+float64 with fused multiply-adds as the only floating-point licence (:data:`FLAGS`), so results agree to rounding; only the order of the weighted sums differs.
 
 Every kernel skins a range of vertices and releases the GIL (``nogil``): :func:`run` splits the vertices over a
 thread per core (plain threads, not numba's parallel mode, whose compilation takes several times longer).  Within
@@ -19,6 +19,9 @@ from numba import njit
 
 BLOCK = 512
 TINY = 1e-300
+FLAGS = {"contract"}
+"""Floating-point licence: fused multiply-adds only (about 25% faster; each product-sum is rounded once instead of
+twice, so results stay within rounding of the numpy path).  No reassociation, no assumptions about NaN."""
 PIECES_PER_THREAD = 4
 """Ranges per thread, so that a thread slowed down by other jobs on the machine does not hold up the call."""
 
@@ -69,7 +72,7 @@ def _normalize_into(out, f, v, x, y, z):
     out[f, v, 2] = z / length
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, fastmath=FLAGS)
 def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivots, dq, stretch, frame_stretch,
                pair_of_vertex, directions, factors, out_p, out_n, out_t):
     """Dual quaternion skinning (+ compensation offsets) of every vertex and frame.
@@ -99,7 +102,7 @@ def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivot
             ft = f if tangents.shape[0] > 1 else 0
             scaled = frame_stretch[f]
             for v in range(v0, v1):
-                piv = pivots[v]
+                piv = np.uint64(pivots[v])
                 p0 = dq[f, piv, 0]
                 p1 = dq[f, piv, 1]
                 p2 = dq[f, piv, 2]
@@ -124,7 +127,7 @@ def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivot
                     if wk == 0.0:
                         continue
                     weighted = True
-                    j = joints[v, k]
+                    j = np.uint64(joints[v, k])
                     if scaled:
                         sxx += wk * stretch[f, j, 0]
                         sxy += wk * stretch[f, j, 1]
@@ -177,7 +180,7 @@ def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivot
                 z = (w * s2 + g * uz + (ux * s1 - uy * s0)) * kk - pz
                 if has_offsets:
                     c = factors[v]
-                    pair = pair_of_vertex[v]
+                    pair = np.uint64(pair_of_vertex[v])
                     x += c * directions[f, pair, 0]
                     y += c * directions[f, pair, 1]
                     z += c * directions[f, pair, 2]
@@ -235,7 +238,7 @@ def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivot
                                     cq * tz + d * uz + w2 * (ux * ty - uy * tx))
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, fastmath=FLAGS)
 def lbs_kernel(start, stop, positions, normals, tangents, joints, weights, rows, normal_rows, out_p, out_n, out_t):
     """Linear blend skinning of every vertex and frame.
 
@@ -271,7 +274,7 @@ def lbs_kernel(start, stop, positions, normals, tangents, joints, weights, rows,
                     wk = weights[v, k]
                     if wk == 0.0:
                         continue
-                    j = joints[v, k]
+                    j = np.uint64(joints[v, k])
                     for i in range(12):
                         a[i] += wk * rows[f, j, i]
                     if has_n:
@@ -297,7 +300,7 @@ def lbs_kernel(start, stop, positions, normals, tangents, joints, weights, rows,
                                     a[4] * tx + a[5] * ty + a[6] * tz, a[8] * tx + a[9] * ty + a[10] * tz)
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, fastmath=FLAGS)
 def top_joint_kernel(start, stop, joints, weights, out):
     """``out[v]``: the joint of the largest weight, ties to the lowest joint (as ``lbs.top_joint``)."""
     k_count = joints.shape[1]
@@ -313,7 +316,7 @@ def top_joint_kernel(start, stop, joints, weights, out):
         out[v] = best_j
 
 
-@njit(nogil=True, cache=True)
+@njit(nogil=True, cache=True, fastmath=FLAGS)
 def ranked_kernel(start, stop, joints, weights, radii, c1, c2, c3, strength, joint_count, factors, codes,
                   pair_codes):
     """Per vertex the compensation's set-up, as ``compensation.ranked_influences`` and ``vertex_factors``.
@@ -361,30 +364,28 @@ def ranked_kernel(start, stop, joints, weights, radii, c1, c2, c3, strength, joi
         pair_codes[code] = 1
 
 
-@njit(nogil=True, cache=True)
-def segment_distance_kernel(start, stop, points, starts, ends, out):
-    """``out[v]``: distance from ``points[v]`` to the nearest of the ``(S, 3)`` segments (``radii``'s rule)."""
-    s_count = starts.shape[0]
+@njit(nogil=True, cache=True, fastmath=FLAGS)
+def segment_distance_kernel(start, stop, points, segments, out):
+    """``out[v]``: distance from ``points[v]`` to the nearest segment (``radii``'s rule).
+
+    Args:
+        segments: ``(S, 7)`` per segment its start, its span (end - start) and 1 / |span|² (0 for a point).
+    """
+    s_count = segments.shape[0]
     for v in range(start, stop):
         px = points[v, 0]
         py = points[v, 1]
         pz = points[v, 2]
         best = np.inf
         for s in range(s_count):
-            ax = starts[s, 0]
-            ay = starts[s, 1]
-            az = starts[s, 2]
-            dx = ends[s, 0] - ax
-            dy = ends[s, 1] - ay
-            dz = ends[s, 2] - az
-            rx = px - ax
-            ry = py - ay
-            rz = pz - az
-            span = dx * dx + dy * dy + dz * dz
-            t = 0.0
-            if span > 0.0:
-                t = (rx * dx + ry * dy + rz * dz) / span
-                t = min(max(t, 0.0), 1.0)
+            rx = px - segments[s, 0]
+            ry = py - segments[s, 1]
+            rz = pz - segments[s, 2]
+            dx = segments[s, 3]
+            dy = segments[s, 4]
+            dz = segments[s, 5]
+            t = (rx * dx + ry * dy + rz * dz) * segments[s, 6]
+            t = min(max(t, 0.0), 1.0)
             ex = rx - t * dx
             ey = ry - t * dy
             ez = rz - t * dz

@@ -42,7 +42,7 @@ def check_axis(text: str) -> str:
 
 def bone_segments(
     positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, rest_globals: np.ndarray,
-    joint_parents: np.ndarray, axis: str = "+y",
+    joint_parents: np.ndarray, axis: str = "+y", dominant: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rest-pose bone segments of a skin (``dqtool validate``'s nearest-bone rule uses them too).
 
@@ -51,6 +51,7 @@ def bone_segments(
         rest_globals: ``(J, 4, 4)`` float64 joint world transforms in the rest pose.
         joint_parents: ``(J,)`` int64 parent joint or -1.
         axis: signed local limb axis.
+        dominant: ``(N,)`` each vertex's top joint (:func:`dqtool.skinning.lbs.top_joint`) when the caller has it.
 
     Returns:
         (starts ``(S, 3)``, ends ``(S, 3)``) float64 and owners ``(S,)`` int64, the joint each segment starts at.
@@ -65,7 +66,7 @@ def bone_segments(
         direction = np.einsum("jab,b->ja", rest_globals[leaves, :3, :3], parse_axis(axis))
         direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
         length = np.zeros(len(heads))
-        dominant = top_joint(joints, weights)
+        dominant = top_joint(joints, weights) if dominant is None else dominant
         slot = np.full(len(heads), -1)
         slot[leaves] = np.arange(len(leaves))
         owned = slot[dominant] >= 0
@@ -143,10 +144,18 @@ def joint_radii(
         bad = int(np.argmax((~in_range & (weights != 0)).any(axis=1)))
         raise InputError(f"vertex {bad}: joint index out of range (the skin has {len(rest_globals)} joints)")
     joints = np.where(in_range, joints, 0)
-    starts, ends, _ = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis)
-    if accel.use_kernels(len(positions)) if compiled is None else compiled:
-        kernels, out = accel.kernels(), np.empty(len(positions))
-        kernels.run(kernels.segment_distance_kernel, len(positions), np.ascontiguousarray(positions),
-                    np.ascontiguousarray(starts), np.ascontiguousarray(ends), out)
-        return out
-    return distance_to_segments(positions, starts, ends)
+    if not (accel.use_kernels(len(positions)) if compiled is None else compiled):
+        starts, ends, _ = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis)
+        return distance_to_segments(positions, starts, ends)
+    kernels, n = accel.kernels(), len(positions)
+    joints, weights = np.ascontiguousarray(joints), np.ascontiguousarray(weights)
+    dominant = np.empty(n, np.int64)
+    kernels.run(kernels.top_joint_kernel, n, joints, weights, dominant)
+    starts, ends, _ = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis, dominant)
+    span = ends - starts
+    span_sq = np.einsum("sa,sa->s", span, span)
+    inverse = np.where(span_sq > 0, 1.0 / np.where(span_sq > 0, span_sq, 1.0), 0.0)
+    segments = np.ascontiguousarray(np.column_stack([starts, span, inverse]))
+    out = np.empty(n)
+    kernels.run(kernels.segment_distance_kernel, n, np.ascontiguousarray(positions), segments, out)
+    return out
