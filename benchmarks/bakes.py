@@ -3,7 +3,8 @@
 The rig is the dense bent cylinder of method.md section 5 (``fixtures.rigs.bent_cylinder``), written as glTF and
 converted to USD by dqtool.  Both sides start from the same USD file on disk and end with a file on disk:
 
-- UsdSkel: open the stage, ``UsdSkel.BakeSkinning`` over the animation's time codes, export the baked stage.
+- UsdSkel: open the stage, set its skinned meshes to ``dualQuaternion`` skinning (the method dqs-bc builds on),
+  ``UsdSkel.BakeSkinning`` over the stage's time codes (every frame), export the baked stage.
 - dqtool, USD point cache: ``bake rig.usdc -o cache.usdc --method dqs-bc`` as the command runs it (read, pose,
   write), in this process.
 - dqtool, glTF morph targets: ``bake rig.glb -o out.glb --mode full|corrective --method dqs-bc``.
@@ -60,20 +61,16 @@ def best(run, repeat: int) -> float:
 
 
 def usdskel_bake(source: Path, out: Path) -> None:
-    from pxr import Usd, UsdSkel
+    """Open, set every skinned mesh to dualQuaternion skinning, BakeSkinning over the time codes, export."""
+    from pxr import Gf, Usd, UsdSkel
 
     stage = Usd.Stage.Open(str(source))
-    start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
-    if not UsdSkel.BakeSkinning(stage.Traverse(), Usd.GfInterval(start, end) if hasattr(Usd, "GfInterval")
-                                else _interval(start, end)):
+    for prim in stage.Traverse():
+        if prim.HasAPI(UsdSkel.BindingAPI):
+            UsdSkel.BindingAPI(prim).CreateSkinningMethodAttr().Set(UsdSkel.Tokens.dualQuaternion)
+    if not UsdSkel.BakeSkinning(stage.Traverse(), Gf.Interval(stage.GetStartTimeCode(), stage.GetEndTimeCode())):
         raise RuntimeError("UsdSkel.BakeSkinning failed")
     stage.Export(str(out))
-
-
-def _interval(start, end):
-    from pxr import Gf
-
-    return Gf.Interval(start, end)
 
 
 def dqtool_bake(source: Path, out: Path, *extra: str) -> None:

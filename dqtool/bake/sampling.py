@@ -42,12 +42,21 @@ BATCH_VERTEX_FRAMES = 1 << 18
 """Vertex-frames skinned at once by default: a batch's float64 working set stays near 100 MB for any mesh."""
 
 
-def frames_per_batch(asset: Asset, options: BakeOptions) -> int:
-    """``options.batch_frames``, or as many frames as make ``BATCH_VERTEX_FRAMES`` for this asset's vertices."""
+COMPILED_BATCH_VERTEX_FRAMES = 1 << 20
+"""The same on the compiled kernels, whose working set is little more than the batch's output (positions and
+normals, 48 bytes a vertex-frame): fewer, larger batches, each with its fixed costs paid once."""
+
+
+def frames_per_batch(asset: Asset, options: BakeOptions, frames: int | None = None) -> int:
+    """``options.batch_frames``, or as many frames as make ``BATCH_VERTEX_FRAMES`` for this asset's vertices
+    (``COMPILED_BATCH_VERTEX_FRAMES`` when a clip of ``frames`` frames goes to the compiled kernels)."""
     if options.batch_frames is not None:
         return options.batch_frames
     vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
-    return max(1, BATCH_VERTEX_FRAMES // max(vertices, 1))
+    budget = BATCH_VERTEX_FRAMES
+    if frames is not None and accel.use_kernels(vertices * frames):
+        budget = COMPILED_BATCH_VERTEX_FRAMES
+    return max(1, budget // max(vertices, 1))
 
 
 @contextlib.contextmanager
@@ -82,7 +91,7 @@ def posed_batches(
     total = sum(p.vertex_count for _, _, p in skinned_primitives(asset)) * len(times)
     for instance, p, _ in skinned_primitives(asset):  # the kernels' choice goes by the whole clip, not a batch
         accel.work_hint(caches.setdefault((instance.node, p), {}), total)
-    size = frames_per_batch(asset, options)
+    size = frames_per_batch(asset, options, len(times))
     with (progress or no_progress)(f"baking {clip_name(asset, animation_index)}", len(times)) as advance:
         for start in range(0, len(times), size):
             batch = times[start : start + size]
