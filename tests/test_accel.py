@@ -129,3 +129,42 @@ def test_the_choice(monkeypatch):
     cache: dict = {}
     accel.work_hint(cache, accel.AUTO_VERTEX_FRAMES)
     assert accel.use_kernels(1000, cache)
+
+
+@pytest.mark.parametrize("path", [p for p in usable(GLTF_ASSETS)])
+def test_corrective_deltas_match_numpy(path, monkeypatch):
+    from dqtool.bake.morph import corrective_deltas
+
+    asset = files.load(path)
+    size = model_size(asset)
+    posed_items = posed(asset, "dqs-bc", "numpy", monkeypatch)
+    primitives = [asset.meshes[i.instance.mesh].primitives[i.primitive_index] for i in posed_items]
+    for primitive, item in zip(primitives, posed_items):
+        a = corrective_deltas(primitive, item, size, compiled=False)
+        b = corrective_deltas(primitive, item, size, compiled=True)
+        assert a[2] == b[2]
+        assert np.abs(a[0] - b[0]).max() <= 1e-6 * size
+        assert (a[1] is None) == (b[1] is None)
+        if a[1] is not None:
+            assert np.abs(a[1] - b[1]).max() <= 1e-6
+
+
+def test_corrective_fallback_for_a_degenerate_matrix(monkeypatch):
+    """A joint scaled to nothing: the kernel leaves those vertex-frames to the pseudo-inverse, as numpy does."""
+    from dqtool.bake.morph import corrective_deltas
+    from dqtool.model import Primitive
+    from dqtool.skinning.pipeline import PosedPrimitive
+
+    job = corner_case_job(2, seed=3)
+    skin = job.skin_matrices.copy()
+    skin[0, :, :3, :3] = skin[0, :, :3, :3] @ np.diag([1.0, 1.0, 0.0])  # frame 0 flattens every joint: singular
+    job = dataclasses.replace(job, skin_matrices=skin)
+    monkeypatch.setenv(accel.ENV, "numpy")
+    deformed = dqs_bc(dataclasses.replace(job, cache={}))
+    primitive = Primitive(positions=job.positions, normals=job.normals, joints=job.joints, weights=job.weights)
+    item = PosedPrimitive(None, 0, deformed, skin)
+    a = corrective_deltas(primitive, item, 1.0, compiled=False)
+    b = corrective_deltas(primitive, item, 1.0, compiled=True)
+    assert a[2] == b[2] > 0
+    assert np.abs(a[0] - b[0]).max() <= 1e-5
+    assert np.abs(a[1] - b[1]).max() <= 1e-5

@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import UsageError
 from ..model import Animation, Asset, Channel, Instance, Primitive, model_size
 from ..posed import with_static_meshes
+from ..skinning import accel
 from ..skinning.lbs import joint_normal_matrices
 from ..skinning.pipeline import PosedPrimitive, skinned_primitives
 from .sampling import BakeOptions, clip_name, clip_times, posed_batches
@@ -75,12 +76,14 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
     tracks = _empty_tracks(asset, total)
     summary = BakeSummary(targets=total, vertices=sum(t.positions.shape[1] for t in tracks))
     size = model_size(asset)
+    compiled = accel.use_kernels(total * summary.vertices)
     offset = 0
     for animation_index, times in clips:
         summary.frames[clip_name(asset, animation_index)] = len(times)
         for frames, posed in posed_batches(asset, options, animation_index, times, progress):
             frames = slice(offset + frames.start, offset + frames.stop)
-            summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size)
+            summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size,
+                                                           compiled)
         offset += len(times)
     nonzero = sum(int(np.count_nonzero(np.any(t.positions != 0, axis=-1))) for t in tracks)
     summary.zero_delta_share = 1.0 - nonzero / max(total * summary.vertices, 1)
@@ -111,7 +114,8 @@ def _empty_tracks(asset: Asset, frames: int) -> list[_Track]:
     return tracks
 
 
-def _store_batch(asset, mode: str, posed: list[PosedPrimitive], tracks, frames: slice, size: float) -> int:
+def _store_batch(asset, mode: str, posed: list[PosedPrimitive], tracks, frames: slice, size: float,
+                 compiled: bool = False) -> int:
     """Write one batch of posed frames into the tracks as deltas; returns the fallback vertex-frame count."""
     fallbacks = 0
     for track, item in zip(tracks, posed):
@@ -121,7 +125,7 @@ def _store_batch(asset, mode: str, posed: list[PosedPrimitive], tracks, frames: 
             positions = item.deformed.positions - base
             normals = None if track.normals is None else item.deformed.normals - primitive.normals
         else:
-            positions, normals, count = corrective_deltas(primitive, item, size)
+            positions, normals, count = corrective_deltas(primitive, item, size, compiled)
             fallbacks += count
         track.positions[frames] = positions
         if track.normals is not None and normals is not None:
@@ -129,16 +133,21 @@ def _store_batch(asset, mode: str, posed: list[PosedPrimitive], tracks, frames: 
     return fallbacks
 
 
-def corrective_deltas(primitive: Primitive, posed: PosedPrimitive, size: float):
+def corrective_deltas(primitive: Primitive, posed: PosedPrimitive, size: float, compiled: bool = False):
     """Bind-space deltas that make linear skinning of ``base + delta`` reproduce ``posed`` (F frames).
 
     Positions: ``delta = A^-1 (p* - b) - p`` with ``[A | b] = sum_k w_k M_k``.  Normals: a viewer moves
     ``n + delta_n`` by ``B = sum_k w_k M_k^-T`` (see :func:`dqtool.skinning.lbs.lbs`), so
     ``delta_n = normalize(B^-1 n*) - n``.
 
+    Args:
+        compiled: on the compiled kernel (:mod:`dqtool.skinning.accel`; float32 results, the same to rounding).
+
     Returns:
         ``(positions (F, N, 3), normals (F, N, 3) | None, fallback count)``.
     """
+    if compiled:
+        return _corrective_compiled(primitive, posed, size)
     joints = np.asarray(primitive.joints, np.int64)
     weights = np.asarray(primitive.weights, np.float64)
     skin_mats = posed.skin_matrices  # (F, J, 4, 4)
@@ -160,6 +169,49 @@ def corrective_deltas(primitive: Primitive, posed: PosedPrimitive, size: float):
         normals[:, single] = 0.0
         normals[np.linalg.norm(normals, axis=-1) < 1e-7] = 0.0
     return positions, normals, int(bad.sum())
+
+
+def _corrective_compiled(primitive: Primitive, posed: PosedPrimitive, size: float):
+    """:func:`corrective_deltas` in one pass over the vertices; the few ill-conditioned vertex-frames get the
+    pseudo-inverse here, as on the numpy path."""
+    kernels = accel.kernels()
+    joints = np.ascontiguousarray(primitive.joints, dtype=np.int64)
+    weights = np.ascontiguousarray(primitive.weights, dtype=np.float64)
+    skin_mats = np.asarray(posed.skin_matrices, dtype=np.float64)
+    frames, joint_count = skin_mats.shape[:2]
+    n = len(joints)
+    with_normals = primitive.normals is not None and posed.deformed.normals is not None
+    rows = np.ascontiguousarray(skin_mats[:, :, :3, :].reshape(frames, joint_count, 12))
+    normal_rows = (np.ascontiguousarray(joint_normal_matrices(skin_mats).transpose(1, 2, 0)) if with_normals
+                   else np.zeros((0, 0, 9)))
+    base = np.ascontiguousarray(primitive.positions, dtype=np.float64)
+    base_normals = np.ascontiguousarray(primitive.normals, dtype=np.float64) if with_normals else np.zeros((0, 3))
+    posed_p = np.ascontiguousarray(posed.deformed.positions, dtype=np.float64)
+    posed_n = (np.ascontiguousarray(posed.deformed.normals, dtype=np.float64) if with_normals
+               else np.zeros((0, 0, 3)))
+    out_p = np.empty((frames, n, 3), np.float32)
+    out_n = np.empty((frames, n, 3), np.float32) if with_normals else np.zeros((0, 0, 3), np.float32)
+    bad = np.empty((frames, n, 2), bool)
+    kernels.run(kernels.corrective_kernel, n, joints, weights, rows, normal_rows, base, base_normals, posed_p,
+                posed_n, _ZERO_DELTA * size, _ILL_CONDITIONED, out_p, out_n, bad)
+    single = (weights > 0).sum(axis=1) <= 1
+    f_idx, v_idx = np.nonzero(bad[..., 0] & ~single)
+    if len(f_idx):
+        blended = np.einsum("bk,bkij->bij", weights[v_idx], skin_mats[f_idx[:, None], joints[v_idx], :3, :])
+        delta = np.einsum("bij,bj->bi", np.linalg.pinv(blended[..., :3]),
+                          posed_p[f_idx, v_idx] - blended[..., 3]) - base[v_idx]
+        delta[np.linalg.norm(delta, axis=-1) < _ZERO_DELTA * size] = 0.0
+        out_p[f_idx, v_idx] = delta
+    f_idx, v_idx = np.nonzero(bad[..., 1] & ~single) if with_normals else ((), ())
+    if len(f_idx):
+        per_joint = normal_rows.reshape(frames, joint_count, 3, 3)
+        blended = np.einsum("bk,bkij->bij", weights[v_idx], per_joint[f_idx[:, None], joints[v_idx]])
+        wanted = np.einsum("bij,bj->bi", np.linalg.pinv(blended), posed_n[f_idx, v_idx])
+        wanted /= np.maximum(np.linalg.norm(wanted, axis=-1, keepdims=True), 1e-30)
+        delta = wanted - base_normals[v_idx]
+        delta[np.linalg.norm(delta, axis=-1) < 1e-7] = 0.0
+        out_n[f_idx, v_idx] = delta
+    return out_p, (out_n if with_normals else None), int(bad[..., 0].sum())
 
 
 def _blend(per_joint: np.ndarray, joints: np.ndarray, weights: np.ndarray) -> np.ndarray:

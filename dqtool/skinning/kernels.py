@@ -20,6 +20,7 @@ from numba import njit
 BLOCK = 512
 TINY = 1e-300
 FLAGS = {"contract"}
+# error_model="numpy" on every kernel: a division by zero gives inf or nan as numpy's does, not an exception
 """Floating-point licence: fused multiply-adds only (about 25% faster; each product-sum is rounded once instead of
 twice, so results stay within rounding of the numpy path).  No reassociation, no assumptions about NaN."""
 PIECES_PER_THREAD = 4
@@ -62,7 +63,7 @@ def run(kernel, n: int, *args) -> None:
         future.result()
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _normalize_into(out, f, v, x, y, z):
     length = np.sqrt(x * x + y * y + z * z)
     if length < TINY:
@@ -72,7 +73,7 @@ def _normalize_into(out, f, v, x, y, z):
     out[f, v, 2] = z / length
 
 
-@njit(nogil=True, cache=True, fastmath=FLAGS)
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivots, dq, stretch, frame_stretch,
                pair_of_vertex, directions, factors, out_p, out_n, out_t):
     """Dual quaternion skinning (+ compensation offsets) of every vertex and frame.
@@ -238,7 +239,7 @@ def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivot
                                     cq * tz + d * uz + w2 * (ux * ty - uy * tx))
 
 
-@njit(nogil=True, cache=True, fastmath=FLAGS)
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def lbs_kernel(start, stop, positions, normals, tangents, joints, weights, rows, normal_rows, out_p, out_n, out_t):
     """Linear blend skinning of every vertex and frame.
 
@@ -300,7 +301,7 @@ def lbs_kernel(start, stop, positions, normals, tangents, joints, weights, rows,
                                     a[4] * tx + a[5] * ty + a[6] * tz, a[8] * tx + a[9] * ty + a[10] * tz)
 
 
-@njit(nogil=True, cache=True, fastmath=FLAGS)
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def top_joint_kernel(start, stop, joints, weights, out):
     """``out[v]``: the joint of the largest weight, ties to the lowest joint (as ``lbs.top_joint``)."""
     k_count = joints.shape[1]
@@ -316,7 +317,7 @@ def top_joint_kernel(start, stop, joints, weights, out):
         out[v] = best_j
 
 
-@njit(nogil=True, cache=True, fastmath=FLAGS)
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def ranked_kernel(start, stop, joints, weights, radii, c1, c2, c3, strength, joint_count, factors, codes,
                   pair_codes):
     """Per vertex the compensation's set-up, as ``compensation.ranked_influences`` and ``vertex_factors``.
@@ -364,7 +365,7 @@ def ranked_kernel(start, stop, joints, weights, radii, c1, c2, c3, strength, joi
         pair_codes[code] = 1
 
 
-@njit(nogil=True, cache=True, fastmath=FLAGS)
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def segment_distance_kernel(start, stop, points, segments, out):
     """``out[v]``: distance from ``points[v]`` to the nearest segment (``radii``'s rule).
 
@@ -393,3 +394,132 @@ def segment_distance_kernel(start, stop, points, segments, out):
             if d < best:
                 best = d
         out[v] = np.sqrt(best)
+
+
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
+def corrective_kernel(start, stop, joints, weights, rows, normal_rows, base, base_normals, posed, posed_normals,
+                      position_floor, ill_conditioned, out_p, out_n, bad):
+    """Corrective morph deltas (``dqtool.bake.morph.corrective_deltas``): the bind-space offsets that make linear
+    skinning of ``base + delta`` land on ``posed``.
+
+    Args:
+        start, stop: the vertices (one thread's share).
+        joints ``(N, K)`` int64, weights ``(N, K)`` float64.
+        rows: ``(F, J, 12)`` joint matrix rows 0..2; normal_rows ``(F, J, 9)`` joint normal matrices (``(0, 0, 9)``:
+            no normals).
+        base, base_normals: ``(N, 3)`` bind positions and normals (normals ``(0, 3)``: none).
+        posed, posed_normals: ``(F, N, 3)`` the method's result (normals ``(0, 0, 3)``: none).
+        position_floor: deltas shorter than this are 0 (normals: 1e-7).
+        ill_conditioned: ``|det A| < ill_conditioned · (|A|_F / sqrt 3)³`` marks ``bad`` and leaves the delta to
+            the caller's pseudo-inverse.
+        out_p, out_n: ``(F, N, 3)`` deltas (float32 or float64); bad: ``(F, N, 2)`` bool, [..., 0] positions,
+            [..., 1] normals.
+    """
+    frames = rows.shape[0]
+    n = joints.shape[0]
+    k_count = joints.shape[1]
+    has_n = posed_normals.shape[0] > 0
+    a = np.empty(12)
+    c = np.empty(9)
+    inv = np.empty(9)
+    for v0 in range(start, min(stop, n), BLOCK):
+        v1 = min(stop, n, v0 + BLOCK)
+        for f in range(frames):
+            for v in range(v0, v1):
+                count = 0
+                for k in range(k_count):
+                    if weights[v, k] > 0.0:
+                        count += 1
+                single = count <= 1  # one bone: linear and dual quaternion skinning agree, the delta is 0
+                for i in range(12):
+                    a[i] = 0.0
+                for i in range(9):
+                    c[i] = 0.0
+                for k in range(k_count):
+                    wk = weights[v, k]
+                    if wk == 0.0:
+                        continue
+                    j = np.uint64(joints[v, k])
+                    for i in range(12):
+                        a[i] += wk * rows[f, j, i]
+                    if has_n:
+                        for i in range(9):
+                            c[i] += wk * normal_rows[f, j, i]
+                # positions: A^-1 (p* - b) - base
+                ok = _inverse3(a[0], a[1], a[2], a[4], a[5], a[6], a[8], a[9], a[10], ill_conditioned, inv)
+                bad[f, v, 0] = not ok  # counted even for one bone, as the numpy path counts it
+                bad[f, v, 1] = False
+                if single:
+                    for i in range(3):
+                        out_p[f, v, i] = 0.0
+                        if has_n:
+                            out_n[f, v, i] = 0.0
+                    continue
+                if ok:
+                    qx = posed[f, v, 0] - a[3]
+                    qy = posed[f, v, 1] - a[7]
+                    qz = posed[f, v, 2] - a[11]
+                    dx = inv[0] * qx + inv[1] * qy + inv[2] * qz - base[v, 0]
+                    dy = inv[3] * qx + inv[4] * qy + inv[5] * qz - base[v, 1]
+                    dz = inv[6] * qx + inv[7] * qy + inv[8] * qz - base[v, 2]
+                    if np.sqrt(dx * dx + dy * dy + dz * dz) < position_floor:
+                        dx = 0.0
+                        dy = 0.0
+                        dz = 0.0
+                    out_p[f, v, 0] = dx
+                    out_p[f, v, 1] = dy
+                    out_p[f, v, 2] = dz
+                if has_n:
+                    ok = _inverse3(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], ill_conditioned, inv)
+                    bad[f, v, 1] = not ok
+                    if ok:
+                        nx = posed_normals[f, v, 0]
+                        ny = posed_normals[f, v, 1]
+                        nz = posed_normals[f, v, 2]
+                        wx = inv[0] * nx + inv[1] * ny + inv[2] * nz
+                        wy = inv[3] * nx + inv[4] * ny + inv[5] * nz
+                        wz = inv[6] * nx + inv[7] * ny + inv[8] * nz
+                        length = np.sqrt(wx * wx + wy * wy + wz * wz)
+                        if length < 1e-30:
+                            length = 1e-30
+                        dx = wx / length - base_normals[v, 0]
+                        dy = wy / length - base_normals[v, 1]
+                        dz = wz / length - base_normals[v, 2]
+                        if np.sqrt(dx * dx + dy * dy + dz * dz) < 1e-7:
+                            dx = 0.0
+                            dy = 0.0
+                            dz = 0.0
+                        out_n[f, v, 0] = dx
+                        out_n[f, v, 1] = dy
+                        out_n[f, v, 2] = dz
+
+
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS, inline="always")
+def _inverse3(m00, m01, m02, m10, m11, m12, m20, m21, m22, ill_conditioned, inv):
+    """The inverse of a 3x3 matrix (by rows) into ``inv`` (row-major), through its adjugate; False (and ``inv``
+    untouched) when ``|det| < ill_conditioned · (|M|_F / sqrt 3)³``."""
+    # columns of the adjugate are the cross products of the rows
+    c0x = m11 * m22 - m12 * m21
+    c0y = m12 * m20 - m10 * m22
+    c0z = m10 * m21 - m11 * m20
+    c1x = m21 * m02 - m22 * m01
+    c1y = m22 * m00 - m20 * m02
+    c1z = m20 * m01 - m21 * m00
+    c2x = m01 * m12 - m02 * m11
+    c2y = m02 * m10 - m00 * m12
+    c2z = m00 * m11 - m01 * m10
+    det = m00 * c0x + m01 * c0y + m02 * c0z
+    frobenius = np.sqrt(m00 * m00 + m01 * m01 + m02 * m02 + m10 * m10 + m11 * m11 + m12 * m12
+                        + m20 * m20 + m21 * m21 + m22 * m22) / np.sqrt(3.0)
+    if abs(det) < ill_conditioned * frobenius * frobenius * frobenius:
+        return False
+    inv[0] = c0x / det
+    inv[1] = c1x / det
+    inv[2] = c2x / det
+    inv[3] = c0y / det
+    inv[4] = c1y / det
+    inv[5] = c2y / det
+    inv[6] = c0z / det
+    inv[7] = c1z / det
+    inv[8] = c2z / det
+    return True
