@@ -248,7 +248,7 @@ def encode_sparse_if_smaller(array: np.ndarray, value_itemsize: int | None = Non
     rows = np.asarray(array)
     rows = rows.reshape(len(rows), -1)
     itemsize = value_itemsize or rows.itemsize
-    nonzero = np.flatnonzero(np.any(rows != 0, axis=1))
+    nonzero = np.flatnonzero(nonzero_rows(rows))
     index_dtype = np.uint8 if len(rows) <= 256 else np.uint16 if len(rows) <= 65536 else np.uint32
     json_bytes = SPARSE_JSON_BYTES if len(nonzero) else 0  # all zero: an accessor with no data at all
     sparse_bytes = json_bytes + _padded(len(nonzero) * np.dtype(index_dtype).itemsize) + _padded(
@@ -258,6 +258,31 @@ def encode_sparse_if_smaller(array: np.ndarray, value_itemsize: int | None = Non
     if sparse_bytes >= dense_bytes:
         return None
     return SparseEncoding(nonzero.astype(index_dtype), rows[nonzero], len(rows))
+
+
+def nonzero_rows(rows: np.ndarray) -> np.ndarray:
+    """``(N, C)`` -> ``(N,)`` bool: rows with a non-zero value, one column at a time (numpy's ``any`` over an axis
+    of 3 goes element by element, several times slower)."""
+    found = rows[:, 0] != 0 if rows.shape[1] else np.zeros(len(rows), bool)
+    for c in range(1, rows.shape[1]):
+        found |= rows[:, c] != 0
+    return found
+
+
+def column_extremes(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, C)`` -> per-column minimum and maximum, reduced 16 rows at a time (numpy reduces an axis of length
+    C < 16 row by row, about fifteen times slower)."""
+    n, c = rows.shape
+    head = n - n % 16
+    lows, highs = [], []
+    if head:
+        wide = rows[:head].reshape(-1, 16 * c)
+        lows.append(wide.min(axis=0).reshape(16, c).min(axis=0))
+        highs.append(wide.max(axis=0).reshape(16, c).max(axis=0))
+    if head < n:
+        lows.append(rows[head:].min(axis=0))
+        highs.append(rows[head:].max(axis=0))
+    return np.minimum.reduce(lows), np.maximum.reduce(highs)
 
 
 def quantize_normalized(array: np.ndarray, component_type: int) -> np.ndarray:
@@ -351,8 +376,9 @@ class BufferBuilder:
         if normalized:
             accessor["normalized"] = True
         if min_max and len(rows):
-            accessor["min"] = rows.min(axis=0).tolist()
-            accessor["max"] = rows.max(axis=0).tolist()
+            low, high = column_extremes(rows)
+            accessor["min"] = low.tolist()
+            accessor["max"] = high.tolist()
         if sparse is not None:
             if len(sparse.indices):
                 accessor["sparse"] = self._sparse_section(sparse, rows.dtype)
