@@ -17,7 +17,35 @@ EXIT_OK, EXIT_INPUT = 0, 2  # 1 (a check found problems) is validate's to return
 
 
 class DqtoolGroup(click.Group):
-    """A click group that turns every failure into one stderr line and exit code 2 (unless ``--debug``)."""
+    """A click group that turns every failure into one stderr line and exit code 2 (unless ``--debug``).
+
+    Plugins (and so every command) are loaded when a command is first looked up, not at import: ``dqtool
+    --version`` needs none of them.  Built-in commands are :class:`dqtool.cli.lazy.LazyCommand`\ s, imported when
+    they run.
+    """
+
+    _plugin_commands_added = False
+
+    def _add_plugin_commands(self) -> None:
+        if not self._plugin_commands_added:
+            self._plugin_commands_added = True
+            add_plugin_commands(self)
+
+    def list_commands(self, ctx):
+        self._add_plugin_commands()
+        return super().list_commands(ctx)
+
+    def get_command(self, ctx, cmd_name):
+        from .lazy import resolved
+
+        self._add_plugin_commands()
+        command = super().get_command(ctx, cmd_name)
+        if command is None:
+            return None
+        real = resolved(command)
+        if real is not command:
+            self.commands[cmd_name] = real
+        return real
 
     def main(self, args=None, **kwargs):
         args = list(sys.argv[1:] if args is None else args)
@@ -72,5 +100,3 @@ def add_plugin_commands(group: click.Group) -> None:
             owners[name] = owner
             group.add_command(command, name=name)
 
-
-add_plugin_commands(cli)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
-
 from dqtool import hookimpl
 
 COMMANDS = ("inspect", "plugins", "methods", "pose", "radii", "validate", "reorder", "align", "bake", "convert")
@@ -11,5 +9,7 @@ COMMANDS = ("inspect", "plugins", "methods", "pose", "radii", "validate", "reord
 
 @hookimpl
 def register_commands(cli):
+    from dqtool.cli.lazy import LazyCommand  # each module is imported when its command runs
+
     for name in COMMANDS:
-        cli.add_command(importlib.import_module(f"dqtool.cli.{name}").command, name=name)
+        cli.add_command(LazyCommand(name, f"dqtool.cli.{name}"), name=name)
