@@ -11,6 +11,8 @@ from ..bake.morph import MODES, bake
 from ..bake.sampling import BakeOptions
 from ..errors import UsageError
 from ..skinning.pipeline import default_fps
+from . import batch
+from .batch import FileResult, jobs_option
 from .common import load_asset, progress, save_asset
 from .skinning_options import collect_method_options, method_options, resolve_animation
 
@@ -18,9 +20,11 @@ USD_SUFFIXES = (".usda", ".usdc", ".usd")
 
 
 @click.command()
-@click.argument("asset", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="OUT.glb / OUT.gltf (morph targets) or OUT.usda / .usdc / .usd (point cache).")
+@click.argument("assets", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="ASSET...")
+@click.option("-o", "--output", type=click.Path(dir_okay=False),
+              help="OUT.glb / OUT.gltf (morph targets) or OUT.usda / .usdc / .usd (point cache); one ASSET.")
+@click.option("--out-dir", type=click.Path(file_okay=False),
+              help="Write each ASSET's bake into this folder under the ASSET's own file name (several ASSETs).")
 @method_options
 @click.option("--fps", type=float, default=None, help="Frames per second [default: 30; USD input: its time codes].")
 @click.option("--animation", "animation_key", default=None, help="Animation name, index, or 'all' [default: first].")
@@ -33,18 +37,46 @@ USD_SUFFIXES = (".usda", ".usdc", ".usd")
 @click.option("--quantize", is_flag=True, help="Store target deltas with KHR_mesh_quantization (int16).")
 @click.option("--batch-frames", type=click.IntRange(min=1), default=None,
               help="Frames skinned at once, which bounds peak memory [default: about 262,000 vertex-frames].")
-def command(asset, output, method, strength, polynomial, axis, extra_options, fps, animation_key, mode,
-            interpolation, sparse, quantize, batch_frames):
+@click.option("--format", "output_format", type=click.Choice(("text", "json")), default="text", show_default=True,
+              help="Several ASSETs: one result line per file, as text or JSON lines.")
+@jobs_option
+def command(assets, output, out_dir, method, strength, polynomial, axis, extra_options, fps, animation_key, mode,
+            interpolation, sparse, quantize, batch_frames, output_format, jobs):
     """Bake ASSET's animation, skinned with --method, so any viewer plays it.
 
     glTF output: one morph target per frame and a weights animation that selects it.  USD output: each skinned mesh
-    as a UsdGeomMesh with time-sampled points, normals and extent.
+    as a UsdGeomMesh with time-sampled points, normals and extent.  Several ASSETs (with --out-dir) are baked at
+    once in --jobs processes, one result line each; the exit code is the worst of them.
     """
+    if (output is None) == (out_dir is None):
+        raise UsageError("give -o OUTPUT (one ASSET) or --out-dir DIR")
+    if output is not None and len(assets) > 1:
+        raise UsageError(f"-o names one output for {len(assets)} ASSETs: use --out-dir DIR")
+    context = click.get_current_context()
+    settings = dict(method=method, method_options=collect_method_options(strength, polynomial, axis, extra_options),
+                    fps=fps, animation_key=animation_key, mode=mode, interpolation=interpolation, sparse=sparse,
+                    quantize=quantize, batch_frames=batch_frames,
+                    morph_options=[f"--{name.replace('_', '-')}" for name in ("mode", "interpolation", "sparse",
+                                   "quantize") if context.get_parameter_source(name)
+                                   is click.core.ParameterSource.COMMANDLINE])
+    if output is not None:
+        written, summary, seconds = bake_file(assets[0], output, **settings)
+        report(written, summary, seconds)
+        return 0
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    debug = bool(context.find_root().params.get("debug"))
+    return batch.report(batch.run(bake_into, list(assets), jobs, dict(settings, out_dir=out_dir), debug),
+                        output_format)
+
+
+def bake_file(asset, output, method, method_options, fps, animation_key, mode, interpolation, sparse, quantize,
+              batch_frames, morph_options=()):
+    """Bake one file as the command does; returns ``(files written, BakeSummary, seconds)``."""
     started = time.perf_counter()
     source = load_asset(asset)
     options = BakeOptions(
         method=method,
-        method_options=collect_method_options(strength, polynomial, axis, extra_options),
+        method_options=method_options,
         fps=fps if fps is not None else default_fps(source),
         animations=_animations(source, animation_key),
         mode=mode,
@@ -53,22 +85,32 @@ def command(asset, output, method, strength, polynomial, axis, extra_options, fp
     )
     output = Path(output)
     if output.suffix.lower() in USD_SUFFIXES:
-        refuse_morph_options(click.get_current_context())
+        if morph_options:
+            raise UsageError(f"{', '.join(morph_options)} shape glTF morph targets; a USD point cache takes none of "
+                             "them")
         from ..bake.pointcache import bake_point_cache
 
         written, summary = bake_point_cache(source, options, output, inputs=(asset,), progress=progress)
     else:
         baked, summary = bake(source, options, progress=progress)
         written = save_asset(baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize)
-    report(written, summary, time.perf_counter() - started)
+    return written, summary, time.perf_counter() - started
 
 
-def refuse_morph_options(context: click.Context) -> None:
-    """A point cache has no morph targets: say so rather than ignore options that only shape them."""
-    given = [f"--{name.replace('_', '-')}" for name in ("mode", "interpolation", "sparse", "quantize")
-             if context.get_parameter_source(name) is click.core.ParameterSource.COMMANDLINE]
-    if given:
-        raise UsageError(f"{', '.join(given)} shape glTF morph targets; a USD point cache takes none of them")
+def bake_into(path: str, out_dir: str, **settings) -> FileResult:
+    """One file of a many-file ``bake``: into ``out_dir`` under its own name, never over the input."""
+    output = Path(out_dir) / Path(path).name
+    if output.resolve() == Path(path).resolve():
+        raise UsageError(f"--out-dir {out_dir} holds the input itself: it would be overwritten", path)
+    written, summary, seconds = bake_file(path, output, **settings)
+    frames = sum(summary.frames.values())
+    size = sum(p.stat().st_size for p in written)
+    line = (f"{path} -> {written[0]}: {frames} frames, {summary.vertices} vertices, {size} bytes, {seconds:.2f} s"
+            + "".join(f"; warning: {w}" for w in summary.warnings))
+    data = {"source": path, "exit_code": 0, "output": [str(p) for p in written], "frames": summary.frames,
+            "targets": summary.targets, "vertices": summary.vertices, "bytes": size, "seconds": round(seconds, 3),
+            "fallback_vertex_frames": summary.fallback_vertex_frames, "warnings": summary.warnings}
+    return FileResult(path, 0, line, data)
 
 
 def _animations(source, key) -> list[int]:

@@ -20,8 +20,8 @@ class DqtoolGroup(click.Group):
     """A click group that turns every failure into one stderr line and exit code 2 (unless ``--debug``).
 
     Plugins (and so every command) are loaded when a command is first looked up, not at import: ``dqtool
-    --version`` needs none of them.  Built-in commands are :class:`dqtool.cli.lazy.LazyCommand`\ s, imported when
-    they run.
+    --version`` needs none of them.  Built-in commands are :class:`dqtool.cli.lazy.LazyCommand` stand-ins,
+    imported when they run.
     """
 
     _plugin_commands_added = False

@@ -8,11 +8,13 @@ from ..io.files import load
 from ..rig.report_formats import render, render_text
 from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG, ORDERS
 from ..rig.validate import validate
+from . import batch
+from .batch import FileResult, jobs_option
 from .common import format_option, stdout_console
 
 
 @click.command()
-@click.argument("asset", type=click.Path(dir_okay=False))
+@click.argument("assets", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="ASSET...")
 @click.option("--axis", type=click.Choice(list(AXES) + ["auto"]), default="+y", show_default=True,
               help="The local limb axis every joint should point along its limb; auto detects the best fit.")
 @click.option("--order", type=click.Choice(ORDERS), default="depth", show_default=True,
@@ -22,14 +24,22 @@ from .common import format_option, stdout_console
 @click.option("--tolerance", "tolerance_deg", type=float, default=DEFAULT_TOLERANCE_DEG, show_default=True,
               metavar="DEG", help="Largest angle in degrees between a joint's limb axis and its limb.")
 @format_option("text", "json", "sarif", "junit")
-def command(asset: str, axis: str, order: str, select: str | None, ignore: str | None, tolerance_deg: float,
-            output_format: str) -> int:  # fmt: skip
+@jobs_option
+def command(assets: tuple[str, ...], axis: str, order: str, select: str | None, ignore: str | None,
+            tolerance_deg: float, output_format: str, jobs: int | None) -> int:  # fmt: skip
     """Check ASSET against what dual quaternion skinning with bulge compensation needs.
 
-    Exit code 0 when no finding is an error, 1 when one is, 2 when ASSET cannot be read.
+    Several ASSETs are checked at once (--jobs processes), one result line each (JSON lines with --format json).
+    Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET cannot be read (several: the worst).
     """
-    report = validate(load(asset), axis=axis, order=order, select=select, ignore=ignore,
-                      tolerance_deg=tolerance_deg)  # fmt: skip
+    options = dict(axis=axis, order=order, select=select, ignore=ignore, tolerance_deg=tolerance_deg)
+    if len(assets) > 1:
+        if output_format in ("sarif", "junit"):
+            raise click.UsageError(f"--format {output_format} takes one ASSET; use text or json for several")
+        debug = _debug()
+        return batch.report(batch.run(validate_file, list(assets), jobs, options, debug), output_format)
+    asset = assets[0]
+    report = validate(load(asset), **options)
     report.source = asset
     rendered = render(report, output_format)
     if rendered is None:
@@ -37,3 +47,24 @@ def command(asset: str, axis: str, order: str, select: str | None, ignore: str |
     else:
         click.echo(rendered)
     return report.exit_code
+
+
+def _debug() -> bool:
+    root = click.get_current_context().find_root()
+    return bool(root.params.get("debug"))
+
+
+def validate_file(path: str, **options) -> FileResult:
+    """One file of a many-file ``validate``: its summary line and its JSON report."""
+    from ..rig.report_formats import to_json
+    from ..rig.rules import Severity
+
+    report = validate(load(path), **options)
+    report.source = path
+    counts = {str(s): report.count(s) for s in Severity}
+    verdict = "problems" if report.exit_code else "ok"
+    line = f"{path}: {verdict} (" + ", ".join(
+        f"{n} {name}{'' if n == 1 or name == 'info' else 's'}" for name, n in counts.items()) + ")"
+    data = to_json(report)
+    data["exit_code"] = report.exit_code
+    return FileResult(path, report.exit_code, line, data)
