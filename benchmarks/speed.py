@@ -59,7 +59,7 @@ from dqtool.mathx import quat  # noqa: E402
 from dqtool.skinning.base import SkinningJob  # noqa: E402
 from dqtool.skinning.compensation import BulgeCompensatedDqs  # noqa: E402
 from dqtool.skinning.dqs import DualQuaternionSkinning  # noqa: E402
-from dqtool.skinning.lbs import LinearBlendSkinning  # noqa: E402
+from dqtool.skinning.lbs import LinearBlendSkinning, release_buffers  # noqa: E402
 from dqtool.skinning.radii import joint_radii  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -155,7 +155,9 @@ def gltf_rig(frames: int) -> tuple[SkinningJob, str] | None:
 
 # ------------------------------------------------------------------------------------------------ measuring
 def peak_memory_ratio(method, job: SkinningJob) -> float:
+    """Traced peak of one call over its output, the output's own allocation included (no pooled buffer)."""
     output = job.frame_count * len(job.joints) * 3 * 8
+    release_buffers()
     tracemalloc.start()
     method.deform(job)
     _, peak = tracemalloc.get_traced_memory()
@@ -308,7 +310,9 @@ def section(args: argparse.Namespace, tables: list[str]) -> str:
         "dqtool computes in float64 and returns (F, N, 3) float64 on a thread per core (the compiled kernels; "
         "rows marked numpy: the pure-numpy path); UsdSkel skins float32 points in place, one call per frame, "
         "serially and in parallel. Positions only. Ratios: against UsdSkel's figure for the method in brackets, "
-        "same run. Peak memory: tracemalloc peak of one deform call over its output size. Issue 10's floors: "
+        "same run. An output of 8 MB or more reuses the memory of an earlier output nothing refers to any more "
+        "(dqtool.skinning.lbs.output_array), as a bake's batches do. Peak memory: tracemalloc peak of one deform "
+        "call over its output size, the output's allocation included. Issue 10's floors: "
         "dqs-bc >= 1.5x and dqs >= 2x UsdSkel dqs parallel, lbs >= 1x UsdSkel lbs parallel.", "",
     ]
     return "\n".join(header + tables)

@@ -168,3 +168,22 @@ def test_corrective_fallback_for_a_degenerate_matrix(monkeypatch):
     assert a[2] == b[2] > 0
     assert np.abs(a[0] - b[0]).max() <= 1e-5
     assert np.abs(a[1] - b[1]).max() <= 1e-5
+
+
+def test_output_buffers_are_reused_only_when_nothing_refers_to_them():
+    from dqtool.skinning.lbs import REUSE_BYTES, output_array, release_buffers
+
+    release_buffers()
+    shape = (4, REUSE_BYTES // 96 + 1, 3)
+    first = output_array(shape)
+    first[:] = 1.0
+    view = first[2]
+    del first
+    second = output_array(shape)  # the first one's memory is still seen through `view`
+    assert not np.shares_memory(second, view)
+    assert np.all(view == 1.0)
+    address = second.__array_interface__["data"][0]
+    del second
+    third = output_array(shape)  # nothing refers to the second one any more: its memory comes back
+    assert third.__array_interface__["data"][0] == address
+    release_buffers()

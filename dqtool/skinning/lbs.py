@@ -10,6 +10,8 @@ component, sized to stay in cache.
 from __future__ import annotations
 
 import functools
+import sys
+import threading
 from dataclasses import dataclass
 from typing import Any, Iterator
 
@@ -302,13 +304,51 @@ def as_frames(array: np.ndarray | None) -> np.ndarray:
     return np.ascontiguousarray(array[None] if array.ndim == 2 else array)
 
 
+REUSE_BYTES = 1 << 23
+"""Outputs from this size on reuse the memory of an earlier output that nothing refers to any more."""
+
+POOL_BUFFERS = 6
+_pool: list[np.ndarray] = []
+_pool_lock = threading.Lock()
+
+
+def output_array(shape: tuple[int, ...]) -> np.ndarray:
+    """``np.empty(shape)`` float64.  A large one reuses the memory of an earlier result once no array refers to it
+    (a frame batch of a bake, a repeated call): a fresh 100 MB array costs tens of milliseconds of page faults
+    before the first value is written, more than skinning a few frames.
+
+    Safe by construction: a buffer is handed out again only when its reference count shows that the pool alone
+    holds it (every numpy view of an output keeps the buffer referenced).  At most POOL_BUFFERS buffers are kept;
+    :func:`release_buffers` drops them.
+    """
+    nbytes = int(np.prod(shape)) * 8
+    if nbytes < REUSE_BYTES:
+        return np.empty(shape)
+    with _pool_lock:
+        for buffer in _pool:
+            # referenced by the list, this loop's name and getrefcount's argument only: no array uses it
+            if buffer.nbytes == nbytes and sys.getrefcount(buffer) == 3:
+                return buffer.view(np.float64).reshape(shape)
+        buffer = np.empty(nbytes, np.uint8)
+        _pool.append(buffer)
+        if len(_pool) > POOL_BUFFERS:
+            _pool.pop(0)
+        return buffer.view(np.float64).reshape(shape)
+
+
+def release_buffers() -> None:
+    """Forget the pooled output buffers (their memory goes back once no result uses it)."""
+    with _pool_lock:
+        _pool.clear()
+
+
 def empty_outputs(job: SkinningJob) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Uninitialised ``(F, N, 3)`` float64 positions and, where the job has them, normals and tangents."""
     shape = (job.frame_count, len(job.joints), 3)
     return (
-        np.empty(shape),
-        None if job.normals is None else np.empty(shape),
-        None if job.tangents is None else np.empty(shape),
+        output_array(shape),
+        None if job.normals is None else output_array(shape),
+        None if job.tangents is None else output_array(shape),
     )
 
 
