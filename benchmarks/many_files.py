@@ -1,0 +1,84 @@
+"""Many files in one command: ``dqtool validate`` and ``dqtool bake --out-dir`` on 20 files, --jobs 1 against the
+default (one process per core), each run a new ``dqtool`` process as a user would type it.
+
+The 20 files are bent cylinders (``fixtures.rigs.bent_cylinder``, 160 x 64 = 10,306 vertices, bends from 30 to
+120 degrees, 31 frames), written as .glb.  Each configuration runs ``--repeat`` times, taking turns, and keeps its
+shortest time.
+
+Run from the repository root::
+
+    python -m benchmarks.many_files            # print the table
+    python -m benchmarks.many_files --write    # and replace the "## Many files" section of RESULTS.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks import machine
+from benchmarks.results import write_section
+
+DQTOOL = Path(sys.executable).with_name("dqtool")
+COMMAND = "python -m benchmarks.many_files --write"
+
+
+def main(argv: list[str]) -> int:
+    from dqtool.cli.batch import cores
+    from dqtool.io import files
+    from fixtures.rigs import bent_cylinder
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--files", type=int, default=20)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--write", action="store_true")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory() as scratch:
+        scratch = Path(scratch)
+        paths = []
+        for i, bend in enumerate(np.linspace(30, 120, args.files)):
+            path = scratch / f"cylinder{i:02d}.glb"
+            files.save(bent_cylinder(bend_deg=float(bend), rings=160, segments=64, frames=31), path)
+            paths.append(str(path))
+        runs = {}
+        for jobs in (1, cores()):
+            runs[("validate", jobs)] = [str(DQTOOL), "validate", *paths, "--jobs", str(jobs)]
+            runs[("bake", jobs)] = [str(DQTOOL), "bake", *paths, "--out-dir", str(scratch / f"out{jobs}"),
+                                    "--jobs", str(jobs)]
+        best = {key: float("inf") for key in runs}
+        codes = {}
+        for _ in range(args.repeat):
+            for key, command in runs.items():
+                start = time.perf_counter()
+                done = subprocess.run(command, capture_output=True, text=True)
+                best[key] = min(best[key], time.perf_counter() - start)
+                codes[key] = (done.returncode, len(done.stdout.splitlines()))
+    lines = [f"{args.files} files, {cores()} cores.", "",
+             "| command | --jobs | seconds | files per second | speed-up | exit code, result lines |",
+             "|---|---:|---:|---:|---:|---|"]
+    for name in ("validate", "bake"):
+        serial = best[(name, 1)]
+        for jobs in (1, cores()):
+            seconds = best[(name, jobs)]
+            code, count = codes[(name, jobs)]
+            lines.append(f"| `dqtool {name}` x{args.files} | {jobs} | {seconds:.2f} | {args.files / seconds:.1f} "
+                         f"| {serial / seconds:.2f}x | {code}, {count} |")
+    text = "\n".join(lines)
+    print(text)
+    if args.write:
+        header = (f"## Many files\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()})."
+                  " Each row one `dqtool` process over all the files (validate: text lines; bake: --mode full "
+                  "into --out-dir); best of "
+                  f"{args.repeat} rounds, the configurations taking turns.\n\n")
+        write_section(header + text, "## Many files")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
