@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import os
-import platform
 import pstats
 import sys
 import tempfile
@@ -33,8 +31,8 @@ import time
 import tracemalloc
 from pathlib import Path
 
-import numpy as np
 
+from benchmarks import machine
 from benchmarks.results import write_section
 from fixtures.rigs import bent_cylinder
 
@@ -49,15 +47,6 @@ def parse_args(argv):
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--write", action="store_true")
     return parser.parse_args(argv)
-
-
-def best(run, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        run()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def usdskel_bake(source: Path, out: Path) -> None:
@@ -84,32 +73,42 @@ def dqtool_bake(source: Path, out: Path, *extra: str) -> None:
         raise RuntimeError(result.output)
 
 
-PHASES = (  # (phase, function names whose cumulative time it is), first match wins
-    ("reading", ("load",)),
-    ("compensation", ("Compensation.__init__", "job_radii")),
-    ("skinning", ("deform",)),
-    ("sampling", ("global_matrices", "skin_matrices", "joint_transforms", "morphed_attributes")),
-    ("deltas", ("_store_batch",)),
-    ("writing", ("save", "write_point_cache")),
-)
-
-
 def profile(run) -> dict[str, float]:
+    """Seconds of one run by phase, from cProfile's cumulative times of the functions that make each phase.
+
+    reading: the file read; sampling: the animation (all nodes' world transforms per batch) and the per-primitive
+    jobs; compensation: dqs-bc's set-up (radii, pairs, per-pair offsets; its per-vertex additions happen inside
+    the skinning kernel and count as skinning); skinning: the rest of posing; deltas: morph deltas (glTF);
+    encoding: building the file's contents (glTF accessors and JSON; USD samples and stage set-up); writing: the
+    bytes to disk.
+    """
     profiler = cProfile.Profile()
     start = time.perf_counter()
     profiler.runcall(run)
     total = time.perf_counter() - start
-    stats = pstats.Stats(profiler).stats
-    cumulative: dict[str, float] = {}
-    for (filename, _, name), (_, _, _, cum, _) in stats.items():
-        label = name
-        cumulative[label] = max(cumulative.get(label, 0.0), cum)
-    phases = {}
-    for phase, names in PHASES:
-        phases[phase] = sum(cumulative.get(n.split(".")[-1], 0.0) for n in names)
-    phases["skinning"] = max(0.0, phases["skinning"] - phases["compensation"])
-    phases["total"] = total
-    return phases
+    cumulative: dict[tuple[str, str], float] = {}
+    for (filename, _, name), (_, _, _, cum, _) in pstats.Stats(profiler).stats.items():
+        key = (Path(filename).name, name)
+        cumulative[key] = max(cumulative.get(key, 0.0), cum)
+
+    def cum(*keys):
+        return sum(cumulative.get(k, 0.0) for k in keys)
+
+    reading = cum(("files.py", "load"))
+    sampling = cum(("animation.py", "global_matrices"), ("pipeline.py", "build_job"))
+    compensation = cum(("compensation.py", "__init__"))
+    posing = cum(("pipeline.py", "pose_asset"))
+    deltas = cum(("morph.py", "_store_batch"))
+    writing = cum(("gltf.py", "_glb_bytes"), ("pathlib.py", "write_bytes"), ("gltf_accessors.py", "blob"),
+                  ("usd_write.py", "export"))
+    encoding = cum(("gltf.py", "write_gltf"), ("usd_cache.py", "write"), ("usd_cache.py", "__init__"),
+                   ("morph.py", "_build_full"), ("morph.py", "_build_corrective")) - cum(("gltf.py", "_glb_bytes"),
+                                                                                        ("gltf_accessors.py", "blob"))
+    if cum(("gltf.py", "write_gltf")):
+        encoding -= cum(("pathlib.py", "write_bytes"))
+    return {"reading": reading, "sampling": sampling, "skinning": max(0.0, posing - sampling - compensation),
+            "compensation": compensation, "deltas": deltas, "encoding": max(0.0, encoding), "writing": writing,
+            "total": total}
 
 
 def main(args) -> int:
@@ -132,7 +131,12 @@ def main(args) -> int:
         }
         for run in cases.values():  # warm-up: imports, kernels
             run()
-        seconds = {name: best(run, args.repeat) for name, run in cases.items()}
+        seconds = {name: float("inf") for name in cases}
+        for _ in range(args.repeat):  # the contenders take turns, so load from other jobs falls on all alike
+            for name, run in cases.items():
+                start = time.perf_counter()
+                run()
+                seconds[name] = min(seconds[name], time.perf_counter() - start)
         usdskel = seconds["UsdSkel.BakeSkinning + export"]
         floors = {"dqtool bake, USD point cache": 1.5, "dqtool bake, glTF full": 2.0,
                   "dqtool bake, glTF corrective": 3.0}
@@ -145,12 +149,12 @@ def main(args) -> int:
             lines.append(f"| {name} | {value:.2f} | {ratio:.2f}x | {'' if floor is None else f'{floor:g}x'} "
                          f"| {verdict} |")
         lines += ["", "Per-phase profile (cProfile, one run each; seconds):", "",
-                  "| bake | reading | sampling | skinning | compensation | deltas | writing | total |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|"]
+                  "| bake | reading | sampling | skinning | compensation | deltas | encoding | writing | total |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for name, run in list(cases.items())[1:]:
             p = profile(run)
-            lines.append(f"| {name} | " + " | ".join(f"{p[k]:.2f}" for k in
-                         ("reading", "sampling", "skinning", "compensation", "deltas", "writing", "total")) + " |")
+            lines.append(f"| {name} | " + " | ".join(f"{p[k]:.2f}" for k in (
+                "reading", "sampling", "skinning", "compensation", "deltas", "encoding", "writing", "total")) + " |")
         tracemalloc.start()
         cases["dqtool bake, USD point cache"]()
         peak = tracemalloc.get_traced_memory()[1]
@@ -162,11 +166,9 @@ def main(args) -> int:
     text = "\n".join(lines)
     print(text)
     if args.write:
-        import numba
-
-        header = (f"## Whole bakes\n\nCommand: `{COMMAND}` (from the repository root; machine: {os.cpu_count()} "
-                  f"CPUs, {platform.machine()}, Python {platform.python_version()}, numpy {np.__version__}, numba "
-                  f"{numba.__version__}; shared with other jobs, so only the ratios of one run count).\n\n")
+        header = (f"## Whole bakes\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()};"
+                  f" only the ratios of one run count). Best of {args.repeat} rounds after a warm-up, the bakes "
+                  "taking turns; each bake as the command runs it (read, pose, write a file).\n\n")
         write_section(header + text, "## Whole bakes")
     return 0
 

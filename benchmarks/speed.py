@@ -288,23 +288,15 @@ def section(args: argparse.Namespace, tables: list[str]) -> str:
     defaults = vars(parse_args([]))
     options = "".join(f" --{key} {value}" for key, value in vars(args).items()
                       if key != "write" and value != defaults[key])
-    import platform
 
-    try:
-        import numba
+    from benchmarks import machine
 
-        accelerator = f"numba {numba.__version__}"
-    except ImportError:
-        accelerator = "no numba"
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
     header = [
         "## Speed", "",
         f"Command: `python -m benchmarks.speed --write{options}` (from the repository root; machine: "
-        f"{os.cpu_count()} CPUs, {cpu}, {platform.machine()}, Python {platform.python_version()}, numpy "
-        f"{np.__version__}, {accelerator}; {args.threads} BLAS thread(s) for the numpy rows; the machine was shared "
-        "with other jobs: UsdSkel's own figures move by up to 50% between runs, so only the ratios of one run "
-        "count).", "",
+        f"{machine.describe()}; {args.threads} BLAS thread(s) for the numpy rows; the machine was shared with "
+        "other jobs: UsdSkel's own figures move by up to 50% between runs, so only the ratios of one run count; "
+        "when the other jobs keep both cores busy, UsdSkel's parallel figure gains little over its serial one).", "",
         f"{args.frames} frames per batch; best of {args.repeat} rounds (more for small rigs) after a warm-up; in "
         "each round every contender runs once, so load from other jobs falls on all of them alike. "
         "dqtool computes in float64 and returns (F, N, 3) float64 on a thread per core (the compiled kernels; "

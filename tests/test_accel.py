@@ -187,3 +187,16 @@ def test_output_buffers_are_reused_only_when_nothing_refers_to_them():
     third = output_array(shape)  # nothing refers to the second one any more: its memory comes back
     assert third.__array_interface__["data"][0] == address
     release_buffers()
+
+
+def test_pair_offsets_kernel_matches_numpy(monkeypatch):
+    from dqtool.skinning.compensation import Compensation
+
+    job = corner_case_job(4, seed=5)
+    monkeypatch.setenv(accel.ENV, "numpy")
+    a = Compensation(dataclasses.replace(job, cache={}))
+    monkeypatch.setenv(accel.ENV, "numba")
+    b = Compensation(dataclasses.replace(job, cache={}))
+    assert np.abs(a.directions - b.directions).max() <= 1e-12
+    assert a.stats()["compensated_vertices"] == b.stats()["compensated_vertices"]
+    assert a.stats()["max_offset"] == pytest.approx(b.stats()["max_offset"], abs=1e-12)

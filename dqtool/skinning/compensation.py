@@ -233,9 +233,26 @@ class Compensation:
         first, second = np.divmod(pairs, joint_count)
         if rotations is None:
             rotations = dualquat.from_matrices(np.asarray(job.skin_matrices, dtype=np.float64))[0][..., :4]
-        offsets = pair_offsets(rotations, limb_directions(job.joint_globals, parse_axis(axis)), first, second,
-                               depth_order_rank(job.joint_parents))
-        self.directions = np.ascontiguousarray(offsets.transpose(2, 0, 1))
+        directions = limb_directions(job.joint_globals, parse_axis(axis))
+        rank = depth_order_rank(job.joint_parents)
+        if compiled:  # (F, P, 3) as the kernel reads it; the numpy path's (3, F, P) on demand
+            kernels = accel.kernels()
+            self._kernel_directions = np.empty((len(rotations), len(pairs), 3))
+            kernels.run(kernels.pair_offsets_kernel, len(pairs), np.ascontiguousarray(rotations, np.float64),
+                        np.ascontiguousarray(directions), np.ascontiguousarray(first), np.ascontiguousarray(second),
+                        np.ascontiguousarray(rank), AXIS_EPSILON, self._kernel_directions)
+            self._directions = None
+        else:
+            offsets = pair_offsets(rotations, directions, first, second, rank)
+            self._directions = np.ascontiguousarray(offsets.transpose(2, 0, 1))
+            self._kernel_directions = None
+
+    @property
+    def directions(self) -> np.ndarray:
+        """``(3, F, P)`` float64 per pair and frame: ``v_off · min(1, 2 sqrt(1 - RQ.w))``."""
+        if self._directions is None:
+            self._directions = np.ascontiguousarray(self._kernel_directions.transpose(2, 0, 1))
+        return self._directions
 
     def __call__(self, frames: slice, vertices: np.ndarray | slice) -> np.ndarray:
         """``(3, F, n)`` float64 offsets of the given frames and vertices."""
@@ -245,13 +262,17 @@ class Compensation:
 
     def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(pair_of_vertex (N,) int64, directions (F, P, 3), factors (N,))`` contiguous, for the compiled dqs."""
-        return (np.ascontiguousarray(self.pair_of_vertex, dtype=np.int64),
-                np.ascontiguousarray(self.directions.transpose(1, 2, 0)),
+        if self._kernel_directions is None:
+            self._kernel_directions = np.ascontiguousarray(self._directions.transpose(1, 2, 0))
+        return (np.ascontiguousarray(self.pair_of_vertex, dtype=np.int64), self._kernel_directions,
                 np.ascontiguousarray(self.factors, dtype=np.float64))
 
     def stats(self) -> dict[str, Any]:
         """``compensated_vertices`` (non-zero factor) and ``max_offset`` (largest offset length, world units)."""
-        largest = np.sqrt((self.directions**2).sum(axis=0)).max(axis=0, initial=0.0)
+        if self._kernel_directions is not None:
+            largest = np.sqrt((self._kernel_directions**2).sum(axis=2)).max(axis=0, initial=0.0)
+        else:
+            largest = np.sqrt((self.directions**2).sum(axis=0)).max(axis=0, initial=0.0)
         return {
             "compensated_vertices": int(np.count_nonzero(self.factors)),
             "max_offset": float(np.max(largest[self.pair_of_vertex] * np.abs(self.factors), initial=0.0)),

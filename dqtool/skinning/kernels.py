@@ -523,3 +523,60 @@ def _inverse3(m00, m01, m02, m10, m11, m12, m20, m21, m22, ill_conditioned, inv)
     inv[7] = c1z / det
     inv[8] = c2z / det
     return True
+
+
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
+def pair_offsets_kernel(start, stop, rotations, directions, first, second, rank, epsilon, out):
+    """``compensation.pair_offsets`` for pairs ``start..stop``: per frame and joint pair, the offset direction times
+    ``min(1, 2 sqrt(1 - RQ.w))`` (0 where there is nothing to do).
+
+    Args:
+        rotations: ``(F, J, 4)`` xyzw; directions: ``(F, J, 3)`` unit limb directions.
+        first, second: ``(P,)`` int64 joints i1, i2; rank: ``(J,)`` int64 depth-order rank.
+        epsilon: ``AXIS_EPSILON``.
+        out: ``(F, P, 3)`` float64.
+    """
+    frames = rotations.shape[0]
+    for p in range(start, stop):
+        i = np.uint64(first[p])
+        k = np.uint64(second[p])
+        sign = 1.0 if rank[i] < rank[k] else -1.0
+        for f in range(frames):
+            ax = rotations[f, i, 0]
+            ay = rotations[f, i, 1]
+            az = rotations[f, i, 2]
+            aw = rotations[f, i, 3]
+            bx = -rotations[f, k, 0]  # conjugate of the second
+            by = -rotations[f, k, 1]
+            bz = -rotations[f, k, 2]
+            bw = rotations[f, k, 3]
+            qx = aw * bx + ax * bw + ay * bz - az * by
+            qy = aw * by - ax * bz + ay * bw + az * bx
+            qz = aw * bz + ax * by - ay * bx + az * bw
+            qw = aw * bw - ax * bx - ay * by - az * bz
+            if qw < 0.0:
+                qx = -qx
+                qy = -qy
+                qz = -qz
+                qw = -qw
+            sine = np.sqrt(qx * qx + qy * qy + qz * qz)
+            cx = directions[f, i, 0] + directions[f, k, 0]
+            cy = directions[f, i, 1] + directions[f, k, 1]
+            cz = directions[f, i, 2] + directions[f, k, 2]
+            length = np.sqrt(cx * cx + cy * cy + cz * cz)
+            if not (sine >= epsilon and length >= epsilon):
+                out[f, p, 0] = 0.0
+                out[f, p, 1] = 0.0
+                out[f, p, 2] = 0.0
+                continue
+            vx = qx / sine
+            vy = qy / sine
+            vz = qz / sine
+            bx = sign * cx / length
+            by = sign * cy / length
+            bz = sign * cz / length
+            along = vx * bx + vy * by + vz * bz
+            angle = min(1.0, 2.0 * np.sqrt(max(1.0 - qw, 0.0)))
+            out[f, p, 0] = (bx - vx * along) * angle
+            out[f, p, 1] = (by - vy * along) * angle
+            out[f, p, 2] = (bz - vz * along) * angle
