@@ -262,7 +262,7 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
 
 
 # -------------------------------------------------------------------------------------------------- report
-def table(title: str, rows: dict[str, dict[str, float]]) -> list[str]:
+def table(title: str, rows: dict[str, dict[str, float]], floors: bool = True) -> list[str]:
     lines = [
         f"### {title}", "",
         "| method | vertex-frames/s | vs UsdSkel parallel | vs UsdSkel serial | peak memory / output |",
@@ -277,6 +277,10 @@ def table(title: str, rows: dict[str, dict[str, float]]) -> list[str]:
         speeds = f"{r['serial'] / 1e6:.2f} M / {r['parallel'] / 1e6:.2f} M"
         lines.append(f"| UsdSkel {name} serial / parallel | {speeds} | | | |")
     lines.append("")
+    if not floors:
+        return lines + ["Issue 10's floors are set for the 200k x 4 x 60 rigs; at this size the commands skin on "
+                        "numpy (below the kernels' 4M vertex-frame threshold), so the first rows equal the numpy "
+                        "ones.", ""]
     for name, (usd_name, floor) in TARGETS.items():
         ratio = rows[name]["vs_parallel"]
         verdict = "PASS" if ratio >= floor else "FAIL"
@@ -331,7 +335,7 @@ def main(args: argparse.Namespace) -> int:
         if rig != "gltf":
             title += f": {args.vertices} vertices, {args.influences} influences, {args.joints} joints"
         rows = measure(job, args.repeat)
-        lines = table(title, rows)
+        lines = table(title, rows, floors=rig != "gltf")
         print("\n".join(lines))
         tables.extend(lines)
     if args.write:

@@ -149,6 +149,7 @@ def test_corrective_deltas_match_numpy(path, monkeypatch):
             assert np.abs(a[1] - b[1]).max() <= 1e-6
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # numpy's path divides by det = 0
 def test_corrective_fallback_for_a_degenerate_matrix(monkeypatch):
     """A joint scaled to nothing: the kernel leaves those vertex-frames to the pseudo-inverse, as numpy does."""
     from dqtool.bake.morph import corrective_deltas
