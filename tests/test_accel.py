@@ -126,9 +126,12 @@ def test_the_choice(monkeypatch):
     monkeypatch.setenv(accel.ENV, "auto")
     assert not accel.use_kernels(1000)
     assert accel.use_kernels(accel.AUTO_VERTEX_FRAMES)
+    assert accel.use_kernels(accel.BAKE_VERTEX_FRAMES, threshold=accel.BAKE_VERTEX_FRAMES)
     cache: dict = {}
-    accel.work_hint(cache, accel.AUTO_VERTEX_FRAMES)
+    accel.decide(cache, True)  # a bake's decision holds for each of its batches
     assert accel.use_kernels(1000, cache)
+    accel.decide(cache, False)
+    assert not accel.use_kernels(10**9, cache)
 
 
 @pytest.mark.parametrize("path", [p for p in usable(GLTF_ASSETS)])

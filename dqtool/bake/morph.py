@@ -76,7 +76,7 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
     tracks = _empty_tracks(asset, total)
     summary = BakeSummary(targets=total, vertices=sum(t.positions.shape[1] for t in tracks))
     size = model_size(asset)
-    compiled = accel.use_kernels(total * summary.vertices)
+    compiled = accel.use_kernels(total * summary.vertices, threshold=accel.BAKE_VERTEX_FRAMES)
     offset = 0
     for animation_index, times in clips:
         summary.frames[clip_name(asset, animation_index)] = len(times)

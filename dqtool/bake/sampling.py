@@ -54,9 +54,15 @@ def frames_per_batch(asset: Asset, options: BakeOptions, frames: int | None = No
         return options.batch_frames
     vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
     budget = BATCH_VERTEX_FRAMES
-    if frames is not None and accel.use_kernels(vertices * frames):
+    if frames is not None and uses_kernels(asset, frames):
         budget = COMPILED_BATCH_VERTEX_FRAMES
     return max(1, budget // max(vertices, 1))
+
+
+def uses_kernels(asset: Asset, frames: int) -> bool:
+    """Whether a bake of ``frames`` frames of ``asset`` runs on the compiled kernels (one decision per clip)."""
+    vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
+    return accel.use_kernels(vertices * frames, threshold=accel.BAKE_VERTEX_FRAMES)
 
 
 @contextlib.contextmanager
@@ -88,9 +94,9 @@ def posed_batches(
             (``dqtool.cli.common.progress`` draws a rich bar on a terminal).
     """
     caches: dict = {}
-    total = sum(p.vertex_count for _, _, p in skinned_primitives(asset)) * len(times)
+    compiled = uses_kernels(asset, len(times))
     for instance, p, _ in skinned_primitives(asset):  # the kernels' choice goes by the whole clip, not a batch
-        accel.work_hint(caches.setdefault((instance.node, p), {}), total)
+        accel.decide(caches.setdefault((instance.node, p), {}), compiled)
     size = frames_per_batch(asset, options, len(times))
     with (progress or no_progress)(f"baking {clip_name(asset, animation_index)}", len(times)) as advance:
         for start in range(0, len(times), size):

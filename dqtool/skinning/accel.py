@@ -2,9 +2,10 @@
 
 ``DQTOOL_ACCELERATOR`` chooses: ``numpy`` (never compile), ``numba`` (always, when numba is installed), or ``auto``
 (the default): the kernels for a job of at least ``AUTO_VERTEX_FRAMES`` vertex-frames.  A small job (one pose
-of a small asset, the tests' rigs) so never waits for numba's import and the kernels' loading; a bake passes its
-whole clip's size as a hint (:func:`work_hint`), so all its batches take the kernels.  Without numba everything
-runs on numpy.
+of a small asset, the tests' rigs) so never waits for numba's import and the kernels' loading.  A bake decides
+once for its whole clip (``BAKE_VERTEX_FRAMES``: its deltas and encoding gain too, so the kernels pay sooner) and
+records the decision in each primitive's job cache (:func:`decide`), so all its batches go the same way.  Without
+numba everything runs on numpy.
 """
 
 from __future__ import annotations
@@ -19,8 +20,12 @@ AUTO_VERTEX_FRAMES = 4_000_000
 """From about here numpy takes longer (about 0.5 s) than importing numba and loading the cached kernels (about
 0.75 s together, once per process) plus the kernels' own time."""
 
-HINT_KEY = ("pipeline", "vertex-frames")
-"""Key of ``SkinningJob.cache`` where a caller says how many vertex-frames the whole task skins."""
+BAKE_VERTEX_FRAMES = 1_000_000
+"""The same for a whole bake: posing, deltas and encoding together cost numpy about 0.7-3.6 µs a vertex-frame
+(``benchmarks/RESULTS.md``, "Scaling"), so from here the kernels' loading is paid back."""
+
+DECISION_KEY = ("pipeline", "kernels")
+"""Key of ``SkinningJob.cache`` holding a task's decision (True: the kernels) for all its jobs."""
 
 def choice() -> str:
     value = os.environ.get(ENV, "auto").strip().lower() or "auto"
@@ -42,20 +47,23 @@ def kernels():
     return module
 
 
-def use_kernels(vertex_frames: int, cache: dict[Any, Any] | None = None) -> bool:
-    """Whether a job of ``vertex_frames`` (with its ``SkinningJob.cache``) runs on the compiled kernels."""
+def use_kernels(vertex_frames: int, cache: dict[Any, Any] | None = None,
+                threshold: int = AUTO_VERTEX_FRAMES) -> bool:
+    """Whether a job of ``vertex_frames`` (with its ``SkinningJob.cache``, which may hold its task's decision)
+    runs on the compiled kernels."""
     mode = choice()
     if mode == "numpy" or not available():
         return False
     if mode == "numba":
         return True
-    hint = 0 if cache is None else int(cache.get(HINT_KEY, 0))
-    return max(vertex_frames, hint) >= AUTO_VERTEX_FRAMES
+    if cache is not None and DECISION_KEY in cache:
+        return bool(cache[DECISION_KEY])
+    return vertex_frames >= threshold
 
 
-def work_hint(cache: dict[Any, Any], vertex_frames: int) -> None:
-    """Record in a primitive's cache that the task skins ``vertex_frames`` in all (frame batches of a bake)."""
-    cache[HINT_KEY] = max(int(vertex_frames), int(cache.get(HINT_KEY, 0)))
+def decide(cache: dict[Any, Any], compiled: bool) -> None:
+    """Record a task's decision in a primitive's cache (every frame batch of a bake goes the same way)."""
+    cache[DECISION_KEY] = bool(compiled)
 
 
 def influence_cached(cache: dict[Any, Any], key: Any, inputs: tuple, compute):
