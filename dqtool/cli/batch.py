@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 import traceback
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterator
@@ -75,8 +76,11 @@ def run(task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwa
     from concurrent.futures import ProcessPoolExecutor
 
     threads = max(1, cores() // jobs)
-    # spawn, not fork: a forked child of a process with running threads (BLAS, the kernels' pool) may hang
-    context = multiprocessing.get_context("spawn")
+    # fork where there is one: a worker then starts without importing dqtool and numpy again (0.5 s each).  The
+    # kernels make a fresh thread pool in a forked child (dqtool.skinning.kernels.run), so nothing the parent
+    # started is waited on there.
+    method = "fork" if sys.platform.startswith("linux") else "spawn"
+    context = multiprocessing.get_context(method)
     with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=(threads,)) as pool:
         futures = [pool.submit(guarded, task, path, kwargs, debug) for path in paths]
         for path, future in zip(paths, futures):

@@ -41,20 +41,24 @@ def threads() -> int:
 
 
 _POOL = None
+_POOL_KEY = None  # (process id, threads) the pool was made for: a forked child makes its own
 
 
 def run(kernel, n: int, *args) -> None:
     """``kernel(start, stop, *args)`` over ``range(n)`` cut into pieces, on a thread per core."""
-    global _POOL
+    global _POOL, _POOL_KEY
+    import os
+
     count = threads()
     pieces = 1 if count == 1 or n < 4 * BLOCK else min(count * PIECES_PER_THREAD, -(-n // BLOCK))
     if pieces == 1:
         kernel(0, n, *args)
         return
-    if _POOL is None or _POOL._max_workers != count:
+    if _POOL is None or _POOL_KEY != (os.getpid(), count):
         from concurrent.futures import ThreadPoolExecutor
 
         _POOL = ThreadPoolExecutor(count, thread_name_prefix="dqtool-skin")
+        _POOL_KEY = (os.getpid(), count)
     bounds = np.linspace(0, n, pieces + 1).astype(np.int64)
     bounds = -(-bounds // BLOCK) * BLOCK  # whole blocks
     bounds[-1] = n
