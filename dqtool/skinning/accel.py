@@ -57,8 +57,25 @@ def use_kernels(vertex_frames: int, cache: dict[Any, Any] | None = None,
     if mode == "numba":
         return True
     if cache is not None and DECISION_KEY in cache:
-        return bool(cache[DECISION_KEY])
-    return vertex_frames >= threshold
+        wanted = bool(cache[DECISION_KEY])
+    else:
+        wanted = vertex_frames >= threshold
+    return wanted and loadable()
+
+
+@functools.cache
+def loadable() -> bool:
+    """True when the kernels import (numba installed but broken, say for a numpy it does not support yet, gives
+    one warning on stderr and the numpy path)."""
+    try:
+        kernels()
+    except Exception as error:  # any failure of a third-party import: fall back, never stop the command
+        import sys
+
+        print(f"dqtool: warning: the compiled kernels are unavailable ({error.__class__.__name__}: {error}); "
+              "skinning on numpy", file=sys.stderr)
+        return False
+    return True
 
 
 def decide(cache: dict[Any, Any], compiled: bool) -> None:
