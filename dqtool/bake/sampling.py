@@ -10,6 +10,7 @@ import numpy as np
 
 from .. import animation as anim
 from ..model import Asset
+from ..skinning import accel
 from ..skinning.pipeline import PosedPrimitive, pose_asset, skinned_primitives
 
 
@@ -41,12 +42,27 @@ BATCH_VERTEX_FRAMES = 1 << 18
 """Vertex-frames skinned at once by default: a batch's float64 working set stays near 100 MB for any mesh."""
 
 
-def frames_per_batch(asset: Asset, options: BakeOptions) -> int:
-    """``options.batch_frames``, or as many frames as make ``BATCH_VERTEX_FRAMES`` for this asset's vertices."""
+COMPILED_BATCH_VERTEX_FRAMES = 1 << 20
+"""The same on the compiled kernels, whose working set is little more than the batch's output (positions and
+normals, 48 bytes a vertex-frame): fewer, larger batches, each with its fixed costs paid once."""
+
+
+def frames_per_batch(asset: Asset, options: BakeOptions, frames: int | None = None) -> int:
+    """``options.batch_frames``, or as many frames as make ``BATCH_VERTEX_FRAMES`` for this asset's vertices
+    (``COMPILED_BATCH_VERTEX_FRAMES`` when a clip of ``frames`` frames goes to the compiled kernels)."""
     if options.batch_frames is not None:
         return options.batch_frames
     vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
-    return max(1, BATCH_VERTEX_FRAMES // max(vertices, 1))
+    budget = BATCH_VERTEX_FRAMES
+    if frames is not None and uses_kernels(asset, frames):
+        budget = COMPILED_BATCH_VERTEX_FRAMES
+    return max(1, budget // max(vertices, 1))
+
+
+def uses_kernels(asset: Asset, frames: int) -> bool:
+    """Whether a bake of ``frames`` frames of ``asset`` runs on the compiled kernels (one decision per clip)."""
+    vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
+    return accel.use_kernels(vertices * frames, threshold=accel.BAKE_VERTEX_FRAMES)
 
 
 @contextlib.contextmanager
@@ -78,7 +94,10 @@ def posed_batches(
             (``dqtool.cli.common.progress`` draws a rich bar on a terminal).
     """
     caches: dict = {}
-    size = frames_per_batch(asset, options)
+    compiled = uses_kernels(asset, len(times))
+    for instance, p, _ in skinned_primitives(asset):  # the kernels' choice goes by the whole clip, not a batch
+        accel.decide(caches.setdefault((instance.node, p), {}), compiled)
+    size = frames_per_batch(asset, options, len(times))
     with (progress or no_progress)(f"baking {clip_name(asset, animation_index)}", len(times)) as advance:
         for start in range(0, len(times), size):
             batch = times[start : start + size]

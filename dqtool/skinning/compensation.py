@@ -29,9 +29,10 @@ import numpy as np
 from ..errors import InputError, UsageError
 from ..mathx import dualquat, quat
 from ..model import hierarchy_depth
+from . import accel
 from .base import Deformed, Param, SkinningJob
 from .dqs import dqs, joint_dual_quaternions
-from .lbs import check_job, check_options, job_influences
+from .lbs import check_options, job_influences
 from .radii import check_axis, joint_radii, parse_axis
 
 POLYNOMIALS: dict[str, tuple[float, float]] = {
@@ -179,7 +180,8 @@ def check_rig(job: SkinningJob) -> None:
             raise InputError(f"{name} must be {shape} to match the skin matrices, got {np.shape(getattr(job, name))}")
 
 
-def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str) -> np.ndarray:
+def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str,
+              compiled: bool | None = None) -> np.ndarray:
     """``(N,)`` float64: the job's stored radii, or radii computed from its rest pose (``job.rest_positions``; for a
     job without them, its positions, the first frame's when they carry a frame axis), kept in ``job.cache`` for the
     primitive's next frame batch."""
@@ -194,7 +196,8 @@ def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: s
         positions = np.asarray(job.positions if job.rest_positions is None else job.rest_positions, np.float64)
         if positions.ndim == 3:
             positions = positions[0]
-        job.cache[key] = joint_radii(positions, joints, weights, job.rest_globals, job.joint_parents, axis=axis)
+        job.cache[key] = joint_radii(positions, joints, weights, job.rest_globals, job.joint_parents, axis=axis,
+                                     compiled=compiled)
     return job.cache[key]
 
 
@@ -206,6 +209,7 @@ class Compensation:
         job: the job.
         strength: ``s``; polynomial: preset, ``"c1,c2"`` or ``(c1, c2)``; axis: signed local limb axis.
         rotations: ``(F, J, 4)`` rotations of the skinning matrices, when the caller has them already.
+        influences: ``job_influences(job)`` when the caller has checked the job already.
 
     Attributes:
         factors: ``(N,)`` float64 per-vertex length factor ``f(x) r (w1 + w2) (1 - w3 / w2) s``.
@@ -215,21 +219,40 @@ class Compensation:
 
     def __init__(self, job: SkinningJob, strength: float = 1.0,
                  polynomial: str | tuple[float, float] = "paper", axis: str = "+y",
-                 rotations: np.ndarray | None = None):
+                 rotations: np.ndarray | None = None, influences: tuple[np.ndarray, np.ndarray] | None = None):
         coefficients = polynomial_coefficients(polynomial)
-        joints, weights = job_influences(job)
+        joints, weights = influences or job_influences(job)
         check_rig(job)
-        i1, i2, w1, w2, w3 = ranked_influences(joints, weights)
-        self.factors = vertex_factors(w1, w2, w3, job_radii(job, joints, weights, axis), coefficients,
-                                      float(strength))
         joint_count = job.skin_matrices.shape[1]
-        pairs, self.pair_of_vertex = np.unique(i1 * joint_count + i2, return_inverse=True)
+        compiled = accel.use_kernels(job.frame_count * len(joints), job.cache)
+        radii = job_radii(job, joints, weights, axis, compiled)
+        key = ("compensation set-up", coefficients, float(strength), joint_count)
+        self.factors, pairs, self.pair_of_vertex = accel.influence_cached(  # once per bake
+            job.cache, key, (joints, weights, radii),
+            lambda: _vertex_setup(joints, weights, radii, coefficients, float(strength), joint_count, compiled))
         first, second = np.divmod(pairs, joint_count)
         if rotations is None:
             rotations = dualquat.from_matrices(np.asarray(job.skin_matrices, dtype=np.float64))[0][..., :4]
-        offsets = pair_offsets(rotations, limb_directions(job.joint_globals, parse_axis(axis)), first, second,
-                               depth_order_rank(job.joint_parents))
-        self.directions = np.ascontiguousarray(offsets.transpose(2, 0, 1))
+        directions = limb_directions(job.joint_globals, parse_axis(axis))
+        rank = depth_order_rank(job.joint_parents)
+        if compiled:  # (F, P, 3) as the kernel reads it; the numpy path's (3, F, P) on demand
+            kernels = accel.kernels()
+            self._kernel_directions = np.empty((len(rotations), len(pairs), 3))
+            kernels.run(kernels.pair_offsets_kernel, len(pairs), np.ascontiguousarray(rotations, np.float64),
+                        np.ascontiguousarray(directions), np.ascontiguousarray(first), np.ascontiguousarray(second),
+                        np.ascontiguousarray(rank), AXIS_EPSILON, self._kernel_directions)
+            self._directions = None
+        else:
+            offsets = pair_offsets(rotations, directions, first, second, rank)
+            self._directions = np.ascontiguousarray(offsets.transpose(2, 0, 1))
+            self._kernel_directions = None
+
+    @property
+    def directions(self) -> np.ndarray:
+        """``(3, F, P)`` float64 per pair and frame: ``v_off · min(1, 2 sqrt(1 - RQ.w))``."""
+        if self._directions is None:
+            self._directions = np.ascontiguousarray(self._kernel_directions.transpose(2, 0, 1))
+        return self._directions
 
     def __call__(self, frames: slice, vertices: np.ndarray | slice) -> np.ndarray:
         """``(3, F, n)`` float64 offsets of the given frames and vertices."""
@@ -237,13 +260,41 @@ class Compensation:
         offsets *= self.factors[vertices]
         return offsets
 
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(pair_of_vertex (N,) int64, directions (F, P, 3), factors (N,))`` contiguous, for the compiled dqs."""
+        if self._kernel_directions is None:
+            self._kernel_directions = np.ascontiguousarray(self._directions.transpose(1, 2, 0))
+        return (np.ascontiguousarray(self.pair_of_vertex, dtype=np.int64), self._kernel_directions,
+                np.ascontiguousarray(self.factors, dtype=np.float64))
+
     def stats(self) -> dict[str, Any]:
         """``compensated_vertices`` (non-zero factor) and ``max_offset`` (largest offset length, world units)."""
-        largest = np.sqrt((self.directions**2).sum(axis=0)).max(axis=0, initial=0.0)
+        if self._kernel_directions is not None:
+            largest = np.sqrt((self._kernel_directions**2).sum(axis=2)).max(axis=0, initial=0.0)
+        else:
+            largest = np.sqrt((self.directions**2).sum(axis=0)).max(axis=0, initial=0.0)
         return {
             "compensated_vertices": int(np.count_nonzero(self.factors)),
             "max_offset": float(np.max(largest[self.pair_of_vertex] * np.abs(self.factors), initial=0.0)),
         }
+
+
+def _vertex_setup(joints, weights, radii, coefficients, strength, joint_count, compiled):
+    """``(factors (N,), pairs (P,) codes i1·J + i2 sorted, pair_of_vertex (N,))`` of a primitive."""
+    if compiled and joint_count * joint_count <= (1 << 24):
+        kernels, n = accel.kernels(), len(joints)
+        used = np.zeros(joint_count * joint_count, np.int8)
+        factors, codes = np.empty(n), np.empty(n, np.int64)
+        kernels.run(kernels.ranked_kernel, n, np.ascontiguousarray(joints), np.ascontiguousarray(weights),
+                    np.ascontiguousarray(radii, np.float64), *coefficients, strength, joint_count, factors, codes,
+                    used)
+        present = used.astype(bool)
+        pairs = np.flatnonzero(present)
+        return factors, pairs, (np.cumsum(present, dtype=np.int64) - 1)[codes]
+    i1, i2, w1, w2, w3 = ranked_influences(joints, weights)
+    factors = vertex_factors(w1, w2, w3, radii, coefficients, strength)
+    pairs, pair_of_vertex = np.unique(i1 * joint_count + i2, return_inverse=True)
+    return factors, pairs, pair_of_vertex.reshape(-1)
 
 
 def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[float, float] = "paper",
@@ -258,10 +309,10 @@ def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[floa
         deformed = dqs(job)
         deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0}
         return deformed
-    check_job(job)
+    influences = job_influences(job)
     split = joint_dual_quaternions(job.skin_matrices)
-    compensation = Compensation(job, strength, polynomial, axis, rotations=split[0][..., :4])
-    deformed = dqs(job, offsets=compensation, split=split)
+    compensation = Compensation(job, strength, polynomial, axis, rotations=split[0][..., :4], influences=influences)
+    deformed = dqs(job, offsets=compensation, split=split, influences=influences)
     deformed.stats = compensation.stats()
     return deformed
 

@@ -21,8 +21,10 @@ from typing import Any, Callable
 import numpy as np
 
 from ..mathx import dualquat
+from . import accel
 from .base import Deformed, Param, SkinningJob
 from .lbs import (
+    as_frames,
     blend,
     check_options,
     empty_outputs,
@@ -105,6 +107,7 @@ def dqs(
     job: SkinningJob,
     offsets: Callable[[slice, np.ndarray | slice], np.ndarray] | None = None,
     split: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    influences: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Deformed:
     """Dual quaternion skinning of a job (method.md section 1).
 
@@ -113,12 +116,13 @@ def dqs(
         offsets: optional ``offsets(frames, vertices) -> (3, F, n)`` float64 world-space displacements added to
             the skinned positions of those frames and vertices (the hook dqs-bc uses).
         split: ``joint_dual_quaternions(job.skin_matrices)`` when the caller has it already.
+        influences: ``job_influences(job)`` when the caller has checked the job already.
 
     Returns:
         Deformed with ``(F, N, 3)`` float64 positions (and normals/tangents where the job has them).  A vertex
         whose weights are all zero stays at its bind position (UsdSkel does the same).
     """
-    joints, weights = job_influences(job)
+    joints, weights = influences or job_influences(job)
     dq, stretch, frame_has_stretch = split or joint_dual_quaternions(job.skin_matrices)
     frames, joint_count = dq.shape[:2]
     # component-major tables (C, F, J)
@@ -127,6 +131,11 @@ def dqs(
     upper = stretch[..., [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]
     stretch_table = np.ascontiguousarray(upper.transpose(2, 0, 1))
 
+    compiled_offsets = offsets is None or hasattr(offsets, "kernel_arrays")
+    if compiled_offsets and accel.use_kernels(frames * len(joints), job.cache):
+        pivot = accel.influence_cached(job.cache, ("dqs pivot",), (joints, weights),
+                                       lambda: _compiled_top_joint(joints, weights))
+        return _dqs_compiled(job, joints, weights, pivot, dq, stretch, frame_has_stretch, offsets)
     pivot = top_joint(joints, weights)
     keys = pivot[:, None] * joint_count + joints
     blocks = plan_blocks(keys, weights, pivot, frames)
@@ -142,6 +151,33 @@ def dqs(
             _skin_block(job, fr, block.vertices, b, scaled if any_stretch else None, extra, positions, normals,
                         tangents)
     _keep_unweighted_in_place(job, ~(weights != 0).any(axis=1), positions, normals, tangents)
+    return Deformed(positions, normals, tangents)
+
+
+def _compiled_top_joint(joints, weights):
+    pivot = np.empty(len(joints), np.int64)
+    kernels = accel.kernels()
+    kernels.run(kernels.top_joint_kernel, len(joints), np.ascontiguousarray(joints), np.ascontiguousarray(weights),
+                pivot)
+    return pivot
+
+
+def _dqs_compiled(job, joints, weights, pivot, dq, stretch, frame_has_stretch, offsets) -> Deformed:
+    """:func:`dqs` on the compiled kernel (same arithmetic, one pass over the vertices, all cores)."""
+    kernels = accel.kernels()
+    positions, normals, tangents = empty_outputs(job)
+    upper = stretch[..., [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]]
+    if offsets is None:
+        pair_of_vertex, directions, factors = np.zeros(0, np.int64), np.zeros((0, 0, 3)), np.zeros(0)
+    else:
+        pair_of_vertex, directions, factors = offsets.kernel_arrays()
+    kernels.run(
+        kernels.dqs_kernel, len(joints), as_frames(job.positions), as_frames(job.normals), as_frames(job.tangents),
+        np.ascontiguousarray(joints), np.ascontiguousarray(weights), np.ascontiguousarray(pivot),
+        np.ascontiguousarray(dq), np.ascontiguousarray(upper), np.ascontiguousarray(frame_has_stretch),
+        pair_of_vertex, directions, factors,
+        positions, as_frames(normals), as_frames(tangents),
+    )
     return Deformed(positions, normals, tangents)
 
 

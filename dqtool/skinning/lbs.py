@@ -10,12 +10,15 @@ component, sized to stay in cache.
 from __future__ import annotations
 
 import functools
+import sys
+import threading
 from dataclasses import dataclass
 from typing import Any, Iterator
 
 import numpy as np
 
 from ..errors import InputError, UsageError
+from . import accel
 from .base import Deformed, Param, SkinningJob
 
 FRAME_CHUNK = 32
@@ -293,13 +296,59 @@ def normalized(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[np.ndarray,
     return x / length, y / length, z / length
 
 
+def as_frames(array: np.ndarray | None) -> np.ndarray:
+    """``(N, 3)`` or ``(F, N, 3)`` -> contiguous float64 ``(1 or F, N, 3)`` for the kernels; None -> ``(0, 0, 3)``."""
+    if array is None:
+        return np.zeros((0, 0, 3))
+    array = np.asarray(array, dtype=np.float64)
+    return np.ascontiguousarray(array[None] if array.ndim == 2 else array)
+
+
+REUSE_BYTES = 1 << 23
+"""Outputs from this size on reuse the memory of an earlier output that nothing refers to any more."""
+
+POOL_BUFFERS = 6
+_pool: list[np.ndarray] = []
+_pool_lock = threading.Lock()
+
+
+def output_array(shape: tuple[int, ...]) -> np.ndarray:
+    """``np.empty(shape)`` float64.  A large one reuses the memory of an earlier result once no array refers to it
+    (a frame batch of a bake, a repeated call): a fresh 100 MB array costs tens of milliseconds of page faults
+    before the first value is written, more than skinning a few frames.
+
+    Safe by construction: a buffer is handed out again only when its reference count shows that the pool alone
+    holds it (every numpy view of an output keeps the buffer referenced).  At most POOL_BUFFERS buffers are kept;
+    :func:`release_buffers` drops them.
+    """
+    nbytes = int(np.prod(shape)) * 8
+    if nbytes < REUSE_BYTES:
+        return np.empty(shape)
+    with _pool_lock:
+        for buffer in _pool:
+            # referenced by the list, this loop's name and getrefcount's argument only: no array uses it
+            if buffer.nbytes == nbytes and sys.getrefcount(buffer) == 3:
+                return buffer.view(np.float64).reshape(shape)
+        buffer = np.empty(nbytes, np.uint8)
+        _pool.append(buffer)
+        if len(_pool) > POOL_BUFFERS:
+            _pool.pop(0)
+        return buffer.view(np.float64).reshape(shape)
+
+
+def release_buffers() -> None:
+    """Forget the pooled output buffers (their memory goes back once no result uses it)."""
+    with _pool_lock:
+        _pool.clear()
+
+
 def empty_outputs(job: SkinningJob) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Uninitialised ``(F, N, 3)`` float64 positions and, where the job has them, normals and tangents."""
     shape = (job.frame_count, len(job.joints), 3)
     return (
-        np.empty(shape),
-        None if job.normals is None else np.empty(shape),
-        None if job.tangents is None else np.empty(shape),
+        output_array(shape),
+        None if job.normals is None else output_array(shape),
+        None if job.tangents is None else output_array(shape),
     )
 
 
@@ -360,6 +409,15 @@ def lbs(job: SkinningJob) -> Deformed:
     mats = np.asarray(job.skin_matrices, dtype=np.float64)
     frames = mats.shape[0]
     positions, normals, tangents = empty_outputs(job)
+    if accel.use_kernels(frames * len(joints), job.cache):
+        rows = np.ascontiguousarray(mats[:, :, :3, :].reshape(frames, -1, 12))
+        normal_rows = (np.zeros((0, 0, 9)) if job.normals is None
+                       else np.ascontiguousarray(joint_normal_matrices(mats).transpose(1, 2, 0)))
+        kernels = accel.kernels()
+        kernels.run(kernels.lbs_kernel, len(joints), as_frames(job.positions), as_frames(job.normals),
+                    as_frames(job.tangents), np.ascontiguousarray(joints), np.ascontiguousarray(weights), rows,
+                    normal_rows, positions, as_frames(normals), as_frames(tangents))
+        return Deformed(positions, normals, tangents)
     blocks = plan_blocks(joints, weights, top_joint(joints, weights), frames)
     # rows 0..2 of every matrix, component-major: (12, F, J) with component index 4*row + column
     table = np.ascontiguousarray(mats[:, :, :3, :].reshape(frames, -1, 12).transpose(2, 0, 1))
