@@ -27,7 +27,7 @@ from ..model import Animation, Asset, Channel, Instance, Primitive, model_size
 from ..posed import with_static_meshes
 from ..skinning import accel
 from ..skinning.lbs import joint_normal_matrices
-from ..skinning.pipeline import PosedPrimitive, skinned_primitives
+from ..skinning.pipeline import PosedPrimitive, limb_axis_notes, skinned_primitives
 from .sampling import BakeOptions, clip_name, clip_times, posed_batches
 
 MODES = ("full", "corrective")
@@ -38,7 +38,7 @@ _ILL_CONDITIONED = 1e-9
 
 @dataclass
 class BakeSummary:
-    """What a bake did: frames per animation, targets written, fallback count."""
+    """What a bake did: frames per animation, targets written, fallback count, the limb axis the method used."""
 
     frames: dict[str, int] = field(default_factory=dict)
     targets: int = 0
@@ -46,6 +46,13 @@ class BakeSummary:
     fallback_vertex_frames: int = 0
     zero_delta_share: float = 0.0
     warnings: list[str] = field(default_factory=list)
+    limb_axis: str = ""
+
+    def note_limb_axis(self, posed: list[PosedPrimitive]) -> None:
+        """Record the limb axis of the first batch (every batch of a primitive uses the same)."""
+        if not self.limb_axis:
+            self.limb_axis, warnings = limb_axis_notes(posed)
+            self.warnings += warnings
 
 
 @dataclass
@@ -81,6 +88,7 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
     for animation_index, times in clips:
         summary.frames[clip_name(asset, animation_index)] = len(times)
         for frames, posed in posed_batches(asset, options, animation_index, times, progress):
+            summary.note_limb_axis(posed)
             frames = slice(offset + frames.start, offset + frames.stop)
             summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size,
                                                            compiled)

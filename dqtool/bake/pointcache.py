@@ -37,7 +37,9 @@ def bake_point_cache(asset: Asset, options: BakeOptions, output: str | Path, inp
     (animation_index, times), = clip_times(asset, options)
     writer = None
     vertices = 0
+    summary = BakeSummary(frames={clip_name(asset, animation_index): len(times)}, targets=0)
     for frames, batch in posed_batches(asset, options, animation_index, times, progress):
+        summary.note_limb_axis(batch)
         meshes = cache_meshes(asset, batch)
         if writer is None:
             vertices = sum(p.deformed.positions.shape[1] for p in batch)
@@ -45,7 +47,7 @@ def bake_point_cache(asset: Asset, options: BakeOptions, output: str | Path, inp
             writer = PointCacheWriter(StageSettings.for_asset(asset), shells, times, options.fps,
                                       normals=[m.normals is not None for m in meshes])
         writer.write(frames, [m.positions for m in meshes], [m.normals for m in meshes])
-    summary = BakeSummary(frames={clip_name(asset, animation_index): len(times)}, targets=0, vertices=vertices)
+    summary.vertices = vertices
     with files.atomic_output(output, inputs) as staged:
-        summary.warnings = writer.finish(staged)
+        summary.warnings += writer.finish(staged)
     return [Path(output)], summary

@@ -106,10 +106,12 @@ def bake_into(path: str, out_dir: str, **settings) -> FileResult:
     frames = sum(summary.frames.values())
     size = sum(p.stat().st_size for p in written)
     line = (f"{path} -> {written[0]}: {frames} frames, {summary.vertices} vertices, {size} bytes, {seconds:.2f} s"
+            + (f", {summary.limb_axis}" if summary.limb_axis else "")
             + "".join(f"; warning: {w}" for w in summary.warnings))
     data = {"source": path, "exit_code": 0, "output": [str(p) for p in written], "frames": summary.frames,
             "targets": summary.targets, "vertices": summary.vertices, "bytes": size, "seconds": round(seconds, 3),
-            "fallback_vertex_frames": summary.fallback_vertex_frames, "warnings": summary.warnings}
+            "fallback_vertex_frames": summary.fallback_vertex_frames, "limb_axis": summary.limb_axis,
+            "warnings": summary.warnings}
     return FileResult(path, 0, line, data)
 
 
@@ -127,8 +129,9 @@ def report(written, summary, seconds: float) -> None:
 
     frames = ", ".join(f"{name} {count}" for name, count in summary.frames.items())
     total = sum(p.stat().st_size for p in written)
+    axis = f", {summary.limb_axis}" if summary.limb_axis else ""
     click.echo(f"{written[0]}: {sum(summary.frames.values())} frames ({frames}), {summary.targets} targets, "
-               f"{summary.vertices} vertices, {total} bytes, {seconds:.2f} s", err=True)
+               f"{summary.vertices} vertices, {total} bytes, {seconds:.2f} s{axis}", err=True)
     for warning in summary.warnings:
         click.echo(f"  warning: {warning}", err=True)
     if summary.fallback_vertex_frames:

@@ -8,8 +8,8 @@ import click
 
 from .. import posed as posed_outputs
 from ..io import files, meshfiles
-from .common import load_asset, save_asset
-from ..skinning.pipeline import frame_time, pose_asset
+from .common import echo_warnings, load_asset, save_asset
+from ..skinning.pipeline import frame_time, limb_axis_notes, pose_asset
 from .skinning_options import (animation_option, check_time_options, collect_method_options, method_options,
                                resolve_animation, time_options)
 
@@ -37,7 +37,10 @@ def command(asset, seconds, frame, fps, animation_key, method, strength, polynom
     result = pose_asset(source, method, animation_index, [when], options)
     write_posed(source, result, Path(output), (asset,), animation_index, when)
     vertices = sum(item.deformed.positions.shape[1] for item in result)
-    click.echo(f"{output}: {vertices} vertices posed with {method} at {when:.6g} s", err=True)
+    axis_note, axis_warnings = limb_axis_notes(result)
+    echo_warnings(axis_warnings)
+    click.echo(f"{output}: {vertices} vertices posed with {method} at {when:.6g} s"
+               + (f", {axis_note}" if axis_note else ""), err=True)
 
 
 def write_posed(source, result, output: Path, inputs, animation_index, when: float) -> None:

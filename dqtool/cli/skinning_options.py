@@ -17,11 +17,13 @@ def method_options(function):
     decorators = [
         click.option("--method", default="dqs-bc", show_default=True,
                      help="Skinning method (see 'dqtool methods')."),
-        click.option("--strength", default=None, help="dqs-bc: compensation strength s [default: 1.0]."),
+        click.option("--strength", default=None,
+                     help="dqs-bc, dqs-bcx, bulgefree: compensation strength s [default: 1.0]."),
         click.option("--polynomial", default=None,
-                     help="dqs-bc: preset paper|fit|errata or custom 'C1,C2' [default: paper]."),
-        click.option("--axis", default=None, type=click.Choice(AXES),
-                     help="dqs-bc: the signed local limb axis [default: +y]."),
+                     help="dqs-bc, dqs-bcx: preset paper|fit|errata or custom 'C1,C2' [default: paper]."),
+        click.option("--axis", default=None, type=click.Choice(AXES + ("auto",)),
+                     help="dqs-bc, dqs-bcx, bulgefree: the signed local limb axis, or auto: detected per skin "
+                          "as 'validate --axis auto' does [default: auto]."),
         click.option("--option", "extra_options", multiple=True, metavar="KEY=VALUE",
                      help="Any method option by name (repeatable), for plugin methods."),
     ]

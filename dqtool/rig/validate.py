@@ -16,10 +16,9 @@ import numpy as np
 from .. import __version__, plugins
 from ..errors import UsageError
 from ..model import Asset
+from ..skinning.limbs import AUTO_AXIS_ORDER, choose_axis
 from .rules import AXES, DEFAULT_TOLERANCE_DEG, Finding, Rule, Severity, ValidationContext
 
-# Candidate order for --axis auto: on a tie the earlier axis wins (+y is what Blender and most glTF exports use).
-AUTO_AXIS_ORDER = ("+y", "+x", "+z", "-y", "-x", "-z")
 
 
 @dataclass
@@ -148,19 +147,15 @@ def _filter(available: dict[str, Rule], select, ignore) -> dict[str, Rule]:
 def detect_axis(context: ValidationContext) -> tuple[str, dict[str, float]]:
     """The signed local axis that runs along the most limbs of the asset's skins.
 
-    Every joint with a child counts once (per node, whatever skin lists it).  The winner has the largest share of
-    joints within the tolerance; ties go to the smaller mean angle, then to the earlier of ``AUTO_AXIS_ORDER``.
+    Every joint with a child counts once (per node, whatever skin lists it); the choice is
+    :func:`dqtool.skinning.limbs.choose_axis`'s.
 
     Returns:
         ``(axis, fit)``: the axis (``"+y"`` when no joint has a child) and, per candidate, the share of joints
         within the tolerance.
     """
-    angles = {name: _limb_angles(context, np.array(AXES[name])) for name in AUTO_AXIS_ORDER}
-    if not len(angles["+y"]):
-        return "+y", {}
-    fit = {name: float(np.mean(a <= context.tolerance_deg)) for name, a in angles.items()}
-    best = max(AUTO_AXIS_ORDER, key=lambda n: (fit[n], -float(np.mean(angles[n])), -AUTO_AXIS_ORDER.index(n)))
-    return best, fit
+    return choose_axis({name: _limb_angles(context, np.array(AXES[name])) for name in AUTO_AXIS_ORDER},
+                       context.tolerance_deg)
 
 
 def _limb_angles(context: ValidationContext, axis: np.ndarray) -> np.ndarray:

@@ -33,6 +33,7 @@ from . import accel
 from .base import Deformed, Param, SkinningJob
 from .dqs import dqs, joint_dual_quaternions
 from .lbs import check_options, job_influences
+from .limbs import resolve_axis
 from .radii import check_axis, joint_radii, parse_axis
 
 POLYNOMIALS: dict[str, tuple[float, float]] = {
@@ -301,19 +302,25 @@ def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[floa
            axis: str = "+y") -> Deformed:
     """DQS plus the bulge compensation; ``strength == 0`` returns plain :func:`dqs` untouched.
 
+    Args:
+        axis: the signed local limb axis, or ``auto`` to detect it for the job's skin
+            (:func:`dqtool.skinning.limbs.resolve_axis`).
+
     Returns:
         Deformed with ``(F, N, 3)`` float64 arrays; normals and tangents are the DQS ones; stats as
-        :meth:`Compensation.stats`.
+        :meth:`Compensation.stats` plus the limb axis used (``axis``, ``axis_share``, ``axis_detected``).
     """
+    axis, share, detected = resolve_axis(job, axis)
+    axis_stats = {"axis": axis, "axis_share": share, "axis_detected": detected}
     if strength == 0:
         deformed = dqs(job)
-        deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0}
+        deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0, **axis_stats}
         return deformed
     influences = job_influences(job)
     split = joint_dual_quaternions(job.skin_matrices)
     compensation = Compensation(job, strength, polynomial, axis, rotations=split[0][..., :4], influences=influences)
     deformed = dqs(job, offsets=compensation, split=split, influences=influences)
-    deformed.stats = compensation.stats()
+    deformed.stats = {**compensation.stats(), **axis_stats}
     return deformed
 
 
@@ -325,7 +332,8 @@ class BulgeCompensatedDqs:
     params = (
         Param("strength", 1.0, "compensation strength s (0 gives plain dqs)", float),
         Param("polynomial", "paper", "bulge polynomial: paper, fit, errata or custom 'c1,c2'", parse_polynomial),
-        Param("axis", "+y", "signed local limb axis (joint toward child): +x -x +y -y +z -z", check_axis),
+        Param("axis", "auto", "signed local limb axis (joint toward child): +x -x +y -y +z -z, or auto (detected "
+              "per skin)", check_axis),
     )
 
     def deform(self, job: SkinningJob, **options: Any) -> Deformed:
@@ -333,7 +341,7 @@ class BulgeCompensatedDqs:
         try:
             strength = float(values["strength"])
             polynomial_coefficients(values["polynomial"])
-            parse_axis(values["axis"])
+            check_axis(values["axis"])
         except (TypeError, ValueError) as error:
             raise UsageError(f"dqs-bc: {error}") from None
         if not np.isfinite(strength):

@@ -51,6 +51,7 @@ from .compensation import (
 )
 from .dqs import dqs, joint_dual_quaternions
 from .lbs import check_job, check_options, job_influences
+from .limbs import resolve_axis
 from .radii import check_axis, parse_axis
 
 GROUP_LOW = 2.0
@@ -335,17 +336,19 @@ def dqs_bcx(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[flo
 
     Returns:
         Deformed with ``(F, N, 3)`` float64 arrays; normals and tangents are the DQS ones; stats as
-        :meth:`GroupedCompensation.stats`.
+        :meth:`GroupedCompensation.stats` plus the limb axis used (as :func:`dqtool.skinning.compensation.dqs_bc`).
     """
+    axis, share, detected = resolve_axis(job, axis)
+    axis_stats = {"axis": axis, "axis_share": share, "axis_detected": detected}
     if strength == 0:
         deformed = dqs(job)
-        deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0}
+        deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0, **axis_stats}
         return deformed
     check_job(job)
     split = joint_dual_quaternions(job.skin_matrices)
     compensation = GroupedCompensation(job, strength, polynomial, axis, group_low, group_high, twist, split)
     deformed = dqs(job, offsets=compensation, split=split)
-    deformed.stats = compensation.stats()
+    deformed.stats = {**compensation.stats(), **axis_stats}
     return deformed
 
 
@@ -378,7 +381,8 @@ class ExtendedCompensatedDqs:
     params = (
         Param("strength", 1.0, "compensation strength s (0 gives plain dqs)", float),
         Param("polynomial", "paper", "bulge polynomial: paper, fit, errata or custom 'c1,c2'", parse_polynomial),
-        Param("axis", "+y", "signed local limb axis (joint toward child): +x -x +y -y +z -z", check_axis),
+        Param("axis", "auto", "signed local limb axis (joint toward child): +x -x +y -y +z -z, or auto (detected "
+              "per skin)", check_axis),
         Param("group_low", GROUP_LOW, "degrees of relative rotation below which a bone and its nearest weighted "
               "ancestor move as one rigid group (weights summed)", parse_angle),
         Param("group_high", GROUP_HIGH, "degrees above which they are separate bones (smooth in between; equal "
@@ -392,7 +396,7 @@ class ExtendedCompensatedDqs:
         try:
             strength = float(values["strength"])
             polynomial_coefficients(values["polynomial"])
-            parse_axis(values["axis"])
+            check_axis(values["axis"])
             low, high = parse_angle(values["group_low"]), parse_angle(values["group_high"])
             twist = parse_switch(values["twist"])
         except (TypeError, ValueError) as error:

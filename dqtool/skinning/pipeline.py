@@ -258,3 +258,27 @@ def attach_radii(asset: Asset, axis: str = "+y") -> Asset:
     if not done:
         raise UsageError("the asset has no skinned mesh", asset.source_path)
     return asset
+
+
+def limb_axis_notes(posed: list[PosedPrimitive]) -> tuple[str, list[str]]:
+    """What a compensating method said of the limb axis: ``("limb axis +z (detected)" or "", warnings)``.
+
+    Methods that take an ``axis`` report ``axis``, ``axis_share`` and ``axis_detected`` in their stats; a skin whose
+    detected axis fits fewer than :data:`dqtool.skinning.limbs.CLEAR_AXIS_SHARE` of its limbs gets a warning.
+    """
+    from .limbs import CLEAR_AXIS_SHARE
+
+    by_skin: dict[int, tuple[str, float, bool]] = {}
+    for item in posed:
+        stats = item.deformed.stats
+        if "axis" in stats:
+            by_skin.setdefault(item.instance.skin, (stats["axis"], stats["axis_share"], stats["axis_detected"]))
+    if not by_skin:
+        return "", []
+    axes = sorted({axis for axis, _, _ in by_skin.values()})
+    detected = any(d for _, _, d in by_skin.values())
+    note = f"limb axis {', '.join(axes)}" + (" (detected)" if detected else "")
+    warnings = [f"skin {skin}: no clear limb axis (the best, {axis}, runs along {share:.0%} of its limbs); "
+                f"pass --axis" for skin, (axis, share, found) in sorted(by_skin.items())
+                if found and share < CLEAR_AXIS_SHARE]
+    return note, warnings

@@ -35,7 +35,9 @@ def parse_axis(text: str) -> np.ndarray:
 
 
 def check_axis(text: str) -> str:
-    """Param parser: check an axis name and keep the text."""
+    """Param parser: check an axis name (or ``auto``: detect it per skin) and keep the text."""
+    if str(text).strip().lower() == "auto":
+        return "auto"
     parse_axis(text)
     return str(text).strip()
 

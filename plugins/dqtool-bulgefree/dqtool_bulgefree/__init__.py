@@ -46,6 +46,7 @@ from dqtool.errors import InputError, UsageError
 from dqtool.skinning.base import Deformed, Param, SkinningJob
 from dqtool.skinning.dqs import dqs
 from dqtool.skinning.lbs import check_options, job_influences, top_joint
+from dqtool.skinning.limbs import resolve_axis
 from dqtool.skinning.radii import bone_segments, check_axis, parse_axis
 
 RELATIVE_TOLERANCE = 1e-9
@@ -316,12 +317,13 @@ def bulgefree(job: SkinningJob, strength: float = 1.0, axis: str = "+y") -> Defo
         job: positions ``(N, 3)`` or ``(F, N, 3)``; joints/weights ``(N, K)``; skin matrices and joint globals
             ``(F, J, 4, 4)``; rest globals ``(J, 4, 4)``; parents ``(J,)``; rest positions ``(N, 3)`` or None.
         strength: blend between DQS (0) and the pulled-back result (1).
-        axis: signed local limb axis of leaf joints (their segment), as for ``dqs-bc``.
+        axis: signed local limb axis of leaf joints (their segment), or ``auto``, as for ``dqs-bc``.
 
     Returns:
         Deformed with ``(F, N, 3)`` float64 positions; normals and tangents are the DQS ones; stats as
         :func:`pull_back`.
     """
+    axis = resolve_axis(job, axis)[0]
     if strength == 0:
         deformed = dqs(job)
         deformed.stats = {"pulled_vertices": 0, "pulled_vertex_frames": 0, "max_pull": 0.0}
@@ -342,15 +344,15 @@ class BulgingFreeDqs:
                    "than undeformed are pulled back to that distance.")
     params = (
         Param("strength", 1.0, "0..1: blend from plain dqs (0) to the fully pulled-back result (1)", parse_strength),
-        Param("axis", "+y", "signed local limb axis of leaf joints (their bone segment): +x -x +y -y +z -z",
-              check_axis),
+        Param("axis", "auto", "signed local limb axis of leaf joints (their bone segment): +x -x +y -y +z -z, "
+              "or auto (detected per skin)", check_axis),
     )
 
     def deform(self, job: SkinningJob, **options: Any) -> Deformed:
         values = check_options(self, options)
         try:
             strength = parse_strength(values["strength"])
-            parse_axis(values["axis"])
+            check_axis(values["axis"])
         except (TypeError, ValueError) as error:
             raise UsageError(f"bulgefree: {error}") from None
         return bulgefree(job, strength, values["axis"])
