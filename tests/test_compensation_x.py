@@ -4,7 +4,6 @@ independence, and the targets of issue 11 item 1 on the benchmark scenes."""
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
@@ -19,20 +18,7 @@ from dqtool.skinning.compensation_x import ExtendedCompensatedDqs, dqs_bcx, memb
 from dqtool.skinning.dqs import dqs
 from dqtool.skinning.pipeline import build_job
 from fixtures.rigs import bent_cylinder
-from test_compensation import random_job
-
-
-def translate(t) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, 3] = t
-    return m
-
-
-def rotate_z(degrees: float) -> np.ndarray:
-    m = np.eye(4)
-    half = math.radians(degrees) / 2
-    m[:3, :3] = quat.to_matrix3(np.array([0.0, 0.0, math.sin(half), math.cos(half)]))
-    return m
+from test_compensation import random_job, rotate_z, translate
 
 
 def cylinder_job(times, **options) -> SkinningJob:

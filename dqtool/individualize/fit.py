@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import animation as anim
-from ..errors import InputError, InputErrors
+from ..errors import InputErrors
 from ..model import Asset
 from ..skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii
 from .deform import SkinModel, fit_primitive, joint_factors, new_bind_positions, skin_model

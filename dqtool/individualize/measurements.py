@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from ..errors import InputError, InputErrors, UsageError
+from ..errors import InputErrors, UsageError
 from .reference import FAR_ABOVE, FAR_BELOW, REFERENCE, Range
 
 UNITS: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}  # millimetres per unit

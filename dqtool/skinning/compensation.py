@@ -324,26 +324,39 @@ def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[floa
     return deformed
 
 
+COMPENSATION_PARAMS = (
+    Param("strength", 1.0, "compensation strength s (0 gives plain dqs)", float),
+    Param("polynomial", "paper", "bulge polynomial: paper, fit, errata or custom 'c1,c2'", parse_polynomial),
+    Param("axis", "auto", "signed local limb axis (joint toward child): +x -x +y -y +z -z, or auto (detected "
+          "per skin)", check_axis),
+)
+"""The options every method built on this compensation takes (``dqs-bc``, ``dqs-bcx``)."""
+
+
+def checked_strength(method: str, values: dict[str, Any]) -> float:
+    """The strength of checked ``values`` (:data:`COMPENSATION_PARAMS`), with the polynomial and axis checked too.
+
+    Raises:
+        UsageError: a value that does not parse, or a strength that is not finite (named with ``method``).
+    """
+    try:
+        strength = float(values["strength"])
+        polynomial_coefficients(values["polynomial"])
+        check_axis(values["axis"])
+    except (TypeError, ValueError) as error:
+        raise UsageError(f"{method}: {error}") from None
+    if not np.isfinite(strength):
+        raise UsageError(f"{method}: strength must be finite, got {strength}")
+    return strength
+
+
 class BulgeCompensatedDqs:
     """The ``dqs-bc`` method."""
 
     name = "dqs-bc"
     description = "Dual quaternion skinning with the bulge compensation of Sulema & Rudenko 2020."
-    params = (
-        Param("strength", 1.0, "compensation strength s (0 gives plain dqs)", float),
-        Param("polynomial", "paper", "bulge polynomial: paper, fit, errata or custom 'c1,c2'", parse_polynomial),
-        Param("axis", "auto", "signed local limb axis (joint toward child): +x -x +y -y +z -z, or auto (detected "
-              "per skin)", check_axis),
-    )
+    params = COMPENSATION_PARAMS
 
     def deform(self, job: SkinningJob, **options: Any) -> Deformed:
         values = check_options(self, options)
-        try:
-            strength = float(values["strength"])
-            polynomial_coefficients(values["polynomial"])
-            check_axis(values["axis"])
-        except (TypeError, ValueError) as error:
-            raise UsageError(f"dqs-bc: {error}") from None
-        if not np.isfinite(strength):
-            raise UsageError(f"dqs-bc: strength must be finite, got {strength}")
-        return dqs_bc(job, strength, values["polynomial"], values["axis"])
+        return dqs_bc(job, checked_strength(self.name, values), values["polynomial"], values["axis"])

@@ -40,11 +40,12 @@ from ..model import hierarchy_depth
 from .base import Deformed, Param, SkinningJob
 from .compensation import (
     AXIS_EPSILON,
+    COMPENSATION_PARAMS,
     check_rig,
+    checked_strength,
     depth_order_rank,
     job_radii,
     limb_directions,
-    parse_polynomial,
     polynomial_coefficients,
     ranked_influences,
     vertex_factors,
@@ -52,7 +53,7 @@ from .compensation import (
 from .dqs import dqs, joint_dual_quaternions
 from .lbs import check_job, check_options, job_influences
 from .limbs import resolve_axis
-from .radii import check_axis, parse_axis
+from .radii import parse_axis
 
 GROUP_LOW = 2.0
 """Degrees of relative rotation below which two linked influences count as one rigid group."""
@@ -379,10 +380,7 @@ class ExtendedCompensatedDqs:
     description = ("dqs-bc extended past the paper's limits: soft rigid groups of bones and a swing-twist "
                    "aware offset (docs/compensation-beyond.md).")
     params = (
-        Param("strength", 1.0, "compensation strength s (0 gives plain dqs)", float),
-        Param("polynomial", "paper", "bulge polynomial: paper, fit, errata or custom 'c1,c2'", parse_polynomial),
-        Param("axis", "auto", "signed local limb axis (joint toward child): +x -x +y -y +z -z, or auto (detected "
-              "per skin)", check_axis),
+        *COMPENSATION_PARAMS,
         Param("group_low", GROUP_LOW, "degrees of relative rotation below which a bone and its nearest weighted "
               "ancestor move as one rigid group (weights summed)", parse_angle),
         Param("group_high", GROUP_HIGH, "degrees above which they are separate bones (smooth in between; equal "
@@ -393,14 +391,10 @@ class ExtendedCompensatedDqs:
 
     def deform(self, job: SkinningJob, **options: Any) -> Deformed:
         values = check_options(self, options)
+        strength = checked_strength(self.name, values)
         try:
-            strength = float(values["strength"])
-            polynomial_coefficients(values["polynomial"])
-            check_axis(values["axis"])
             low, high = parse_angle(values["group_low"]), parse_angle(values["group_high"])
             twist = parse_switch(values["twist"])
         except (TypeError, ValueError) as error:
             raise UsageError(f"dqs-bcx: {error}") from None
-        if not np.isfinite(strength):
-            raise UsageError(f"dqs-bcx: strength must be finite, got {strength}")
         return dqs_bcx(job, strength, values["polynomial"], values["axis"], low, high, twist)
