@@ -4,7 +4,7 @@ Rigs: bent cylinders (``fixtures.rigs.bent_cylinder``) of about 1k, 10k, 100k an
 the 10k one over 10, 100 and 1,000 frames (the one-second clip sampled at frames - 1 fps).  Operations, in this
 process: ``pose`` skins every frame in the bake's batches and keeps nothing (what every bake pays first); ``bake
 full`` / ``bake corrective`` are :func:`dqtool.bake.morph.bake` (posing, deltas, the baked Asset; not the file
-writing).  Time is one untraced run; peak memory is tracemalloc's peak in a second run, also shown over the
+writing).  Imports and the kernels' loading are paid in a warm-up first.  Time is one untraced run; peak memory is tracemalloc's peak in a second run, also shown over the
 float32 deltas a bake must hold (positions and normals, 24 bytes a vertex-frame).  A flat cost per vertex-frame
 and a peak that follows the output (not a multiple of it growing with the clip) is what the table should show.
 
@@ -60,9 +60,24 @@ def run(label, asset, frames, lines):
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         per = seconds / (len(times) * vertices) * 1e9
-        lines.append(f"| {label} | {vertices:,} | {len(times)} | {name} | {seconds:.2f} | {per:.0f} "
-                     f"| {peak / 1e6:.0f} | {peak / output:.2f}x |")
-        print(lines[-1], flush=True)
+        line = (f"| {label} | {vertices:,} | {len(times)} | {name} | {seconds:.2f} | {per:.0f} "
+                f"| {peak / 1e6:.0f} | {peak / output:.2f}x |")
+        if label != "warm-up":
+            lines.append(line)
+            print(line, flush=True)
+
+
+def warm_up() -> None:
+    """Every operation once on a small rig, on both paths: imports, plugins and the kernels' loading are paid
+    before the first measured row."""
+    import os
+
+    from fixtures.rigs import bent_cylinder
+
+    for accelerator in ("numba", "numpy"):
+        os.environ["DQTOOL_ACCELERATOR"] = accelerator
+        run("warm-up", bent_cylinder(rings=16, segments=16, frames=11), 11, [])
+    os.environ.pop("DQTOOL_ACCELERATOR", None)
 
 
 def main(argv: list[str]) -> int:
@@ -72,6 +87,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--largest", type=int, default=len(VERTEX_SWEEP), help="how many vertex sizes to run")
     parser.add_argument("--write", action="store_true")
     args = parser.parse_args(argv)
+    warm_up()
     lines = ["| sweep | vertices | frames | operation | seconds | ns per vertex-frame | peak MB | peak / deltas |",
              "|---|---:|---:|---|---:|---:|---:|---:|"]
     for rings, segments in VERTEX_SWEEP[:args.largest]:
@@ -81,8 +97,8 @@ def main(argv: list[str]) -> int:
     text = "\n".join(lines)
     if args.write:
         header = (f"## Scaling\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()}). "
-                  "dqs-bc, default batches (about 262k vertex-frames on numpy, 1M on the kernels, which tasks from "
-                  "4M vertex-frames take); one run each.\n\n")
+                  "dqs-bc, default batches (about 262k vertex-frames on numpy, 1M on the kernels, which bakes take "
+                  "from 1M vertex-frames, corrective bakes from 250k); one run each.\n\n")
         write_section(header + text, "## Scaling")
     return 0
 

@@ -28,7 +28,7 @@ from ..posed import with_static_meshes
 from ..skinning import accel
 from ..skinning.lbs import joint_normal_matrices
 from ..skinning.pipeline import PosedPrimitive, skinned_primitives
-from .sampling import BakeOptions, clip_name, clip_times, posed_batches
+from .sampling import BakeOptions, clip_name, clip_times, posed_batches, uses_kernels
 
 MODES = ("full", "corrective")
 INTERPOLATIONS = {"step": "STEP", "linear": "LINEAR"}
@@ -76,7 +76,7 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
     tracks = _empty_tracks(asset, total)
     summary = BakeSummary(targets=total, vertices=sum(t.positions.shape[1] for t in tracks))
     size = model_size(asset)
-    compiled = accel.use_kernels(total * summary.vertices, threshold=accel.BAKE_VERTEX_FRAMES)
+    compiled = all(uses_kernels(asset, len(times), options.mode) for _, times in clips)
     offset = 0
     for animation_index, times in clips:
         summary.frames[clip_name(asset, animation_index)] = len(times)

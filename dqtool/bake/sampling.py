@@ -54,15 +54,16 @@ def frames_per_batch(asset: Asset, options: BakeOptions, frames: int | None = No
         return options.batch_frames
     vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
     budget = BATCH_VERTEX_FRAMES
-    if frames is not None and uses_kernels(asset, frames):
+    if frames is not None and uses_kernels(asset, frames, options.mode):
         budget = COMPILED_BATCH_VERTEX_FRAMES
     return max(1, budget // max(vertices, 1))
 
 
-def uses_kernels(asset: Asset, frames: int) -> bool:
+def uses_kernels(asset: Asset, frames: int, mode: str = "full") -> bool:
     """Whether a bake of ``frames`` frames of ``asset`` runs on the compiled kernels (one decision per clip)."""
     vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
-    return accel.use_kernels(vertices * frames, threshold=accel.BAKE_VERTEX_FRAMES)
+    threshold = accel.CORRECTIVE_VERTEX_FRAMES if mode == "corrective" else accel.BAKE_VERTEX_FRAMES
+    return accel.use_kernels(vertices * frames, threshold=threshold)
 
 
 @contextlib.contextmanager
@@ -94,7 +95,7 @@ def posed_batches(
             (``dqtool.cli.common.progress`` draws a rich bar on a terminal).
     """
     caches: dict = {}
-    compiled = uses_kernels(asset, len(times))
+    compiled = uses_kernels(asset, len(times), options.mode)
     for instance, p, _ in skinned_primitives(asset):  # the kernels' choice goes by the whole clip, not a batch
         accel.decide(caches.setdefault((instance.node, p), {}), compiled)
     size = frames_per_batch(asset, options, len(times))

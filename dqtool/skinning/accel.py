@@ -24,6 +24,10 @@ BAKE_VERTEX_FRAMES = 1_000_000
 """The same for a whole bake: posing, deltas and encoding together cost numpy about 0.7-3.6 µs a vertex-frame
 (``benchmarks/RESULTS.md``, "Scaling"), so from here the kernels' loading is paid back."""
 
+CORRECTIVE_VERTEX_FRAMES = 250_000
+"""The same for a corrective bake, whose deltas cost numpy about 4 µs a vertex-frame (a blended matrix and its
+inverse per vertex-frame, through several (F, N, 3, 4) temporaries)."""
+
 DECISION_KEY = ("pipeline", "kernels")
 """Key of ``SkinningJob.cache`` holding a task's decision (True: the kernels) for all its jobs."""
 
