@@ -91,8 +91,10 @@ def influence_cached(cache: dict[Any, Any], key: Any, inputs: tuple, compute):
     """``compute()``, kept in a job's cache for the next frame batch of the same primitive.
 
     What depends only on the influences (pivots, ranks, pairs) is computed once per bake.  The entry remembers the
-    influences it was computed from and is recomputed when they differ (a cache dict shared between jobs whose
-    weights differ, as ``dataclasses.replace`` makes them), so it can never answer for other weights.
+    influences it was computed from (the arrays themselves, not copies: copying 14 MB would cost more than a
+    batch's check) and is recomputed when they differ in value (a cache dict shared between jobs whose weights
+    differ, as ``dataclasses.replace`` makes them); only changing those very arrays in place between two calls
+    would go unseen.
 
     Args:
         inputs: the arrays the value is computed from (joints, weights, radii...).
@@ -104,5 +106,5 @@ def influence_cached(cache: dict[Any, Any], key: Any, inputs: tuple, compute):
             np.array_equal(a, b) for a, b in zip(entry[0], inputs)):
         return entry[1]
     value = compute()
-    cache[key] = (tuple(np.array(a, copy=True) for a in inputs), value)
+    cache[key] = (tuple(inputs), value)
     return value
