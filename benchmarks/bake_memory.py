@@ -14,6 +14,7 @@ import time
 import tracemalloc
 from pathlib import Path
 
+from benchmarks import machine
 from benchmarks.results import write_section
 from dqtool.bake.morph import bake
 from dqtool.bake.sampling import BakeOptions, clip_times
@@ -70,7 +71,9 @@ def main() -> None:
     args = parser.parse_args()
     table = rows()
     body = [
-        f"Command: `{COMMAND}` (from the repository root). dqs-bc at 60 fps over the first animation; peak is",
+        f"Command: `{COMMAND}` (from the repository root; machine: {machine.describe()}). dqs-bc at 60 fps over "
+        "the first animation (a bake of 250k vertex-frames or more, here the corrective ones, runs on the compiled "
+        "kernels); peak is",
         "tracemalloc's peak during the whole bake (posing, deltas, the baked Asset) over the float32 per-frame",
         "deltas the output must hold (positions and normals). With bounded batches the peak stays a small multiple",
         "of the output; skinning every frame at once ('all') shows what batching saves. 'auto' is the default",
