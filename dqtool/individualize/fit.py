@@ -133,7 +133,7 @@ def individualize(asset: Asset, profile: Profile, requests: list[Request]) -> tu
             break
         _update(parameters, girths, extents, height, goals, achieved, history)
     fitted = apply_fit(asset, plan, models, parameters, template, keep_floor)
-    warnings = _warnings(goals, achieved, height, history)
+    warnings = _warnings(goals, achieved, height)
     if RADIUS_ATTRIBUTE in _attribute_names(fitted):
         attach_radii(fitted, axis=_stored_axis(asset))
     return fitted, FitResult(goals, achieved, parameters.k, rounds, warnings)
@@ -178,13 +178,15 @@ def _update(parameters: _Parameters, girths: list[Goal], extents: list[Goal], he
         parameters.k = float(x[-1])
 
 
-def _warnings(goals: list[Goal], achieved: list[float], height: Goal | None,
-              history: list[tuple[np.ndarray, np.ndarray]]) -> list[str]:
-    out = []
-    if height is not None and history and abs(history[-1][1][-1]) > CONVERGED:
-        out.append("stature: the unmeasured segments cannot make up the difference (the measured lengths fix "
-                   "most of the height)")
-    return out
+def _warnings(goals: list[Goal], achieved: list[float], height: Goal | None) -> list[str]:
+    """A stature the rounds could not reach: the measured segments fix (nearly) all of the height."""
+    if height is None:
+        return []
+    reached = achieved[next(i for i, g in enumerate(goals) if g is height)]
+    if abs(reached / height.target_mm - 1.0) <= CONVERGED:
+        return []
+    return [f"stature: {reached:.1f} mm of {height.target_mm:.1f} mm; the unmeasured segments cannot make up the "
+            "difference (the measured lengths fix most of the height)"]
 
 
 def _attribute_names(asset: Asset) -> set[str]:
