@@ -35,13 +35,15 @@ USD_SUFFIXES = (".usda", ".usdc", ".usd")
 @click.option("--sparse/--no-sparse", default=True, show_default=True,
               help="Store targets and the weights animation as sparse accessors where smaller.")
 @click.option("--quantize", is_flag=True, help="Store target deltas with KHR_mesh_quantization (int16).")
+@click.option("--unwrap", is_flag=True,
+              help="First give primitives without texture coordinates an xatlas atlas (as `dqtool uv` does).")
 @click.option("--batch-frames", type=click.IntRange(min=1), default=None,
               help="Frames skinned at once, which bounds peak memory [default: about 262,000 vertex-frames].")
 @click.option("--format", "output_format", type=click.Choice(("text", "json")), default="text", show_default=True,
               help="Several ASSETs: one result line per file, as text or JSON lines.")
 @jobs_option
 def command(assets, output, out_dir, method, strength, polynomial, axis, extra_options, fps, animation_key, mode,
-            interpolation, sparse, quantize, batch_frames, output_format, jobs):
+            interpolation, sparse, quantize, unwrap, batch_frames, output_format, jobs):
     """Bake ASSET's animation, skinned with --method, so any viewer plays it.
 
     glTF output: one morph target per frame and a weights animation that selects it.  USD output: each skinned mesh
@@ -55,7 +57,7 @@ def command(assets, output, out_dir, method, strength, polynomial, axis, extra_o
     context = click.get_current_context()
     settings = dict(method=method, method_options=collect_method_options(strength, polynomial, axis, extra_options),
                     fps=fps, animation_key=animation_key, mode=mode, interpolation=interpolation, sparse=sparse,
-                    quantize=quantize, batch_frames=batch_frames,
+                    quantize=quantize, batch_frames=batch_frames, unwrap=unwrap,
                     morph_options=[f"--{name.replace('_', '-')}" for name in ("mode", "interpolation", "sparse",
                                    "quantize") if context.get_parameter_source(name)
                                    is click.core.ParameterSource.COMMANDLINE])
@@ -70,10 +72,15 @@ def command(assets, output, out_dir, method, strength, polynomial, axis, extra_o
 
 
 def bake_file(asset, output, method, method_options, fps, animation_key, mode, interpolation, sparse, quantize,
-              batch_frames, morph_options=()):
+              batch_frames, morph_options=(), unwrap=False):
     """Bake one file as the command does; returns ``(files written, BakeSummary, seconds)``."""
     started = time.perf_counter()
     source = load_asset(asset)
+    if unwrap:
+        from .uv import echo_report, unwrap_with_progress
+
+        source, unwrapped = unwrap_with_progress(source)
+        echo_report(output, unwrapped)
     options = BakeOptions(
         method=method,
         method_options=method_options,

@@ -28,9 +28,11 @@ from .measure import choose_profile
               help="Accept values far outside the adult reference ranges, for this reason (recorded in the report).")
 @click.option("--embed-measurements", is_flag=True,
               help="Record the subject code and the targets in the twin's metadata (off by default: privacy).")
+@click.option("--unwrap", is_flag=True,
+              help="Give the twin's primitives without texture coordinates an xatlas atlas (as `dqtool uv` does).")
 @format_option("text", "json")
 def command(template: str, measurements: str, output: str, report_path: str | None, profile_name: str | None,
-            allow_reason: str | None, embed_measurements: bool, output_format: str) -> None:
+            allow_reason: str | None, embed_measurements: bool, unwrap: bool, output_format: str) -> None:
     """Fit TEMPLATE to the sizes in MEASUREMENTS (a dqtool-measurements/1 YAML file).
 
     Lengths scale bones along themselves, girths scale the surface round them, stature sets every unmeasured
@@ -52,6 +54,11 @@ def command(template: str, measurements: str, output: str, report_path: str | No
     if embed_measurements:
         embed(twin, {"subject": patient.subject, "profile": profile.name, "units": "mm",
                      "targets": [{"name": t.name, "side": t.side, "value": t.value_mm} for t in patient.targets]})
+    if unwrap:
+        from .uv import echo_report, unwrap_with_progress
+
+        twin, unwrapped = unwrap_with_progress(twin)
+        echo_report(output, unwrapped)
     save_asset(twin, output, inputs=(template, measurements))
     report = build_report(template=template, measurements_file=measurements, subject=patient.subject,
                           profile=profile, result=result, output=output, allow_outside_reference=allow_reason,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dqtool import hookimpl
 
 COMMANDS = ("inspect", "plugins", "methods", "pose", "radii", "validate", "reorder", "align", "bake", "convert",
-            "profiles", "measure", "individualize", "template", "compare")
+            "profiles", "measure", "individualize", "template", "compare", "uv")
 
 
 @hookimpl
