@@ -40,7 +40,7 @@ def test_debug_shows_the_traceback(tmp_path):
     bad.write_text("{not json")
     result = subprocess.run([sys.executable, "-m", "dqtool", "--debug", "inspect", str(bad)],
                             capture_output=True, text=True)
-    assert result.returncode != 0 and "Traceback" in result.stderr
+    assert result.returncode == 2 and "Traceback" in result.stderr
 
 
 def test_unknown_option_value_exits_2(run_cli):

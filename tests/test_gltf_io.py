@@ -673,7 +673,7 @@ def test_missing_buffer_file(tmp_path):
     doc.primitive()
     path = doc.save(tmp_path / "in.gltf", "data.bin")
     (tmp_path / "data.bin").unlink()
-    with pytest.raises(InputError, match=r"buffer 0: file 'data.bin' not found") as error:
+    with pytest.raises(InputError, match=r"buffer 0 uri 'data.bin': file 'data.bin' not found") as error:
         read_gltf(path)
     assert error.value.path == str(path)
 
@@ -683,7 +683,7 @@ def test_truncated_buffer_and_glb(tmp_path):
     doc.primitive()
     path = doc.save(tmp_path / "in.gltf", "data.bin")
     (tmp_path / "data.bin").write_bytes(bytes(doc.blob[:-10]))
-    with pytest.raises(InputError, match=r"buffer 0 is truncated"):
+    with pytest.raises(InputError, match=r"buffer 0 .*truncated"):
         read_gltf(path)
     glb = doc.save(tmp_path / "in.glb")
     glb.write_bytes(glb.read_bytes()[:-100])

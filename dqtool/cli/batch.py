@@ -60,8 +60,11 @@ def guarded(task: Callable[..., FileResult], path: str, kwargs: dict[str, Any], 
         return FileResult(path, 2, message, {"source": path, "exit_code": 2, "error": message})
 
 
-def _worker_init(threads: int) -> None:
+def _worker_init(threads: int, allow_external_paths: bool) -> None:
+    from ..io import paths
+
     os.environ["DQTOOL_THREADS"] = str(threads)
+    paths.allow_external_paths(allow_external_paths)  # a spawned worker does not inherit the flag
 
 
 def run(task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwargs: dict[str, Any],
@@ -75,13 +78,15 @@ def run(task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwa
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from ..io.paths import external_paths_allowed
+
     threads = max(1, cores() // jobs)
     # fork where there is one: a worker then starts without importing dqtool and numpy again (0.5 s each).  The
     # kernels make a fresh thread pool in a forked child (dqtool.skinning.kernels.run), so nothing the parent
     # started is waited on there.
     method = "fork" if sys.platform.startswith("linux") else "spawn"
     context = multiprocessing.get_context(method)
-    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=(threads,)) as pool:
+    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=(threads, external_paths_allowed())) as pool:
         futures = [pool.submit(guarded, task, path, kwargs, debug) for path in paths]
         for path, future in zip(paths, futures):
             try:

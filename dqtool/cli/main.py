@@ -1,12 +1,13 @@
 """The ``dqtool`` command group: global options, plugin commands, and the exit-code contract.
 
 Exit codes: 0 success; 1 a check found problems (``validate``); 2 a usage or input error, reported as one line on
-stderr that names the file and what is wrong.  ``--debug`` shows the traceback instead.
+stderr that names the file and what is wrong.  ``--debug`` shows the traceback instead, with the same exit code.
 """
 
 from __future__ import annotations
 
 import sys
+import traceback
 
 import click
 
@@ -67,26 +68,37 @@ class DqtoolGroup(click.Group):
             sys.exit(EXIT_INPUT)
         except DqtoolError as error:
             if debug:
-                raise
+                _traceback_and_exit()
             for line in error.lines():
                 click.echo(f"dqtool: {line}", err=True)
             sys.exit(EXIT_INPUT)
         except Exception as error:  # anything unforeseen still gets one line, not a traceback
             if debug:
-                raise
+                _traceback_and_exit()
             click.echo(f"dqtool: internal error: {error.__class__.__name__}: {error} (rerun with --debug)", err=True)
             sys.exit(EXIT_INPUT)
         sys.exit(result if isinstance(result, int) else EXIT_OK)
 
 
+def _traceback_and_exit() -> None:
+    """``--debug``: the traceback of the error being handled on stderr, and still exit code 2."""
+    traceback.print_exc()
+    sys.exit(EXIT_INPUT)
+
+
 @click.group(cls=DqtoolGroup)
 @click.version_option(__version__, "--version", prog_name="dqtool")
-@click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
-def cli(debug: bool) -> None:
+@click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors (the exit code stays 2).")
+@click.option("--allow-external-paths", is_flag=True,
+              help="Read buffers and layers an asset names outside its own folder (refused by default).")
+def cli(debug: bool, allow_external_paths: bool) -> None:
     """Dual quaternion skinning with bulge compensation for skinned glTF and USD assets.
 
     Exit codes: 0 ok, 1 a check found problems, 2 usage or input error.
     """
+    from ..io import paths
+
+    paths.allow_external_paths(allow_external_paths)
 
 
 def add_plugin_commands(group: click.Group) -> None:

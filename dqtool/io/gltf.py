@@ -40,6 +40,7 @@ import numpy as np
 
 from dqtool import __version__
 from dqtool.errors import InputError, UsageError
+from dqtool.io import paths
 from dqtool.io.gltf_accessors import (
     ARRAY_BUFFER,
     ELEMENT_ARRAY_BUFFER,
@@ -126,6 +127,7 @@ def read_gltf(path: str | Path) -> Asset:
     doc, glb_chunk = _load_document(path)
     _check_extensions(doc, path)
     buffers = _load_buffers(doc, glb_chunk, path)
+    _check_image_uris(doc, path)
     read = _accessor_reader(doc, buffers, path)
     nodes = _read_nodes(doc, path)
     skins = [_read_skin(skin, i, read, len(nodes), path) for i, skin in enumerate(doc.get("skins", []))]
@@ -232,25 +234,36 @@ def _check_extensions(doc: dict[str, Any], path: Path) -> None:
 
 
 def _load_buffers(doc: dict[str, Any], glb_chunk: bytes | None, path: Path) -> list[bytes]:
-    """The bytes of every buffer, checked against its byteLength."""
+    """The bytes of every buffer, checked against its byteLength (an external file is read only that far)."""
     buffers = []
-    for i, buffer in enumerate(doc.get("buffers", [])):
+    for i, buffer in enumerate(_list(doc, "buffers", path)):
+        if not isinstance(buffer, dict):
+            raise _fail(f"buffer {i} is not an object", path)
+        length = buffer.get("byteLength")
+        if not isinstance(length, int) or isinstance(length, bool) or length < 0:
+            raise _fail(f"buffer {i} has an invalid byteLength {length!r}", path)
         uri = buffer.get("uri")
         if uri is None:
             if i != 0 or glb_chunk is None:
                 raise _fail(f"buffer {i} has no uri and there is no GLB binary chunk", path)
             data = glb_chunk
+        elif not isinstance(uri, str):
+            raise _fail(f"buffer {i} uri {uri!r} is not a string", path)
         elif uri.startswith("data:"):
             data = _decode_data_uri(uri, f"buffer {i}", path)
         else:
-            data = _read_external(path.parent / unquote(uri), f"buffer {i}", path)
-        length = buffer.get("byteLength")
-        if not isinstance(length, int) or length < 0:
-            raise _fail(f"buffer {i} has an invalid byteLength {length!r}", path)
+            data = _read_external(uri, length, f"buffer {i} uri", path)
         if len(data) < length:
             raise _fail(f"buffer {i} is truncated: {len(data)} bytes, byteLength says {length}", path)
         buffers.append(bytes(data))
     return buffers
+
+
+def _list(doc: dict[str, Any], key: str, path: Path) -> list[Any]:
+    items = doc.get(key, [])
+    if not isinstance(items, list):
+        raise _fail(f"{key} is not a list", path)
+    return items
 
 
 def _decode_data_uri(uri: str, where: str, path: Path) -> bytes:
@@ -265,13 +278,20 @@ def _decode_data_uri(uri: str, where: str, path: Path) -> bytes:
         raise _fail(f"{where}: data URI is not valid base64 ({exc})", path) from exc
 
 
-def _read_external(file: Path, where: str, path: Path) -> bytes:
-    try:
-        return file.read_bytes()
-    except FileNotFoundError as exc:
-        raise _fail(f"{where}: file {file.name!r} not found next to the glTF", path) from exc
-    except OSError as exc:
-        raise _fail(f"{where}: cannot read {file.name!r}: {exc.strerror or exc}", path) from exc
+def _read_external(uri: str, length: int, where: str, path: Path) -> bytes:
+    """The first ``length`` bytes of the file a relative URI names, inside the asset's folder (``dqtool.io.paths``)."""
+    paths.refuse_scheme(uri, where, path)
+    file = paths.inside_folder(Path(unquote(uri)), where, path, uri)
+    return paths.read_regular(file, length, where, path, uri)
+
+
+def _check_image_uris(doc: dict[str, Any], path: Path) -> None:
+    """Image files are not read, but an image URI must still name a file inside the asset's folder."""
+    for i, image in enumerate(_list(doc, "images", path)):
+        uri = image.get("uri") if isinstance(image, dict) else None
+        if isinstance(uri, str) and not uri.startswith("data:"):
+            paths.refuse_scheme(uri, f"image {i} uri", path)
+            paths.inside_folder(Path(unquote(uri)), f"image {i} uri", path, uri)
 
 
 def _accessor_reader(doc: dict[str, Any], buffers: list[bytes], path: Path) -> Callable[[int], np.ndarray]:

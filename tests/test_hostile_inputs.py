@@ -1,0 +1,160 @@
+"""Hostile and broken inputs (issue 13): each is refused in one line naming the file and the object, exit code 2,
+no traceback, nothing written, and nothing read from outside the asset's folder.
+
+Every hostile file is made here, in ``tmp_path``, by editing a small glTF that dqtool's own writer produced from
+the procedural bent cylinder.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+SECRET = b"SECRET-BYTES-OUTSIDE-THE-FOLDER:" * 128  # longer than the rig's buffer, so it would be readable
+
+
+@pytest.fixture(scope="module")
+def made_rig(tmp_path_factory) -> Path:
+    from dqtool.io.gltf import write_gltf
+    from fixtures.rigs import bent_cylinder
+
+    folder = tmp_path_factory.mktemp("rig")
+    write_gltf(bent_cylinder(rings=4, segments=6, frames=3), folder / "rig.gltf")
+    return folder
+
+
+@pytest.fixture
+def rig(made_rig, tmp_path) -> Path:
+    """``tmp_path/asset/rig.gltf`` (with its ``rig.bin``), an ``outside/secret.bin`` beside the folder, an empty
+    ``out`` folder for outputs."""
+    shutil.copytree(made_rig, tmp_path / "asset")
+    (tmp_path / "outside").mkdir()
+    (tmp_path / "outside" / "secret.bin").write_bytes(SECRET)
+    (tmp_path / "out").mkdir()
+    return tmp_path / "asset" / "rig.gltf"
+
+
+def edit(gltf: Path, change) -> Path:
+    doc = json.loads(gltf.read_text())
+    change(doc)
+    gltf.write_text(json.dumps(doc))
+    return gltf
+
+
+def buffer_uri(gltf: Path, uri: str) -> Path:
+    return edit(gltf, lambda doc: doc["buffers"][0].update(uri=uri))
+
+
+def refused(run_cli, gltf: Path, *args: str, command: str = "convert") -> str:
+    """Run ``command`` on ``gltf`` (convert: into ``out/``); check the contract of a refusal; return the line."""
+    out = gltf.parent.parent / "out"
+    extra = [str(out / "copy.glb")] if command == "convert" else []
+    code, stdout, stderr = run_cli(*args, command, str(gltf), *extra)
+    lines = stderr.strip().splitlines()
+    assert code == 2, stderr
+    assert len(lines) == 1, stderr
+    assert str(gltf) in lines[0] and "Traceback" not in stderr
+    assert not any(out.iterdir()), "nothing may be written"
+    assert SECRET[:32].decode() not in stdout + stderr
+    return lines[0]
+
+
+OUTSIDE = {
+    "climbing": lambda tmp: "../outside/secret.bin",
+    "absolute": lambda tmp: str(tmp / "outside" / "secret.bin"),
+    "percent-encoded": lambda tmp: "%2e%2e/outside/secret.bin",
+    "percent-encoded slash": lambda tmp: "..%2Foutside%2Fsecret.bin",
+}
+
+
+@pytest.mark.parametrize("spelling", sorted(OUTSIDE))
+def test_a_buffer_outside_the_folder_is_refused(run_cli, rig, tmp_path, spelling):
+    uri = OUTSIDE[spelling](tmp_path)
+    line = refused(run_cli, buffer_uri(rig, uri))
+    assert line == (f"dqtool: {rig}: buffer 0 uri {uri!r}: resolves outside the asset's folder; "
+                    "pass --allow-external-paths to read it")
+
+
+def test_a_symlink_pointing_out_is_refused(run_cli, rig, tmp_path):
+    (rig.parent / "link.bin").symlink_to(tmp_path / "outside" / "secret.bin")
+    line = refused(run_cli, buffer_uri(rig, "link.bin"))
+    assert "buffer 0 uri 'link.bin': resolves outside the asset's folder" in line
+
+
+def test_a_symlink_inside_the_folder_is_followed(run_cli, rig):
+    (rig.parent / "link.bin").symlink_to(rig.parent / "rig.bin")
+    code, _, stderr = run_cli("inspect", buffer_uri(rig, "link.bin"))
+    assert code == 0, stderr
+
+
+def test_allow_external_paths_reads_outside(run_cli, rig, tmp_path):
+    (tmp_path / "outside" / "rig.bin").write_bytes((rig.parent / "rig.bin").read_bytes())
+    gltf = buffer_uri(rig, "../outside/rig.bin")
+    code, _, stderr = run_cli("--allow-external-paths", "convert", gltf, tmp_path / "out" / "copy.glb")
+    assert code == 0, stderr
+
+
+@pytest.mark.parametrize("uri", ["https://example.com/rig.bin", "http://127.0.0.1:9/rig.bin", "file:///etc/passwd"])
+def test_a_buffer_with_a_scheme_is_never_fetched(run_cli, rig, uri):
+    line = refused(run_cli, buffer_uri(rig, uri), "--allow-external-paths")
+    scheme = uri.split(":")[0]
+    assert line.endswith(f"buffer 0 uri {uri!r}: {scheme}: URIs are never fetched; put the file next to the asset "
+                         "and name it by a relative path")
+
+
+def test_a_fifo_is_refused_without_blocking(run_cli, rig):
+    os.mkfifo(rig.parent / "pipe.bin")
+    line = refused(run_cli, buffer_uri(rig, "pipe.bin"), "--allow-external-paths")
+    assert line.endswith("buffer 0 uri 'pipe.bin': not a regular file (a FIFO)")
+
+
+def test_a_folder_is_refused(run_cli, rig):
+    (rig.parent / "sub").mkdir()
+    line = refused(run_cli, buffer_uri(rig, "sub"))
+    assert line.endswith("buffer 0 uri 'sub': not a regular file (a folder)")
+
+
+def test_dev_zero_is_refused_even_when_external_paths_are_allowed(run_cli, rig):
+    line = refused(run_cli, buffer_uri(rig, "/dev/zero"), "--allow-external-paths")
+    assert line.endswith("buffer 0 uri '/dev/zero': not a regular file (a character device)")
+
+
+def test_dev_zero_is_outside_the_folder(run_cli, rig):
+    assert "resolves outside the asset's folder" in refused(run_cli, buffer_uri(rig, "/dev/zero"))
+
+
+def test_a_short_buffer_file_is_refused(run_cli, rig):
+    (rig.parent / "short.bin").write_bytes(b"\0" * 10)
+    length = json.loads(rig.read_text())["buffers"][0]["byteLength"]
+    line = refused(run_cli, buffer_uri(rig, "short.bin"))
+    assert line.endswith(f"buffer 0 uri 'short.bin': truncated: the file holds 10 bytes, byteLength says {length}")
+
+
+def test_a_huge_buffer_file_is_read_only_up_to_byte_length(run_cli, rig):
+    data = (rig.parent / "rig.bin").read_bytes()
+    with open(rig.parent / "huge.bin", "wb") as handle:
+        handle.write(data)
+        handle.truncate(64 << 30)  # sparse: 64 GiB on paper, nothing on disk
+    code, _, stderr = run_cli("inspect", buffer_uri(rig, "huge.bin"))
+    assert code == 0, stderr
+
+
+def test_an_image_uri_outside_the_folder_is_refused(run_cli, rig):
+    gltf = edit(rig, lambda doc: doc.update(images=[{"uri": "../outside/secret.bin"}]))
+    line = refused(run_cli, gltf)
+    assert line.endswith("image 0 uri '../outside/secret.bin': resolves outside the asset's folder; "
+                         "pass --allow-external-paths to read it")
+
+
+def test_an_image_uri_with_a_scheme_is_refused(run_cli, rig):
+    gltf = edit(rig, lambda doc: doc.update(images=[{"uri": "https://example.com/t.png"}]))
+    assert "image 0 uri 'https://example.com/t.png': https: URIs are never fetched" in refused(run_cli, gltf)
+
+
+def test_debug_keeps_exit_code_2_with_the_traceback(run_cli, rig):
+    code, _, stderr = run_cli("--debug", "inspect", buffer_uri(rig, "../outside/secret.bin"))
+    assert code == 2 and "Traceback" in stderr and "resolves outside the asset's folder" in stderr
