@@ -307,14 +307,18 @@ def hierarchy_depth(parents: np.ndarray) -> np.ndarray:
         ValueError: the parent array has a cycle.
     """
     parents = np.asarray(parents, dtype=np.int64)
-    depth = np.zeros(len(parents), dtype=np.int64)
-    current = parents.copy()
-    for _ in range(len(parents) + 1):
-        has_parent = current >= 0
-        if not has_parent.any():
+    # Pointer jumping: ``depth[i]`` is the number of steps from i up to ``ancestor[i]`` (to the root once that is
+    # -1), and every round doubles the steps, so log2(J) + 1 rounds finish any acyclic array (O(J log J), where
+    # one step per round took J rounds on a long chain or a cycle).
+    depth = (parents >= 0).astype(np.int64)
+    ancestor = parents.copy()
+    for _ in range(max(len(parents), 1).bit_length() + 2):
+        pending = np.flatnonzero(ancestor >= 0)
+        if not len(pending):
             return depth
-        depth[has_parent] += 1
-        current[has_parent] = parents[current[has_parent]]
+        above = ancestor[pending]
+        depth[pending] += depth[above]
+        ancestor[pending] = ancestor[above]
     raise ValueError("the hierarchy has a cycle")
 
 
@@ -328,7 +332,10 @@ def levels(parents: np.ndarray) -> list[np.ndarray]:
         list of ``(J_d,)`` int64 index arrays, one per depth.
     """
     depth = hierarchy_depth(parents)
-    return [np.flatnonzero(depth == d) for d in range(int(depth.max(initial=-1)) + 1)]
+    if not len(depth):
+        return []
+    order = np.argsort(depth, kind="stable").astype(np.int64)  # one pass, however deep the hierarchy
+    return np.split(order, np.searchsorted(depth[order], np.arange(1, int(depth.max()) + 1)))
 
 
 def model_size(asset: Asset) -> float:

@@ -158,3 +158,101 @@ def test_an_image_uri_with_a_scheme_is_refused(run_cli, rig):
 def test_debug_keeps_exit_code_2_with_the_traceback(run_cli, rig):
     code, _, stderr = run_cli("--debug", "inspect", buffer_uri(rig, "../outside/secret.bin"))
     assert code == 2 and "Traceback" in stderr and "resolves outside the asset's folder" in stderr
+
+
+# ------------------------------------------------------------------------------------ allocation gates (item 1)
+
+
+def position_accessor(doc) -> int:
+    return doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]
+
+
+def edit_position(gltf: Path, **changes) -> tuple[Path, int]:
+    index = position_accessor(json.loads(gltf.read_text()))
+    return edit(gltf, lambda doc: doc["accessors"][index].update(changes)), index
+
+
+def test_an_unbacked_accessor_above_the_ceiling_is_refused(run_cli, rig):
+    from dqtool.io.gltf_accessors import MAX_UNBACKED_ELEMENTS
+
+    gltf, index = edit_position(rig, count=1 << 25)
+    edit(gltf, lambda doc: doc["accessors"][index].pop("bufferView"))
+    line = refused(run_cli, gltf, command="inspect")
+    assert line.endswith(f"accessor {index}: count {1 << 25} without a bufferView is above the ceiling of "
+                         f"{MAX_UNBACKED_ELEMENTS} elements for an accessor with no data")
+
+
+def test_a_count_beyond_the_bytes_is_refused(run_cli, rig):
+    gltf, index = edit_position(rig, count=1 << 40)
+    assert f"accessor {index}: needs bytes 0.." in refused(run_cli, gltf, command="inspect")
+
+
+@pytest.mark.parametrize("value", [-4, 1.5, "8"])
+def test_an_invalid_accessor_byte_offset_is_refused(run_cli, rig, value):
+    gltf, index = edit_position(rig, byteOffset=value)
+    line = refused(run_cli, gltf, command="inspect")
+    assert line.endswith(f"accessor {index}: invalid byteOffset {value!r} (must be an integer >= 0)")
+
+
+def test_a_negative_buffer_view_offset_is_refused(run_cli, rig):
+    doc = json.loads(rig.read_text())
+    index = position_accessor(doc)
+    view = doc["accessors"][index]["bufferView"]
+    gltf = edit(rig, lambda doc: doc["bufferViews"][view].update(byteOffset=-12))
+    line = refused(run_cli, gltf, command="inspect")
+    assert line.endswith(f"accessor {index}: bufferView {view}: invalid byteOffset -12 (must be an integer >= 0)")
+
+
+@pytest.mark.parametrize("stride", [-12, 0, 256, 1 << 40])
+def test_an_invalid_byte_stride_is_refused(run_cli, rig, stride):
+    doc = json.loads(rig.read_text())
+    index = position_accessor(doc)
+    view = doc["accessors"][index]["bufferView"]
+    gltf = edit(rig, lambda doc: doc["bufferViews"][view].update(byteStride=stride))
+    line = refused(run_cli, gltf, command="inspect")
+    assert line.endswith(f"accessor {index}: bufferView {view} has an invalid byteStride {stride} (must be 4..252)")
+
+
+def test_a_skin_with_more_joints_than_nodes_is_refused(run_cli, rig):
+    gltf = edit(rig, lambda doc: doc["skins"][0].update(joints=[0] * 200_000))
+    line = refused(run_cli, gltf, command="validate")
+    nodes = len(json.loads(gltf.read_text())["nodes"])
+    assert line.endswith(f"skin 0: 200000 joints, more than the file's {nodes} nodes or the 65536 a skin can index")
+
+
+def test_a_skin_above_65536_joints_is_refused(run_cli, rig):
+    def many_nodes(doc):
+        doc["nodes"] += [{} for _ in range(70_000)]
+        doc["skins"][0]["joints"] = list(range(len(doc["nodes"])))[-66_000:]
+
+    line = refused(run_cli, edit(rig, many_nodes), command="inspect")
+    assert "skin 0: 66000 joints, more than the file's 70004 nodes or the 65536 a skin can index" in line
+
+
+def test_duplicate_skin_joints_are_refused(run_cli, rig):
+    gltf = edit(rig, lambda doc: doc["skins"][0]["joints"].__setitem__(1, doc["skins"][0]["joints"][0]))
+    joint = json.loads(gltf.read_text())["skins"][0]["joints"][0]
+    assert refused(run_cli, gltf, command="inspect").endswith(f"skin 0: joint node {joint} is listed more than once")
+
+
+def test_a_node_cycle_is_refused(run_cli, rig):
+    def child_of_its_child(doc):
+        doc["nodes"][doc["nodes"][0]["children"][0]].setdefault("children", []).append(0)
+
+    gltf = edit(rig, child_of_its_child)
+    name = json.loads(gltf.read_text())["nodes"][0].get("name", "")
+    assert refused(run_cli, gltf, command="inspect").endswith(
+        f"node 0 {name!r}: the node hierarchy has a cycle through it")
+
+
+def test_a_long_node_cycle_is_refused_quickly(run_cli, rig):
+    import time
+
+    def cycle(doc):
+        first = len(doc["nodes"])
+        doc["nodes"] += [{"children": [first + (k + 1) % 100_000]} for k in range(100_000)]
+
+    gltf = edit(rig, cycle)
+    started = time.perf_counter()
+    assert "the node hierarchy has a cycle through it" in refused(run_cli, gltf, command="inspect")
+    assert time.perf_counter() - started < 5

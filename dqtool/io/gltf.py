@@ -104,6 +104,7 @@ NODE_EXTRA_KEYS = EXTENSIBLE_KEYS | {"camera", "weights"}
 NUMBERED_ATTRIBUTE = re.compile(r"^(TEXCOORD|COLOR|JOINTS|WEIGHTS)_(\d+)$")
 QUANTIZABLE_TARGETS = {"POSITION", "NORMAL", "TANGENT"}
 PATH_COMPONENTS = {"translation": 3, "rotation": 4, "scale": 3}
+MAX_SKIN_JOINTS = 65536  # JOINTS_n are at most unsigned shorts: a skin cannot use more joints
 UINT16_INDEX_LIMIT = 65534  # 65535 is the primitive restart value, not allowed as an index
 
 
@@ -329,7 +330,8 @@ def _read_nodes(doc: dict[str, Any], path: Path) -> Nodes:
     try:
         hierarchy_depth(parents)
     except ValueError:
-        raise _fail("the node hierarchy has a cycle", path) from None
+        node = _node_on_cycle(parents)
+        raise _fail(f"node {node} {_name(raw[node])!r}: the node hierarchy has a cycle through it", path) from None
     translation = np.array([_vector(n, "translation", [0.0] * 3, f"node {i}", path) for i, n in enumerate(raw)])
     rotation = np.array([_vector(n, "rotation", [0.0, 0.0, 0.0, 1.0], f"node {i}", path) for i, n in enumerate(raw)])
     scale = np.array([_vector(n, "scale", [1.0] * 3, f"node {i}", path) for i, n in enumerate(raw)])
@@ -347,6 +349,25 @@ def _read_nodes(doc: dict[str, Any], path: Path) -> Nodes:
     return nodes
 
 
+def _node_on_cycle(parents: np.ndarray) -> int:
+    """A node on a cycle of a parent array that has one (each node visited once: linear time)."""
+    state = np.zeros(len(parents), dtype=np.int8)  # 0 not seen, 1 on the walk from `start`, 2 reaches a root
+    for start in range(len(parents)):
+        walk, node = [], start
+        while node >= 0 and state[node] == 0:
+            state[node] = 1
+            walk.append(node)
+            node = int(parents[node])
+        if node >= 0 and state[node] == 1:
+            return node
+        state[walk] = 2
+    raise ValueError("the hierarchy has no cycle")
+
+
+def _name(node: Any) -> str:
+    return str(node.get("name", "")) if isinstance(node, dict) else ""
+
+
 def _set_matrices(nodes: Nodes, raw: list[dict[str, Any]], path: Path) -> None:
     """Store matrix nodes' matrices and their TRS decomposition (other rows: the TRS composed)."""
     which = np.flatnonzero(nodes.has_matrix)
@@ -359,10 +380,7 @@ def _set_matrices(nodes: Nodes, raw: list[dict[str, Any]], path: Path) -> None:
 
 
 def _read_skin(skin: dict[str, Any], index: int, read: Callable, node_count: int, path: Path) -> Skin:
-    joints = np.asarray(skin.get("joints", []), dtype=np.int64).reshape(-1)
-    bad = joints[(joints < 0) | (joints >= node_count)]
-    if len(bad):
-        raise _fail(f"skin {index}: joint node {int(bad[0])} does not exist (the file has {node_count} nodes)", path)
+    joints = _skin_joints(skin, index, node_count, path)
     if "inverseBindMatrices" in skin:
         accessor = skin["inverseBindMatrices"]
         flat = read(accessor)
@@ -383,6 +401,25 @@ def _read_skin(skin: dict[str, Any], index: int, read: Callable, node_count: int
         skeleton=int(skeleton) if skeleton is not None else None,
         extras={k: copy.deepcopy(v) for k, v in skin.items() if k not in SKIN_KEYS},
     )
+
+
+def _skin_joints(skin: dict[str, Any], index: int, node_count: int, path: Path) -> np.ndarray:
+    """A skin's joint node indices, checked (list of distinct existing nodes, at most MAX_SKIN_JOINTS) in linear
+    time before anything is allocated for them."""
+    raw = skin.get("joints", [])
+    if not isinstance(raw, list) or not all(isinstance(j, int) and not isinstance(j, bool) for j in raw):
+        raise _fail(f"skin {index}: joints must be a list of node indices", path)
+    if len(raw) > min(node_count, MAX_SKIN_JOINTS):
+        raise _fail(f"skin {index}: {len(raw)} joints, more than the file's {node_count} nodes or the "
+                    f"{MAX_SKIN_JOINTS} a skin can index", path)
+    joints = np.asarray(raw, dtype=np.int64).reshape(-1)
+    bad = joints[(joints < 0) | (joints >= node_count)]
+    if len(bad):
+        raise _fail(f"skin {index}: joint node {int(bad[0])} does not exist (the file has {node_count} nodes)", path)
+    unique, counts = np.unique(joints, return_counts=True)
+    if len(unique) < len(joints):
+        raise _fail(f"skin {index}: joint node {int(unique[counts > 1][0])} is listed more than once", path)
+    return joints
 
 
 def _read_mesh(mesh: dict[str, Any], index: int, read: Callable, path: Path) -> Mesh:
@@ -610,10 +647,11 @@ def _passthrough(doc: dict[str, Any], buffers: list[bytes], path: Path) -> tuple
         if view_index is None:
             continue
         view = _element(doc, "bufferViews", view_index, f"image {i}: bufferView", path)
-        start, length = int(view.get("byteOffset", 0)), int(view.get("byteLength", 0))
+        start, length = view.get("byteOffset", 0), view.get("byteLength", 0)
         buffer_index = view.get("buffer", 0)
         data = buffers[buffer_index] if isinstance(buffer_index, int) and 0 <= buffer_index < len(buffers) else b""
-        if start + length > len(data):
+        if not isinstance(start, int) or not isinstance(length, int) or min(start, length) < 0 \
+                or start + length > len(data):
             raise _fail(f"image {i}: bufferView {view_index} lies outside its buffer", path)
         image_bytes[i] = data[start : start + length]
     return parts, image_bytes

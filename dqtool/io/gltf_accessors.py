@@ -31,6 +31,12 @@ MATRIX_COLUMNS = {"MAT2": 2, "MAT3": 3, "MAT4": 4}
 COMPONENTS_TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 9: "MAT3", 16: "MAT4"}
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 SPARSE_INDEX_TYPES = (UNSIGNED_BYTE, UNSIGNED_SHORT, UNSIGNED_INT)
+MAX_STRIDE = 252
+"""The largest byteStride glTF 2.0 allows."""
+MAX_UNBACKED_ELEMENTS = 1 << 24
+"""Ceiling on the count of an accessor with no bufferView (all zeros, or a sparse substitution over zeros): such an
+accessor costs no bytes in the file, so its count is the only gate before allocating it (16,777,216 elements: 1 GiB
+at most, for MAT4 floats)."""
 # Largest magnitude of each integer component type, for normalized decoding (glTF 2.0 section 3.11).
 NORMALIZED_DIVISOR = {BYTE: 127.0, UNSIGNED_BYTE: 255.0, SHORT: 32767.0, UNSIGNED_SHORT: 65535.0}
 
@@ -62,17 +68,18 @@ def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: s
         raise InputError(f"{where}: unknown componentType {component_type!r}", _str(path))
     if accessor.get("type") not in TYPE_COMPONENTS:
         raise InputError(f"{where}: unknown type {accessor.get('type')!r}", _str(path))
-    count = accessor.get("count")
-    if not isinstance(count, int) or count < 0:
-        raise InputError(f"{where}: invalid count {count!r}", _str(path))
+    count = _natural(accessor, "count", None, where, path)
     components = TYPE_COMPONENTS[accessor["type"]]
     dtype = COMPONENT_DTYPES[component_type]
 
     if accessor.get("bufferView") is None:
+        if count > MAX_UNBACKED_ELEMENTS:
+            raise InputError(f"{where}: count {count} without a bufferView is above the ceiling of "
+                             f"{MAX_UNBACKED_ELEMENTS} elements for an accessor with no data", _str(path))
         values = np.zeros((count, components), dtype=dtype.newbyteorder("="))
     else:
         view_bytes, stride_given = _view_bytes(doc, buffers, accessor["bufferView"], where, path)
-        offset = int(accessor.get("byteOffset", 0))
+        offset = _natural(accessor, "byteOffset", 0, where, path)
         values = _strided_elements(view_bytes, offset, stride_given, count, accessor["type"], dtype, where, path)
     if accessor.get("sparse") is not None:
         _apply_sparse(doc, buffers, accessor, values, where, path)
@@ -101,9 +108,23 @@ def dequantize(values: np.ndarray, component_type: int) -> np.ndarray:
 
 def _element(doc: dict[str, Any], key: str, index: Any, label: str, path: str | Path | None) -> dict[str, Any]:
     items = doc.get(key, [])
-    if not isinstance(index, int) or not 0 <= index < len(items):
+    if not isinstance(items, list) or not _is_int(index) or not 0 <= index < len(items):
         raise InputError(f"{label} {index!r} does not exist (the file has {len(items)})", _str(path))
+    if not isinstance(items[index], dict):
+        raise InputError(f"{label} {index} is not an object", _str(path))
     return items[index]
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _natural(obj: dict[str, Any], key: str, default: int | None, where: str, path: str | Path | None) -> int:
+    """``obj[key]`` (or ``default`` when absent), which must be an integer >= 0."""
+    value = obj.get(key, default)
+    if not _is_int(value) or value < 0:
+        raise InputError(f"{where}: invalid {key} {value!r} (must be an integer >= 0)", _str(path))
+    return value
 
 
 def _view_bytes(
@@ -114,16 +135,20 @@ def _view_bytes(
     buffer_index = view.get("buffer")
     if not isinstance(buffer_index, int) or not 0 <= buffer_index < len(buffers):
         raise InputError(f"{where}: bufferView {view_index} names missing buffer {buffer_index!r}", _str(path))
-    start = int(view.get("byteOffset", 0))
-    length = int(view.get("byteLength", -1))
+    start = _natural(view, "byteOffset", 0, f"{where}: bufferView {view_index}", path)
+    length = _natural(view, "byteLength", None, f"{where}: bufferView {view_index}", path)
+    stride = view.get("byteStride")
+    if stride is not None and (not _is_int(stride) or not 4 <= stride <= MAX_STRIDE):
+        raise InputError(f"{where}: bufferView {view_index} has an invalid byteStride {stride!r} "
+                         f"(must be 4..{MAX_STRIDE})", _str(path))
     data = buffers[buffer_index]
-    if length < 0 or start + length > len(data):
+    if start + length > len(data):
         raise InputError(
             f"{where}: bufferView {view_index} spans bytes {start}..{start + length} "
             f"but buffer {buffer_index} holds {len(data)} bytes",
             _str(path),
         )
-    return memoryview(data)[start : start + length], view.get("byteStride")
+    return memoryview(data)[start : start + length], stride
 
 
 def _element_layout(accessor_type: str, dtype: np.dtype) -> tuple[int, int, int]:
@@ -183,19 +208,21 @@ def _apply_sparse(
 ) -> None:
     """Overwrite the rows of ``values`` ``(count, C)`` that the accessor's sparse section substitutes (in place)."""
     sparse = accessor["sparse"]
-    count = int(sparse.get("count", 0))
+    if not isinstance(sparse, dict):
+        raise InputError(f"{where}: sparse is not an object", _str(path))
+    count = _natural(sparse, "count", None, f"{where} sparse", path)
     indices_info, values_info = sparse.get("indices") or {}, sparse.get("values") or {}
     index_type = indices_info.get("componentType")
     if index_type not in SPARSE_INDEX_TYPES:
         raise InputError(f"{where}: sparse indices have invalid componentType {index_type!r}", _str(path))
     index_view, _ = _view_bytes(doc, buffers, indices_info.get("bufferView"), f"{where} sparse indices", path)
     indices = _strided_elements(
-        index_view, int(indices_info.get("byteOffset", 0)), None, count, "SCALAR",
+        index_view, _natural(indices_info, "byteOffset", 0, f"{where} sparse indices", path), None, count, "SCALAR",
         COMPONENT_DTYPES[index_type], f"{where} sparse indices", path,
     )[:, 0].astype(np.int64)  # fmt: skip
     value_view, _ = _view_bytes(doc, buffers, values_info.get("bufferView"), f"{where} sparse values", path)
     substitutes = _strided_elements(
-        value_view, int(values_info.get("byteOffset", 0)), None, count, accessor["type"],
+        value_view, _natural(values_info, "byteOffset", 0, f"{where} sparse values", path), None, count, accessor["type"],
         COMPONENT_DTYPES[accessor["componentType"]], f"{where} sparse values", path,
     )  # fmt: skip
     if count and (indices.min() < 0 or indices.max() >= len(values)):
