@@ -256,3 +256,34 @@ def test_a_long_node_cycle_is_refused_quickly(run_cli, rig):
     started = time.perf_counter()
     assert "the node hierarchy has a cycle through it" in refused(run_cli, gltf, command="inspect")
     assert time.perf_counter() - started < 5
+
+
+# ----------------------------------------------------------------------------------------- bounded work (item 3)
+
+
+@pytest.mark.parametrize("fps", ["1e6", "0", "-30", "inf"])
+def test_bake_refuses_an_fps_out_of_range_before_any_work(run_cli, rig, fps):
+    out = rig.parent.parent / "out"
+    code, stdout, stderr = run_cli("bake", rig, "--fps", fps, "-o", out / "baked.glb")
+    assert code == 2 and len(stderr.strip().splitlines()) == 1 and "Traceback" not in stderr
+    assert "Invalid value for '--fps'" in stderr and "0<x<=1000" in stderr
+    assert not any(out.iterdir())
+
+
+def test_bake_refuses_too_many_frames_before_any_work(run_cli, tmp_path):
+    from dqtool.bake.sampling import MAX_FRAMES
+    from dqtool.io.gltf import write_gltf
+    from fixtures.rigs import bent_cylinder
+
+    asset = bent_cylinder(rings=4, segments=6, frames=3)
+    for channel in asset.animations[0].channels:
+        channel.times = channel.times * 10_000  # three keys over 10,000 s: 300,002 frames at 30 fps
+    gltf = tmp_path / "asset" / "long.gltf"
+    gltf.parent.mkdir()
+    write_gltf(asset, gltf)
+    (tmp_path / "out").mkdir()
+    code, _, stderr = run_cli("bake", gltf, "-o", tmp_path / "out" / "baked.glb")
+    assert code == 2 and stderr.strip().splitlines() == [
+        f"dqtool: {gltf}: animation 0 'bend': 0 s to 10000 s at 30 fps makes 300002 frames, above the ceiling of "
+        f"{MAX_FRAMES} a bake samples"]
+    assert not any((tmp_path / "out").iterdir())

@@ -9,6 +9,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from .. import animation as anim
+from ..errors import InputError
 from ..model import Asset
 from ..skinning import accel
 from ..skinning.pipeline import PosedPrimitive, pose_asset, skinned_primitives
@@ -70,8 +71,39 @@ def no_progress(description: str, total: int):
     yield lambda n=1: None
 
 
+MAX_FPS = 1000.0
+"""The highest sampling rate a bake takes, in frames per second."""
+MAX_FRAMES = 100_000
+"""The most frames one bake samples, all its animations together (its work and output grow with them)."""
+
+
+def check_frame_budget(asset: Asset, options: BakeOptions) -> None:
+    """Refuse, before any work, a bake above ``MAX_FPS`` or of more than ``MAX_FRAMES`` frames (about: two more per
+    animation than its time range at ``fps``, counted without making them).
+
+    Raises:
+        InputError: naming the file, and the animation whose time range is too long (or not finite).
+    """
+    if not 0 < options.fps <= MAX_FPS:
+        raise InputError(f"{options.fps:g} frames per second: a bake samples above 0 and at most {MAX_FPS:g}",
+                         asset.source_path)
+    frames = 0.0
+    for index in options.animations:
+        animation = asset.animations[index]
+        frames += (animation.end - animation.start) * options.fps + 2
+        if not frames <= MAX_FRAMES:  # NaN too
+            raise InputError(f"animation {index} {animation.name!r}: {animation.start:g} s to {animation.end:g} s at "
+                             f"{options.fps:g} fps makes {frames:.0f} frames, above the ceiling of {MAX_FRAMES} a "
+                             "bake samples", asset.source_path)
+
+
 def clip_times(asset: Asset, options: BakeOptions) -> list[tuple[int | None, np.ndarray]]:
-    """``(animation index or None, (F,) float64 frame times)`` per clip to bake; the rest pose when none."""
+    """``(animation index or None, (F,) float64 frame times)`` per clip to bake; the rest pose when none.
+
+    Raises:
+        InputError: the bake is above its ceilings (:func:`check_frame_budget`).
+    """
+    check_frame_budget(asset, options)
     if not options.animations:
         return [(None, np.zeros(1))]
     return [(a, anim.frame_times(asset.animations[a], options.fps)) for a in options.animations]

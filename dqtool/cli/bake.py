@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from ..bake.morph import MODES, bake
-from ..bake.sampling import BakeOptions
+from ..bake.sampling import MAX_FPS, BakeOptions
 from ..errors import UsageError
 from ..skinning.pipeline import default_fps
 from . import batch
@@ -26,7 +26,8 @@ USD_SUFFIXES = (".usda", ".usdc", ".usd")
 @click.option("--out-dir", type=click.Path(file_okay=False),
               help="Write each ASSET's bake into this folder under the ASSET's own file name (several ASSETs).")
 @method_options
-@click.option("--fps", type=float, default=None, help="Frames per second [default: 30; USD input: its time codes].")
+@click.option("--fps", type=click.FloatRange(min=0, max=MAX_FPS, min_open=True), default=None,
+              help=f"Frames per second, at most {MAX_FPS:g} [default: 30; USD input: its time codes].")
 @click.option("--animation", "animation_key", default=None, help="Animation name, index, or 'all' [default: first].")
 @click.option("--mode", type=click.Choice(MODES), default="full", show_default=True,
               help="full: static mesh + per-frame targets; corrective: keep the skin, targets correct its LBS.")
