@@ -287,3 +287,56 @@ def test_bake_refuses_too_many_frames_before_any_work(run_cli, tmp_path):
         f"dqtool: {gltf}: animation 0 'bend': 0 s to 10000 s at 30 fps makes 300002 frames, above the ceiling of "
         f"{MAX_FRAMES} a bake samples"]
     assert not any((tmp_path / "out").iterdir())
+
+
+# ---------------------------------------------------------------------------------------------- USD layers (item 2)
+
+
+@pytest.fixture(scope="module")
+def made_usd(made_rig, tmp_path_factory) -> Path:
+    from dqtool.io import files
+
+    folder = tmp_path_factory.mktemp("usd")
+    files.save(files.load(made_rig / "rig.gltf"), folder / "rig.usda")
+    return folder / "rig.usda"
+
+
+def usd_with(made_usd, tmp_path, add) -> Path:
+    """``tmp_path/asset/rig.usda`` with ``add(root layer)`` applied, ``outside/secret.usda`` beside the folder."""
+    from pxr import Sdf
+
+    (tmp_path / "asset").mkdir()
+    (tmp_path / "outside").mkdir()
+    (tmp_path / "out").mkdir()
+    (tmp_path / "outside" / "secret.usda").write_text('#usda 1.0\n\ndef Xform "SecretPrim"\n{\n}\n')
+    layer = Sdf.Layer.FindOrOpen(str(made_usd))
+    copy = tmp_path / "asset" / "rig.usda"
+    layer.Export(str(copy))
+    changed = Sdf.Layer.FindOrOpen(str(copy))
+    add(changed)
+    changed.Save()
+    return copy
+
+
+def test_a_usd_sublayer_outside_the_folder_is_refused(run_cli, made_usd, tmp_path):
+    usd = usd_with(made_usd, tmp_path, lambda layer: layer.subLayerPaths.append("../outside/secret.usda"))
+    code, stdout, stderr = run_cli("convert", usd, tmp_path / "out" / "copy.glb")
+    secret = (tmp_path / "outside" / "secret.usda").resolve()
+    assert code == 2 and stderr.strip().splitlines() == [
+        f"dqtool: {usd}: layer '{secret}': resolves outside the asset's folder; pass --allow-external-paths to read it"]
+    assert not any((tmp_path / "out").iterdir()) and "SecretPrim" not in stdout + stderr
+
+
+def test_a_usd_reference_outside_the_folder_is_refused(run_cli, made_usd, tmp_path):
+    from pxr import Sdf
+
+    def reference(layer):
+        prim = Sdf.CreatePrimInLayer(layer, "/Extra")
+        prim.specifier = Sdf.SpecifierDef
+        prim.referenceList.Prepend(Sdf.Reference(str(tmp_path / "outside" / "secret.usda"), "/SecretPrim"))
+
+    usd = usd_with(made_usd, tmp_path, reference)
+    code, _, stderr = run_cli("inspect", usd)
+    assert code == 2 and len(stderr.strip().splitlines()) == 1 and "resolves outside the asset's folder" in stderr
+    code, _, stderr = run_cli("--allow-external-paths", "inspect", usd)
+    assert code == 0, stderr

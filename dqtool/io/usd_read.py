@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from . import paths
 from ..mathx import quat
 from ..model import RADIUS_ATTRIBUTE, Animation, Asset, Channel, Instance, Mesh, Nodes, Primitive, Skin
 
@@ -90,9 +91,21 @@ def read_usd(path: str | Path) -> Asset:
             raise InputError(f"cannot open as USD: {_first_line(error)}", str(path)) from None
         if stage is None:
             raise InputError("cannot open as USD", str(path))
+        check_layer_paths(stage, path)
         asset = _StageReader(stage, path).read()
     asset.passthrough["warnings"] += [f"usd-core: {line}" for line in dict.fromkeys(diagnostics)]
     return asset
+
+
+def check_layer_paths(stage, path: Path) -> None:
+    """Refuse a stage that composed a layer (sublayer, reference, payload) from outside the asset's folder, unless
+    ``--allow-external-paths`` (``dqtool.io.paths``); checked after opening, before anything of the stage is used."""
+    root = stage.GetRootLayer()
+    for layer in stage.GetUsedLayers():
+        if layer.anonymous or not layer.realPath or layer == root:
+            continue
+        real = layer.realPath.split("[", 1)[0]  # a file inside a package: "pkg.usdz[inner.usdc]"
+        paths.inside_folder(Path(real), "layer", path, real)
 
 
 @contextlib.contextmanager
