@@ -321,9 +321,9 @@ def usd_with(made_usd, tmp_path, add) -> Path:
 def test_a_usd_sublayer_outside_the_folder_is_refused(run_cli, made_usd, tmp_path):
     usd = usd_with(made_usd, tmp_path, lambda layer: layer.subLayerPaths.append("../outside/secret.usda"))
     code, stdout, stderr = run_cli("convert", usd, tmp_path / "out" / "copy.glb")
-    secret = (tmp_path / "outside" / "secret.usda").resolve()
     assert code == 2 and stderr.strip().splitlines() == [
-        f"dqtool: {usd}: layer '{secret}': resolves outside the asset's folder; pass --allow-external-paths to read it"]
+        f"dqtool: {usd}: subLayer '../outside/secret.usda': resolves outside the asset's folder; "
+        "pass --allow-external-paths to read it"]
     assert not any((tmp_path / "out").iterdir()) and "SecretPrim" not in stdout + stderr
 
 
@@ -340,3 +340,20 @@ def test_a_usd_reference_outside_the_folder_is_refused(run_cli, made_usd, tmp_pa
     assert code == 2 and len(stderr.strip().splitlines()) == 1 and "resolves outside the asset's folder" in stderr
     code, _, stderr = run_cli("--allow-external-paths", "inspect", usd)
     assert code == 0, stderr
+
+
+def test_a_usd_fifo_sublayer_is_refused_without_blocking(run_cli, made_usd, tmp_path):
+    usd = usd_with(made_usd, tmp_path, lambda layer: layer.subLayerPaths.append("pipe.usda"))
+    os.mkfifo(tmp_path / "asset" / "pipe.usda")
+    code, _, stderr = run_cli("inspect", usd)
+    assert code == 2 and stderr.strip().splitlines() == [f"dqtool: {usd}: subLayer 'pipe.usda': not a regular file"]
+
+
+def test_allow_external_paths_reaches_the_workers_of_a_batch(run_cli, rig, tmp_path):
+    (tmp_path / "outside" / "rig.bin").write_bytes((rig.parent / "rig.bin").read_bytes())
+    second = rig.with_name("second.gltf")
+    shutil.copy(buffer_uri(rig, "../outside/rig.bin"), second)
+    code, out, stderr = run_cli("validate", rig, second, "--jobs", "2")
+    assert code == 2 and "resolves outside the asset's folder" in out + stderr
+    code, out, stderr = run_cli("--allow-external-paths", "validate", rig, second, "--jobs", "2")
+    assert code in (0, 1) and "resolves outside" not in out + stderr

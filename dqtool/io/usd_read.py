@@ -86,6 +86,7 @@ def read_usd(path: str | Path) -> Asset:
     diagnostics: list[str] = []
     with usd_diagnostics(diagnostics):
         try:
+            check_root_sublayers(path)
             stage = Usd.Stage.Open(str(path))
         except Tf.ErrorException as error:
             raise InputError(f"cannot open as USD: {_first_line(error)}", str(path)) from None
@@ -95,6 +96,18 @@ def read_usd(path: str | Path) -> Asset:
         asset = _StageReader(stage, path).read()
     asset.passthrough["warnings"] += [f"usd-core: {line}" for line in dict.fromkeys(diagnostics)]
     return asset
+
+
+def check_root_sublayers(path: Path) -> None:
+    """Before the stage is composed: the root layer's sublayers must be regular files (a FIFO or a device would
+    block or never end) inside the asset's folder unless ``--allow-external-paths``."""
+    from pxr import Sdf
+
+    root = Sdf.Layer.FindOrOpen(str(path))
+    for spelled in root.subLayerPaths if root is not None else []:
+        file = paths.inside_folder(Path(root.ComputeAbsolutePath(spelled)), "subLayer", path, spelled)
+        if file.exists() and not file.is_file():
+            raise InputError(f"subLayer {spelled!r}: not a regular file", str(path))
 
 
 def check_layer_paths(stage, path: Path) -> None:
