@@ -86,7 +86,8 @@ def run(task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwa
     # started is waited on there.
     method = "fork" if sys.platform.startswith("linux") else "spawn"
     context = multiprocessing.get_context(method)
-    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=(threads, external_paths_allowed())) as pool:
+    settings = (threads, external_paths_allowed())
+    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=settings) as pool:
         futures = [pool.submit(guarded, task, path, kwargs, debug) for path in paths]
         for path, future in zip(paths, futures):
             try:

@@ -215,21 +215,23 @@ def _apply_sparse(
     index_type = indices_info.get("componentType")
     if index_type not in SPARSE_INDEX_TYPES:
         raise InputError(f"{where}: sparse indices have invalid componentType {index_type!r}", _str(path))
-    index_view, _ = _view_bytes(doc, buffers, indices_info.get("bufferView"), f"{where} sparse indices", path)
-    indices = _strided_elements(
-        index_view, _natural(indices_info, "byteOffset", 0, f"{where} sparse indices", path), None, count, "SCALAR",
-        COMPONENT_DTYPES[index_type], f"{where} sparse indices", path,
-    )[:, 0].astype(np.int64)  # fmt: skip
-    value_view, _ = _view_bytes(doc, buffers, values_info.get("bufferView"), f"{where} sparse values", path)
-    substitutes = _strided_elements(
-        value_view, _natural(values_info, "byteOffset", 0, f"{where} sparse values", path), None, count, accessor["type"],
-        COMPONENT_DTYPES[accessor["componentType"]], f"{where} sparse values", path,
-    )  # fmt: skip
+    indices = _sparse_part(doc, buffers, indices_info, count, "SCALAR", COMPONENT_DTYPES[index_type],
+                           f"{where} sparse indices", path)[:, 0].astype(np.int64)
+    substitutes = _sparse_part(doc, buffers, values_info, count, accessor["type"],
+                               COMPONENT_DTYPES[accessor["componentType"]], f"{where} sparse values", path)
     if count and (indices.min() < 0 or indices.max() >= len(values)):
         raise InputError(
             f"{where}: sparse index {int(indices.max())} out of range for {len(values)} elements", _str(path)
         )
     values[indices] = substitutes
+
+
+def _sparse_part(doc: dict[str, Any], buffers: list[bytes], info: dict[str, Any], count: int, accessor_type: str,
+                 dtype: np.dtype, where: str, path: str | Path | None) -> np.ndarray:
+    """The ``count`` tightly packed elements of a sparse section's ``indices`` or ``values``."""
+    view, _ = _view_bytes(doc, buffers, info.get("bufferView"), where, path)
+    offset = _natural(info, "byteOffset", 0, where, path)
+    return _strided_elements(view, offset, None, count, accessor_type, dtype, where, path)
 
 
 def _str(path: str | Path | None) -> str | None:
