@@ -40,6 +40,7 @@ import numpy as np
 
 from dqtool import __version__
 from dqtool.errors import InputError, UsageError
+from dqtool.io import paths
 from dqtool.io.gltf_accessors import (
     ARRAY_BUFFER,
     ELEMENT_ARRAY_BUFFER,
@@ -103,6 +104,7 @@ NODE_EXTRA_KEYS = EXTENSIBLE_KEYS | {"camera", "weights"}
 NUMBERED_ATTRIBUTE = re.compile(r"^(TEXCOORD|COLOR|JOINTS|WEIGHTS)_(\d+)$")
 QUANTIZABLE_TARGETS = {"POSITION", "NORMAL", "TANGENT"}
 PATH_COMPONENTS = {"translation": 3, "rotation": 4, "scale": 3}
+MAX_SKIN_JOINTS = 65536  # JOINTS_n are at most unsigned shorts: a skin cannot use more joints
 UINT16_INDEX_LIMIT = 65534  # 65535 is the primitive restart value, not allowed as an index
 
 
@@ -126,6 +128,7 @@ def read_gltf(path: str | Path) -> Asset:
     doc, glb_chunk = _load_document(path)
     _check_extensions(doc, path)
     buffers = _load_buffers(doc, glb_chunk, path)
+    _check_image_uris(doc, path)
     read = _accessor_reader(doc, buffers, path)
     nodes = _read_nodes(doc, path)
     skins = [_read_skin(skin, i, read, len(nodes), path) for i, skin in enumerate(doc.get("skins", []))]
@@ -232,25 +235,36 @@ def _check_extensions(doc: dict[str, Any], path: Path) -> None:
 
 
 def _load_buffers(doc: dict[str, Any], glb_chunk: bytes | None, path: Path) -> list[bytes]:
-    """The bytes of every buffer, checked against its byteLength."""
+    """The bytes of every buffer, checked against its byteLength (an external file is read only that far)."""
     buffers = []
-    for i, buffer in enumerate(doc.get("buffers", [])):
+    for i, buffer in enumerate(_list(doc, "buffers", path)):
+        if not isinstance(buffer, dict):
+            raise _fail(f"buffer {i} is not an object", path)
+        length = buffer.get("byteLength")
+        if not isinstance(length, int) or isinstance(length, bool) or length < 0:
+            raise _fail(f"buffer {i} has an invalid byteLength {length!r}", path)
         uri = buffer.get("uri")
         if uri is None:
             if i != 0 or glb_chunk is None:
                 raise _fail(f"buffer {i} has no uri and there is no GLB binary chunk", path)
             data = glb_chunk
+        elif not isinstance(uri, str):
+            raise _fail(f"buffer {i} uri {uri!r} is not a string", path)
         elif uri.startswith("data:"):
             data = _decode_data_uri(uri, f"buffer {i}", path)
         else:
-            data = _read_external(path.parent / unquote(uri), f"buffer {i}", path)
-        length = buffer.get("byteLength")
-        if not isinstance(length, int) or length < 0:
-            raise _fail(f"buffer {i} has an invalid byteLength {length!r}", path)
+            data = _read_external(uri, length, f"buffer {i} uri", path)
         if len(data) < length:
             raise _fail(f"buffer {i} is truncated: {len(data)} bytes, byteLength says {length}", path)
         buffers.append(bytes(data))
     return buffers
+
+
+def _list(doc: dict[str, Any], key: str, path: Path) -> list[Any]:
+    items = doc.get(key, [])
+    if not isinstance(items, list):
+        raise _fail(f"{key} is not a list", path)
+    return items
 
 
 def _decode_data_uri(uri: str, where: str, path: Path) -> bytes:
@@ -265,13 +279,20 @@ def _decode_data_uri(uri: str, where: str, path: Path) -> bytes:
         raise _fail(f"{where}: data URI is not valid base64 ({exc})", path) from exc
 
 
-def _read_external(file: Path, where: str, path: Path) -> bytes:
-    try:
-        return file.read_bytes()
-    except FileNotFoundError as exc:
-        raise _fail(f"{where}: file {file.name!r} not found next to the glTF", path) from exc
-    except OSError as exc:
-        raise _fail(f"{where}: cannot read {file.name!r}: {exc.strerror or exc}", path) from exc
+def _read_external(uri: str, length: int, where: str, path: Path) -> bytes:
+    """The first ``length`` bytes of the file a relative URI names, inside the asset's folder (``dqtool.io.paths``)."""
+    paths.refuse_scheme(uri, where, path)
+    file = paths.inside_folder(Path(unquote(uri)), where, path, uri)
+    return paths.read_regular(file, length, where, path, uri)
+
+
+def _check_image_uris(doc: dict[str, Any], path: Path) -> None:
+    """Image files are not read, but an image URI must still name a file inside the asset's folder."""
+    for i, image in enumerate(_list(doc, "images", path)):
+        uri = image.get("uri") if isinstance(image, dict) else None
+        if isinstance(uri, str) and not uri.startswith("data:"):
+            paths.refuse_scheme(uri, f"image {i} uri", path)
+            paths.inside_folder(Path(unquote(uri)), f"image {i} uri", path, uri)
 
 
 def _accessor_reader(doc: dict[str, Any], buffers: list[bytes], path: Path) -> Callable[[int], np.ndarray]:
@@ -309,7 +330,8 @@ def _read_nodes(doc: dict[str, Any], path: Path) -> Nodes:
     try:
         hierarchy_depth(parents)
     except ValueError:
-        raise _fail("the node hierarchy has a cycle", path) from None
+        node = _node_on_cycle(parents)
+        raise _fail(f"node {node} {_name(raw[node])!r}: the node hierarchy has a cycle through it", path) from None
     translation = np.array([_vector(n, "translation", [0.0] * 3, f"node {i}", path) for i, n in enumerate(raw)])
     rotation = np.array([_vector(n, "rotation", [0.0, 0.0, 0.0, 1.0], f"node {i}", path) for i, n in enumerate(raw)])
     scale = np.array([_vector(n, "scale", [1.0] * 3, f"node {i}", path) for i, n in enumerate(raw)])
@@ -327,6 +349,25 @@ def _read_nodes(doc: dict[str, Any], path: Path) -> Nodes:
     return nodes
 
 
+def _node_on_cycle(parents: np.ndarray) -> int:
+    """A node on a cycle of a parent array that has one (each node visited once: linear time)."""
+    state = np.zeros(len(parents), dtype=np.int8)  # 0 not seen, 1 on the walk from `start`, 2 reaches a root
+    for start in range(len(parents)):
+        walk, node = [], start
+        while node >= 0 and state[node] == 0:
+            state[node] = 1
+            walk.append(node)
+            node = int(parents[node])
+        if node >= 0 and state[node] == 1:
+            return node
+        state[walk] = 2
+    raise ValueError("the hierarchy has no cycle")
+
+
+def _name(node: Any) -> str:
+    return str(node.get("name", "")) if isinstance(node, dict) else ""
+
+
 def _set_matrices(nodes: Nodes, raw: list[dict[str, Any]], path: Path) -> None:
     """Store matrix nodes' matrices and their TRS decomposition (other rows: the TRS composed)."""
     which = np.flatnonzero(nodes.has_matrix)
@@ -339,10 +380,7 @@ def _set_matrices(nodes: Nodes, raw: list[dict[str, Any]], path: Path) -> None:
 
 
 def _read_skin(skin: dict[str, Any], index: int, read: Callable, node_count: int, path: Path) -> Skin:
-    joints = np.asarray(skin.get("joints", []), dtype=np.int64).reshape(-1)
-    bad = joints[(joints < 0) | (joints >= node_count)]
-    if len(bad):
-        raise _fail(f"skin {index}: joint node {int(bad[0])} does not exist (the file has {node_count} nodes)", path)
+    joints = _skin_joints(skin, index, node_count, path)
     if "inverseBindMatrices" in skin:
         accessor = skin["inverseBindMatrices"]
         flat = read(accessor)
@@ -363,6 +401,25 @@ def _read_skin(skin: dict[str, Any], index: int, read: Callable, node_count: int
         skeleton=int(skeleton) if skeleton is not None else None,
         extras={k: copy.deepcopy(v) for k, v in skin.items() if k not in SKIN_KEYS},
     )
+
+
+def _skin_joints(skin: dict[str, Any], index: int, node_count: int, path: Path) -> np.ndarray:
+    """A skin's joint node indices, checked (list of distinct existing nodes, at most MAX_SKIN_JOINTS) in linear
+    time before anything is allocated for them."""
+    raw = skin.get("joints", [])
+    if not isinstance(raw, list) or not all(isinstance(j, int) and not isinstance(j, bool) for j in raw):
+        raise _fail(f"skin {index}: joints must be a list of node indices", path)
+    if len(raw) > min(node_count, MAX_SKIN_JOINTS):
+        raise _fail(f"skin {index}: {len(raw)} joints, more than the file's {node_count} nodes or the "
+                    f"{MAX_SKIN_JOINTS} a skin can index", path)
+    joints = np.asarray(raw, dtype=np.int64).reshape(-1)
+    bad = joints[(joints < 0) | (joints >= node_count)]
+    if len(bad):
+        raise _fail(f"skin {index}: joint node {int(bad[0])} does not exist (the file has {node_count} nodes)", path)
+    unique, counts = np.unique(joints, return_counts=True)
+    if len(unique) < len(joints):
+        raise _fail(f"skin {index}: joint node {int(unique[counts > 1][0])} is listed more than once", path)
+    return joints
 
 
 def _read_mesh(mesh: dict[str, Any], index: int, read: Callable, path: Path) -> Mesh:
@@ -590,10 +647,11 @@ def _passthrough(doc: dict[str, Any], buffers: list[bytes], path: Path) -> tuple
         if view_index is None:
             continue
         view = _element(doc, "bufferViews", view_index, f"image {i}: bufferView", path)
-        start, length = int(view.get("byteOffset", 0)), int(view.get("byteLength", 0))
+        start, length = view.get("byteOffset", 0), view.get("byteLength", 0)
         buffer_index = view.get("buffer", 0)
         data = buffers[buffer_index] if isinstance(buffer_index, int) and 0 <= buffer_index < len(buffers) else b""
-        if start + length > len(data):
+        if not isinstance(start, int) or not isinstance(length, int) or min(start, length) < 0 \
+                or start + length > len(data):
             raise _fail(f"image {i}: bufferView {view_index} lies outside its buffer", path)
         image_bytes[i] = data[start : start + length]
     return parts, image_bytes

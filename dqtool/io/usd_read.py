@@ -49,6 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from . import paths
 from ..mathx import quat
 from ..model import RADIUS_ATTRIBUTE, Animation, Asset, Channel, Instance, Mesh, Nodes, Primitive, Skin
 
@@ -85,14 +86,39 @@ def read_usd(path: str | Path) -> Asset:
     diagnostics: list[str] = []
     with usd_diagnostics(diagnostics):
         try:
+            check_root_sublayers(path)
             stage = Usd.Stage.Open(str(path))
         except Tf.ErrorException as error:
             raise InputError(f"cannot open as USD: {_first_line(error)}", str(path)) from None
         if stage is None:
             raise InputError("cannot open as USD", str(path))
+        check_layer_paths(stage, path)
         asset = _StageReader(stage, path).read()
     asset.passthrough["warnings"] += [f"usd-core: {line}" for line in dict.fromkeys(diagnostics)]
     return asset
+
+
+def check_root_sublayers(path: Path) -> None:
+    """Before the stage is composed: the root layer's sublayers must be regular files (a FIFO or a device would
+    block or never end) inside the asset's folder unless ``--allow-external-paths``."""
+    from pxr import Sdf
+
+    root = Sdf.Layer.FindOrOpen(str(path))
+    for spelled in root.subLayerPaths if root is not None else []:
+        file = paths.inside_folder(Path(root.ComputeAbsolutePath(spelled)), "subLayer", path, spelled)
+        if file.exists() and not file.is_file():
+            raise InputError(f"subLayer {spelled!r}: not a regular file", str(path))
+
+
+def check_layer_paths(stage, path: Path) -> None:
+    """Refuse a stage that composed a layer (sublayer, reference, payload) from outside the asset's folder, unless
+    ``--allow-external-paths`` (``dqtool.io.paths``); checked after opening, before anything of the stage is used."""
+    root = stage.GetRootLayer()
+    for layer in stage.GetUsedLayers():
+        if layer.anonymous or not layer.realPath or layer == root:
+            continue
+        real = layer.realPath.split("[", 1)[0]  # a file inside a package: "pkg.usdz[inner.usdc]"
+        paths.inside_folder(Path(real), "layer", path, real)
 
 
 @contextlib.contextmanager
