@@ -158,16 +158,31 @@ def pair_offsets(
     """
     rq = quat.multiply(rotations[:, first], quat.conjugate(rotations[:, second]))
     rq *= np.where(rq[..., 3:] < 0, -1.0, 1.0)
-    sine = np.linalg.norm(rq[..., :3], axis=-1, keepdims=True)
-    v_axis = rq[..., :3] / np.maximum(sine, 1e-300)
+    offset, active = bend_offsets(rq, directions, first, second, rank)
+    return np.where(active, offset, 0.0)
+
+
+def bend_offsets(relative: np.ndarray, directions: np.ndarray, first: np.ndarray, second: np.ndarray,
+                 rank: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 3-6 of method.md section 2 for relative rotations already in the ``w >= 0`` hemisphere.
+
+    Args:
+        relative: ``(F, P, 4)`` the pairs' relative rotations (``RQ``, or a part of it such as its swing).
+        directions, first, second, rank: as :func:`pair_offsets`.
+
+    Returns:
+        ``(offset (F, P, 3), active (F, P, 1) bool)``: ``v_off · min(1, 2 sqrt(1 - w))``, and where there is
+        something to compensate (a rotation, and limb axes that are not opposite).
+    """
+    sine = np.linalg.norm(relative[..., :3], axis=-1, keepdims=True)
+    v_axis = relative[..., :3] / np.maximum(sine, 1e-300)
     bisector = directions[:, first] + directions[:, second]
     bisector_length = np.linalg.norm(bisector, axis=-1, keepdims=True)
     sign = np.where(rank[first] < rank[second], 1.0, -1.0)[None, :, None]
     v_bis = sign * bisector / np.maximum(bisector_length, 1e-300)
     v_off = v_bis - v_axis * np.sum(v_axis * v_bis, axis=-1, keepdims=True)
-    angle_factor = np.minimum(1.0, 2.0 * np.sqrt(np.maximum(1.0 - rq[..., 3:], 0.0)))
-    active = (sine >= AXIS_EPSILON) & (bisector_length >= AXIS_EPSILON)
-    return np.where(active, v_off * angle_factor, 0.0)
+    angle_factor = np.minimum(1.0, 2.0 * np.sqrt(np.maximum(1.0 - relative[..., 3:], 0.0)))
+    return v_off * angle_factor, (sine >= AXIS_EPSILON) & (bisector_length >= AXIS_EPSILON)
 
 
 def check_rig(job: SkinningJob) -> None:

@@ -41,6 +41,7 @@ from .base import Deformed, Param, SkinningJob
 from .compensation import (
     AXIS_EPSILON,
     COMPENSATION_PARAMS,
+    bend_offsets,
     check_rig,
     checked_strength,
     depth_order_rank,
@@ -166,16 +167,8 @@ class PairFrames:
         lineal = ancestors[child, parent] & (first != second)
         self.corrected = (np.linalg.norm(before[..., :3], axis=-1) > AXIS_EPSILON) & lineal[None]
 
-        sine = np.linalg.norm(swing[..., :3], axis=-1, keepdims=True)
-        v_axis = swing[..., :3] / np.maximum(sine, 1e-300)
-        bisector = directions[:, first] + directions[:, second]
-        bisector_length = np.linalg.norm(bisector, axis=-1, keepdims=True)
-        sign = np.where(rank[first] < rank[second], 1.0, -1.0)[None, :, None]
-        v_bis = sign * bisector / np.maximum(bisector_length, 1e-300)
-        v_off = v_bis - v_axis * np.sum(v_axis * v_bis, axis=-1, keepdims=True)
-        angle_factor = np.minimum(1.0, 2.0 * np.sqrt(np.maximum(1.0 - swing[..., 3:], 0.0)))
-        active = (sine >= AXIS_EPSILON) & (bisector_length >= AXIS_EPSILON) & distinct
-        self.offset = np.where(active, v_off * angle_factor, 0.0)
+        offset, active = bend_offsets(swing, directions, first, second, rank)
+        self.offset = np.where(active & distinct, offset, 0.0)
 
         matrices = np.asarray(job.skin_matrices, dtype=np.float64)
         self.linear = matrices[:, parent][..., :3, :3]
