@@ -12,8 +12,22 @@ from typing import Callable
 import numpy as np
 
 from . import animation as anim
+from .errors import InputError
 from .model import Asset, Instance, Mesh, Nodes, Primitive
 from .skinning.pipeline import PosedPrimitive
+
+
+def check_finite(asset: Asset, posed: list[PosedPrimitive], when: float) -> None:
+    """Refuse posed points that are NaN or infinite (the input's transforms overflow or are degenerate there).
+
+    Raises:
+        InputError: naming the input, the time and the first such mesh.
+    """
+    for item in posed:
+        if not np.isfinite(item.deformed.positions).all():
+            mesh = asset.meshes[item.instance.mesh]
+            raise InputError(f"posing at {when:.6g} s gives NaN or infinity on mesh {item.instance.mesh} "
+                             f"{mesh.name!r} primitive {item.primitive_index}; nothing written", asset.source_path)
 
 
 def stacked_points(posed: list[PosedPrimitive], frame: int = 0) -> np.ndarray:

@@ -14,6 +14,8 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
+import numpy as np
+
 from .. import plugins
 from ..errors import DqtoolError, InputError, UsageError
 from ..model import Asset
@@ -83,10 +85,51 @@ def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **
     if handler is None:
         known = ", ".join(sorted(plugins.writers()))
         raise UsageError(f"no writer for {path.suffix or 'files without a suffix'} (writable: {known})", str(path))
+    check_finite(asset)
     options = accepted_options(handler.function, {"destination": path, **options})
     with atomic_folder(path, protected=referenced_files(asset)) as staging:
         handler.function(asset, staging.path, **options)
     return staging.written
+
+
+def check_finite(asset: Asset) -> None:
+    """Refuse to write NaN or infinity: a value the input led to that no format can hold meaningfully.
+
+    Raises:
+        InputError: naming the input file and the first object holding such a value.
+    """
+    where = _first_non_finite(asset)
+    if where is not None:
+        raise InputError(f"{where} holds NaN or infinity (computed from this input); nothing written",
+                         asset.source_path)
+
+
+def _first_non_finite(asset: Asset) -> str | None:
+    nodes = asset.nodes
+    for field_name in ("translation", "rotation", "scale"):
+        bad = ~np.isfinite(getattr(nodes, field_name)).all(axis=1)
+        if bad.any():
+            node = int(np.flatnonzero(bad)[0])
+            return f"node {node} {nodes.names[node]!r} {field_name}"
+    for s, skin in enumerate(asset.skins):
+        if not np.isfinite(skin.inverse_bind).all():
+            return f"skin {s} {skin.name!r} inverse bind matrices"
+    for m, mesh in enumerate(asset.meshes):
+        for p, primitive in enumerate(mesh.primitives):
+            arrays = {"POSITION": primitive.positions, "NORMAL": primitive.normals, "TANGENT": primitive.tangents,
+                      "WEIGHTS": primitive.weights, **primitive.attributes}
+            arrays.update({f"TEXCOORD_{i}": t for i, t in enumerate(primitive.texcoords)})
+            arrays.update({f"target {t} {key}": v for t, target in enumerate(primitive.targets)
+                           for key, v in target.items()})
+            for name, values in arrays.items():
+                if values is not None and np.issubdtype(np.asarray(values).dtype, np.floating) \
+                        and not np.isfinite(values).all():
+                    return f"mesh {m} {mesh.name!r} primitive {p} {name}"
+    for a, animation in enumerate(asset.animations):
+        for c, channel in enumerate(animation.channels):
+            if not (np.isfinite(channel.times).all() and np.isfinite(channel.values).all()):
+                return f"animation {a} {animation.name!r} channel {c} (node {channel.node} {channel.path})"
+    return None
 
 
 def accepted_options(function, options: dict) -> dict:

@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import animation as anim
 from .. import plugins
-from ..errors import UsageError
+from ..errors import InputError, UsageError
 from ..model import RADIUS_ATTRIBUTE, Asset, Instance, Primitive
 from .base import Deformed, SkinningJob
 
@@ -193,8 +193,11 @@ def pose_asset(
     options = parse_options(method, options or {})
     times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     posed = []
-    world = anim.global_matrices(asset, animation_index, times)
-    rest_world = anim.global_matrices(asset, None, np.zeros(1))
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, in one line
+        world = anim.global_matrices(asset, animation_index, times)
+        rest_world = anim.global_matrices(asset, None, np.zeros(1))
+    check_finite_transforms(asset, world, times)
+    check_finite_transforms(asset, rest_world, None)
     transforms, rest = {}, {}
     for instance, p, primitive in skinned_primitives(asset):
         if instance.skin not in transforms:
@@ -207,6 +210,21 @@ def pose_asset(
     if not posed:
         raise UsageError("the asset has no skinned mesh", asset.source_path)
     return posed
+
+
+def check_finite_transforms(asset: Asset, world: np.ndarray, times: np.ndarray | None) -> None:
+    """Refuse world transforms ``(F, Nn, 4, 4)`` that overflow or are NaN (nested huge scales, NaN keys).
+
+    Raises:
+        InputError: naming the input file, the first such node and the time (None: the rest pose).
+    """
+    finite = np.isfinite(world).all(axis=(2, 3))  # (F, Nn)
+    if finite.all():
+        return
+    frame, node = (int(i[0]) for i in np.nonzero(~finite))
+    when = "in the rest pose" if times is None else f"at {float(times[frame]):.6g} s"
+    raise InputError(f"node {node} {asset.nodes.names[node]!r}: its world transform is not finite (NaN or "
+                     f"infinity) {when}; nothing written", asset.source_path)
 
 
 def default_fps(asset: Asset) -> float:
