@@ -313,6 +313,20 @@ def _vertex_setup(joints, weights, radii, coefficients, strength, joint_count, c
     return factors, pairs, pair_of_vertex.reshape(-1)
 
 
+def resolved_axis(job: SkinningJob, axis: str) -> tuple[str, dict[str, Any]]:
+    """The signed limb axis a compensation uses (``auto`` detected for the job's skin) and its stats entries
+    (``axis``, ``axis_share``, ``axis_detected``)."""
+    axis, share, detected = resolve_axis(job, axis)
+    return axis, {"axis": axis, "axis_share": share, "axis_detected": detected}
+
+
+def uncompensated(job: SkinningJob, axis_stats: dict[str, Any]) -> Deformed:
+    """Plain :func:`dqs`, with the stats of a compensation that moved nothing (strength 0)."""
+    deformed = dqs(job)
+    deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0, **axis_stats}
+    return deformed
+
+
 def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[float, float] = "paper",
            axis: str = "+y") -> Deformed:
     """DQS plus the bulge compensation; ``strength == 0`` returns plain :func:`dqs` untouched.
@@ -325,12 +339,9 @@ def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[floa
         Deformed with ``(F, N, 3)`` float64 arrays; normals and tangents are the DQS ones; stats as
         :meth:`Compensation.stats` plus the limb axis used (``axis``, ``axis_share``, ``axis_detected``).
     """
-    axis, share, detected = resolve_axis(job, axis)
-    axis_stats = {"axis": axis, "axis_share": share, "axis_detected": detected}
+    axis, axis_stats = resolved_axis(job, axis)
     if strength == 0:
-        deformed = dqs(job)
-        deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0, **axis_stats}
-        return deformed
+        return uncompensated(job, axis_stats)
     influences = job_influences(job)
     split = joint_dual_quaternions(job.skin_matrices)
     compensation = Compensation(job, strength, polynomial, axis, rotations=split[0][..., :4], influences=influences)

@@ -42,6 +42,8 @@ from .compensation import (
     AXIS_EPSILON,
     COMPENSATION_PARAMS,
     bend_offsets,
+    resolved_axis,
+    uncompensated,
     check_rig,
     checked_strength,
     depth_order_rank,
@@ -53,7 +55,6 @@ from .compensation import (
 )
 from .dqs import dqs, joint_dual_quaternions
 from .lbs import check_job, check_options, job_influences
-from .limbs import resolve_axis
 from .radii import parse_axis
 
 GROUP_LOW = 2.0
@@ -332,12 +333,9 @@ def dqs_bcx(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[flo
         Deformed with ``(F, N, 3)`` float64 arrays; normals and tangents are the DQS ones; stats as
         :meth:`GroupedCompensation.stats` plus the limb axis used (as :func:`dqtool.skinning.compensation.dqs_bc`).
     """
-    axis, share, detected = resolve_axis(job, axis)
-    axis_stats = {"axis": axis, "axis_share": share, "axis_detected": detected}
+    axis, axis_stats = resolved_axis(job, axis)
     if strength == 0:
-        deformed = dqs(job)
-        deformed.stats = {"compensated_vertices": 0, "max_offset": 0.0, **axis_stats}
-        return deformed
+        return uncompensated(job, axis_stats)
     check_job(job)
     split = joint_dual_quaternions(job.skin_matrices)
     compensation = GroupedCompensation(job, strength, polynomial, axis, group_low, group_high, twist, split)
