@@ -370,34 +370,64 @@ def ranked_kernel(start, stop, joints, weights, radii, c1, c2, c3, strength, joi
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
+def leaf_reach_kernel(positions, dominant, slot, heads, directions, length):
+    """``length[l]`` = max(0, farthest projection on leaf ``l``'s axis of the vertices it dominates) (serial)."""
+    for v in range(positions.shape[0]):
+        leaf = slot[dominant[v]]
+        if leaf >= 0:
+            reach = ((positions[v, 0] - heads[leaf, 0]) * directions[leaf, 0]
+                     + (positions[v, 1] - heads[leaf, 1]) * directions[leaf, 1]
+                     + (positions[v, 2] - heads[leaf, 2]) * directions[leaf, 2])
+            if reach > length[leaf]:
+                length[leaf] = reach
+
+
+LANES = 64
+"""Vertices the segment search carries through each segment together: independent lanes the compiler vectorises."""
+
+
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def segment_distance_kernel(start, stop, points, segments, out):
     """``out[v]``: distance from ``points[v]`` to the nearest segment (``radii``'s rule).
 
+    Vertices go through the segments LANES at a time, each lane keeping its own minimum, so the inner loop over
+    the lanes has no dependency between iterations and becomes vector code (the same operations per vertex as one
+    vertex at a time, hence the same result bit for bit).
+
     Args:
-        segments: ``(S, 7)`` per segment its start, its span (end - start) and 1 / |span|² (0 for a point).
+        segments: ``(7, S)`` per segment its start, its span (end - start) and 1 / |span|² (0 for a point).
     """
-    s_count = segments.shape[0]
-    for v in range(start, stop):
-        px = points[v, 0]
-        py = points[v, 1]
-        pz = points[v, 2]
-        best = np.inf
+    s_count = segments.shape[1]
+    px = np.empty(LANES)
+    py = np.empty(LANES)
+    pz = np.empty(LANES)
+    best = np.empty(LANES)
+    for first in range(start, stop, LANES):
+        lanes = min(LANES, stop - first)
+        for i in range(lanes):
+            px[i] = points[first + i, 0]
+            py[i] = points[first + i, 1]
+            pz[i] = points[first + i, 2]
+            best[i] = np.inf
         for s in range(s_count):
-            rx = px - segments[s, 0]
-            ry = py - segments[s, 1]
-            rz = pz - segments[s, 2]
-            dx = segments[s, 3]
-            dy = segments[s, 4]
-            dz = segments[s, 5]
-            t = (rx * dx + ry * dy + rz * dz) * segments[s, 6]
-            t = min(max(t, 0.0), 1.0)
-            ex = rx - t * dx
-            ey = ry - t * dy
-            ez = rz - t * dz
-            d = ex * ex + ey * ey + ez * ez
-            if d < best:
-                best = d
-        out[v] = np.sqrt(best)
+            ax = segments[0, s]
+            ay = segments[1, s]
+            az = segments[2, s]
+            dx = segments[3, s]
+            dy = segments[4, s]
+            dz = segments[5, s]
+            inverse = segments[6, s]
+            for i in range(lanes):
+                rx = px[i] - ax
+                ry = py[i] - ay
+                rz = pz[i] - az
+                t = min(max((rx * dx + ry * dy + rz * dz) * inverse, 0.0), 1.0)
+                ex = rx - t * dx
+                ey = ry - t * dy
+                ez = rz - t * dz
+                best[i] = min(best[i], ex * ex + ey * ey + ez * ez)
+        for i in range(lanes):
+            out[first + i] = np.sqrt(best[i])
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)

@@ -44,7 +44,7 @@ def check_axis(text: str) -> str:
 
 def bone_segments(
     positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, rest_globals: np.ndarray,
-    joint_parents: np.ndarray, axis: str = "+y", dominant: np.ndarray | None = None,
+    joint_parents: np.ndarray, axis: str = "+y", dominant: np.ndarray | None = None, compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rest-pose bone segments of a skin (``dqtool validate``'s nearest-bone rule uses them too).
 
@@ -54,6 +54,7 @@ def bone_segments(
         joint_parents: ``(J,)`` int64 parent joint or -1.
         axis: signed local limb axis.
         dominant: ``(N,)`` each vertex's top joint (:func:`dqtool.skinning.lbs.top_joint`) when the caller has it.
+        compiled: find the leaves' lengths on the compiled kernel.
 
     Returns:
         (starts ``(S, 3)``, ends ``(S, 3)``) float64 and owners ``(S,)`` int64, the joint each segment starts at.
@@ -67,18 +68,36 @@ def bone_segments(
     if len(leaves):
         direction = np.einsum("jab,b->ja", rest_globals[leaves, :3, :3], parse_axis(axis))
         direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)
-        length = np.zeros(len(heads))
         dominant = top_joint(joints, weights) if dominant is None else dominant
         slot = np.full(len(heads), -1)
         slot[leaves] = np.arange(len(leaves))
-        owned = slot[dominant] >= 0
-        owner = slot[dominant[owned]]
-        reach = np.einsum("na,na->n", positions[owned] - heads[leaves][owner], direction[owner])
-        np.maximum.at(length, leaves[owner], reach)
+        length = _leaf_reach(positions, dominant, slot, heads[leaves], direction, compiled)
         starts.append(heads[leaves])
-        ends.append(heads[leaves] + direction * length[leaves, None])
+        ends.append(heads[leaves] + direction * length[:, None])
         owners.append(leaves)
     return np.concatenate(starts), np.concatenate(ends), np.concatenate(owners)
+
+
+def _leaf_reach(
+    positions: np.ndarray, dominant: np.ndarray, slot: np.ndarray, heads: np.ndarray, directions: np.ndarray,
+    compiled: bool,
+) -> np.ndarray:
+    """``(L,)`` float64: per leaf joint the farthest projection on its axis of the vertices it dominates (0 if none).
+
+    Args:
+        positions: ``(N, 3)`` float64; dominant: ``(N,)`` int64 top joint per vertex.
+        slot: ``(J,)`` int64 each joint's leaf number, -1 for a joint with children.
+        heads, directions: ``(L, 3)`` float64 each leaf's position and unit axis.
+    """
+    length = np.zeros(len(heads))
+    if compiled:
+        accel.kernels().leaf_reach_kernel(positions, dominant, slot, heads, directions, length)
+        return length
+    owned = slot[dominant] >= 0
+    owner = slot[dominant[owned]]
+    reach = np.einsum("na,na->n", positions[owned] - heads[owner], directions[owner])
+    np.maximum.at(length, owner, reach)
+    return length
 
 
 def distance_to_segments(points: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
@@ -141,23 +160,34 @@ def joint_radii(
         raise InputError(f"radii need (N, 3) positions and (N, K) joints, got {positions.shape}, {joints.shape}")
     if len(rest_globals) == 0 or len(joint_parents) != len(rest_globals):
         raise InputError(f"{len(joint_parents)} joint parents for {len(rest_globals)} joints")
-    in_range = (joints >= 0) & (joints < len(rest_globals))
-    if np.any(~in_range & (weights != 0)):
-        bad = int(np.argmax((~in_range & (weights != 0)).any(axis=1)))
-        raise InputError(f"vertex {bad}: joint index out of range (the skin has {len(rest_globals)} joints)")
-    joints = np.where(in_range, joints, 0)
+    if joints.size and (joints.min() < 0 or joints.max() >= len(rest_globals)):
+        joints = _zero_weight_slots_to_joint_0(joints, weights, len(rest_globals))
     if not (accel.use_kernels(len(positions)) if compiled is None else compiled):
         starts, ends, _ = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis)
         return distance_to_segments(positions, starts, ends)
     kernels, n = accel.kernels(), len(positions)
     joints, weights = np.ascontiguousarray(joints), np.ascontiguousarray(weights)
+    positions = np.ascontiguousarray(positions)
     dominant = np.empty(n, np.int64)
     kernels.run(kernels.top_joint_kernel, n, joints, weights, dominant)
-    starts, ends, _ = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis, dominant)
+    starts, ends, _ = bone_segments(positions, joints, weights, rest_globals, joint_parents, axis, dominant, True)
     span = ends - starts
     span_sq = np.einsum("sa,sa->s", span, span)
     inverse = np.where(span_sq > 0, 1.0 / np.where(span_sq > 0, span_sq, 1.0), 0.0)
-    segments = np.ascontiguousarray(np.column_stack([starts, span, inverse]))
+    segments = np.ascontiguousarray(np.vstack([starts.T, span.T, inverse]))
     out = np.empty(n)
-    kernels.run(kernels.segment_distance_kernel, n, np.ascontiguousarray(positions), segments, out)
+    kernels.run(kernels.segment_distance_kernel, n, positions, segments, out)
     return out
+
+
+def _zero_weight_slots_to_joint_0(joints: np.ndarray, weights: np.ndarray, joint_count: int) -> np.ndarray:
+    """``(N, K)`` joints with out-of-range indices of zero weight set to 0.
+
+    Raises:
+        InputError: a slot with weight holds an index out of range.
+    """
+    in_range = (joints >= 0) & (joints < joint_count)
+    if np.any(~in_range & (weights != 0)):
+        bad = int(np.argmax((~in_range & (weights != 0)).any(axis=1)))
+        raise InputError(f"vertex {bad}: joint index out of range (the skin has {joint_count} joints)")
+    return np.where(in_range, joints, 0)
