@@ -173,13 +173,12 @@ def edit_position(gltf: Path, **changes) -> tuple[Path, int]:
 
 
 def test_an_unbacked_accessor_above_the_ceiling_is_refused(run_cli, rig):
-    from dqtool.io.gltf_accessors import MAX_UNBACKED_ELEMENTS
-
     gltf, index = edit_position(rig, count=1 << 25)
     edit(gltf, lambda doc: doc["accessors"][index].pop("bufferView"))
-    line = refused(run_cli, gltf, command="inspect")
-    assert line.endswith(f"accessor {index}: count {1 << 25} without a bufferView is above the ceiling of "
-                         f"{MAX_UNBACKED_ELEMENTS} elements for an accessor with no data")
+    line = refused(run_cli, gltf, "--max-memory", "256MiB", command="inspect")
+    assert f"accessor {index}: decoding {1 << 25} VEC3 elements" in line
+    assert line.endswith("needs about 1.5 GiB of memory, above the ceiling of 256 MiB "
+                         "(raise it with dqtool --max-memory SIZE)")
 
 
 def test_a_count_beyond_the_bytes_is_refused(run_cli, rig):

@@ -60,11 +60,12 @@ def guarded(task: Callable[..., FileResult], path: str, kwargs: dict[str, Any], 
         return FileResult(path, 2, message, {"source": path, "exit_code": 2, "error": message})
 
 
-def _worker_init(threads: int, allow_external_paths: bool) -> None:
-    from ..io import paths
+def _worker_init(threads: int, allow_external_paths: bool, max_memory: int | None) -> None:
+    from ..io import memory, paths
 
     os.environ["DQTOOL_THREADS"] = str(threads)
-    paths.allow_external_paths(allow_external_paths)  # a spawned worker does not inherit the flag
+    paths.allow_external_paths(allow_external_paths)  # a spawned worker does not inherit the global options
+    memory.set_ceiling(max_memory)
 
 
 def run(task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwargs: dict[str, Any],
@@ -78,6 +79,7 @@ def run(task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwa
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    from ..io.memory import explicit_ceiling
     from ..io.paths import external_paths_allowed
 
     threads = max(1, cores() // jobs)
@@ -86,7 +88,7 @@ def run(task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwa
     # started is waited on there.
     method = "fork" if sys.platform.startswith("linux") else "spawn"
     context = multiprocessing.get_context(method)
-    settings = (threads, external_paths_allowed())
+    settings = (threads, external_paths_allowed(), explicit_ceiling())
     with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=settings) as pool:
         futures = [pool.submit(guarded, task, path, kwargs, debug) for path in paths]
         for path, future in zip(paths, futures):

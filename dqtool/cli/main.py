@@ -86,19 +86,39 @@ def _traceback_and_exit() -> None:
     sys.exit(EXIT_INPUT)
 
 
+class MemorySize(click.ParamType):
+    """A size in bytes written ``4GiB``, ``500MB`` or a plain number (``dqtool.io.memory.parse_size``)."""
+
+    name = "size"
+
+    def convert(self, value, param, ctx):
+        from ..io.memory import parse_size
+
+        if isinstance(value, int):
+            return value
+        try:
+            return parse_size(value)
+        except ValueError as error:
+            self.fail(str(error), param, ctx)
+
+
 @click.group(cls=DqtoolGroup)
 @click.version_option(__version__, "--version", prog_name="dqtool")
 @click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors (the exit code stays 2).")
 @click.option("--allow-external-paths", is_flag=True,
               help="Read buffers and layers an asset names outside its own folder (refused by default).")
-def cli(debug: bool, allow_external_paths: bool) -> None:
+@click.option("--max-memory", "max_memory", type=MemorySize(), default=None, metavar="SIZE",
+              help="Refuse an input that would need more memory than this, e.g. 4GiB or 500MB "
+                   "[default: half the machine's physical memory].")
+def cli(debug: bool, allow_external_paths: bool, max_memory: int | None) -> None:
     """Dual quaternion skinning with bulge compensation for skinned glTF and USD assets.
 
     Exit codes: 0 ok, 1 a check found problems, 2 usage or input error.
     """
-    from ..io import paths
+    from ..io import memory, paths
 
     paths.allow_external_paths(allow_external_paths)
+    memory.set_ceiling(max_memory)
 
 
 def add_plugin_commands(group: click.Group) -> None:

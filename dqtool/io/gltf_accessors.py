@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from dqtool.errors import InputError
+from dqtool.io import memory
 
 BYTE, UNSIGNED_BYTE, SHORT, UNSIGNED_SHORT, UNSIGNED_INT, FLOAT = 5120, 5121, 5122, 5123, 5125, 5126
 COMPONENT_DTYPES: dict[int, np.dtype] = {
@@ -33,10 +34,10 @@ ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 SPARSE_INDEX_TYPES = (UNSIGNED_BYTE, UNSIGNED_SHORT, UNSIGNED_INT)
 MAX_STRIDE = 252
 """The largest byteStride glTF 2.0 allows."""
-MAX_UNBACKED_ELEMENTS = 1 << 24
-"""Ceiling on the count of an accessor with no bufferView (all zeros, or a sparse substitution over zeros): such an
-accessor costs no bytes in the file, so its count is the only gate before allocating it (16,777,216 elements: 1 GiB
-at most, for MAT4 floats)."""
+DECODED_BYTES_PER_COMPONENT = 16
+"""What one decoded component costs the reader, for the memory ceiling: the decoded array, the copy the reader hands
+out and the float64 array the model makes of it (an accessor with no bufferView costs no bytes in the file, so this
+estimate is the only gate before allocating it)."""
 # Largest magnitude of each integer component type, for normalized decoding (glTF 2.0 section 3.11).
 NORMALIZED_DIVISOR = {BYTE: 127.0, UNSIGNED_BYTE: 255.0, SHORT: 32767.0, UNSIGNED_SHORT: 65535.0}
 
@@ -44,7 +45,8 @@ NORMALIZED_DIVISOR = {BYTE: 127.0, UNSIGNED_BYTE: 255.0, SHORT: 32767.0, UNSIGNE
 # ---------------------------------------------------------------------------------------------------- reading
 
 
-def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: str | Path | None) -> np.ndarray:
+def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: str | Path | None,
+                  budget: memory.Budget | None = None) -> np.ndarray:  # fmt: skip
     """Decode one accessor.
 
     Args:
@@ -52,6 +54,8 @@ def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: s
         buffers: the bytes of each ``doc["buffers"]`` entry.
         index: accessor index.
         path: the file, for error messages.
+        budget: what the read may still allocate (default: the memory ceiling, for this accessor alone); the
+            decoded size is charged to it before anything is allocated.
 
     Returns:
         ``(count, C)`` array, C = component count of the accessor type (16 for MAT4, column-major as stored).
@@ -59,7 +63,8 @@ def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: s
         component dtype (float32, uint8 ... uint32) in native byte order.
 
     Raises:
-        InputError: a missing or malformed accessor, or a byte range outside its bufferView or buffer.
+        InputError: a missing or malformed accessor, a byte range outside its bufferView or buffer, or more
+            memory than the ceiling.
     """
     accessor = _element(doc, "accessors", index, "accessor", path)
     where = f"accessor {index}"
@@ -71,16 +76,20 @@ def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: s
     count = _natural(accessor, "count", None, where, path)
     components = TYPE_COMPONENTS[accessor["type"]]
     dtype = COMPONENT_DTYPES[component_type]
+    budget = budget or memory.Budget(_str(path))
+
+    def charge() -> None:
+        budget.charge(float(count) * components * DECODED_BYTES_PER_COMPONENT,
+                      lambda: f"{where}: decoding {count} {accessor['type']} elements")
 
     if accessor.get("bufferView") is None:
-        if count > MAX_UNBACKED_ELEMENTS:
-            raise InputError(f"{where}: count {count} without a bufferView is above the ceiling of "
-                             f"{MAX_UNBACKED_ELEMENTS} elements for an accessor with no data", _str(path))
+        charge()  # nothing in the file backs it: the estimate is the only gate
         values = np.zeros((count, components), dtype=dtype.newbyteorder("="))
     else:
         view_bytes, stride_given = _view_bytes(doc, buffers, accessor["bufferView"], where, path)
         offset = _natural(accessor, "byteOffset", 0, where, path)
         values = _strided_elements(view_bytes, offset, stride_given, count, accessor["type"], dtype, where, path)
+        charge()  # the elements fit in their bufferView, but many accessors may decode the same bytes
     if accessor.get("sparse") is not None:
         _apply_sparse(doc, buffers, accessor, values, where, path)
     if accessor.get("normalized"):
@@ -211,7 +220,9 @@ def _apply_sparse(
     if not isinstance(sparse, dict):
         raise InputError(f"{where}: sparse is not an object", _str(path))
     count = _natural(sparse, "count", None, f"{where} sparse", path)
-    indices_info, values_info = sparse.get("indices") or {}, sparse.get("values") or {}
+    indices_info, values_info = sparse.get("indices"), sparse.get("values")
+    if not isinstance(indices_info, dict) or not isinstance(values_info, dict):
+        raise InputError(f"{where}: sparse indices and values must be objects", _str(path))
     index_type = indices_info.get("componentType")
     if index_type not in SPARSE_INDEX_TYPES:
         raise InputError(f"{where}: sparse indices have invalid componentType {index_type!r}", _str(path))
