@@ -296,10 +296,10 @@ def test_a_zero_rotation_key_is_refused(run_cli, rig):
                                      "[0.0, 0.0, 0.0, 0.0] is zero or not finite, so it is no rotation")
 
 
-@pytest.mark.parametrize("rotation", [[0, 0, 0, 0], [0, 0, 0, 1e-200]], ids=["zero", "underflowing"])
+@pytest.mark.parametrize("rotation", [[0, 0, 0, 0], [-0.0, 0, -0.0, 0]], ids=["zero", "negative zero"])
 def test_a_zero_node_rotation_is_refused(run_cli, rig, rotation):
     line = refused(run_cli, edit(rig, lambda d: d["nodes"][2].update(rotation=rotation)))
-    assert line.startswith("node 2 'tip': rotation [0.0, 0.0, 0.0, ") and line.endswith(
+    assert line.startswith(f"node 2 'tip': rotation {[float(x) for x in rotation]}") and line.endswith(
         "is zero or not finite, so it is no rotation")
 
 
@@ -535,3 +535,42 @@ def test_degenerate_but_valid_values_give_no_raw_numpy_warning(run_cli, rig, cha
             code, _, stderr = run_cli(*args)
         assert code in (0, 1), stderr
         assert "RuntimeWarning" not in stderr and not [w for w in caught if issubclass(w.category, RuntimeWarning)]
+
+
+HUGE_VALUES = {
+    "position": (lambda g: put_floats(g, POSITION, 1, [3e38, 3e38, 3e38]),
+                 "mesh 0 primitive 0: POSITION accessor 0 has the value 3e+38 at vertex 1, beyond the 1e+15 dqtool "
+                 "computes with (its squares and products would overflow)"),
+    "weight": (lambda g: put_floats(g, WEIGHTS, 2, [3e38, 3e38, 0, 0]),
+               "mesh 0 primitive 0: WEIGHTS_0 accessor 3 has the value 3e+38 at vertex 2, beyond the 1e+15 dqtool "
+               "computes with (its squares and products would overflow)"),
+    "inverse bind": (lambda g: put_floats(g, INVERSE_BINDS, 1, [3e38, 0, 0, 0, 0, 3e38, 0, 0, 0, 0, 3e38, 0, 0, 0, 0, 1]),
+                     "skin 0 'cylinder': inverseBindMatrices accessor 5: the inverse bind matrix of joint 1 (node 1 "
+                     "'elbow') holds a value beyond the 1e+15 dqtool computes with (1 joint so)"),
+    "rotation key": (lambda g: put_floats(g, ROTATIONS, 1, [3e38, 3e38, 0, 0]),
+                     "animation 0 'bend' sampler 0: output accessor 7 has the value 3e+38 at element 1, beyond the "
+                     "1e+15 dqtool computes with (its squares and products would overflow)"),
+    "node translation": (lambda g: edit(g, lambda d: d["nodes"][1].update(translation=[0, 1e308, 0])),
+                         "node 1 'elbow': translation [0.0, 1e+308, 0.0] is beyond the 1e+15 dqtool computes with"),
+    "node matrix": (lambda g: edit(g, lambda d: d["nodes"][2].update(matrix=[1e20] + [0] * 14 + [1])),
+                    "node 2 'tip': matrix holds a value beyond the 1e+15 dqtool computes with"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(HUGE_VALUES))
+@pytest.mark.parametrize("command", ["convert", "validate", "radii"])
+def test_a_value_too_large_to_compute_with_is_refused_before_any_numpy_warning(run_cli, rig, case, command):
+    change, message = HUGE_VALUES[case]
+    change(rig)
+    after = ("-o", rig.parent.parent / "out" / "r.glb") if command == "radii" else ()
+    assert refused(run_cli, rig, command=command, after=after) == message
+
+
+def test_a_huge_but_usable_node_rotation_is_normalised(run_cli, rig):
+    from dqtool.io.gltf import read_gltf
+
+    edit(rig, lambda d: d["nodes"][1].update(rotation=[1e300, 1e300, 0, 0]))
+    out, lines = converted(run_cli, rig)
+    assert lines == [f"dqtool: warning: {rig}: 1 rotations that were not unit quaternions normalised (first: node 1 "
+                     "'elbow', length 1.41421e+300)"]
+    np.testing.assert_allclose(read_gltf(out).nodes.rotation[1], [0.5**0.5, 0.5**0.5, 0, 0])

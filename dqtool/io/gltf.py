@@ -49,10 +49,12 @@ from dqtool.io.gltf_checks import check_document, label
 from dqtool.io.gltf_document import TOO_DEEP, load_document
 from dqtool.io.gltf_values import (
     KEY_UNIT_TOLERANCE,
+    MAX_MAGNITUDE,
     BatchedChecks,
     Repairs,
     check_joint_range,
     check_weights,
+    first_bad_row,
     require_finite,
     unit_rotations,
 )
@@ -277,18 +279,29 @@ def _read_nodes(doc: dict[str, Any], repairs: Repairs, path: Path) -> Nodes:
 
     rotation = unit_rotations(vectors("rotation", (0.0, 0.0, 0.0, 1.0)), lambda i: label("node", i, raw[i]),
                               repairs, path)  # fmt: skip
+    translation, scale = vectors("translation", (0.0,) * 3), vectors("scale", (1.0,) * 3)
+    _bounded_translations(translation, raw, path)  # an overflowing scale is refused where transforms are composed
     nodes = Nodes(
         names=[str(n.get("name", "")) for n in raw],
         parents=parents,
-        translation=vectors("translation", (0.0,) * 3),
+        translation=translation,
         rotation=rotation,
-        scale=vectors("scale", (1.0,) * 3),
+        scale=scale,
         has_matrix=np.array(["matrix" in n for n in raw], dtype=bool).reshape(count),
         extras=[{k: copy.deepcopy(v) for k, v in n.items() if k not in NODE_KEYS} for n in raw],
     )
     if nodes.has_matrix.any():
         _set_matrices(nodes, raw, path)
     return nodes
+
+
+def _bounded_translations(values: np.ndarray, raw: list[dict[str, Any]], path: Path) -> None:
+    """``(N, 3)`` node translations within the magnitude dqtool computes with (their squares are taken)."""
+    huge = np.abs(values) > MAX_MAGNITUDE
+    if huge.any():
+        node = first_bad_row(huge)[0]
+        raise _fail(f"{label('node', node, raw[node])}: translation {values[node].tolist()} is beyond the "
+                    f"{MAX_MAGNITUDE:g} dqtool computes with", path)
 
 
 def _parents(raw: list[dict[str, Any]], path: Path) -> np.ndarray:
@@ -326,7 +339,12 @@ def _node_on_cycle(parents: np.ndarray) -> int:
 def _set_matrices(nodes: Nodes, raw: list[dict[str, Any]], path: Path) -> None:
     """Store matrix nodes' matrices and their TRS decomposition (other rows: the TRS composed)."""
     which = np.flatnonzero(nodes.has_matrix)
-    columns = np.array([raw[i]["matrix"] for i in which], dtype=np.float64)
+    columns = np.array([raw[i]["matrix"] for i in which], dtype=np.float64).reshape(-1, 16)
+    huge = np.abs(columns) > MAX_MAGNITUDE
+    if huge.any():
+        node = int(which[first_bad_row(huge)[0]])
+        raise _fail(f"{label('node', node, raw[node])}: matrix holds a value beyond the {MAX_MAGNITUDE:g} dqtool "
+                    "computes with", path)
     matrices = columns.reshape(-1, 4, 4).transpose(0, 2, 1)  # glTF is column-major
     projective = np.abs(matrices[:, 3] - (0.0, 0.0, 0.0, 1.0)).max(axis=1) > AFFINE_TOLERANCE
     if projective.any():

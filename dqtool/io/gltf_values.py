@@ -20,6 +20,10 @@ NODE_UNIT_TOLERANCE = 5e-5
 KEY_UNIT_TOLERANCE = 1e-3
 """The same for rotation keys, which the validator does not check: exported keys are often off by a few 1e-4
 (SimpleSkin's by 2.3e-4), and interpolation normalises them anyway."""
+MAX_MAGNITUDE = 1e15
+"""The largest magnitude of a number dqtool computes with (coordinates, scales, weights): far beyond what float32
+vertex data places with any precision, and small enough that squares, products along a hierarchy and float32
+results do not overflow."""
 SINGULAR_DETERMINANT = 1e-12
 """A 3x3 part whose determinant is below this times its largest entry cubed counts as singular (scale-free)."""
 
@@ -46,21 +50,34 @@ def first_bad_row(bad: np.ndarray) -> tuple[int, int]:
     return int(np.argmax(rows)), int(np.count_nonzero(rows))
 
 
-def require_finite(values: np.ndarray, what: str, row_name: str, path: Path) -> None:
-    """Refuse ``values`` ``(R, ...)`` float with a NaN or infinity, naming the first bad row (``vertex 12``).
+def require_finite(values: np.ndarray, what: str, row_name: str, path: Path, limit: float | None = MAX_MAGNITUDE
+                   ) -> None:  # fmt: skip
+    """Refuse ``values`` ``(R, ...)`` float with a NaN or infinity, or (unless ``limit`` is None) a magnitude above
+    ``limit``, naming the first bad row (``vertex 12``).
 
     Args:
         what: the object (``mesh 0 primitive 0: NORMAL accessor 3``), the start of the message.
         row_name: what a row is (``vertex``, ``key``).
     """
-    if values.dtype.kind != "f":
+    if values.dtype.kind != "f" or values.size == 0 or _within(values, limit):
         return
     finite = np.isfinite(values)
-    if finite.all():
-        return
-    first, count = first_bad_row(~finite)
+    if not finite.all():
+        first, count = first_bad_row(~finite)
+        more = f" and {count - 1} more" if count > 1 else ""
+        raise InputError(f"{what} has a non-finite value at {row_name} {first}{more} (NaN or infinity)", str(path))
+    first, count = first_bad_row(np.abs(values) > limit)
     more = f" and {count - 1} more" if count > 1 else ""
-    raise InputError(f"{what} has a non-finite value at {row_name} {first}{more} (NaN or infinity)", str(path))
+    largest = values[first].reshape(-1)[np.argmax(np.abs(values[first]).reshape(-1))]
+    raise InputError(f"{what} has the value {largest:g} at {row_name} {first}{more}, beyond the {limit:g} "
+                     "dqtool computes with (its squares and products would overflow)", str(path))
+
+
+def _within(values: np.ndarray, limit: float | None) -> bool:
+    """All finite and, with a limit, of magnitude at most ``limit`` (NaN fails every comparison)."""
+    if limit is None:
+        return bool(np.isfinite(values.sum()) or np.isfinite(values).all())  # a sum is finite if every value is
+    return bool(values.min() >= -limit and values.max() <= limit)
 
 
 def _rows(count: int, row_name: str) -> str:
@@ -82,8 +99,10 @@ def unit_rotations(q: np.ndarray, row_label: Callable[[int], str], repairs: Repa
     squared = np.einsum("ij,ij->i", q, q)
     if len(q) == 0 or (squared.min() >= (1 - tolerance) ** 2 and squared.max() <= (1 + tolerance) ** 2):
         return q  # NaN fails both comparisons
-    length = np.sqrt(squared)
-    unusable = ~(length > 0) | ~np.isfinite(length)  # NaN and infinity too
+    largest = np.abs(q).max(axis=1)
+    unusable = ~(largest > 0) | ~np.isfinite(largest)  # NaN and infinity too
+    scaled = q / np.where(unusable, 1.0, largest)[:, None]  # squares of 1e300 would overflow
+    length = largest * np.sqrt(np.einsum("ij,ij->i", scaled, scaled))
     if unusable.any():
         first, count = first_bad_row(unusable)
         more = f" ({count} rotations so)" if count > 1 else ""
@@ -95,7 +114,7 @@ def unit_rotations(q: np.ndarray, row_label: Callable[[int], str], repairs: Repa
     first, count = first_bad_row(off)
     repairs.note("rotations that were not unit quaternions normalised",
                  f"{row_label(first)}, length {length[first]:.6g}", count)
-    return q / length[:, None]
+    return scaled / (length / largest)[:, None]
 
 
 def check_key_times(times: np.ndarray, what: str, path: Path) -> None:
@@ -109,7 +128,7 @@ def check_key_times(times: np.ndarray, what: str, path: Path) -> None:
     steps = times[1:] - times[:-1]  # np.diff costs five times more on a short array
     if times[0] >= 0 and math.isfinite(times[-1]) and (len(steps) == 0 or steps.min() > 0):
         return  # a NaN or infinity inside makes a step NaN or negative
-    require_finite(times, what, "key", path)
+    require_finite(times, what, "key", path, limit=None)
     if times[0] < 0:
         raise InputError(f"{what}: key 0 is at {times[0]:g} s; key times must be >= 0", str(path))
     if not (steps > 0).all():
@@ -130,6 +149,11 @@ def check_inverse_binds(matrices: np.ndarray, where: str, joint_label: Callable[
         first, count = first_bad_row(~finite)
         raise InputError(f"{where}: the inverse bind matrix of {joint_label(first)} holds NaN or infinity "
                          f"({_rows(count, 'joint')} so)", str(path))
+    huge = (np.abs(matrices) > MAX_MAGNITUDE).any(axis=(1, 2))
+    if huge.any():
+        first, count = first_bad_row(huge)
+        raise InputError(f"{where}: the inverse bind matrix of {joint_label(first)} holds a value beyond the "
+                         f"{MAX_MAGNITUDE:g} dqtool computes with ({_rows(count, 'joint')} so)", str(path))
     upper = matrices[:, :3, :3]
     largest = np.abs(upper).max(axis=(1, 2), initial=0.0)
     singular = ~(np.abs(np.linalg.det(upper)) > SINGULAR_DETERMINANT * largest**3) | (largest == 0)
@@ -200,6 +224,7 @@ class BatchedChecks:
         self.times.append((times, what))
 
     def add_finite(self, values: np.ndarray, what: str, row_name: str) -> None:
+        """``values`` must be finite and within MAX_MAGNITUDE (:func:`require_finite`)."""
         self.finite.append((values, what, row_name))
 
     def add_rotations(self, q: np.ndarray, row_label: Callable[[int], str], tolerance: float) -> None:
@@ -210,7 +235,7 @@ class BatchedChecks:
         self.binds.append((matrices, where, joint_label))
 
     def run(self) -> None:
-        if self.finite and not np.isfinite(np.concatenate([v.reshape(-1) for v, _, _ in self.finite]).sum()):
+        if self.finite and not _within(np.concatenate([v.reshape(-1) for v, _, _ in self.finite]), MAX_MAGNITUDE):
             for values, what, row_name in self.finite:
                 require_finite(values, what, row_name, self.path)
         if self.times and not _all_increasing([t for t, _ in self.times]):
@@ -239,8 +264,9 @@ def _all_increasing(arrays: list[np.ndarray]) -> bool:
 
 
 def _all_invertible(matrices: np.ndarray) -> bool:
-    """Every ``(J, 4, 4)`` matrix finite with a non-singular 3x3 part (as :func:`check_inverse_binds`)."""
-    if not np.isfinite(matrices.sum()):
+    """Every ``(J, 4, 4)`` matrix finite and within MAX_MAGNITUDE, with a non-singular 3x3 part (as
+    :func:`check_inverse_binds`)."""
+    if not _within(matrices, MAX_MAGNITUDE):
         return False
     upper = matrices[:, :3, :3]
     largest = np.abs(upper).reshape(len(upper), 9).max(axis=1, initial=0.0)
