@@ -1,4 +1,5 @@
-"""The glTF reader's checks on decoded values: what must be finite, increasing, invertible or unit-able.
+"""The glTF reader's checks on decoded values: what must be finite (and within MAX_MAGNITUDE), increasing,
+invertible or unit-able.
 
 Each check is vectorised over the rows of one array and refuses in one :class:`~dqtool.errors.InputError` line
 naming the object, the first offending row and how many there are.  The one repair, normalising a rotation that is
