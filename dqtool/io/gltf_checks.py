@@ -31,6 +31,7 @@ PRIMITIVE_MODES = ("points", "lines", "line loop", "line strip", "triangles", "t
 NODE_VECTORS = {"translation": 3, "rotation": 4, "scale": 3, "matrix": 16}
 SHOWN_CHARACTERS = 40
 MAX_FLOAT = int(sys.float_info.max)
+_NUMBER, _INT = {float, int}, {int}  # JSON floats are finite: the parser refuses the others
 
 
 def check_document(doc: dict[str, Any], path: Path) -> None:
@@ -167,6 +168,8 @@ class _Checker:
 
     def nodes(self) -> None:
         for i, node in enumerate(self.objects("nodes")):
+            if self.plain_node(node):
+                continue
             where = label("node", i, node)
             self.name(node, where)
             self.index_list(node, "children", "nodes", where)
@@ -175,6 +178,27 @@ class _Checker:
             for key, length in NODE_VECTORS.items():
                 self.numbers(node, key, where, length)
             self.numbers(node, "weights", where)
+
+    def plain_node(self, node: dict[str, Any]) -> bool:
+        """True when a node passes :meth:`nodes` for certain: the common case, tested in a third of the time
+        (a False only means the full checks run)."""
+        if type(node.get("name", "")) is not str:
+            return False
+        for key, length in NODE_VECTORS.items():
+            values = node.get(key)
+            if values is not None and (type(values) is not list or len(values) != length
+                                       or not _NUMBER.issuperset(map(type, values))
+                                       or max(map(abs, values)) > MAX_FLOAT):  # fmt: skip
+                return False
+        children = node.get("children")
+        if children is not None and (type(children) is not list or not _INT.issuperset(map(type, children))
+                                     or (children and not (min(children) >= 0 and max(children) < self.counts["nodes"]))):  # fmt: skip
+            return False
+        for key, target in (("mesh", "meshes"), ("skin", "skins"), ("camera", "cameras")):
+            value = node.get(key)
+            if value is not None and not (type(value) is int and 0 <= value < self.counts[target]):
+                return False
+        return "weights" not in node
 
     def skins(self) -> None:
         for i, skin in enumerate(self.objects("skins")):
