@@ -416,7 +416,7 @@ def _read_mesh(mesh: dict[str, Any], index: int, read: Callable, path: Path) -> 
     weights = _morph_weights(mesh, index, primitives, path)
     extras = {k: copy.deepcopy(v) for k, v in mesh.items() if k not in MESH_KEYS}
     target_names: list[str] = []
-    if isinstance(extras.get("extras"), dict) and "targetNames" in extras["extras"]:
+    if isinstance(extras.get("extras"), dict) and isinstance(extras["extras"].get("targetNames"), list):
         target_names = [str(name) for name in extras["extras"].pop("targetNames")]
         if not extras["extras"]:
             del extras["extras"]

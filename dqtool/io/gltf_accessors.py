@@ -69,9 +69,9 @@ def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: s
     accessor = _element(doc, "accessors", index, "accessor", path)
     where = f"accessor {index}"
     component_type = accessor.get("componentType")
-    if component_type not in COMPONENT_DTYPES:
+    if not _is_int(component_type) or component_type not in COMPONENT_DTYPES:
         raise InputError(f"{where}: unknown componentType {component_type!r}", _str(path))
-    if accessor.get("type") not in TYPE_COMPONENTS:
+    if not isinstance(accessor.get("type"), str) or accessor["type"] not in TYPE_COMPONENTS:
         raise InputError(f"{where}: unknown type {accessor.get('type')!r}", _str(path))
     count = _natural(accessor, "count", None, where, path)
     components = TYPE_COMPONENTS[accessor["type"]]

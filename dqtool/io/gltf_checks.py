@@ -94,7 +94,14 @@ class _Checker:
 
     # ----------------------------------------------------------------------------------------------- generic
 
+    def no_nulls(self, obj: dict[str, Any], where: str) -> None:
+        """glTF has no null properties; the reader would take one for a value (one C-level test per object)."""
+        if None in obj.values():
+            key = next(k for k, v in obj.items() if v is None)
+            raise self.fail(f"{where}: {key} is null; leave it out or give it a value")
+
     def top_level(self) -> None:
+        self.no_nulls(self.doc, "the document")
         for key, kind in OBJECT_LISTS.items():
             items = self.doc.get(key, [])
             if not isinstance(items, list):
@@ -102,6 +109,7 @@ class _Checker:
             for i, item in enumerate(items):
                 if not isinstance(item, dict):
                     raise self.fail(f"{kind} {i} must be an object, got {_type_name(item)} {shown(item)}")
+                self.no_nulls(item, label(kind, i, item))
             self.counts[key] = len(items)
         for key in STRING_LISTS:
             names = self.doc.get(key, [])
@@ -163,7 +171,7 @@ class _Checker:
     def scenes(self) -> None:
         if "scene" in self.doc:
             self.index(self.doc, "scene", "scenes", "the default scene")
-        for i, scene in enumerate(self.objects("scenes")):
+        for i, scene in enumerate(self.objects("scenes")):  # null properties were refused in top_level()
             self.index_list(scene, "nodes", "nodes", label("scene", i, scene))
 
     def nodes(self) -> None:
@@ -221,6 +229,7 @@ class _Checker:
     def primitive(self, primitive: Any, where: str) -> None:
         if not isinstance(primitive, dict):
             raise self.fail(f"{where} must be an object, got {_type_name(primitive)}")
+        self.no_nulls(primitive, where)
         self.attribute_map(self.object_at(primitive, "attributes", where, required=True), "attributes", where)
         self.index(primitive, "indices", "accessors", where)
         self.index(primitive, "material", "materials", where)
@@ -236,9 +245,11 @@ class _Checker:
         for t, target in enumerate(targets):
             if not isinstance(target, dict):
                 raise self.fail(f"{where}: target {t} must be an object, got {_type_name(target)}")
+            self.no_nulls(target, f"{where}: target {t}")
             self.attribute_map(target, f"target {t}", where)
 
     def attribute_map(self, attributes: dict[str, Any], what: str, where: str) -> None:
+        self.no_nulls(attributes, f"{where}: {what}")
         for name, accessor in attributes.items():
             self.index_value(accessor, f"{what} {name} accessor {shown(accessor)}", "accessors", where)
 
@@ -256,6 +267,8 @@ class _Checker:
         items = obj.get(key, [])
         if not isinstance(items, list) or not all(isinstance(item, dict) for item in items):
             raise self.fail(f"{where}: {key} must be a list of objects, got {shown(items)}")
+        for i, item in enumerate(items):
+            self.no_nulls(item, f"{where} {key[:-1]} {i}")
         return items
 
     def sampler(self, sampler: dict[str, Any], at: tuple[str, str, int]) -> None:
@@ -281,6 +294,7 @@ class _Checker:
         if not is_index(sampler) or not 0 <= sampler < sampler_count:
             raise self.fail(f"{where}: sampler {shown(sampler)} does not exist (the animation has {sampler_count})")
         target = self.object_at(channel, "target", where, required=True)
+        self.no_nulls(target, f"{where} target")
         self.index(target, "node", "nodes", f"{where} target")
         if not isinstance(target.get("path"), str):
             raise self.fail(f"{where}: target path must be a string, got {shown(target.get('path'))}")
