@@ -460,9 +460,9 @@ def _read_primitive(primitive: dict[str, Any], where: str, read: Callable, path:
 
     numbered = _numbered_attributes(attributes, where, path)
     joints = [attribute(n, attributes[n], (4,)) for n in numbered["JOINTS"]]
-    weights = [attribute(n, attributes[n], (4,)) for n in numbered["WEIGHTS"]]
-    if weights:
-        weights = np.concatenate(weights, axis=1).astype(np.float32)
+    weight_sets = [attribute(n, attributes[n], (4,)) for n in numbered["WEIGHTS"]]
+    weights = np.concatenate(weight_sets, axis=1).astype(np.float32) if weight_sets else None
+    if weights is not None:
         check_weights(weights, [attributes[n] for n in numbered["WEIGHTS"]], where, path)
     known = {"POSITION", "NORMAL", "TANGENT"}.union(*numbered.values())
     return Primitive(
@@ -472,7 +472,7 @@ def _read_primitive(primitive: dict[str, Any], where: str, read: Callable, path:
         texcoords=[attribute(n, attributes[n], (2,)).astype(np.float32) for n in numbered["TEXCOORD"]],
         colors=[attribute(n, attributes[n], (3, 4)).astype(np.float32) for n in numbered["COLOR"]],
         joints=np.concatenate(joints, axis=1).astype(np.int64) if joints else None,
-        weights=weights if len(weights) else None,
+        weights=weights,
         indices=_read_indices(primitive, where, read, vertex_count, path),
         mode=int(primitive.get("mode", 4)),
         targets=[
