@@ -27,6 +27,13 @@ from .model import INTERPOLATIONS, TRS_PATHS, Animation, Asset, Channel, Mesh, l
 _STEP_TOLERANCE = 1e-6
 
 
+MAX_FPS = 1000.0
+"""The highest sampling rate a bake takes, in frames per second."""
+MAX_FRAMES = 100_000
+"""The most frames one bake samples, all its animations together (its work and output grow with them), and the
+most time codes the USD reader samples one animated prim transform at."""
+
+
 def frame_times(animation: Animation | None, fps: float) -> np.ndarray:
     """Times from the animation's first key to its last at ``1/fps`` steps, the last key always included.
 

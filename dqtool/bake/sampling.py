@@ -9,6 +9,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from .. import animation as anim
+from ..animation import MAX_FPS, MAX_FRAMES  # the ceilings live with the sampling they bound (readers use them too)
 from ..errors import InputError
 from ..model import Asset
 from ..skinning import accel
@@ -72,10 +73,6 @@ def no_progress(description: str, total: int):
     yield lambda n=1: None
 
 
-MAX_FPS = 1000.0
-"""The highest sampling rate a bake takes, in frames per second."""
-MAX_FRAMES = 100_000
-"""The most frames one bake samples, all its animations together (its work and output grow with them)."""
 
 
 def check_frame_budget(asset: Asset, options: BakeOptions) -> None:

@@ -83,6 +83,20 @@ def read_regular(file: Path, length: int, where: str, asset: Path, shown: str) -
     return data
 
 
+def regular_file_or_missing(file: Path, where: str, asset: Path, shown: str) -> bool:
+    """Whether ``file`` exists; one that exists must be a regular file (``os.stat`` tells without opening it, so a
+    FIFO does not block): for a reference usd-core opens itself, after this check."""
+    try:
+        mode = os.stat(file).st_mode
+    except FileNotFoundError:
+        return False
+    except OSError as error:
+        raise InputError(f"{where} {shown!r}: cannot read: {error.strerror or error}", str(asset)) from None
+    if not stat.S_ISREG(mode):
+        raise InputError(f"{where} {shown!r}: not a regular file", str(asset))
+    return True
+
+
 def _kind_name(mode: int) -> str:
     kinds = {stat.S_ISDIR: "a folder", stat.S_ISFIFO: "a FIFO", stat.S_ISCHR: "a character device",
              stat.S_ISBLK: "a block device", stat.S_ISSOCK: "a socket"}

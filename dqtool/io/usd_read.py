@@ -37,30 +37,31 @@ reported there too (blend shape inbetweens, non-mesh skinned prims, time-sampled
 
 from __future__ import annotations
 
-import contextlib
-import os
-import re
-import sys
-import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from . import paths
 from ..mathx import quat
-from ..model import RADIUS_ATTRIBUTE, Animation, Asset, Channel, Instance, Mesh, Nodes, Primitive, Skin
+from ..model import RADIUS_ATTRIBUTE, Asset, Instance, Mesh, Nodes, Primitive, Skin
+from .usd_animation import EXACT_TRS, AnimationReader
+from .usd_layers import open_stage, usd_diagnostics
+from .usd_values import (
+    descendants,
+    display_name,
+    fan_triangulate,
+    local_from_skel_space,
+    matrices_from_gf,
+    matrix_from_gf,
+    per_point_values,
+    remembered,
+    transform_normals,
+    transform_points,
+)
 
-# Tolerances for the repairs the reader makes (and reports).
-QUATERNION_TOLERANCE = 1e-6
+# Tolerance for the weight repair the reader makes (and reports).
 WEIGHT_SUM_TOLERANCE = 1e-5
-_EXACT_TRS = 1e-9
-_CORNERS_AGREE = 1e-6
-
-# "Warning: in _Init at line 109 of /opt/USD/pxr/usd/usdSkel/x.cpp -- " before usd-core's message
-_DIAGNOSTIC = re.compile(r"^[A-Za-z ]+: in \S+ at line \d+ of \S+ -- ")
 
 RADIUS_PRIMVAR = "dqtool:jointRadius"
 DQTOOL_PRIMVAR_NAMESPACE = "dqtool:"
@@ -78,110 +79,15 @@ def read_usd(path: str | Path) -> Asset:
         ``endTimeCode``, ``source``), ``passthrough["warnings"]`` what was repaired or left out.
 
     Raises:
-        InputError: the file cannot be opened, or a rig in it is invalid (one line naming the prim).
+        InputError: the file cannot be opened, a layer it names may not be read (:mod:`dqtool.io.usd_layers`), or a
+            rig in it is invalid (one line naming the prim).
     """
-    from pxr import Tf, Usd
-
     path = Path(path)
     diagnostics: list[str] = []
     with usd_diagnostics(diagnostics):
-        try:
-            check_root_sublayers(path)
-            stage = Usd.Stage.Open(str(path))
-        except Tf.ErrorException as error:
-            raise InputError(f"cannot open as USD: {_first_line(error)}", str(path)) from None
-        if stage is None:
-            raise InputError("cannot open as USD", str(path))
-        check_layer_paths(stage, path)
-        asset = _StageReader(stage, path).read()
+        asset = _StageReader(open_stage(path), path).read()
     asset.passthrough["warnings"] += [f"usd-core: {line}" for line in dict.fromkeys(diagnostics)]
     return asset
-
-
-def check_root_sublayers(path: Path) -> None:
-    """Before the stage is composed: the root layer's sublayers must be regular files (a FIFO or a device would
-    block or never end) inside the asset's folder unless ``--allow-external-paths``."""
-    from pxr import Sdf
-
-    root = Sdf.Layer.FindOrOpen(str(path))
-    for spelled in root.subLayerPaths if root is not None else []:
-        file = paths.inside_folder(Path(root.ComputeAbsolutePath(spelled)), "subLayer", path, spelled)
-        if file.exists() and not file.is_file():
-            raise InputError(f"subLayer {spelled!r}: not a regular file", str(path))
-
-
-def check_layer_paths(stage, path: Path) -> None:
-    """Refuse a stage that composed a layer (sublayer, reference, payload) from outside the asset's folder, unless
-    ``--allow-external-paths`` (``dqtool.io.paths``); checked after opening, before anything of the stage is used."""
-    root = stage.GetRootLayer()
-    for layer in stage.GetUsedLayers():
-        if layer.anonymous or not layer.realPath or layer == root:
-            continue
-        real = layer.realPath.split("[", 1)[0]  # a file inside a package: "pkg.usdz[inner.usdc]"
-        paths.inside_folder(Path(real), "layer", path, real)
-
-
-@contextlib.contextmanager
-def usd_diagnostics(sink: list[str]) -> Iterator[None]:
-    """Collect what usd-core prints on stderr (its C++ warnings) into ``sink``, one condensed line each, instead of
-    letting it reach the terminal, so that a command's output stays its own."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as capture:
-        os.dup2(capture.fileno(), 2)
-        try:
-            yield
-        finally:
-            sys.stderr.flush()
-            os.dup2(saved, 2)
-            os.close(saved)
-            capture.seek(0)
-            for line in capture.read().decode(errors="replace").splitlines():
-                if line.strip():
-                    sink.append(_DIAGNOSTIC.sub("", line.strip()))
-
-
-# ------------------------------------------------------------------------------------------------ pxr <-> numpy
-
-
-def matrices_from_gf(values) -> np.ndarray:
-    """A ``Vt.Matrix4dArray`` (or list of ``Gf.Matrix4d``) -> ``(J, 4, 4)`` float64 column-vector matrices."""
-    array = np.array([np.array(m) for m in values], dtype=np.float64).reshape(-1, 4, 4)
-    return np.swapaxes(array, -1, -2)
-
-
-def matrix_from_gf(value) -> np.ndarray:
-    """A ``Gf.Matrix4d`` (row-vector convention) -> ``(4, 4)`` float64 column-vector matrix."""
-    return np.array(value, dtype=np.float64).reshape(4, 4).T
-
-
-def transform_points(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """``(4, 4)`` matrix applied to ``(N, 3)`` points -> ``(N, 3)`` float64."""
-    return np.asarray(points, np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
-
-
-def transform_normals(matrix: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Normals through the inverse transpose of ``matrix``'s 3x3 part, renormalised.
-
-    Returns:
-        ``(unit normals (N, 3) float64, per-normal scale (N,) float64)``: the factor that made each unit, so that
-        normal offsets can be mapped consistently (``offset @ M.T * scale``).
-    """
-    inverse_transpose = np.linalg.inv(matrix[:3, :3]).T
-    mapped = np.asarray(normals, np.float64) @ inverse_transpose.T
-    length = np.linalg.norm(mapped, axis=1)
-    scale = np.where(length > 0, 1.0 / np.where(length > 0, length, 1.0), 0.0)
-    return mapped * scale[:, None], scale
-
-
-def _first_line(error: Exception) -> str:
-    """The first message of a ``Tf.ErrorException``, without the C++ function and source file it names."""
-    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
-    if not lines:
-        return error.__class__.__name__
-    message = lines[0]
-    quoted = re.search(r" : '(.*)'?$", message)
-    return quoted.group(1).rstrip("'") if quoted else message
 
 
 # -------------------------------------------------------------------------------------------- the model builder
@@ -208,7 +114,7 @@ class _NodeList:
         matrices = np.array(self.matrices, dtype=np.float64).reshape(-1, 4, 4)
         translation, rotation, scale = quat.decompose(matrices)
         rebuilt = quat.compose(translation, rotation, scale)
-        tolerance = _EXACT_TRS * (1.0 + np.abs(matrices).max(axis=(1, 2), initial=0.0))
+        tolerance = EXACT_TRS * (1.0 + np.abs(matrices).max(axis=(1, 2), initial=0.0))
         inexact = np.abs(rebuilt - matrices).max(axis=(1, 2), initial=0.0) > tolerance
         return Nodes(
             names=self.names,
@@ -223,7 +129,7 @@ class _NodeList:
 
 
 @dataclass
-class _SkeletonRecord:
+class SkeletonRecord:
     """What the rest of the reader needs to know about one Skeleton."""
 
     path: str
@@ -236,7 +142,7 @@ class _SkeletonRecord:
     meshes: list[tuple[int, list[str]]] = field(default_factory=list)  # (mesh node, its skel:blendShapes)
 
 
-class _StageReader:
+class _StageReader(AnimationReader):
     """One read of one stage: walks SkelRoots, then the remaining meshes, and assembles the Asset."""
 
     def __init__(self, stage, path: Path):
@@ -249,7 +155,7 @@ class _StageReader:
         self.meshes: list[Mesh] = []
         self.instances: list[Instance] = []
         self.warnings: list[str] = []
-        self.skeletons: dict[str, _SkeletonRecord] = {}
+        self.skeletons: dict[str, SkeletonRecord] = {}
         self.consumed: set[str] = set()
         self.node_prims: dict[int, tuple[str, int]] = {}  # node -> (prim path, parent node) for xform animation
         self.tcps = float(stage.GetTimeCodesPerSecond()) or 24.0
@@ -340,19 +246,19 @@ class _StageReader:
         cache = UsdSkel.Cache()
         cache.Populate(root, self.predicate)
         root_node, root_world = self.add_prim_node(root_prim, -1, np.eye(4), "SkelRoot")
-        order = {str(prim.GetPath()): k for k, prim in enumerate(_descendants(root_prim, self.predicate))}
+        order = {str(prim.GetPath()): k for k, prim in enumerate(descendants(root_prim, self.predicate))}
         targets = []
         for binding in cache.ComputeSkelBindings(root, self.predicate):
             record = self._skeleton(binding.GetSkeleton(), cache, root_prim, root_node, root_world)
             targets += [(query, record) for query in binding.GetSkinningTargets()]
-        for prim in _descendants(root_prim, self.predicate):
+        for prim in descendants(root_prim, self.predicate):
             if prim.IsA(UsdSkel.Skeleton):
                 self._skeleton(UsdSkel.Skeleton(prim), cache, root_prim, root_node, root_world)
         targets.sort(key=lambda item: order.get(str(item[0].GetPrim().GetPath()), len(order)))
         for query, record in targets:
             self._read_skinning_target(query, record)
 
-    def _skeleton(self, skeleton, cache, root_prim, root_node: int, root_world: np.ndarray) -> _SkeletonRecord:
+    def _skeleton(self, skeleton, cache, root_prim, root_node: int, root_world: np.ndarray) -> SkeletonRecord:
         """The record of a Skeleton, reading it (nodes, skin) the first time it is met."""
         prim = skeleton.GetPrim()
         key = str(prim.GetPath())
@@ -365,7 +271,7 @@ class _StageReader:
         query = cache.GetSkelQuery(skeleton)
         anim_query = query.GetAnimQuery() if query else None
         anim_path = str(anim_query.GetPrim().GetPath()) if anim_query else None
-        record = _SkeletonRecord(key, node, None, joint_paths, [], anim_path, world)
+        record = SkeletonRecord(key, node, None, joint_paths, [], anim_path, world)
         self.skeletons[key] = record
         if not joint_paths:
             self.warn(f"{key}: skeleton has no joints: no skin")
@@ -373,7 +279,7 @@ class _StageReader:
         self._read_joints(skeleton, record)
         return record
 
-    def _read_joints(self, skeleton, record: _SkeletonRecord) -> None:
+    def _read_joints(self, skeleton, record: SkeletonRecord) -> None:
         from pxr import UsdSkel, Vt
 
         path = record.path
@@ -396,7 +302,7 @@ class _StageReader:
         singular = np.flatnonzero(np.abs(np.linalg.det(bind)) < 1e-12)
         if len(singular):
             raise self.fail(path, f"bindTransforms of joint {int(singular[0])} ({joints[singular[0]]}) is singular")
-        names = _remembered(skeleton.GetPrim(), "dqtool:jointNames", [j.rsplit("/", 1)[-1] for j in joints])
+        names = remembered(skeleton.GetPrim(), "dqtool:jointNames", [j.rsplit("/", 1)[-1] for j in joints])
         for j, joint in enumerate(joints):
             parent = record.node if parents[j] < 0 else record.joint_nodes[parents[j]]
             record.joint_nodes.append(self.nodes.add(names[j], int(parent), rest[j],
@@ -421,7 +327,7 @@ class _StageReader:
 
     # --------------------------------------------------------------------------------------- skinned meshes
 
-    def _read_skinning_target(self, query, record: _SkeletonRecord) -> None:
+    def _read_skinning_target(self, query, record: SkeletonRecord) -> None:
         from pxr import UsdGeom
 
         prim = query.GetPrim()
@@ -498,7 +404,7 @@ class _StageReader:
             raise self.fail(where, f"{primvar.GetAttr().GetName()} holds no numbers (type "
                                    f"{primvar.GetTypeName() or 'unknown'}: {value!r})") from None
 
-    def _influences(self, influences, query, record: _SkeletonRecord, where: str, count: int):
+    def _influences(self, influences, query, record: SkeletonRecord, where: str, count: int):
         """``(joints (N, K) int64 into the skeleton's joints, weights (N, K) float32)``, checked and normalised."""
         indices, weights, interpolation, k = influences
         expected = k if interpolation == "constant" else count * k
@@ -521,7 +427,7 @@ class _StageReader:
         # a slot without weight names joint 0: USD allows any index there, glTF validators flag a used one
         return np.where(weights != 0, order[indices], 0), weights
 
-    def _mesh_joint_order(self, query, record: _SkeletonRecord, where: str) -> np.ndarray:
+    def _mesh_joint_order(self, query, record: SkeletonRecord, where: str) -> np.ndarray:
         """``(J_mesh,)`` int64: skeleton joint index of each entry of the mesh's joint order (skel:joints)."""
         order = query.GetJointOrder()
         if order is None:
@@ -732,7 +638,7 @@ class _StageReader:
             name=display_name(prim),
             primitives=[primitive],
             weights=np.zeros(len(primitive.targets)),
-            target_names=_remembered(prim, "dqtool:targetNames", shapes),
+            target_names=remembered(prim, "dqtool:targetNames", shapes),
             extras={"usd:path": str(prim.GetPath())},
         ))
         self.instances.append(Instance(node=node, mesh=len(self.meshes) - 1, skin=skin))
@@ -753,161 +659,8 @@ class _StageReader:
             node, _ = self.add_prim_node(prim, -1, np.eye(4), "Mesh")
             self._add_mesh(prim, primitive, node, None, [])
 
-    # ----------------------------------------------------------------------------------------------- animation
-
-    def _timeline(self) -> list[Animation]:
-        """The stage's timeline as one Animation, then the unbound SkelAnimation children of Skeletons, one
-        Animation per prim name (so a clip written for several skeletons comes back as one)."""
-        from pxr import UsdSkel
-
-        channels: list[Channel] = []
-        sources: list[str] = []
-        extra: dict[str, Animation] = {}
-        for record in self.skeletons.values():
-            if record.animation_path:
-                channels += self._skel_animation_channels(record.animation_path, record)
-                sources.append(record.animation_path)
-            for child in self.stage.GetPrimAtPath(record.path).GetChildren():
-                path = str(child.GetPath())
-                if child.IsA(UsdSkel.Animation) and path != record.animation_path:
-                    name = display_name(child)
-                    clip = extra.setdefault(name, Animation(name, [], {"usd:animationSources": []}))
-                    clip.channels += self._skel_animation_channels(path, record)
-                    clip.extras["usd:animationSources"].append(path)
-        channels += self._xform_channels()
-        timeline = []
-        if channels:
-            names = {display_name(self.stage.GetPrimAtPath(source)) for source in sources}
-            name = names.pop() if len(names) == 1 else "timeline"
-            timeline.append(Animation(name, channels, extras={"usd:animationSources": sources}))
-        return timeline + [clip for clip in extra.values() if clip.channels]
-
-    def _skel_animation_channels(self, anim_path: str, record: _SkeletonRecord) -> list[Channel]:
-        from pxr import UsdSkel
-
-        anim = UsdSkel.Animation(self.stage.GetPrimAtPath(anim_path))
-        if not anim:
-            self.warn(f"{anim_path}: animation source is not a SkelAnimation: ignored")
-            return []
-        channels = self._joint_channels(anim, record) if record.joint_nodes else []
-        return channels + self._blend_shape_channels(anim, record)
-
-    def _joint_channels(self, anim, record: _SkeletonRecord) -> list[Channel]:
-        where = anim.GetPath()
-        joints = [str(j) for j in (anim.GetJointsAttr().Get() or [])]
-        if not joints:
-            return []
-        position = {joint: j for j, joint in enumerate(record.joint_paths)}
-        unknown = [j for j in joints if j not in position]
-        if unknown:
-            self.warn(f"{where}: {len(unknown)} animated joints are not in {record.path} (e.g. {unknown[0]!r}): "
-                      "ignored")
-        attributes = {"translation": anim.GetTranslationsAttr(), "rotation": anim.GetRotationsAttr(),
-                      "scale": anim.GetScalesAttr()}
-        sampled = {}
-        for path, attr in attributes.items():
-            keys, values = self._samples(attr, len(joints), 4 if path == "rotation" else 3)
-            if keys is None:
-                self.warn(f"{where}: {attr.GetName()} missing or not one value per joint: UsdSkel ignores the "
-                          "joint transforms of this animation, and so does dqtool")
-                return []
-            sampled[path] = (keys, values)
-        sampled["rotation"] = (sampled["rotation"][0], self._unit_rotations(sampled["rotation"][1], where))
-        channels = []
-        for k, joint in enumerate(joints):
-            if joint not in position:
-                continue
-            node = record.joint_nodes[position[joint]]
-            for path, (keys, values) in sampled.items():
-                channels.append(Channel(node, path, keys / self.tcps, values[:, k].copy(), self.interpolation))
-        return channels
-
-    def _samples(self, attr, count: int, width: int) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """``(time codes (T,), values (T, count, width) float64)`` of an array attribute; (None, None) if unusable."""
-        if not attr or not attr.HasAuthoredValue():
-            return None, None
-        codes = [float(t) for t in attr.GetTimeSamples()]
-        values = [attr.Get(t) for t in codes] if codes else [attr.Get()]
-        if any(v is None or len(v) != count for v in values):
-            return None, None
-        keys = np.array(codes if codes else [self.start_code], dtype=np.float64)
-        return keys, np.array([np.array(v, dtype=np.float64).reshape(count, width) for v in values])
-
-    def _unit_rotations(self, rotations: np.ndarray, where) -> np.ndarray:
-        norms = np.linalg.norm(rotations, axis=-1)
-        off = np.abs(norms - 1.0) > QUATERNION_TOLERANCE
-        if off.any():
-            self.warn(f"{where}: {int(off.sum())} joint rotations were not unit quaternions (normalised; UsdSkel "
-                      "would have scaled the joints)")
-        return quat.normalize(rotations)
-
-    def _blend_shape_channels(self, anim, record: _SkeletonRecord) -> list[Channel]:
-        names = [str(n) for n in (anim.GetBlendShapesAttr().Get() or [])]
-        if not names or not record.meshes:
-            return []
-        keys, values = self._samples(anim.GetBlendShapeWeightsAttr(), len(names), 1)
-        if keys is None:
-            self.warn(f"{anim.GetPath()}: blendShapeWeights missing or not one weight per blend shape: ignored")
-            return []
-        values = values[..., 0]
-        column = {name: k for k, name in enumerate(names)}
-        channels = []
-        for node, shapes in record.meshes:
-            weights = np.zeros((len(keys), len(shapes)))
-            for s, shape in enumerate(shapes):
-                if shape in column:
-                    weights[:, s] = values[:, column[shape]]
-            channels.append(Channel(node, "weights", keys / self.tcps, weights, self.interpolation))
-        return channels
-
-    def _xform_channels(self) -> list[Channel]:
-        """TRS channels of SkelRoot, Skeleton and rigid mesh nodes whose prims' transforms are time-sampled, keyed at
-        every time sample and every integer time code between (exact there, LINEAR/slerp in between)."""
-        from pxr import UsdGeom
-
-        channels = []
-        for node, (path, parent) in self.node_prims.items():
-            prim = self.stage.GetPrimAtPath(path)
-            codes = sorted(_xform_time_samples(prim))
-            if len(codes) < 2:
-                continue
-            # USD interpolates each xformOp on its own (Euler angles, matrices): sample every frame between.
-            codes = sorted(set(codes) | set(np.arange(np.ceil(codes[0]), np.floor(codes[-1]) + 1).tolist()))
-            local = []
-            for code in codes:
-                cache = UsdGeom.XformCache(code)
-                world = matrix_from_gf(cache.GetLocalToWorldTransform(prim))
-                parent_path = self.nodes.extras[parent].get("usd:path") if parent >= 0 else None
-                parent_world = (matrix_from_gf(cache.GetLocalToWorldTransform(self.stage.GetPrimAtPath(parent_path)))
-                                if parent_path else np.eye(4))
-                local.append(np.linalg.inv(parent_world) @ world)
-            translation, rotation, scale = quat.decompose(np.array(local))
-            times = np.array(codes) / self.tcps
-            for name, values in (("translation", translation), ("rotation", rotation), ("scale", scale)):
-                if np.ptp(values, axis=0).max() > _EXACT_TRS:
-                    channels.append(Channel(node, name, times, values, self.interpolation))
-        return channels
-
-
 # ------------------------------------------------------------------------------------------------- pure helpers
 
-
-def display_name(prim) -> str:
-    """The name ``write_usd`` remembered for a prim whose name had to be made a valid identifier, else its name."""
-    kept = prim.GetCustomDataByKey("dqtool:name")
-    return str(kept) if kept is not None else str(prim.GetDisplayName() or prim.GetName())
-
-
-def _remembered(prim, key: str, names: list[str]) -> list[str]:
-    """Original names ``write_usd`` kept in ``customData[key]`` when they fit ``names``, else ``names``."""
-    kept = prim.GetCustomDataByKey(key)
-    return [str(n) for n in kept] if kept is not None and len(kept) == len(names) else list(names)
-
-
-def _descendants(prim, predicate):
-    from pxr import Usd
-
-    return iter(Usd.PrimRange(prim, predicate))
 
 
 _TWO_COMPONENT_ARRAYS = ("VtArray<GfVec2f>", "VtArray<GfVec2d>", "VtArray<GfVec2h>")
@@ -924,87 +677,3 @@ def _geom_bind(query) -> np.ndarray:
     return matrix_from_gf(query.GetGeomBindTransform())
 
 
-def _xform_time_samples(prim) -> set[float]:
-    """Time codes at which the transform of ``prim`` or an ancestor is sampled."""
-    from pxr import UsdGeom
-
-    codes: set[float] = set()
-    while prim and not prim.IsPseudoRoot():
-        xformable = UsdGeom.Xformable(prim)
-        if xformable:
-            codes.update(float(t) for t in xformable.GetTimeSamples())
-        prim = prim.GetParent()
-    return codes
-
-
-def local_from_skel_space(skel_space: np.ndarray, parents: np.ndarray) -> np.ndarray:
-    """Joint-local transforms from skeleton-space ones.
-
-    Args:
-        skel_space: ``(J, 4, 4)`` float64 skeleton-space joint transforms.
-        parents: ``(J,)`` int parent joint index or -1.
-
-    Returns:
-        ``(J, 4, 4)`` float64: ``inverse(skel_space[parent]) · skel_space[j]`` (``skel_space[j]`` at roots).
-    """
-    local = skel_space.copy()
-    has_parent = parents >= 0
-    local[has_parent] = np.linalg.inv(skel_space[parents[has_parent]]) @ skel_space[has_parent]
-    return local
-
-
-def fan_triangulate(counts: np.ndarray, corners: np.ndarray, flip: bool = False) -> np.ndarray:
-    """Fan-triangulate polygons.
-
-    Args:
-        counts: ``(F,)`` int64 corners per face (faces with fewer than 3 are skipped).
-        corners: ``(sum(counts),)`` int64 point index of each corner.
-        flip: reverse the winding of every triangle.
-
-    Returns:
-        ``(3 * T,)`` int64 point indices, triangles ``(first, k, k + 1)`` of each face.
-    """
-    counts = np.asarray(counts, dtype=np.int64)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if len(counts) else np.zeros(0, np.int64)
-    per_face = np.maximum(counts - 2, 0)
-    face = np.repeat(np.arange(len(counts)), per_face)
-    step = np.arange(per_face.sum()) - np.repeat(np.cumsum(per_face) - per_face, per_face)
-    first = starts[face]
-    second, third = first + step + 1, first + step + 2
-    if flip:
-        second, third = third, second
-    return np.asarray(corners, np.int64)[np.stack([first, second, third], axis=1)].reshape(-1)
-
-
-def per_point_values(values: np.ndarray, interpolation: str, counts: np.ndarray, corners: np.ndarray,
-                     count: int) -> tuple[np.ndarray | None, bool]:
-    """A primvar as one value per point.
-
-    Args:
-        values: ``(V, C)`` float64 flattened primvar values.
-        interpolation: ``constant``, ``uniform``, ``varying``, ``vertex`` or ``faceVarying``.
-        counts: ``(F,)`` int64 faceVertexCounts; corners: ``(M,)`` int64 faceVertexIndices.
-        count: the number of points N.
-
-    Returns:
-        ``(per-point values (N, C) float64 or None when the size does not fit, agree)``; for per-face and
-        per-corner values ``agree`` says whether all corners of each point held the same value (the result is
-        then exact; otherwise it is the mean over the point's corners, and points without a corner get zeros).
-    """
-    values = np.asarray(values, dtype=np.float64).reshape(len(values), -1)
-    if interpolation == "constant":
-        return (np.repeat(values[:1], count, axis=0), True) if len(values) >= 1 else (None, False)
-    if interpolation in ("vertex", "varying"):
-        return (values, True) if len(values) == count else (None, False)
-    if interpolation == "uniform":
-        if len(values) != len(counts):
-            return None, False
-        values = np.repeat(values, counts, axis=0)
-    elif len(values) != len(corners):
-        return None, False
-    sums = np.zeros((count, values.shape[1]))
-    np.add.at(sums, corners, values)
-    uses = np.bincount(corners, minlength=count).astype(np.float64)
-    mean = sums / np.maximum(uses, 1.0)[:, None]
-    agree = bool(np.all(np.abs(values - mean[corners]) <= _CORNERS_AGREE))
-    return mean, agree
