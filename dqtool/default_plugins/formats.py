@@ -15,9 +15,10 @@ def _read_gltf(path):
 
 
 def _write_gltf(asset, path, **options):
+    from dqtool.animation import starting_at_zero
     from dqtool.io.gltf import write_gltf
 
-    return write_gltf(asset, path, **options)
+    return write_gltf(starting_at_zero(asset), path, **options)  # a USD clip may start before 0 s, glTF's may not
 
 
 def _read_usd(path):

@@ -37,6 +37,7 @@ reported there too (blend shape inbetweens, non-mesh skinned prims, time-sampled
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,6 +54,7 @@ from .usd_values import (
     fan_triangulate,
     local_from_skel_space,
     matrices_from_gf,
+    first_non_finite,
     matrix_from_gf,
     per_point_values,
     remembered,
@@ -158,7 +160,7 @@ class _StageReader(AnimationReader):
         self.skeletons: dict[str, SkeletonRecord] = {}
         self.consumed: set[str] = set()
         self.node_prims: dict[int, tuple[str, int]] = {}  # node -> (prim path, parent node) for xform animation
-        self.tcps = float(stage.GetTimeCodesPerSecond()) or 24.0
+        self.tcps = self._time_codes_per_second()
         self.interpolation = "STEP" if stage.GetInterpolationType() == Usd.InterpolationTypeHeld else "LINEAR"
         self.start_code = float(stage.GetStartTimeCode()) if stage.HasAuthoredTimeCodeRange() else 0.0
         self.predicate = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
@@ -205,17 +207,39 @@ class _StageReader(AnimationReader):
             info["endTimeCode"] = float(stage.GetEndTimeCode())
         return info
 
+    def _time_codes_per_second(self) -> float:
+        """The stage's timeCodesPerSecond (24 when it says 0, as before); a negative or non-finite one is refused."""
+        tcps = float(self.stage.GetTimeCodesPerSecond())
+        if not (np.isfinite(tcps) and tcps >= 0):
+            raise InputError(f"timeCodesPerSecond {tcps:g}: not a positive number", str(self.path))
+        return tcps or 24.0
+
     def warn(self, message: str) -> None:
         self.warnings.append(message)
 
     def fail(self, prim_path, message: str) -> InputError:
         return InputError(f"{prim_path}: {message}", str(self.path))
 
+    def refuse_non_finite(self, values: np.ndarray, prim_path, what: str) -> None:
+        """Refuse ``values`` ``(N, ...)`` when a row holds NaN or infinity, naming the row (``what`` names the
+        attribute and its rows: ``normals: normal``)."""
+        bad = first_non_finite(values)
+        if bad is not None:
+            name, row = what.split(": ")
+            raise self.fail(prim_path, f"{name}: {row} {bad} is not finite (NaN or infinity)")
+
     # ------------------------------------------------------------------------------------------------ transforms
 
     def world(self, prim) -> np.ndarray:
-        """``(4, 4)`` world transform of ``prim`` at rest (its first time sample when its transform is animated)."""
-        return matrix_from_gf(self.xform_cache.GetLocalToWorldTransform(prim))
+        """``(4, 4)`` world transform of ``prim`` at rest (its first time sample when its transform is animated).
+
+        Raises:
+            InputError: it is not finite (an xformOp holding NaN or infinity).
+        """
+        world = matrix_from_gf(self.xform_cache.GetLocalToWorldTransform(prim))
+        if not np.isfinite(world).all():
+            raise self.fail(prim.GetPath(), "transform is not finite (NaN or infinity)")
+        return world
 
     def _transform_varies(self, prim) -> bool:
         from pxr import UsdGeom
@@ -284,8 +308,7 @@ class _StageReader(AnimationReader):
 
         path = record.path
         joints = record.joint_paths
-        if len(set(joints)) != len(joints):
-            raise self.fail(path, "skeleton joints has duplicate joint paths")
+        self._check_joint_paths(joints, path)
         topology = UsdSkel.Topology(Vt.TokenArray(joints))
         valid, reason = topology.Validate()
         if not valid:
@@ -316,14 +339,35 @@ class _StageReader(AnimationReader):
             extras={"usd:path": path, "usd:animationSource": record.animation_path},
         ))
 
+    def _check_joint_paths(self, joints: list[str], path: str) -> None:
+        """Every joint a relative prim path (``root/elbow``), none twice: UsdSkel would warn about an ill-formed one
+        and read the skeleton without it, so the rig would silently lose joints."""
+        from pxr import Sdf
+
+        first: dict[str, int] = {}
+        for j, joint in enumerate(joints):
+            valid, reason = Sdf.Path.IsValidPathString(joint)
+            if not valid or joint.startswith("/") or ".." in joint.split("/") or not Sdf.Path(joint).IsPrimPath():
+                why = re.sub(r"^Ill-formed SdfPath <.*?> ", "", reason) if reason else "not a relative prim path"
+                raise self.fail(path, f"joint {j} {joint!r}: not a valid joint path ({why}); joints are relative prim "
+                                      "paths such as 'root/elbow'")
+            if joint in first:
+                raise self.fail(path, f"joints {first[joint]} and {j} are both {joint!r}: duplicate joint paths")
+            first[joint] = j
+
     def _joint_matrices(self, attr, count: int, path: str, name: str) -> np.ndarray | None:
-        """``(J, 4, 4)`` from a matrix4d[] attribute, None when not authored; wrong length is an error."""
+        """``(J, 4, 4)`` from a matrix4d[] attribute, None when not authored; wrong length or a value that is not
+        finite is an error."""
         value = attr.Get() if attr else None
         if value is None or len(value) == 0:
             return None
         if len(value) != count:
             raise self.fail(path, f"{name} has {len(value)} matrices for {count} joints")
-        return matrices_from_gf(value)
+        matrices = matrices_from_gf(value)
+        bad = first_non_finite(matrices)
+        if bad is not None:
+            raise self.fail(path, f"{name} of joint {bad} is not finite (NaN or infinity)")
+        return matrices
 
     # --------------------------------------------------------------------------------------- skinned meshes
 
@@ -423,6 +467,7 @@ class _StageReader(AnimationReader):
         if not np.all(np.isfinite(weights)):
             raise self.fail(where, f"jointWeights of point {int(np.argwhere(~np.isfinite(weights))[0, 0])} "
                                    "is not finite")
+        self._refuse_unweighted(weights, where)
         weights = self._normalised_weights(weights, where)
         # a slot without weight names joint 0: USD allows any index there, glTF validators flag a used one
         return np.where(weights != 0, order[indices], 0), weights
@@ -447,9 +492,17 @@ class _StageReader(AnimationReader):
             self.warn(f"{where}: joint weights of {int(off.sum())} points did not sum to 1 (normalised)")
             weights = weights.copy()
             weights[off] /= sums[off, None]
-        if np.any(sums == 0):
-            self.warn(f"{where}: {int((sums == 0).sum())} points have no joint weight")
         return weights.astype(np.float32)
+
+    def _refuse_unweighted(self, weights: np.ndarray, where: str) -> None:
+        """A point of a skinned mesh whose jointWeights are all 0 is refused: UsdSkel's linear skinning collapses it
+        onto the origin, dqtool's dual quaternion skinning leaves it in place and glTF forbids it, so there is no
+        one meaning to keep; the weights are the DCC tool's to fix (dqtool does not invent them)."""
+        unweighted = np.flatnonzero(~(weights != 0).any(axis=1))
+        if len(unweighted):
+            raise self.fail(where, f"point {int(unweighted[0])} has no joint weight: all its jointWeights are 0 "
+                                   f"({len(unweighted)} of {len(weights)} points have none); weight them in the DCC "
+                                   "tool")
 
     # ----------------------------------------------------------------------------------------- blend shapes
 
@@ -494,6 +547,9 @@ class _StageReader(AnimationReader):
         indices = np.array(indices, dtype=np.int64)
         if len(offsets) == 0:
             offsets = np.zeros((len(indices), 3))
+        self.refuse_non_finite(offsets, where, "offsets: offset")
+        if normals is not None:
+            self.refuse_non_finite(normals, where, "normalOffsets: offset")
         for name, values in (("offsets", offsets), ("normalOffsets", normals)):
             if values is not None and len(values) != len(indices):
                 raise self.fail(where, f"{name} has {len(values)} entries for {len(indices)} points")
@@ -523,8 +579,7 @@ class _StageReader(AnimationReader):
             self.warn(f"{where}: mesh has no points: left out")
             return None
         points = np.array(value, dtype=np.float64).reshape(-1, 3)
-        if not np.all(np.isfinite(points)):
-            raise self.fail(where, f"point {int(np.argwhere(~np.isfinite(points))[0, 0])} is not finite")
+        self.refuse_non_finite(points, where, "points: point")
         return points
 
     def _primitive(self, mesh, points: np.ndarray, to_model: np.ndarray) -> tuple[Primitive, np.ndarray | None]:
@@ -583,6 +638,7 @@ class _StageReader(AnimationReader):
             return None
         values = np.array(values, dtype=np.float64).reshape(-1, 3)
         where = mesh.GetPath()
+        self.refuse_non_finite(values, where, "normals: normal")
         per_point, agree = per_point_values(values, interpolation, counts, corners, primitive.vertex_count)
         if per_point is None:
             self.warn(f"{where}: {len(values)} normals do not fit {interpolation} interpolation: left out")
@@ -612,6 +668,7 @@ class _StageReader(AnimationReader):
             if values is None or len(values) == 0:
                 continue
             values = np.array(values, dtype=np.float64)
+            self.refuse_non_finite(values, where, f"primvars:{name}: value")
             interpolation = str(primvar.GetInterpolation())
             flat = values.reshape(len(values), -1)
             per_point, agree = per_point_values(flat, interpolation, counts, corners, primitive.vertex_count)
@@ -674,6 +731,11 @@ def _is_texcoord(name: str, type_name) -> bool:
 
 
 def _geom_bind(query) -> np.ndarray:
-    return matrix_from_gf(query.GetGeomBindTransform())
+    """The ``(4, 4)`` geomBindTransform of a skinned prim; one that is not finite is refused."""
+    matrix = matrix_from_gf(query.GetGeomBindTransform())
+    if not np.isfinite(matrix).all():
+        raise InputError(f"{query.GetPrim().GetPath()}: primvars:skel:geomBindTransform is not finite (NaN or "
+                         "infinity)")
+    return matrix
 
 

@@ -141,3 +141,13 @@ def per_point_values(values: np.ndarray, interpolation: str, counts: np.ndarray,
     mean = sums / np.maximum(uses, 1.0)[:, None]
     agree = bool(np.all(np.abs(values - mean[corners]) <= _CORNERS_AGREE))
     return mean, agree
+
+
+def first_non_finite(values: np.ndarray) -> int | None:
+    """Index of the first row (along axis 0) of ``values`` holding NaN or infinity, None when all are finite.
+
+    Args:
+        values: ``(N, ...)`` float array (points, normals, matrices...).
+    """
+    finite = np.isfinite(np.asarray(values).reshape(len(values), -1)).all(axis=1)
+    return None if finite.all() else int(np.argmin(finite))
