@@ -20,6 +20,8 @@ from typing import Any, Callable, Iterator
 
 import click
 
+from .interrupts import idle_worker, interruptible
+
 
 @dataclass
 class FileResult:
@@ -49,7 +51,8 @@ def guarded(task: Callable[..., FileResult], path: str, kwargs: dict[str, Any], 
     from ..errors import DqtoolError
 
     try:
-        return task(path, **kwargs)
+        with interruptible():
+            return task(path, **kwargs)
     except DqtoolError as error:
         message = str(error) if error.path else f"{path}: {error}"
         return FileResult(path, 2, message, {"source": path, "exit_code": 2, "error": message})
@@ -64,6 +67,7 @@ def _worker_init(threads: int, allow_external_paths: bool) -> None:
     from ..io import paths
 
     os.environ["DQTOOL_THREADS"] = str(threads)
+    idle_worker()
     paths.allow_external_paths(allow_external_paths)  # a spawned worker does not inherit the flag
 
 
@@ -89,12 +93,25 @@ def run(task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwa
     settings = (threads, external_paths_allowed())
     with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=settings) as pool:
         futures = [pool.submit(guarded, task, path, kwargs, debug) for path in paths]
-        for path, future in zip(paths, futures):
-            try:
-                yield future.result()
-            except Exception as error:  # the worker itself died (killed, out of memory)
-                message = f"{path}: internal error: the worker stopped: {error.__class__.__name__}: {error}"
-                yield FileResult(path, 2, message, {"source": path, "exit_code": 2, "error": message})
+        try:
+            for path, future in zip(paths, futures):
+                try:
+                    yield future.result()
+                except Exception as error:  # the worker itself died (killed, out of memory)
+                    message = f"{path}: internal error: the worker stopped: {error.__class__.__name__}: {error}"
+                    yield FileResult(path, 2, message, {"source": path, "exit_code": 2, "error": message})
+        except BaseException:  # interrupted: the files not started are not, the workers clean up what they write
+            _stop_workers(pool)
+            raise
+
+
+def _stop_workers(pool) -> None:
+    """Cancel the files not started and send SIGTERM to every worker (each removes what it was writing)."""
+    import multiprocessing
+
+    pool.shutdown(wait=False, cancel_futures=True)
+    for child in multiprocessing.active_children():
+        child.terminate()
 
 
 def report(results: Iterator[FileResult], output_format: str) -> int:

@@ -2,6 +2,8 @@
 
 Exit codes: 0 success; 1 a check found problems (``validate``); 2 a usage or input error, reported as one line on
 stderr that names the file and what is wrong.  ``--debug`` shows the traceback instead, with the same exit code.
+SIGINT and SIGTERM stop the command through the same cleanup (no partial or temporary file is left), print one
+line and exit 130 and 143 (:mod:`dqtool.cli.interrupts`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import click
 
 from .. import __version__, plugins
 from ..errors import DqtoolError
+from .interrupts import Interrupted, interruptible
 
 EXIT_OK, EXIT_INPUT = 0, 2  # 1 (a check found problems) is validate's to return
 
@@ -53,7 +56,11 @@ class DqtoolGroup(click.Group):
         kwargs["standalone_mode"] = False
         debug = "--debug" in args
         try:
-            result = super().main(args, **kwargs)
+            with interruptible():
+                result = super().main(args, **kwargs)
+        except Interrupted as stopped:  # SIGINT or SIGTERM, after every cleanup on the way out ran
+            click.echo(f"dqtool: {stopped.line()}", err=True)
+            sys.exit(stopped.exit_code)
         except click.exceptions.Exit as done:
             sys.exit(done.exit_code)
         except click.Abort:

@@ -32,7 +32,8 @@ from . import paths
 # "Warning: in _Init at line 109 of /opt/USD/pxr/usd/usdSkel/x.cpp -- " before usd-core's message
 _DIAGNOSTIC = re.compile(r"^[A-Za-z ]+: in \S+ at line \d+ of \S+ -- ")
 # "Error in 'pxr::ArFilesystemWritableAsset::Write' at line 78 in file /opt/USD/x.cpp : 'what went wrong'"
-_TF_ERROR = re.compile(r"^\s*Error in '[^']*' at line \d+ in file \S+ : '(.*)'\s*$")
+_TF_ERROR = re.compile(r"^\s*Error in '[^']*' at line \d+ in file \S+ : '(.*?)'?\s*$")
+_CPP_NAMESPACE = re.compile(r"pxrInternal_v\w+?__pxrReserved__::")
 
 
 def open_stage(path: Path):
@@ -188,5 +189,5 @@ def tf_message(error: Exception) -> str:
     for line in lines:
         quoted = _TF_ERROR.match(line)
         if quoted:
-            return quoted.group(1)
-    return lines[0] if lines else error.__class__.__name__
+            return _CPP_NAMESPACE.sub("", quoted.group(1))
+    return _CPP_NAMESPACE.sub("", lines[0]) if lines else error.__class__.__name__

@@ -53,6 +53,7 @@ import numpy as np
 from .. import animation as anim
 from ..errors import UsageError
 from ..model import RADIUS_ATTRIBUTE, Asset, Primitive
+from .usd_layers import open_stage, tf_message, usd_diagnostics
 from .usd_read import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, matrix_from_gf, transform_points
 
 DEFAULT_TIME_CODES_PER_SECOND = 30.0
@@ -251,11 +252,16 @@ def unique_names(names: list[str], taken: set[str] | None = None) -> list[str]:
 
 
 def open_base(source: str | None):
-    """``(stage, layer, from_source)``: a flattened copy of the USD file ``source`` if given, else a new stage."""
+    """``(stage, layer, from_source)``: a flattened copy of the USD file ``source`` if given, else a new stage.
+
+    The source is opened with the reader's checks (:func:`dqtool.io.usd_layers.open_stage`); what usd-core says
+    about it was reported when it was read, so it is not said again.
+    """
     from pxr import Sdf, Usd
 
     if source:
-        layer = Usd.Stage.Open(str(source)).Flatten()
+        with usd_diagnostics([]):
+            layer = open_stage(Path(source)).Flatten()
         return Usd.Stage.Open(layer), layer, True
     layer = Sdf.Layer.CreateAnonymous("dqtool.usda")
     return Usd.Stage.Open(layer), layer, False
@@ -273,9 +279,21 @@ def existing_root(stage) -> str | None:
 
 
 def export(layer, path: Path) -> None:
-    """Save ``layer`` as ``path`` (the suffix picks text or crate)."""
-    if not layer.Export(str(path)):
-        raise OSError(f"usd-core could not write {path}")
+    """Save ``layer`` as ``path`` (the suffix picks text or crate).
+
+    Raises:
+        OSError: usd-core could not write it (a full disk makes it raise one error per failed write and print more):
+            one line, usd-core's first error, which says why; what it printed is not passed on.
+    """
+    from pxr import Tf
+
+    try:
+        with usd_diagnostics([]):
+            written = layer.Export(str(path))
+    except Tf.ErrorException as error:
+        raise OSError(tf_message(error)) from None
+    if not written:
+        raise OSError("usd-core could not write the file")
 
 
 def author_topology(mesh, primitive: Primitive, flip_winding: bool) -> None:
