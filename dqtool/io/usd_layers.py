@@ -2,13 +2,13 @@
 
 Before usd-core composes a stage, :func:`open_stage` walks the layer graph itself: it opens the root layer with
 Sdf (which reads that one file and nothing it names), then checks every asset path of its composition
-dependencies (sublayers, references, payloads, in every variant) with :mod:`dqtool.io.paths` before opening that
-layer in turn.  So a layer that names a FIFO or a device is refused before anything opens it (usd-core would block
-on a FIFO while composing), whatever ``--allow-external-paths`` says, and one outside the asset's folder is refused
-unless that flag is given.  The layers opened stay open while the stage is composed, so usd-core uses them rather
-than opening the files again.  After composing, :func:`check_layer_paths` checks every layer the stage used (a
-resolver may find one the walk did not spell the same way), and :func:`check_value_clips` the clip layers a prim's
-``clips`` metadata names, which usd-core opens only when a value is read.
+dependencies (sublayers, references, payloads, in every variant) and of the value clips its prims name with
+:mod:`dqtool.io.paths` before opening that layer in turn.  So a layer that names a FIFO or a device is refused
+before anything opens it (usd-core would block on a FIFO while composing), whatever ``--allow-external-paths``
+says, and one outside the asset's folder is refused unless that flag is given.  The layers opened stay open while
+the stage is composed, so usd-core uses them rather than opening the files again.  After composing,
+:func:`check_layer_paths` checks every layer the stage used (a resolver may find one the walk did not spell the
+same way; clips named by a ``templateAssetPath`` pattern are only checked there, after usd-core opened them).
 
 usd-core reports problems on file descriptor 2 (TF warnings, each with the C++ function and source line) and
 raises ``Tf.ErrorException`` carrying every pending error: :func:`usd_diagnostics` captures the former,
@@ -53,7 +53,6 @@ def open_stage(path: Path):
     if stage is None:
         raise InputError("cannot open as USD", str(path))
     check_layer_paths(stage, path)
-    check_value_clips(stage, path)
     return stage
 
 
@@ -71,8 +70,9 @@ def checked_layers(path: Path) -> list:
     opened, pending, seen = [root], [root], {root.identifier}
     while pending:
         layer = pending.pop()
-        for spelled in filter(None, layer.GetCompositionAssetDependencies()):  # '': a reference inside the layer
-            identifier = _checked_dependency(layer, str(spelled), path, layer is root)
+        named = [(str(spelled), None) for spelled in layer.GetCompositionAssetDependencies()]
+        for spelled, where in filter(lambda item: item[0], named + _clip_asset_paths(layer)):  # '': in this layer
+            identifier = _checked_dependency(layer, spelled, path, layer is root, where)
             if identifier is None or identifier in seen:
                 continue
             seen.add(identifier)
@@ -83,9 +83,9 @@ def checked_layers(path: Path) -> list:
     return opened
 
 
-def _checked_dependency(layer, spelled: str, asset: Path, in_root: bool) -> str | None:
+def _checked_dependency(layer, spelled: str, asset: Path, in_root: bool, kind: str | None) -> str | None:
     """The identifier of the layer ``spelled`` in ``layer`` names, after the path checks; None when it is missing."""
-    where = _dependency_name(layer, spelled, asset, in_root)
+    where = _dependency_name(layer, spelled, asset, in_root, kind)
     if spelled.startswith("`"):
         raise InputError(f"{where} {spelled!r}: asset path expressions are not followed (what they name cannot be "
                          "checked before usd-core opens it)", str(asset))
@@ -95,13 +95,11 @@ def _checked_dependency(layer, spelled: str, asset: Path, in_root: bool) -> str 
     return identifier if paths.regular_file_or_missing(file, where, asset, spelled) else None
 
 
-def _dependency_name(layer, spelled: str, asset: Path, in_root: bool) -> str:
-    """How a dependency is named in a message: ``subLayer``, ``reference of /Extra``, ``payload of /Extra``, with the
-    layer that names it when that is not the asset's root layer."""
-    if spelled in list(layer.subLayerPaths):
-        kind = "subLayer"
-    else:
-        kind = _arc_naming(layer, spelled)
+def _dependency_name(layer, spelled: str, asset: Path, in_root: bool, kind: str | None) -> str:
+    """How a dependency is named in a message: ``subLayer``, ``reference of /Extra``, ``payload of /Extra``, ``clip
+    set 'default' of /Extra``, with the layer that names it when that is not the asset's root layer."""
+    if kind is None:
+        kind = "subLayer" if spelled in list(layer.subLayerPaths) else _arc_naming(layer, spelled)
     if in_root:
         return kind
     shown = os.path.relpath(layer.realPath or layer.identifier, asset.absolute().parent)
@@ -129,6 +127,24 @@ def _arc_naming(layer, spelled: str) -> str:
     return found[0] if found else "reference"
 
 
+def _clip_asset_paths(layer) -> list[tuple[str, str]]:
+    """``(asset path, "clip set 'NAME' of /Prim")`` of every value clip the prim specs of ``layer`` name (usd-core
+    opens clip layers while composing, and they are not among the layer's composition dependencies).  Only prim
+    specs are visited, not their properties: a few per asset."""
+    found = []
+    pending = list(layer.rootPrims)
+    while pending:
+        spec = pending.pop()
+        if spec.HasInfo("clips"):
+            for name, clip in dict(spec.GetInfo("clips")).items():
+                where = f"clip set {name!r} of {spec.path.StripAllVariantSelections()}"
+                found += [(str(asset_path.path), where) for asset_path in clip.get("assetPaths", [])]
+        pending += list(spec.nameChildren)
+        pending += [variant.primSpec for variant_set in spec.variantSets.values() for variant in variant_set.variants
+                    .values()]
+    return found
+
+
 def check_layer_paths(stage, path: Path) -> None:
     """Refuse a stage that composed a layer (sublayer, reference, payload) from outside the asset's folder, unless
     ``--allow-external-paths`` (``dqtool.io.paths``); checked after opening, before anything of the stage is used."""
@@ -138,23 +154,6 @@ def check_layer_paths(stage, path: Path) -> None:
             continue
         real = layer.realPath.split("[", 1)[0]  # a file inside a package: "pkg.usdz[inner.usdc]"
         paths.inside_folder(Path(real), "layer", path, real)
-
-
-def check_value_clips(stage, path: Path) -> None:
-    """The clip layers of every prim's ``clips`` metadata pass the same checks before a value is read (usd-core
-    opens them when it reads a value at a time the clips cover)."""
-    from pxr import Usd
-
-    for prim in stage.Traverse(Usd.TraverseInstanceProxies(Usd.PrimAllPrimsPredicate)):
-        if not prim.HasMetadata("clips"):
-            continue
-        for clip_set, clip in Usd.ClipsAPI(prim).GetClips().items():
-            for asset_path in clip.get("assetPaths", []):
-                where = f"clip set {clip_set!r} of {prim.GetPath()}"
-                spelled = asset_path.path
-                paths.refuse_scheme(spelled, where, path)
-                file = paths.inside_folder(Path(asset_path.resolvedPath or spelled), where, path, spelled)
-                paths.regular_file_or_missing(file, where, path, spelled)
 
 
 @contextlib.contextmanager
