@@ -20,7 +20,7 @@ from typing import Any, Callable, Iterator
 
 import click
 
-from .interrupts import idle_worker, interruptible
+from ..interrupts import idle_worker, interruptible
 
 
 @dataclass

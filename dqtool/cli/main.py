@@ -3,7 +3,7 @@
 Exit codes: 0 success; 1 a check found problems (``validate``); 2 a usage or input error, reported as one line on
 stderr that names the file and what is wrong.  ``--debug`` shows the traceback instead, with the same exit code.
 SIGINT and SIGTERM stop the command through the same cleanup (no partial or temporary file is left), print one
-line and exit 130 and 143 (:mod:`dqtool.cli.interrupts`).
+line and exit 130 and 143 (:mod:`dqtool.interrupts`).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import click
 
 from .. import __version__, plugins
 from ..errors import DqtoolError
-from .interrupts import Interrupted, interruptible
+from ..interrupts import Interrupted, interruptible
 
 EXIT_OK, EXIT_INPUT = 0, 2  # 1 (a check found problems) is validate's to return
 

@@ -2,7 +2,7 @@
 
 Writing is atomic: the writer writes into a temporary folder beside the destination and every file it produced is
 renamed into place only when it succeeded, so a failed write leaves neither a half-written file nor a changed one.
-The folder goes on every way out, an interruption too (SIGINT, and SIGTERM through ``dqtool.cli.interrupts``);
+The folder goes on every way out, an interruption too (SIGINT, and SIGTERM through ``dqtool.interrupts``);
 the renames themselves are not interrupted, so the outputs are all in place or none is.
 """
 
@@ -12,7 +12,6 @@ import contextlib
 import inspect
 import os
 import shutil
-import signal
 import tempfile
 from pathlib import Path
 from typing import Iterator
@@ -20,6 +19,7 @@ from typing import Iterator
 import numpy as np
 
 from .. import plugins
+from ..interrupts import held
 from ..errors import DqtoolError, InputError, UsageError
 from ..model import Asset
 
@@ -168,13 +168,13 @@ def atomic_folder(path: Path, protected: list[Path] = ()) -> Iterator[StagedOutp
     path = Path(path)
     folder = None
     try:
-        with signals_held():  # the folder is made and known to the finally below, or not made
+        with held():  # the folder is made and known to the finally below, or not made
             folder = _staging_folder(path)
         staging = StagedOutput(path, folder)
         yield staging
         staged = sorted(folder.iterdir(), key=lambda p: (p.name == path.name, p.name))
         _refuse_protected([path.parent / p.name for p in staged], protected)
-        with signals_held():  # every file in place or none: a .gltf is never left without its .bin
+        with held():  # every file in place or none: a .gltf is never left without its .bin
             for item in staged:
                 os.replace(item, path.parent / item.name)
         staging.written = [path.parent / p.name for p in reversed(staged)]
@@ -192,21 +192,6 @@ def _staging_folder(path: Path) -> Path:
         return Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
     except OSError as error:
         raise DqtoolError(f"cannot write: {error.strerror or error}", str(path)) from error
-
-
-@contextlib.contextmanager
-def signals_held() -> Iterator[None]:
-    """SIGINT and SIGTERM held back (blocked) within the block and acted on right after it: for the few steps that
-    must not be cut in two (a SIGTERM handler, ``dqtool.cli.interrupts``, then cleans up as usual)."""
-    if not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    held = {signal.SIGINT, signal.SIGTERM}
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _refuse_protected(finals: list[Path], protected: list[Path]) -> None:
