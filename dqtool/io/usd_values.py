@@ -149,5 +149,8 @@ def first_non_finite(values: np.ndarray) -> int | None:
     Args:
         values: ``(N, ...)`` float array (points, normals, matrices...).
     """
-    finite = np.isfinite(np.asarray(values).reshape(len(values), -1)).all(axis=1)
+    values = np.asarray(values)
+    if np.isfinite(np.sum(values)):  # one pass on good input; NaN and infinity (and an overflow) make the sum not finite
+        return None
+    finite = np.isfinite(values.reshape(len(values), -1)).all(axis=1)
     return None if finite.all() else int(np.argmin(finite))
