@@ -27,6 +27,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..model import Asset, Primitive
+from .usd_layers import usd_core_errors
 from .usd_read import matrix_from_gf
 from .usd_write import (
     ROOT_NAME,
@@ -120,6 +121,12 @@ class PointCacheWriter:
         _check([m for m in meshes if m.positions is not None], times, fps, allow_empty=True)
         if not meshes:
             raise UsageError("nothing to cache: no posed mesh")
+        self.diagnostics: list[str] = []  # what usd-core printed, reported with the warnings
+        with usd_core_errors(self.diagnostics):
+            self._set_up(stage_info, meshes, times, fps, normals)
+
+    def _set_up(self, stage_info: StageSettings, meshes: list[CacheMesh], times: np.ndarray, fps: float,
+                normals: list[bool] | None) -> None:
         self.stage_info, self.fps = stage_info, float(fps)
         self.stage, self.layer, self.from_source = open_base(stage_info.source)
         self.tcps = stage_info.time_codes_per_second if self.from_source else float(fps)
@@ -140,17 +147,19 @@ class PointCacheWriter:
         """Author frames ``frames`` of every mesh: ``positions[i]`` ``(f, N, 3)`` world-space, ``normals[i]`` the
         same or per corner (or None)."""
         codes = self.codes[frames]
-        for target, points, directions in zip(self.targets, positions, normals):
-            if target is not None:
-                target.write(codes, None if target.worlds is None else target.worlds[frames], points, directions)
+        with usd_core_errors(self.diagnostics):
+            for target, points, directions in zip(self.targets, positions, normals):
+                if target is not None:
+                    target.write(codes, None if target.worlds is None else target.worlds[frames], points, directions)
 
     def finish(self, path: str | Path) -> list[str]:
         root = existing_root(self.stage) if self.from_source else f"/{ROOT_NAME}"
         settings = StageSettings(self.stage_info.up_axis, self.stage_info.meters_per_unit, self.tcps, self.fps,
                                  root.strip("/") if root else ROOT_NAME)
-        settings.apply(self.stage, self.codes[0], self.codes[-1])
+        with usd_core_errors(self.diagnostics):
+            settings.apply(self.stage, self.codes[0], self.codes[-1])
         export(self.layer, Path(path))
-        return self.warnings
+        return self.warnings + [f"usd-core: {line}" for line in dict.fromkeys(self.diagnostics)]
 
 
 def _check(meshes: list[CacheMesh], times: np.ndarray, fps: float, allow_empty: bool = False) -> None:

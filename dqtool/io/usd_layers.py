@@ -181,6 +181,20 @@ def usd_diagnostics(sink: list[str]) -> Iterator[None]:
                     sink.append(_DIAGNOSTIC.sub("", line.strip()))
 
 
+@contextlib.contextmanager
+def usd_core_errors(sink: list[str]) -> Iterator[None]:
+    """For a writer: usd-core's printed diagnostics into ``sink`` (:func:`usd_diagnostics`) and its
+    ``Tf.ErrorException`` as an ``OSError`` of one line (:func:`tf_message`), which ``dqtool.io.files`` reports as
+    "cannot write" naming the output."""
+    from pxr import Tf
+
+    try:
+        with usd_diagnostics(sink):
+            yield
+    except Tf.ErrorException as error:
+        raise OSError(tf_message(error)) from None
+
+
 def tf_message(error: Exception) -> str:
     """The message of a ``Tf.ErrorException`` that says what went wrong, without the C++ function and source file:
     its first error (a full disk makes usd-core raise one error per write that failed, the first says why)."""

@@ -47,7 +47,7 @@ from ..errors import InputError
 from ..mathx import quat
 from ..model import RADIUS_ATTRIBUTE, Asset, Instance, Mesh, Nodes, Primitive, Skin
 from .usd_animation import EXACT_TRS, AnimationReader
-from .usd_layers import open_stage, usd_diagnostics
+from .usd_layers import open_stage, tf_message, usd_diagnostics
 from .usd_values import (
     descendants,
     display_name,
@@ -84,10 +84,16 @@ def read_usd(path: str | Path) -> Asset:
         InputError: the file cannot be opened, a layer it names may not be read (:mod:`dqtool.io.usd_layers`), or a
             rig in it is invalid (one line naming the prim).
     """
+    from pxr import Tf
+
     path = Path(path)
     diagnostics: list[str] = []
     with usd_diagnostics(diagnostics):
-        asset = _StageReader(open_stage(path), path).read()
+        stage = open_stage(path)
+        try:
+            asset = _StageReader(stage, path).read()
+        except Tf.ErrorException as error:  # a value usd-core cannot read (a corrupt crate file)
+            raise InputError(f"cannot read as USD: {tf_message(error)}", str(path)) from None
     asset.passthrough["warnings"] += [f"usd-core: {line}" for line in dict.fromkeys(diagnostics)]
     return asset
 

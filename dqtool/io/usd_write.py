@@ -53,7 +53,7 @@ import numpy as np
 from .. import animation as anim
 from ..errors import UsageError
 from ..model import RADIUS_ATTRIBUTE, Asset, Primitive
-from .usd_layers import open_stage, tf_message, usd_diagnostics
+from .usd_layers import open_stage, usd_core_errors, usd_diagnostics
 from .usd_read import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, matrix_from_gf, transform_points
 
 DEFAULT_TIME_CODES_PER_SECOND = 30.0
@@ -95,7 +95,10 @@ def write_usd(
         raise UsageError(f"the USD writer does not take {', '.join(unknown)}")
     settings = StageSettings.for_asset(asset, time_codes_per_second, up_axis, meters_per_unit)
     bound = _bound_animation(asset, animation)
-    _RigWriter(asset, settings, bound).write(Path(path))
+    diagnostics: list[str] = []
+    with usd_core_errors(diagnostics):
+        _RigWriter(asset, settings, bound).write(Path(path))
+    asset.passthrough.setdefault("warnings", []).extend(f"usd-core: {line}" for line in dict.fromkeys(diagnostics))
 
 
 # ------------------------------------------------------------------------------------------------ stage settings
@@ -285,13 +288,8 @@ def export(layer, path: Path) -> None:
         OSError: usd-core could not write it (a full disk makes it raise one error per failed write and print more):
             one line, usd-core's first error, which says why; what it printed is not passed on.
     """
-    from pxr import Tf
-
-    try:
-        with usd_diagnostics([]):
-            written = layer.Export(str(path))
-    except Tf.ErrorException as error:
-        raise OSError(tf_message(error)) from None
+    with usd_core_errors([]):
+        written = layer.Export(str(path))
     if not written:
         raise OSError("usd-core could not write the file")
 
