@@ -84,15 +84,21 @@ def checked_layers(path: Path) -> list:
 
 
 def _checked_dependency(layer, spelled: str, asset: Path, in_root: bool, kind: str | None) -> str | None:
-    """The identifier of the layer ``spelled`` in ``layer`` names, after the path checks; None when it is missing."""
-    where = _dependency_name(layer, spelled, asset, in_root, kind)
-    if spelled.startswith("`"):
-        raise InputError(f"{where} {spelled!r}: asset path expressions are not followed (what they name cannot be "
-                         "checked before usd-core opens it)", str(asset))
-    paths.refuse_scheme(spelled, where, asset)
-    identifier = layer.ComputeAbsolutePath(spelled)
-    file = paths.inside_folder(Path(identifier.split("[", 1)[0]), where, asset, spelled)  # "pkg.usdz[inner.usdc]"
-    return identifier if paths.regular_file_or_missing(file, where, asset, spelled) else None
+    """The identifier of the layer ``spelled`` in ``layer`` names, after the path checks; None when it is missing.
+
+    The message of a refusal names the dependency (:func:`_dependency_name`), worked out only then: naming a
+    reference means walking the layer's specs.
+    """
+    try:
+        if spelled.startswith("`"):
+            raise InputError(f" {spelled!r}: asset path expressions are not followed (what they name cannot be "
+                             "checked before usd-core opens it)", str(asset))
+        paths.refuse_scheme(spelled, "", asset)
+        identifier = layer.ComputeAbsolutePath(spelled)
+        file = paths.inside_folder(Path(identifier.split("[", 1)[0]), "", asset, spelled)  # "pkg.usdz[inner.usdc]"
+        return identifier if paths.regular_file_or_missing(file, "", asset, spelled) else None
+    except InputError as error:  # its message starts " 'spelled': ...", after the empty name
+        raise InputError(_dependency_name(layer, spelled, asset, in_root, kind) + error.message, str(asset)) from None
 
 
 def _dependency_name(layer, spelled: str, asset: Path, in_root: bool, kind: str | None) -> str:

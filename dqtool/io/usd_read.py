@@ -33,6 +33,15 @@ How USD maps onto the model (see also :mod:`dqtool.io.usd`):
 What UsdSkel does not do and dqtool does, each with a line in ``asset.passthrough["warnings"]``: non-unit
 quaternions are normalised, joint weights that do not sum to 1 are normalised.  What the model cannot hold is
 reported there too (blend shape inbetweens, non-mesh skinned prims, time-sampled points).
+
+The input gate, each refusal one :class:`InputError` line naming the prim and, where known, the joint, point or
+time code: the stage is opened by :func:`dqtool.io.usd_layers.open_stage` (every layer checked before usd-core
+opens it); joint paths must be valid relative prim paths, none twice; joint indices in range, influence counts
+and elementSizes that fit, no point without a joint weight (UsdSkel's LBS collapses it onto the origin, glTF
+forbids it); points, normals, primvars, weights, blend shape offsets, bind, rest, geomBind and prim transforms
+finite; the timeline's checks are in :mod:`dqtool.io.usd_animation`.  The layout of this package: opening and
+diagnostics in :mod:`dqtool.io.usd_layers`, pxr <-> numpy and mesh helpers in :mod:`dqtool.io.usd_values`, the
+timeline in :mod:`dqtool.io.usd_animation`, SkelRoots, skeletons and meshes here.
 """
 
 from __future__ import annotations

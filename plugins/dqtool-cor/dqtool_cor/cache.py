@@ -84,15 +84,17 @@ def save(key: str, centres: np.ndarray) -> Path | None:
         os.chmod(temporary, 0o644)  # mkstemp makes it private; a cache folder may be shared
         path = cache_path(key)
         os.replace(temporary, path)
+        temporary = None
         return path
     except OSError as error:
-        if temporary is not None:
-            try:
-                os.unlink(temporary)
-            except OSError:
-                pass
         if str(folder) not in _warned:
             _warned.add(str(folder))
             print(f"dqtool-cor: warning: cannot cache centres of rotation in {folder}: {error.strerror or error}",
                   file=sys.stderr)
         return None
+    finally:  # a failed write and an interruption (SIGINT, SIGTERM: dqtool.interrupts) leave no temporary file
+        if temporary is not None:
+            try:
+                os.unlink(temporary)
+            except OSError:
+                pass
