@@ -114,3 +114,20 @@ def test_the_commit_is_not_cut_in_two(tmp_path, monkeypatch):
     with pytest.raises(Interrupted), interruptible(), atomic_folder(tmp_path / "a.gltf") as staging:
         write_gltf_and_bin(staging)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.bin", "a.gltf"]
+
+
+def test_an_interrupted_cor_cache_write_leaves_no_temporary_file(tmp_path, monkeypatch):
+    import numpy as np
+
+    from dqtool.interrupts import Interrupted
+
+    cache = pytest.importorskip("dqtool_cor.cache")
+    monkeypatch.setenv("DQTOOL_CACHE_DIR", str(tmp_path))
+
+    def interrupted_save(*args, **kwargs):
+        raise Interrupted(signal.SIGTERM)
+
+    monkeypatch.setattr(cache.np, "save", interrupted_save)
+    with pytest.raises(Interrupted):
+        cache.save("0123456789abcdef0123", np.zeros((4, 3)))
+    assert [p for p in tmp_path.rglob("*") if p.is_file()] == []
