@@ -321,3 +321,10 @@ def test_a_full_disk_writing_usd_is_one_line(make_usd, tmp_path, output):
     assert done.stderr.strip().splitlines() == [
         f"dqtool: {tmp_path / 'out' / output}: cannot write: Error occurred writing file: File too large"]
     assert not any((tmp_path / "out").iterdir()), "no partial file, no temporary folder"
+
+
+def test_a_fifo_given_as_the_asset_is_refused_without_blocking(tmp_path):
+    os.mkfifo(tmp_path / "pipe.usda")
+    done = run_dqtool("inspect", tmp_path / "pipe.usda")
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [f"dqtool: {tmp_path / 'pipe.usda'}: not a regular file"]

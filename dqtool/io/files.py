@@ -35,8 +35,8 @@ def load(path: str | Path) -> Asset:
         InputError: no such file, no reader for the suffix, or the reader could not make sense of it.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("no such file", str(path))
+    if not path.is_file():  # a FIFO or a device is never opened: it would block or never end
+        raise InputError("not a regular file" if path.exists() else "no such file", str(path))
     handler = plugins.readers().get(suffix_of(path))
     if handler is None:
         known = ", ".join(sorted(plugins.readers()))

@@ -513,7 +513,8 @@ class _StageReader(AnimationReader):
         """A point of a skinned mesh whose jointWeights are all 0 is refused: UsdSkel's linear skinning collapses it
         onto the origin, dqtool's dual quaternion skinning leaves it in place and glTF forbids it, so there is no
         one meaning to keep; the weights are the DCC tool's to fix (dqtool does not invent them)."""
-        maybe = np.flatnonzero(weights.sum(axis=1) == 0)  # all-zero rows sum to 0: only those few are looked at
+        # all-zero rows sum to 0, so only those few are looked at; a product, as numpy sums rows of 4 slowly
+        maybe = np.flatnonzero(weights @ np.ones(weights.shape[1]) == 0)
         unweighted = maybe[~(weights[maybe] != 0).any(axis=1)]
         if len(unweighted):
             raise self.fail(where, f"point {int(unweighted[0])} has no joint weight: all its jointWeights are 0 "
