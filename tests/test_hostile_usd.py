@@ -328,3 +328,21 @@ def test_a_fifo_given_as_the_asset_is_refused_without_blocking(tmp_path):
     done = run_dqtool("inspect", tmp_path / "pipe.usda")
     assert done.returncode == 2
     assert done.stderr.strip().splitlines() == [f"dqtool: {tmp_path / 'pipe.usda'}: not a regular file"]
+
+
+def test_writing_usd_from_a_long_step_animation_is_refused_not_sampled_for_ever(run_cli, tmp_path):
+    """USD interpolates linearly, so STEP keys are resampled at every time code: 3e7 of them ran without end."""
+    from dqtool.io import files
+    from fixtures.rigs import bent_cylinder
+
+    asset = bent_cylinder(rings=4, segments=6, frames=3)
+    for channel in asset.animations[0].channels:
+        channel.times, channel.interpolation = channel.times * 1e6, "STEP"
+    (tmp_path / "out").mkdir()
+    files.save(asset, tmp_path / "long.gltf")
+    code, _, stderr = run_cli("convert", tmp_path / "long.gltf", tmp_path / "out" / "long.usda")
+    assert code == 2
+    assert stderr.strip().splitlines() == [
+        f"dqtool: {tmp_path / 'long.gltf'}: node 1 rotation (STEP): sampling every time code from 0 to 3e+07 makes "
+        "30000001 USD samples, above the ceiling of 100000 dqtool writes"]
+    assert not any((tmp_path / "out").iterdir())

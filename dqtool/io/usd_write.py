@@ -51,7 +51,8 @@ from typing import Any
 import numpy as np
 
 from .. import animation as anim
-from ..errors import UsageError
+from ..animation import MAX_FRAMES
+from ..errors import InputError, UsageError
 from ..model import RADIUS_ATTRIBUTE, Asset, Primitive
 from .usd_layers import open_stage, usd_core_errors, usd_diagnostics
 from .usd_read import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, matrix_from_gf, transform_points
@@ -651,7 +652,8 @@ class _RigWriter:
         key = -1 - animation_index
         if key not in self.samples:
             keys = self._sampled(animation_index)[0]
-            codes = snap_time_codes(np.concatenate([keys, np.arange(np.ceil(keys[0]), np.floor(keys[-1]) + 1)]))
+            name = f"animation {animation_index} {self.asset.animations[animation_index].name!r}"
+            codes = snap_time_codes(np.concatenate([keys, self._every_time_code(keys[0], keys[-1], name)]))
             codes = codes[(codes >= keys[0]) & (codes <= keys[-1])]
             times = codes / self.settings.time_codes_per_second
             self.samples[key] = (codes, anim.global_matrices(self.asset, animation_index, times))
@@ -665,8 +667,22 @@ class _RigWriter:
         for channel in channels:
             if channel.interpolation != "LINEAR" and len(channel.times) > 1:
                 start, end = channel.times[0] * tcps, channel.times[-1] * tcps
-                codes.append(np.arange(np.ceil(start), np.floor(end) + 1))
+                name = f"node {channel.node} {channel.path} ({channel.interpolation})"
+                codes.append(self._every_time_code(start, end, name))
         return snap_time_codes(np.concatenate(codes)) if codes else np.zeros(0)
+
+    def _every_time_code(self, start: float, end: float, what: str) -> np.ndarray:
+        """``(T,)`` float64 integer time codes from ``start`` to ``end``, at most ``MAX_FRAMES`` of them (the bake
+        ceiling: a long animation must not make the writer sample for ever).
+
+        Raises:
+            InputError: naming the input and ``what`` (the animation or channel) when there would be more.
+        """
+        count = np.floor(end) - np.ceil(start) + 1
+        if not count <= MAX_FRAMES:
+            raise InputError(f"{what}: sampling every time code from {start:g} to {end:g} makes {count:.0f} USD "
+                             f"samples, above the ceiling of {MAX_FRAMES} dqtool writes", self.asset.source_path)
+        return np.arange(np.ceil(start), np.floor(end) + 1)
 
     def _path_samples(self, a: int, nodes: list[int], paths: tuple[str, ...]) -> np.ndarray:
         """``(T_path,)`` indices into the animation's time codes where ``nodes`` have keys for ``paths`` (each
