@@ -71,6 +71,9 @@ from .usd_values import (
     transform_points,
 )
 
+# A joint path of ASCII identifiers ("root/elbow"), valid without asking Sdf; others are checked by Sdf.
+_PLAIN_JOINT_PATH = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
 # Tolerance for the weight repair the reader makes (and reports).
 WEIGHT_SUM_TOLERANCE = 1e-5
 
@@ -125,6 +128,13 @@ class _NodeList:
         self.matrices.append(np.asarray(matrix, np.float64))
         self.extras.append(extras)
         return len(self.names) - 1
+
+    def extend(self, names: list[str], parents: np.ndarray, matrices: np.ndarray, extras: list[dict]) -> None:
+        """Many nodes at once: ``parents`` ``(K,)`` int, ``matrices`` ``(K, 4, 4)`` float64."""
+        self.names += names
+        self.parents += parents.tolist()
+        self.matrices += list(np.asarray(matrices, np.float64))
+        self.extras += extras
 
     def build(self) -> Nodes:
         """TRS decomposed from each matrix; ``has_matrix`` where TRS does not reproduce it (shear)."""
@@ -341,10 +351,10 @@ class _StageReader(AnimationReader):
         if len(singular):
             raise self.fail(path, f"bindTransforms of joint {int(singular[0])} ({joints[singular[0]]}) is singular")
         names = remembered(skeleton.GetPrim(), "dqtool:jointNames", [j.rsplit("/", 1)[-1] for j in joints])
-        for j, joint in enumerate(joints):
-            parent = record.node if parents[j] < 0 else record.joint_nodes[parents[j]]
-            record.joint_nodes.append(self.nodes.add(names[j], int(parent), rest[j],
-                                                     {"usd:joint": joint, "usd:skeleton": path}))
+        first = len(self.nodes.names)  # the joints become nodes first, first + 1, ... in joint order
+        joint_parents = np.where(parents < 0, record.node, first + parents)
+        self.nodes.extend(names, joint_parents, rest, [{"usd:joint": joint, "usd:skeleton": path} for joint in joints])
+        record.joint_nodes = list(range(first, first + len(joints)))
         record.skin = len(self.skins)
         self.skins.append(Skin(
             name=display_name(skeleton.GetPrim()),
@@ -359,16 +369,20 @@ class _StageReader(AnimationReader):
         and read the skeleton without it, so the rig would silently lose joints."""
         from pxr import Sdf
 
-        first: dict[str, int] = {}
         for j, joint in enumerate(joints):
+            if _PLAIN_JOINT_PATH.fullmatch(joint):  # most joints: a regular expression is 100 times faster than Sdf
+                continue
             valid, reason = Sdf.Path.IsValidPathString(joint)
             if not valid or joint.startswith("/") or ".." in joint.split("/") or not Sdf.Path(joint).IsPrimPath():
                 why = re.sub(r"^Ill-formed SdfPath <.*?> ", "", reason) if reason else "not a relative prim path"
                 raise self.fail(path, f"joint {j} {joint!r}: not a valid joint path ({why}); joints are relative prim "
                                       "paths such as 'root/elbow'")
-            if joint in first:
-                raise self.fail(path, f"joints {first[joint]} and {j} are both {joint!r}: duplicate joint paths")
-            first[joint] = j
+        if len(set(joints)) != len(joints):
+            first: dict[str, int] = {}
+            for j, joint in enumerate(joints):
+                if joint in first:
+                    raise self.fail(path, f"joints {first[joint]} and {j} are both {joint!r}: duplicate joint paths")
+                first[joint] = j
 
     def _joint_matrices(self, attr, count: int, path: str, name: str) -> np.ndarray | None:
         """``(J, 4, 4)`` from a matrix4d[] attribute, None when not authored; wrong length or a value that is not

@@ -17,7 +17,7 @@ _CORNERS_AGREE = 1e-6
 
 def matrices_from_gf(values) -> np.ndarray:
     """A ``Vt.Matrix4dArray`` (or list of ``Gf.Matrix4d``) -> ``(J, 4, 4)`` float64 column-vector matrices."""
-    array = np.array([np.array(m) for m in values], dtype=np.float64).reshape(-1, 4, 4)
+    array = np.array(values, dtype=np.float64).reshape(-1, 4, 4)  # one copy through the buffer, not one per matrix
     return np.swapaxes(array, -1, -2)
 
 
