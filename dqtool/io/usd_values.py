@@ -150,7 +150,7 @@ def first_non_finite(values: np.ndarray) -> int | None:
         values: ``(N, ...)`` float array (points, normals, matrices...).
     """
     values = np.asarray(values)
-    if np.isfinite(np.sum(values)):  # one pass on good input; NaN and infinity (and an overflow) make the sum not finite
+    if np.isfinite(np.sum(values)):  # one pass on good input: NaN, infinity (or an overflow) make it not finite
         return None
     finite = np.isfinite(values.reshape(len(values), -1)).all(axis=1)
     return None if finite.all() else int(np.argmin(finite))
