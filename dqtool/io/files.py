@@ -2,6 +2,8 @@
 
 Writing is atomic: the writer writes into a temporary folder beside the destination and every file it produced is
 renamed into place only when it succeeded, so a failed write leaves neither a half-written file nor a changed one.
+The folder goes on every way out, an interruption too (SIGINT, and SIGTERM through ``dqtool.interrupts``);
+the renames themselves are not interrupted, so the outputs are all in place or none is.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from typing import Iterator
 import numpy as np
 
 from .. import plugins
+from ..interrupts import held
 from ..errors import DqtoolError, InputError, UsageError
 from ..model import Asset
 
@@ -32,8 +35,8 @@ def load(path: str | Path) -> Asset:
         InputError: no such file, no reader for the suffix, or the reader could not make sense of it.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("no such file", str(path))
+    if not path.is_file():  # a FIFO or a device is never opened: it would block or never end
+        raise InputError("not a regular file" if path.exists() else "no such file", str(path))
     handler = plugins.readers().get(suffix_of(path))
     if handler is None:
         known = ", ".join(sorted(plugins.readers()))
@@ -163,24 +166,32 @@ def atomic_folder(path: Path, protected: list[Path] = ()) -> Iterator[StagedOutp
         UsageError: an output file would replace a protected one.
     """
     path = Path(path)
+    folder = None
     try:
-        folder = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
-    except OSError as error:
-        raise DqtoolError(f"cannot write: {error.strerror or error}", str(path)) from error
-    staging = StagedOutput(path, folder)
-    try:
+        with held():  # the folder is made and known to the finally below, or not made
+            folder = _staging_folder(path)
+        staging = StagedOutput(path, folder)
         yield staging
         staged = sorted(folder.iterdir(), key=lambda p: (p.name == path.name, p.name))
         _refuse_protected([path.parent / p.name for p in staged], protected)
-        for item in staged:
-            os.replace(item, path.parent / item.name)
+        with held():  # every file in place or none: a .gltf is never left without its .bin
+            for item in staged:
+                os.replace(item, path.parent / item.name)
         staging.written = [path.parent / p.name for p in reversed(staged)]
     except OSError as error:
         raise DqtoolError(f"cannot write: {error.strerror or error}", str(path)) from error
     except ValueError as error:  # a writer's "this cannot be expressed in the format"
         raise DqtoolError(f"cannot write: {error}", str(path)) from error
     finally:
-        shutil.rmtree(folder, ignore_errors=True)
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def _staging_folder(path: Path) -> Path:
+    try:
+        return Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    except OSError as error:
+        raise DqtoolError(f"cannot write: {error.strerror or error}", str(path)) from error
 
 
 def _refuse_protected(finals: list[Path], protected: list[Path]) -> None:
