@@ -62,16 +62,17 @@ class Trial:
 
 
 def fingerprint(folder: Path) -> dict[str, str]:
-    """Name -> sha256 of every regular file under ``folder`` (FIFOs, devices and links out are not opened)."""
+    """Name -> a fingerprint of every regular file under ``folder`` (FIFOs, devices and links out are not opened):
+    size, modification time and, up to 64 MiB, the sha256 of the content (sparse 64 GiB bait is not read)."""
     prints = {}
     for path in sorted(folder.rglob("*")) if folder.is_dir() else []:
         if path.is_symlink() or not path.is_file():
             continue
+        info = path.stat()
         digest = hashlib.sha256()
-        with open(path, "rb") as handle:
-            for block in iter(lambda: handle.read(1 << 20), b""):
-                digest.update(block)
-        prints[str(path.relative_to(folder))] = digest.hexdigest()
+        if info.st_size <= 64 << 20:
+            digest.update(path.read_bytes())
+        prints[str(path.relative_to(folder))] = f"{info.st_size}/{info.st_mtime_ns}/{digest.hexdigest()}"
     return prints
 
 
@@ -90,7 +91,9 @@ def _limit_memory(limit: int) -> None:
 def run_subprocess(trial: Trial, timeout: float = 60.0, memory: int = MEMORY_LIMIT) -> Run:
     """Run ``python -m dqtool ARGV`` in a child process, watched; see the module docstring."""
     log = Path(tempfile.mkstemp(prefix="dqtool-fuzz-reads-", suffix=".txt")[1])
-    env = dict(os.environ, PYTHONPATH=str(SITECUSTOMIZE), DQTOOL_FUZZ_REPO=str(REPO), DQTOOL_FUZZ_ROOT=trial.root,
+    scratch = Path(trial.root) / ".tmp"  # the child's TMPDIR: tempfile's probe file then stays inside the case
+    scratch.mkdir(exist_ok=True)
+    env = dict(os.environ, TMPDIR=str(scratch), PYTHONPATH=str(SITECUSTOMIZE), DQTOOL_FUZZ_REPO=str(REPO), DQTOOL_FUZZ_ROOT=trial.root,
                DQTOOL_FUZZ_OUTSIDE_LOG=str(log), DQTOOL_FUZZ_ALLOW=os.pathsep.join(_cache_dirs()),
                PYTHONWARNINGS="default", COLUMNS="200", **trial.env)
     before = fingerprint(trial.asset)

@@ -106,25 +106,28 @@ def record(tally: Tally, target: str, seed: int, index: int, trial: Trial, run: 
 
 
 def fuzz(targets: list[str], seed: int, seconds: float, out: Path | None, jobs: int = 2,
-         quiet: bool = False) -> Tally:
-    """Run trials round-robin over ``targets`` on ``jobs`` in-process workers for ``seconds``."""
+         quiet: bool = False, trials: int | None = None) -> Tally:
+    """Run trials round-robin over ``targets`` on ``jobs`` in-process workers for ``seconds``, or, with ``trials``,
+    exactly that many per target (the same cases on every machine: what CI runs)."""
     from .seeds import make_seeds
 
     tally = Tally()
     with tempfile.TemporaryDirectory(prefix="dqtool-fuzz-") as scratch:
         seeds = make_seeds(Path(scratch) / "seeds")
-        deadline = time.monotonic() + seconds
+        deadline = time.monotonic() + (seconds if trials is None else 10**9)
         counter = iter(range(10**9))
         counter_lock = threading.Lock()
 
         def loop(slot: int, workers: Workers):
-            while time.monotonic() < deadline:
+            while trials is not None or time.monotonic() < deadline:
                 with counter_lock:
                     number = next(counter)
+                if trials is not None and number >= trials * len(targets):
+                    return
                 target = targets[number % len(targets)]
                 index = number // len(targets)
                 trial, _ = make_trial(target, seed, index, seeds, Path(scratch) / f"slot{slot}")
-                run = workers.run(slot, trial, min(TIMEOUT, max(1.0, deadline - time.monotonic() + TIMEOUT)))
+                run = workers.run(slot, trial, TIMEOUT)
                 kind = record(tally, target, seed, index, trial, run, out)
                 if not quiet and kind in BAD:
                     print(f"{kind:18} {reproduction(target, seed, index)}", file=sys.stderr, flush=True)
@@ -181,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="fuzz only this reader (repeatable) [default: all]")
     parser.add_argument("--out", type=Path, help="save each distinct failing case here, with REPRODUCE.txt")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes [default: 2]")
+    parser.add_argument("--trials", type=int, help="run exactly this many trials per target (no time budget)")
     parser.add_argument("--trial", type=int, help="replay this one trial (of one --target) in a subprocess")
     args = parser.parse_args(argv)
     targets = args.target or list(TARGETS)
@@ -192,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
     started = time.monotonic()
-    tally = fuzz(targets, args.seed, seconds, args.out, args.jobs)
+    tally = fuzz(targets, args.seed, seconds, args.out, args.jobs, trials=args.trials)
     print(table(tally, targets))
     print(f"\n{tally.tried} cases in {time.monotonic() - started:.0f} s, seed {args.seed}: "
           f"{tally.bad} bad outcomes, {len(tally.findings)} distinct")
