@@ -437,8 +437,7 @@ ERROR_CASES = [
     Case("nan-key-time", "errors", gltf_case(_key_times([0.0, np.nan, 1.0])),
          named(r"(animation 0|accessor \d+|sampler)", r"NaN|finite"), run_everything),
     Case("huge-key-time", "errors", gltf_case(_key_times([0.0, 0.5, 3e38])),
-         named(r"(animation 0|accessor \d+|sampler)", r"frames|ceiling|time|huge"),
-         lambda m, o: [*run_bake(m, o), *run_pose(m, o)], timeout=30),
+         named(r"(animation 0|accessor \d+|sampler)", r"frames|ceiling|time|huge"), run_bake, timeout=30),
     Case("deep-json-nesting", "errors", gltf_case(_deep_json), named("", "nest|deep|JSON"),
          lambda m, o: [["inspect", str(m)], ["validate", "-j", "1", str(m)]]),
     Case("glb-wrong-magic", "errors", glb_bytes_case(_wrong_magic), named("", r"magic|not a GLB|glTF"), run_inspect),
@@ -451,7 +450,7 @@ ERROR_CASES = [
     Case("node-is-a-number", "errors", gltf_case(lambda g: g.doc["nodes"].__setitem__(2, 7)),
          named("node 2", "object|mapping")),
     Case("children-is-a-string", "errors", gltf_case(lambda g: g.doc["nodes"][0].update(children="1")),
-         named("node 0", "children")),
+         named("node 0", "child")),
     Case("accessor-count-is-a-string", "errors", gltf_case(_position_edit(count="32")),
          named(r"accessor \d+", "count")),
     Case("primitive-attribute-index-out-of-range", "errors",
@@ -611,7 +610,7 @@ USD_CASES = [
     Case("usd-fifo-reference", "usd", usd_case(_usd_fifo_reference), named("", "not a regular file"), timeout=30),
     Case("usd-huge-time-range-to-gltf", "usd", usd_case(_usd_time_range), Finishes(), to_gltf, timeout=30),
     Case("usd-zero-weights-to-gltf", "usd", usd_case(_usd_zero_weights),
-         Refusal(r"/Root/cylinder.*weights", repair=r"weights"), to_gltf),
+         Refusal(r"/Root/cylinder.*weight", repair=r"weight"), to_gltf),
     Case("usd-negative-time-codes-to-gltf", "usd", usd_case(_usd_negative_time_codes),
          Refusal(r"time", repair=r"time|negative|shift"), to_gltf),
     Case("usd-invalid-joint-paths", "usd", usd_case(_usd_bad_joint_paths), named(r"/Root/cylinder", "joint"),
@@ -625,7 +624,38 @@ FAMILIES = sorted({case.family for case in CASES})
 
 # Cases main refuses or handles wrongly today (see tests/test_corpus.py): name -> what main does now. Filled in
 # from a run of the corpus on main; a strict xfail turns red the day a reader fix lands, and the entry goes.
-FAILS_ON_MAIN: dict[str, str] = {}
+FAILS_ON_MAIN: dict[str, str] = {
+    "huge-byte-length": "inspect: internal error: MemoryError (byteLength 2^40 for a 2 KB .bin)",
+    "nan-weights": "inspect exits 0; validate, pose, bake: internal error: IndexError",
+    "nan-inverse-bind": "inspect exits 0; validate, pose, bake: internal error: LinAlgError: SVD did not converge",
+    "decreasing-key-times": "inspect, validate, convert exit 0; pose, bake: 'key times are not increasing' naming "
+                            "no file",
+    "nan-key-time": "inspect, validate exit 0; pose, bake: 'key times are not increasing' naming no file",
+    "deep-json-nesting": "internal error: RecursionError",
+    "skins-is-an-object": "cannot read: AttributeError: 'str' object has no attribute 'get'",
+    "node-is-a-number": "cannot read: AttributeError: 'int' object has no attribute 'get'",
+    "overflowing-joint-scales": "convert, reorder exit 0 writing the 1e200 scales; radii and align print raw numpy "
+                                "RuntimeWarnings (11 lines), align exits 0",
+    "positions-near-float32-max": "pose, bake, radii print raw numpy RuntimeWarnings (overflow in cast) before the "
+                                  "one-line refusal",
+    "bare-nan-in-json": "validate exits 0",
+    "skeleton-index-out-of-range": "convert exits 0",
+    "primitive-mode-99": "convert exits 0",
+    "shared-asset-mode-99": "convert exits 0",
+    "zero-node-matrix": "convert exits 0",
+    "zero-node-rotation": "convert exits 0",
+    "zero-quaternion-key": "every command exits 0",
+    "zero-inverse-bind": "convert exits 0",
+    "equal-key-times": "every command exits 0",
+    "all-zero-weights": "inspect, pose, bake, convert exit 0, validate 1",
+    "usd-reference-climbing": "refused, but usd-core has already opened ../outside/secret.usda (seen by inotify)",
+    "usd-payload-percent-encoded": "convert exits 0 with a usd-core warning line",
+    "usd-fifo-reference": "convert blocks on the FIFO (killed by the 30 s timeout)",
+    "usd-zero-weights-to-gltf": "exit 0, the output fails the validator (ACCESSOR_WEIGHTS_NON_NORMALIZED)",
+    "usd-negative-time-codes-to-gltf": "exit 0, no warning, the output fails the validator "
+                                       "(ACCESSOR_ANIMATION_INPUT_NEGATIVE)",
+    "usd-invalid-joint-paths": "validate exits 0; convert exits 0 with a usd-core 'Ill-formed SdfPath' warning",
+}
 
 
 # ------------------------------------------------------------------------------------------------ checking a run

@@ -76,9 +76,10 @@ def _replacement(rng: random.Random, key: Any, value: Any) -> Any:
         return rng.choice(["", "x" * 10_000, value + "\n2nd line", "\x00", "é", value * 2, "../" + value, 7])
     if isinstance(value, list) and value:
         return rng.choice([[], value * rng.choice((2, 100)), value[::-1], value[:1], [value[0]] * 70_000,
-                           deep(rng.choice((50, 5000, 100_000)))])
+                           value + [len(value)], [v + 1 if isinstance(v, int) else v for v in value],
+                           deep(50) if rng.random() < 0.5 else deep(100_000)])
     if isinstance(value, dict):
-        return rng.choice([{}, [], deep(rng.choice((500, 100_000)), value)])
+        return rng.choice([{}, [], {"extras": value}, dict(value, extras=deep(rng.choice((500, 100_000))))])
     return rng.choice(FLOATS + HUGE_INTS)
 
 
@@ -101,7 +102,7 @@ def mutate_tree(rng: random.Random, tree: Any, edits: int) -> list[str]:
         elif action < 0.26 and isinstance(container, list):
             del container[key]
             done.append(f"delete [{key}]")
-        elif action < 0.3 and isinstance(value, (int, float)) and not isinstance(value, bool):
+        elif action < 0.28 and isinstance(value, (int, float)) and not isinstance(value, bool) and rng.random() < 0.3:
             container[key] = deep(rng.choice((100, 3000, 200_000)), value)
             done.append(f"nest {key}")
         else:

@@ -22,7 +22,7 @@ PYTHON_INTERNALS = re.compile(
 
 # A raw Python warning ("file.py:12: RuntimeWarning: ...") or a usd-core/TF diagnostic, not one of dqtool's lines.
 RAW_DIAGNOSTIC = re.compile(r"^\S+:\d+: \w*Warning: |^\s*(Warning|Error|Coding Error|Runtime Error|Fatal Error|"
-                            r"Failed verification)( in |: )|^\s+\S.*\bfile .* line \d+", re.M)
+                            r"Failed verification)( in |: )|^\s+\S.*\bfile .* line \d+|^(?!dqtool: ).*\b[Ee]rror\b", re.M)
 
 
 @dataclass
@@ -87,7 +87,8 @@ def outcome(run: Run, named: str, several_lines_ok: bool = False) -> str:
 
 def shape(message: str, root: str) -> str:
     """A message with the case's paths, numbers and quoted names replaced: failures that differ only there are one."""
-    first = next((line for line in message.strip().splitlines() if line.strip()), "")
+    lines = [line for line in message.strip().splitlines() if line.strip()]
+    first = next((line for line in lines if root in line), lines[0] if lines else "")
     first = first.replace(root, "CASE")
     first = re.sub(r"'[^']*'|\"[^\"]*\"", "'…'", first)
     first = re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "N", first)

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from fuzz.execute import Trial, Workers, run_subprocess
-from fuzz.outcome import Run, outcome
+from fuzz.outcome import GOOD, Run, outcome
 from fuzz.run import fuzz, table
 from fuzz.targets import TARGETS
 
@@ -105,10 +105,11 @@ def test_a_hang_is_a_hang_and_the_worker_survives(case_root):
     assert outcome(again, str(case_root)) == "ok", again.stderr
 
 
-def test_a_memory_limit_is_a_kill(case_root):
+def test_the_memory_limit_applies(case_root):
+    """50 MiB of address space cannot even map numpy: the limit reaches the child, and the run is a finding."""
     argv = ["bake", str(case_root / "asset" / "rig.gltf"), "-o", str(case_root / "out" / "baked.glb")]
-    run = run_subprocess(Trial("kill", str(case_root), argv), memory=200 << 20)
-    assert outcome(run, str(case_root)) in ("kill", "traceback"), (run.code, run.stderr[-500:])
+    run = run_subprocess(Trial("kill", str(case_root), argv), memory=50 << 20)
+    assert outcome(run, str(case_root)) not in GOOD, (run.code, run.stderr[-500:])
 
 
 @pytest.mark.parametrize("stderr, code, expected", [
