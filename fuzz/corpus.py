@@ -229,7 +229,7 @@ def named(obj: str, what: str = "", repair: str | None = None) -> Refusal:
     return Refusal(obj + (r".*(" + what + ")" if what else ""), repair)
 
 
-# ------------------------------------------------------------------------------------------------ family: paths
+# ----------------------------------------------------------------------------------------------------- family: paths
 
 
 def buffer_uri(uri: str | Callable[[Path], str], prepare: Callable[[Path], None] | None = None):
@@ -289,7 +289,7 @@ PATH_CASES = [
 ]
 
 
-# ------------------------------------------------------------------------------------------------ family: hangs and kills
+# ------------------------------------------------------------------------------------------- family: hangs and kills
 
 
 def _position_edit(**changes):
@@ -385,7 +385,7 @@ HANG_CASES = [
 ]
 
 
-# ------------------------------------------------------------------------------------------------ family: errors that must say what
+# --------------------------------------------------------------------------------- family: errors that must say what
 
 
 def _set_values(semantic: str, value: float, rows=slice(0, 1)):
@@ -462,7 +462,7 @@ ERROR_CASES = [
 ]
 
 
-# ------------------------------------------------------------------------------------------------ family: non-finite outputs
+# ---------------------------------------------------------------------------------------- family: non-finite outputs
 
 
 def _overflowing_scales(gltf: Gltf) -> None:
@@ -487,7 +487,7 @@ NON_FINITE_CASES = [
 ]
 
 
-# ------------------------------------------------------------------------------------------------ family: invalid input refused
+# ------------------------------------------------------------------------------------- family: invalid input refused
 
 
 def _byte_offset(value):
@@ -561,7 +561,7 @@ INVALID_CASES = [
 ]
 
 
-# ------------------------------------------------------------------------------------------------ family: USD
+# ------------------------------------------------------------------------------------------------------- family: USD
 
 
 def _usd_sublayer(target: str):
@@ -598,7 +598,8 @@ def _usd_nan_points(folder: Path, text: str) -> str:
 USD_CASES = [
     Case("usd-sublayer-climbing", "usd", usd_case(_usd_sublayer("../outside/secret.usda")),
          named("subLayer", OUTSIDE), lambda m, o: [["inspect", str(m)], *to_gltf(m, o)]),
-    Case("usd-sublayer-absolute", "usd", usd_case(lambda f, t: _usd_sublayer(str(f.parent / "outside" / "secret.usda"))(f, t)),
+    Case("usd-sublayer-absolute", "usd",
+         usd_case(lambda f, t: _usd_sublayer(str(f.parent / "outside" / "secret.usda"))(f, t)),
          named("subLayer", OUTSIDE)),
     Case("usd-sublayer-dev-zero", "usd", usd_case(_usd_sublayer("/dev/zero")), named("subLayer", OUTSIDE + "|regular"),
          timeout=30),

@@ -93,7 +93,8 @@ def run_subprocess(trial: Trial, timeout: float = 60.0, memory: int = MEMORY_LIM
     log = Path(tempfile.mkstemp(prefix="dqtool-fuzz-reads-", suffix=".txt")[1])
     scratch = Path(trial.root) / ".tmp"  # the child's TMPDIR: tempfile's probe file then stays inside the case
     scratch.mkdir(exist_ok=True)
-    env = dict(os.environ, TMPDIR=str(scratch), PYTHONPATH=str(SITECUSTOMIZE), DQTOOL_FUZZ_REPO=str(REPO), DQTOOL_FUZZ_ROOT=trial.root,
+    env = dict(os.environ, TMPDIR=str(scratch), PYTHONPATH=str(SITECUSTOMIZE), DQTOOL_FUZZ_REPO=str(REPO),
+               DQTOOL_FUZZ_ROOT=trial.root,
                DQTOOL_FUZZ_OUTSIDE_LOG=str(log), DQTOOL_FUZZ_ALLOW=os.pathsep.join(_cache_dirs()),
                PYTHONWARNINGS="default", COLUMNS="200", **trial.env)
     before = fingerprint(trial.asset)

@@ -22,7 +22,8 @@ PYTHON_INTERNALS = re.compile(
 
 # A raw Python warning ("file.py:12: RuntimeWarning: ...") or a usd-core/TF diagnostic, not one of dqtool's lines.
 RAW_DIAGNOSTIC = re.compile(r"^\S+:\d+: \w*Warning: |^\s*(Warning|Error|Coding Error|Runtime Error|Fatal Error|"
-                            r"Failed verification)( in |: )|^\s+\S.*\bfile .* line \d+|^(?!dqtool: ).*\b[Ee]rror\b", re.M)
+                            r"Failed verification)( in |: )|^\s+\S.*\bfile .* line \d+|"
+                            r"^(?!dqtool: ).*\b[Ee]rror\b|usd-core: \S+\.py:\d+: \w*Warning", re.M)
 
 
 @dataclass
@@ -88,7 +89,8 @@ def outcome(run: Run, named: str, several_lines_ok: bool = False) -> str:
 def shape(message: str, root: str) -> str:
     """A message with the case's paths, numbers and quoted names replaced: failures that differ only there are one."""
     lines = [line for line in message.strip().splitlines() if line.strip()]
-    first = next((line for line in lines if root in line), lines[0] if lines else "")
+    first = next((line for line in lines if "internal error" in line),
+                 next((line for line in lines if root in line), lines[0] if lines else ""))
     first = first.replace(root, "CASE")
     first = re.sub(r"'[^']*'|\"[^\"]*\"", "'…'", first)
     first = re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "N", first)

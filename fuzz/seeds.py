@@ -15,7 +15,8 @@ from .guard import REPO
 SHARED = REPO.parent / "shared" / "assets"
 SHARED_GLB = ("RiggedSimple/RiggedSimple.glb", "RiggedFigure/RiggedFigure.glb")
 SHARED_GLTF = ("SimpleSkin/SimpleSkin.gltf",)
-SHARED_USDA = ("usd__usdSkel__doxygen__skinnedArm.usda", "usdImaging__usdImagingGL__testenv__testUsdImagingGLUsdSkel__arm.usda",
+SHARED_USDA = ("usd__usdSkel__doxygen__skinnedArm.usda",
+               "usdImaging__usdImagingGL__testenv__testUsdImagingGLUsdSkel__arm.usda",
                "usd__usdSkel__testenv__testUsdSkelSkinningQuery__jointInfluences.usda")
 
 

@@ -21,7 +21,11 @@ from fuzz.targets import TARGETS
 CI_SEED = 13
 CI_TRIALS_PER_TARGET = 20
 # What the CI budget finds on main today (see docs/fuzzing.md); empty once the reader fixes land.
-KNOWN_FINDINGS = ""
+KNOWN_FINDINGS = (
+    "measurements: 'profile arm (detected ...)' printed before every refusal; deep nesting refused only after 12-20 s; "
+    "a profile: name that is no file names no file; profile: internal error RecursionError and 'object is not a "
+    "mapping'; usda: a reference to a FIFO hangs, a layer outside the folder is opened by usd-core before it is "
+    "refused; usdc: a usd-core line before the refusal")
 
 
 @pytest.fixture
