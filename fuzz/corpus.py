@@ -377,6 +377,9 @@ HANG_CASES = [
          lambda m, o: [["bake", str(m), "--fps", "1e6", "-o", str(o / "baked.glb")]]),
     Case("key-times-10000-s", "hangs", gltf_case(_scaled_times(10_000)), named("animation 0", "frames.*ceiling"),
          run_bake, timeout=30),
+    Case("mesh-70000-primitives", "hangs",
+         gltf_case(lambda g: g.doc["meshes"][0].update(primitives=g.doc["meshes"][0]["primitives"] * 70_000)),
+         Finishes(), run_inspect, timeout=30),
     Case("usd-huge-time-range", "hangs", usd_case(_usd_time_range), Finishes(),
          lambda m, o: [["inspect", str(m)], ["bake", str(m), "-o", str(o / "baked.usda")], *to_gltf(m, o)],
          timeout=30),
@@ -427,6 +430,20 @@ def _glb_json_chunk_huge(data: bytearray) -> bytearray:
     return data
 
 
+def _profile_case(text: str) -> Callable[[Path], Path]:
+    """A builder: the cylinder as glTF beside a profile YAML holding ``text`` (``measure --profile`` reads it)."""
+    def build(root: Path) -> Path:
+        gltf = Gltf(root)
+        (gltf.folder / "profile.yaml").write_text(text)
+        return gltf.save()
+
+    return build
+
+
+def _measure_with_profile(main: Path, out: Path) -> list[list[str]]:
+    return [["measure", str(main), "--profile", str(main.parent / "profile.yaml")]]
+
+
 ERROR_CASES = [
     Case("nan-weights", "errors", gltf_case(_set_values("WEIGHTS_0", np.nan)),
          named(r"(WEIGHTS_0|accessor \d+|weights)", r"NaN|finite"), run_everything),
@@ -456,6 +473,11 @@ ERROR_CASES = [
     Case("primitive-attribute-index-out-of-range", "errors",
          gltf_case(lambda g: g.doc["meshes"][0]["primitives"][0]["attributes"].update(NORMAL=99)),
          named(r"(accessor 99|mesh 0|NORMAL)")),
+    Case("profile-deep-nesting", "errors", _profile_case("measurements: " + "[" * 50_000 + "]" * 50_000 + "\n"),
+         Refusal(r"profile\.yaml"), _measure_with_profile),
+    Case("profile-measurement-not-a-mapping", "errors",
+         _profile_case("schema: dqtool-profile/1\nname: p\nmeasurements:\n  stature: [1, 2]\n"),
+         Refusal(r"profile\.yaml.*stature"), _measure_with_profile),
     Case("channel-node-out-of-range", "errors",
          gltf_case(lambda g: g.doc["animations"][0]["channels"][0]["target"].update(node=99)),
          named(r"(animation 0|channel|node 99)")),
@@ -601,6 +623,8 @@ USD_CASES = [
     Case("usd-sublayer-absolute", "usd",
          usd_case(lambda f, t: _usd_sublayer(str(f.parent / "outside" / "secret.usda"))(f, t)),
          named("subLayer", OUTSIDE)),
+    Case("usd-sublayer-http", "usd", usd_case(_usd_sublayer("http://127.0.0.1:9/x.usda")),
+         named("subLayer", "never fetched"), lambda m, o: [["inspect", str(m)], *to_gltf(m, o)]),
     Case("usd-sublayer-dev-zero", "usd", usd_case(_usd_sublayer("/dev/zero")), named("subLayer", OUTSIDE + "|regular"),
          timeout=30),
     Case("usd-reference-climbing", "usd", usd_case(_usd_reference("../outside/secret.usda")),
@@ -655,6 +679,10 @@ FAILS_ON_MAIN: dict[str, str] = {
     "usd-zero-weights-to-gltf": "exit 0, the output fails the validator (ACCESSOR_WEIGHTS_NON_NORMALIZED)",
     "usd-negative-time-codes-to-gltf": "exit 0, no warning, the output fails the validator "
                                        "(ACCESSOR_ANIMATION_INPUT_NEGATIVE)",
+    "mesh-70000-primitives": "inspect runs past 30 s (past 120 s: 70,000 primitives of one mesh, a 2 MB file)",
+    "profile-deep-nesting": "measure: internal error: RecursionError",
+    "usd-sublayer-http": "inspect exits 0; convert exits 0 with usd-core's warning and a raw 'Warning: in "
+                         "_ReportErrors' line",
     "usd-invalid-joint-paths": "validate exits 0; convert exits 0 with a usd-core 'Ill-formed SdfPath' warning",
 }
 
@@ -712,7 +740,7 @@ def _refusal_breaches(expect: Refusal, command: str, main: Path, run, lines: lis
     if len(lines) != 1:
         found.append(f"{command}: {len(lines)} stderr lines, expected one: {said}")
     line = lines[-1] if lines else ""
-    if expect.names_file and not any(l.startswith(f"dqtool: {main}") for l in lines):
+    if expect.names_file and not any(l.startswith(f"dqtool: {main.parent}/") for l in lines):
         found.append(f"{command}: the refusal does not name the file: {said}")
     if not re.search(expect.pattern, line):
         found.append(f"{command}: the refusal does not match {expect.pattern!r}: {said}")
