@@ -355,7 +355,7 @@ HANG_CASES = [
     Case("huge-sparse-buffer-file", "hangs", buffer_uri("huge.bin", _huge_sparse), Finishes(or_refused=False),
          run_inspect, timeout=30),
     *[Case(f"unbacked-accessor-count-2^{p}", "hangs", gltf_case(_unbacked_count(1 << p)),
-           named(r"accessor \d+", "without a bufferView|above the ceiling|count"), run_inspect, timeout=30)
+           named(r"accessor \d+", "without a bufferView|above the ceiling|count|elements"), run_inspect, timeout=30)
       for p in (25, 28)],
     Case("count-beyond-bytes-2^40", "hangs", gltf_case(_position_edit(count=1 << 40)),
          named(r"accessor \d+"), run_inspect, timeout=30),
@@ -501,9 +501,11 @@ def _huge_positions(gltf: Gltf) -> None:
 NON_FINITE_CASES = [
     Case("overflowing-joint-scales", "non-finite", gltf_case(_overflowing_scales),
          named("", r"NaN or infinity|finite|overflow"),
-         lambda m, o: [*run_pose(m, o), *run_bake(m, o), ["convert", str(m), str(o / "copy.glb")],
-                       ["radii", str(m), "-o", str(o / "radii.glb")], ["reorder", str(m), "-o", str(o / "r.glb")],
+         lambda m, o: [*run_pose(m, o), *run_bake(m, o), ["radii", str(m), "-o", str(o / "radii.glb")],
                        ["align", str(m), "-o", str(o / "a.glb")]]),
+    # Each scale is a valid number: commands that only copy the nodes may write them as they are.
+    Case("overflowing-joint-scales-copied", "non-finite", gltf_case(_overflowing_scales), Finishes(),
+         lambda m, o: [["convert", str(m), str(o / "copy.glb")], ["reorder", str(m), "-o", str(o / "r.glb")]]),
     Case("positions-near-float32-max", "non-finite", gltf_case(_huge_positions), Finishes(),
          lambda m, o: [*run_pose(m, o), *run_bake(m, o), ["radii", str(m), "-o", str(o / "radii.glb")]]),
 ]
@@ -567,7 +569,7 @@ INVALID_CASES = [
     Case("equal-key-times", "invalid", gltf_case(_equal_key_times),
          named(r"(animation 0|accessor \d+|sampler)", "increas"), run_everything),
     Case("all-zero-weights", "invalid", gltf_case(_zero_weights),
-         named(r"(mesh 0|WEIGHTS_0|accessor \d+|weights)", "zero|weights"), run_everything),
+         named(r"(mesh 0|WEIGHTS_0|accessor \d+|weights)", "zero|weight"), run_everything),
     Case("joint-index-out-of-range", "invalid", gltf_case(_joint_index_out_of_range),
          named(r"(mesh 0|JOINTS_0|accessor \d+|skin 0)", "joint"), run_everything),
     Case("node-cycle", "invalid",
@@ -650,40 +652,6 @@ FAMILIES = sorted({case.family for case in CASES})
 # Cases main refuses or handles wrongly today (see tests/test_corpus.py): name -> what main does now. Filled in
 # from a run of the corpus on main; a strict xfail turns red the day a reader fix lands, and the entry goes.
 FAILS_ON_MAIN: dict[str, str] = {
-    "huge-byte-length": "inspect: internal error: MemoryError (byteLength 2^40 for a 2 KB .bin)",
-    "nan-weights": "inspect exits 0; validate, pose, bake: internal error: IndexError",
-    "nan-inverse-bind": "inspect exits 0; validate, pose, bake: internal error: LinAlgError: SVD did not converge",
-    "decreasing-key-times": "inspect, validate, convert exit 0; pose, bake: 'key times are not increasing' naming "
-                            "no file",
-    "nan-key-time": "inspect, validate exit 0; pose, bake: 'key times are not increasing' naming no file",
-    "deep-json-nesting": "internal error: RecursionError",
-    "skins-is-an-object": "cannot read: AttributeError: 'str' object has no attribute 'get'",
-    "node-is-a-number": "cannot read: AttributeError: 'int' object has no attribute 'get'",
-    "overflowing-joint-scales": "convert, reorder exit 0 writing the 1e200 scales; radii and align print raw numpy "
-                                "RuntimeWarnings (11 lines), align exits 0",
-    "positions-near-float32-max": "pose, bake, radii print raw numpy RuntimeWarnings (overflow in cast) before the "
-                                  "one-line refusal",
-    "bare-nan-in-json": "validate exits 0",
-    "skeleton-index-out-of-range": "convert exits 0",
-    "primitive-mode-99": "convert exits 0",
-    "shared-asset-mode-99": "convert exits 0",
-    "zero-node-matrix": "convert exits 0",
-    "zero-node-rotation": "convert exits 0",
-    "zero-quaternion-key": "every command exits 0",
-    "zero-inverse-bind": "convert exits 0",
-    "equal-key-times": "every command exits 0",
-    "all-zero-weights": "inspect, pose, bake, convert exit 0, validate 1",
-    "usd-reference-climbing": "refused, but usd-core has already opened ../outside/secret.usda (seen by inotify)",
-    "usd-payload-percent-encoded": "convert exits 0 with a usd-core warning line",
-    "usd-fifo-reference": "convert blocks on the FIFO (killed by the 30 s timeout)",
-    "usd-zero-weights-to-gltf": "exit 0, the output fails the validator (ACCESSOR_WEIGHTS_NON_NORMALIZED)",
-    "usd-negative-time-codes-to-gltf": "exit 0, no warning, the output fails the validator "
-                                       "(ACCESSOR_ANIMATION_INPUT_NEGATIVE)",
-    "mesh-70000-primitives": "inspect runs past 30 s (past 120 s: 70,000 primitives of one mesh, a 2 MB file)",
-    "profile-deep-nesting": "measure: internal error: RecursionError",
-    "usd-sublayer-http": "inspect exits 0; convert exits 0 with usd-core's warning and a raw 'Warning: in "
-                         "_ReportErrors' line",
-    "usd-invalid-joint-paths": "validate exits 0; convert exits 0 with a usd-core 'Ill-formed SdfPath' warning",
 }
 
 

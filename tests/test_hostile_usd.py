@@ -293,9 +293,20 @@ def test_a_broken_sublayer_is_one_line_naming_it(run_cli, make_usd, tmp_path):
     assert "pxrInternal" not in stderr and ".cpp" not in stderr
 
 
-def test_usd_core_warnings_do_not_come_before_the_real_error(run_cli, make_usd):
-    """A missing reference makes usd-core warn while composing; the NaN point is the error: one line, that one."""
+def test_a_missing_reference_is_refused_not_dropped(run_cli, make_usd):
+    """usd-core composes without a layer it cannot find (a warning): the stage would silently lack what it names."""
     usd = with_prim(make_usd, "references = @missing.usda@")
+    code, _, stderr = run_cli("convert", usd, usd.parent.parent / "out" / "copy.usda")
+    assert code == 2
+    assert stderr.strip().splitlines() == [f"dqtool: {usd}: reference of /Extra 'missing.usda': no such file"]
+    assert not (usd.parent.parent / "out" / "copy.usda").exists()
+
+
+def test_usd_core_warnings_do_not_come_before_the_real_error(run_cli, make_usd, tmp_path):
+    """A reference to a prim its layer lacks makes usd-core warn while composing; the NaN point is the error: one
+    line, that one."""
+    (tmp_path / "asset" / "other.usda").write_text('#usda 1.0\ndef Xform "A" {\n}\n')
+    usd = with_prim(make_usd, "references = @other.usda@</Nope>")
     usd.write_text(usd.read_text().replace("point3f[] points = [(1, 0, 0)", "point3f[] points = [(nan, 0, 0)", 1))
     code, _, stderr = run_cli("convert", usd, usd.parent.parent / "out" / "copy.usda")
     assert code == 2

@@ -12,7 +12,7 @@ from rich.table import Table
 from ..errors import InputError
 from ..io.files import atomic_output
 from .common import echo_json, echo_warnings, format_option, load_asset, save_asset, stdout_console
-from .measure import choose_profile
+from .measure import announce_detection, pick_profile
 
 
 @click.command()
@@ -46,8 +46,9 @@ def command(template: str, measurements: str, output: str, report_path: str | No
     if allow_reason is not None and not allow_reason.strip():
         raise InputError("--allow-outside-reference needs a reason")
     source = load_asset(template)
-    profile = choose_profile(source, profile_name or peek_profile(measurements), relative_to=measurements)
+    profile, detected = pick_profile(source, profile_name or peek_profile(measurements), relative_to=measurements)
     patient = read_checked(measurements, profile, source, allow_reason)
+    announce_detection(profile, detected)  # after the file's checks: a refusal stays one line
     echo_warnings(patient.warnings)
     requests = [Request(t.name, t.side, t.value_mm) for t in patient.targets]
     twin, result = individualize(source, profile, requests)

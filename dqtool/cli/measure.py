@@ -60,10 +60,21 @@ def command(asset: str, profile_name: str | None, output: str | None, units: str
 
 def choose_profile(asset, profile_name: str | None, relative_to: str | None = None):
     """The named profile, or the detected one (said on stderr)."""
+    profile, detected = pick_profile(asset, profile_name, relative_to)
+    announce_detection(profile, detected)
+    return profile
+
+
+def pick_profile(asset, profile_name: str | None, relative_to: str | None = None):
+    """(the named profile, None), or (the detected one, the share of its joints the rig has)."""
     from ..individualize.profiles import detect_profile, load_profile
 
     if profile_name:
-        return load_profile(profile_name, relative_to=relative_to)
-    profile, share = detect_profile(asset)
-    click.echo(f"dqtool: profile {profile.name} (detected: the rig has {share:.0%} of its joints)", err=True)
-    return profile
+        return load_profile(profile_name, relative_to=relative_to), None
+    return detect_profile(asset)
+
+
+def announce_detection(profile, detected: float | None) -> None:
+    """Say on stderr which profile was detected (nothing when it was named)."""
+    if detected is not None:
+        click.echo(f"dqtool: profile {profile.name} (detected: the rig has {detected:.0%} of its joints)", err=True)

@@ -46,6 +46,7 @@ from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 from ..errors import InputErrors, UsageError
 from .reference import FAR_ABOVE, FAR_BELOW, REFERENCE, Range
+from .yaml_depth import MAX_DEPTH, too_deep
 
 UNITS: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}  # millimetres per unit
 STANDARD_NAMES: tuple[str, ...] = (
@@ -167,7 +168,8 @@ def peek_measurement_names(path) -> list[str]:
 
 def _peek(path, top_level_key: str) -> Node | None:
     try:
-        root = yaml.compose(_decode(_read_bytes(os.fspath(path)), os.fspath(path)), Loader=yaml.SafeLoader)
+        text = _decode(_read_bytes(os.fspath(path)), os.fspath(path))
+        root = None if too_deep(text) else yaml.compose(text, Loader=yaml.SafeLoader)
     except (MeasurementErrors, yaml.YAMLError, RecursionError):
         return None
     if not isinstance(root, MappingNode):
@@ -211,6 +213,8 @@ def _parse(text: str, path: str, sha256: str, known, allow_outside_reference) ->
 
 
 def _compose(text: str, path: str) -> Node:
+    if too_deep(text):
+        raise MeasurementErrors([f"{path}: not a measurement file: nested deeper than {MAX_DEPTH} levels"], path)
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as error:

@@ -31,6 +31,7 @@ import yaml
 
 from ..errors import InputError, InputErrors
 from ..model import Asset
+from .yaml_depth import MAX_DEPTH, too_deep
 
 SCHEMA = "dqtool-profile/1"
 KINDS = ("length", "girth", "height", "extent")
@@ -125,15 +126,25 @@ def load_profile(name_or_path: str | Path, relative_to: str | Path | None = None
     path = Path(name_or_path)
     if relative_to is not None and not path.is_absolute():
         path = Path(relative_to).parent / path
-    if not path.is_file():
+    if not _is_file(path):
         close = difflib.get_close_matches(text_name, builtin_names(), n=1)
         hint = f"; did you mean {close[0]}?" if close else f" (built-in: {', '.join(builtin_names())})"
-        raise InputError(f"profile {text_name!r} is neither a built-in profile nor a file{hint}")
+        shown = text_name if len(text_name) <= 80 else text_name[:77] + "..."
+        raise InputError(f"profile {shown!r} is neither a built-in profile nor a file{hint}",
+                         None if relative_to is None else str(relative_to))
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as error:
         raise InputError(f"cannot read the profile: {error}", str(path)) from error
     return parse_profile(text, str(path), source=str(path))
+
+
+def _is_file(path: Path) -> bool:
+    """Whether ``path`` is a regular file; False for a name the system cannot even look up (too long, NUL)."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
 
 
 def parse_profile(text: str, path: str, source: str = "built-in") -> Profile:
@@ -142,10 +153,14 @@ def parse_profile(text: str, path: str, source: str = "built-in") -> Profile:
     Raises:
         InputError: not YAML, wrong schema, or malformed definitions (all problems in one message, one per line).
     """
+    if too_deep(text):
+        raise InputError(f"not a valid profile YAML file: nested deeper than {MAX_DEPTH} levels", path)
     try:
         document = yaml.safe_load(text)
     except yaml.YAMLError as error:
         raise InputError(f"not a valid profile YAML file: {str(error).splitlines()[0]}", path) from None
+    except RecursionError:
+        raise InputError("not a valid profile YAML file: nested too deeply", path) from None
     problems: list[str] = []
     if not isinstance(document, dict):
         raise InputError("a profile is a YAML mapping with 'schema', 'name' and 'measurements'", path)
@@ -182,6 +197,10 @@ def _definition(name: str, spec: Any, problems: list[str]) -> Definition | None:
     if kind == "height":
         return Definition(name, kind, (Site("both"),))
     sided = {side: spec[side] for side in SIDES if side in spec}
+    for side, part in sided.items():
+        if not isinstance(part, dict):
+            problems.append(f"measurement {name!r} ({side}): a mapping of 'from', 'to' (and 'at') is needed")
+            return None
     sites = [_site(name, kind, side, {**spec, **part}, problems) for side, part in sided.items()] if sided else [
         _site(name, kind, "both", spec, problems)]
     if any(s is None for s in sites):

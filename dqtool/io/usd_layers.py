@@ -73,7 +73,7 @@ def checked_layers(path: Path) -> list:
         named = [(str(spelled), None) for spelled in layer.GetCompositionAssetDependencies()]
         for spelled, where in filter(lambda item: item[0], named + _clip_asset_paths(layer)):  # '': in this layer
             identifier = _checked_dependency(layer, spelled, path, layer is root, where)
-            if identifier is None or identifier in seen:
+            if identifier in seen:
                 continue
             seen.add(identifier)
             child = Sdf.Layer.FindOrOpen(identifier)
@@ -84,7 +84,7 @@ def checked_layers(path: Path) -> list:
 
 
 def _checked_dependency(layer, spelled: str, asset: Path, in_root: bool, kind: str | None) -> str | None:
-    """The identifier of the layer ``spelled`` in ``layer`` names, after the path checks; None when it is missing.
+    """The identifier of the layer ``spelled`` in ``layer`` names, after the path checks (a missing one is refused).
 
     The message of a refusal names the dependency (:func:`_dependency_name`), worked out only then: naming a
     reference means walking the layer's specs.
@@ -96,7 +96,10 @@ def _checked_dependency(layer, spelled: str, asset: Path, in_root: bool, kind: s
         paths.refuse_scheme(spelled, "", asset)
         identifier = layer.ComputeAbsolutePath(spelled)
         file = paths.inside_folder(Path(identifier.split("[", 1)[0]), "", asset, spelled)  # "pkg.usdz[inner.usdc]"
-        return identifier if paths.regular_file_or_missing(file, "", asset, spelled) else None
+        if not paths.regular_file_or_missing(file, "", asset, spelled):
+            # usd-core would compose without it, with a warning: the stage would silently lack what it names
+            raise InputError(f" {spelled!r}: no such file", str(asset))
+        return identifier
     except InputError as error:  # its message starts " 'spelled': ...", after the empty name
         raise InputError(_dependency_name(layer, spelled, asset, in_root, kind) + error.message, str(asset)) from None
 
