@@ -356,3 +356,14 @@ def test_allow_external_paths_reaches_the_workers_of_a_batch(run_cli, rig, tmp_p
     assert code == 2 and "resolves outside the asset's folder" in out + stderr
     code, out, stderr = run_cli("--allow-external-paths", "validate", rig, second, "--jobs", "2")
     assert code in (0, 1) and "resolves outside" not in out + stderr
+
+
+def test_a_reader_warning_is_dropped_when_the_command_then_refuses(run_cli, rig, tmp_path):
+    """A repaired rotation is said after a command that succeeds; before a refusal it would make two lines."""
+    def unnormalised(doc):
+        doc["nodes"][1]["rotation"] = [0.0, 0.0, 0.0, 2.0]
+    bad = edit(rig, unnormalised)
+    code, _, err = run_cli("pose", bad, "--time", "0", "-o", tmp_path / "posed.glb")
+    assert code == 0 and err.count("dqtool: warning:") == 1 and "normalised" in err, err
+    code, _, err = run_cli("pose", bad, "--time", "0", "--method", "nope", "-o", tmp_path / "again.glb")
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "warning" not in err, err

@@ -41,13 +41,26 @@ def progress(description: str, total: int) -> Iterator[Any]:
         yield lambda n=1: bar.advance(task, n)
 
 
+_reader_warnings: list[str] = []
+"""What readers repaired or noticed, said when the command ends well (:func:`flush_reader_warnings`): a command
+that then refuses its input says so in one line, not after a warning."""
+
+
 def load_asset(path) -> Any:
-    """``dqtool.io.files.load``, with what the reader repaired or noticed on the way in said on stderr."""
+    """``dqtool.io.files.load``; what the reader repaired or noticed on the way in is said on stderr when the
+    command has finished (or dropped, when it refuses)."""
     from ..io import files
 
     asset = files.load(path)
-    echo_warnings(asset.passthrough.get("warnings", []))
+    _reader_warnings.extend(asset.passthrough.get("warnings", []))
     return asset
+
+
+def flush_reader_warnings(say: bool = True) -> None:
+    """Say (or, for a command that failed, drop) the readers' warnings held back by :func:`load_asset`."""
+    if say:
+        echo_warnings(_reader_warnings)
+    _reader_warnings.clear()
 
 
 def save_asset(asset, output, inputs=(), **options) -> list:

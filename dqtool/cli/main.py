@@ -59,9 +59,11 @@ class DqtoolGroup(click.Group):
             with interruptible():
                 result = super().main(args, **kwargs)
         except Interrupted as stopped:  # SIGINT or SIGTERM, after every cleanup on the way out ran
+            _flush_reader_warnings(say=False)
             click.echo(f"dqtool: {stopped.line()}", err=True)
             sys.exit(stopped.exit_code)
         except click.exceptions.Exit as done:
+            _flush_reader_warnings(say=done.exit_code in (EXIT_OK, 1))
             sys.exit(done.exit_code)
         except click.Abort:
             click.echo("dqtool: aborted", err=True)
@@ -74,17 +76,27 @@ class DqtoolGroup(click.Group):
             click.echo(f"dqtool: {error.format_message()}", err=True)
             sys.exit(EXIT_INPUT)
         except DqtoolError as error:
+            _flush_reader_warnings(say=False)
             if debug:
                 _traceback_and_exit()
             for line in error.lines():
                 click.echo(f"dqtool: {line}", err=True)
             sys.exit(EXIT_INPUT)
         except Exception as error:  # anything unforeseen still gets one line, not a traceback
+            _flush_reader_warnings(say=False)
             if debug:
                 _traceback_and_exit()
             click.echo(f"dqtool: internal error: {error.__class__.__name__}: {error} (rerun with --debug)", err=True)
             sys.exit(EXIT_INPUT)
+        _flush_reader_warnings()
         sys.exit(result if isinstance(result, int) else EXIT_OK)
+
+
+def _flush_reader_warnings(say: bool = True) -> None:
+    """Say or drop the readers' held-back warnings (none when no command loaded an asset: nothing to import)."""
+    common = sys.modules.get(f"{__package__}.common")
+    if common is not None:
+        common.flush_reader_warnings(say)
 
 
 def _traceback_and_exit() -> None:
