@@ -90,16 +90,16 @@ class Skin:
         return len(self.joints)
 
     def joint_parents(self, nodes: Nodes) -> np.ndarray:
-        """``(J,)`` int64: index (into this skin's joints) of each joint's nearest ancestor joint, or -1."""
-        position = {int(n): j for j, n in enumerate(self.joints)}
-        parents = np.full(len(self.joints), -1, dtype=np.int64)
-        for j, node in enumerate(self.joints):
-            ancestor = int(nodes.parents[node])
-            while ancestor >= 0 and ancestor not in position:
-                ancestor = int(nodes.parents[ancestor])
-            if ancestor >= 0:
-                parents[j] = position[ancestor]
-        return parents
+        """``(J,)`` int64: index (into this skin's joints) of each joint's nearest ancestor joint, or -1.
+
+        Raises:
+            ValueError: the node hierarchy has a cycle.
+        """
+        joints = np.asarray(self.joints, dtype=np.int64)
+        position = np.full(len(nodes.parents), -1, dtype=np.int64)
+        position[joints] = np.arange(len(joints))
+        ancestor = nearest_ancestor_in(nodes.parents, position >= 0)[joints]
+        return np.where(ancestor >= 0, position[np.maximum(ancestor, 0)], -1)
 
     def joint_names(self, nodes: Nodes) -> list[str]:
         return [nodes.names[int(n)] for n in self.joints]
@@ -319,6 +319,33 @@ def hierarchy_depth(parents: np.ndarray) -> np.ndarray:
         above = ancestor[pending]
         depth[pending] += depth[above]
         ancestor[pending] = ancestor[above]
+    raise ValueError("the hierarchy has a cycle")
+
+
+def nearest_ancestor_in(parents: np.ndarray, marked: np.ndarray) -> np.ndarray:
+    """Each element's nearest strict ancestor that is marked, in O(N log depth) (pointer jumping).
+
+    Args:
+        parents: ``(N,)`` int parent index or -1.  Must be acyclic.
+        marked: ``(N,)`` bool.
+
+    Returns:
+        ``(N,)`` int64 index of the nearest marked ancestor, -1 where none is.
+
+    Raises:
+        ValueError: the parent array has a cycle.
+    """
+    parents = np.asarray(parents, dtype=np.int64)
+    marked = np.asarray(marked, dtype=bool)
+    # ``pointer[i]`` is an ancestor of i with no marked node strictly between them; a round that finds pointer[i]
+    # unmarked jumps to pointer[pointer[i]], which keeps that true and doubles the distance covered.
+    pointer = parents.copy()
+    for _ in range(max(len(parents), 1).bit_length() + 2):
+        pending = np.flatnonzero(pointer >= 0)
+        pending = pending[~marked[pointer[pending]]]
+        if not len(pending):
+            return pointer
+        pointer[pending] = pointer[pointer[pending]]
     raise ValueError("the hierarchy has a cycle")
 
 

@@ -7,11 +7,12 @@ constants, named where they are used.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Iterator
 
 import numpy as np
 
-from ..model import levels
+from ..model import nearest_ancestor_in
 from ..skinning.lbs import top_joint
 from ..skinning.radii import bone_segments
 from .rules import (
@@ -36,13 +37,20 @@ SHARP_EDGE_CHANGE = 0.5
 # steepest gradient is PAPER_GRADIENT / r.
 SEAM_STEEPNESS = 2.0
 PAPER_GRADIENT = 1.0 / (0.63 * np.sqrt(2.0 * np.pi))
-# DQ011: an inverse bind matrix matches the rest pose when it moves no bound vertex by more than this share of the
-# model size.
+# DQ011: an inverse bind matrix matches the rest pose when it moves no vertex it weights by more than this share of the
+# model size (both in world space, rest pose).
 BIND_POSE_TOLERANCE = 1e-3
+# DQ011: the common rest skin matrix is chosen among at most this many joints' (every joint when fewer).
+REFERENCE_CANDIDATES = 64
 # DQ014: a mesh counts as rigidly bound when at least this share of its vertices has a single influence.
 RIGID_SHARE = 0.9
 # Vertices processed at once by the distance computations (bounds the (n, segments, 3) temporaries).
 CHUNK = 4096
+# DQ005 and DQ010: vertex-segment distances held in memory at once ...
+PAIRS_PER_CHUNK = 1 << 18
+# ... and at most this many per primitive: beyond it (a mesh of 100,000 vertices on a skin of 5,000 joints) the rule
+# reports that it did not check the primitive instead of running for minutes.
+MAX_BONE_PAIRS = 500_000_000
 
 REORDER_FIX = "dqtool reorder ASSET -o OUT --order depth"
 
@@ -241,7 +249,10 @@ def check_weight_smoothness(context: ValidationContext) -> Iterator[Finding]:
         change = weight_change(joints, weights, edges)
         positions = np.asarray(item.primitive.positions, dtype=np.float64)
         length = np.linalg.norm(positions[edges[:, 0]] - positions[edges[:, 1]], axis=1)
-        radius = bone_distances(context, item).min(axis=1, initial=np.inf)
+        if (skipped := _pairs_beyond_ceiling(context, item, "DQ010")) is not None:
+            yield skipped
+            continue
+        radius = nearest_bones(context, item).distance
         radius = np.maximum(np.maximum(radius[edges[:, 0]], radius[edges[:, 1]]), 1e-6 * context.model_size)
         steepness = change * radius / np.maximum(length, 1e-12) / PAPER_GRADIENT
         seam = (change > SHARP_EDGE_CHANGE) & (steepness > SEAM_STEEPNESS)
@@ -308,11 +319,12 @@ def check_nearest_bone(context: ValidationContext) -> Iterator[Finding]:
         blended = (top >= 0) & ((weights > 0).sum(axis=1) > 1)
         if not blended.any():
             continue
-        distance = bone_distances(context, item)
-        nearest = np.argmin(distance, axis=1)
-        rows = np.arange(len(top))
-        to_top = distance[rows, np.maximum(top, 0)]
-        breaks = blended & (to_top > distance[rows, nearest] * (1 + NEAREST_BONE_SLACK) + 1e-6 * context.model_size)
+        if (skipped := _pairs_beyond_ceiling(context, item, "DQ005")) is not None:
+            yield skipped
+            continue
+        bones = nearest_bones(context, item)
+        nearest = bones.joint
+        breaks = blended & (bones.to_top > bones.distance * (1 + NEAREST_BONE_SLACK) + 1e-6 * context.model_size)
         share = breaks.sum() / blended.sum()
         if share <= NEAREST_BONE_MAX_SHARE:
             continue
@@ -350,11 +362,89 @@ def _top_joints(joints: np.ndarray, weights: np.ndarray, count: int) -> np.ndarr
     return np.where(valid, top, -1)
 
 
+@dataclass(frozen=True)
+class NearestBones:
+    """Per vertex of a skinned primitive, bind space: the nearest bone segment and the top joint's nearest one.
+
+    Attributes:
+        distance: ``(N,)`` float64 distance to the nearest segment of the skin (inf when the skin has none).
+        joint: ``(N,)`` int64 the joint owning that segment (-1 when none).
+        to_top: ``(N,)`` float64 distance to the nearest segment of the vertex's top-weighted joint (inf when that
+            joint owns none or the vertex has no top joint).
+    """
+
+    distance: np.ndarray
+    joint: np.ndarray
+    to_top: np.ndarray
+
+
+def _segments(context: ValidationContext, item: SkinnedPrimitive) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``bone_segments`` of the primitive's skin in bind space, by owner: starts, ends ``(S, 3)`` float64, owners
+    ``(S,)`` int64."""
+    joints, weights = _weights(item)
+    count = len(context.asset.skins[item.skin].joints)
+    positions = np.asarray(item.primitive.positions, dtype=np.float64)
+    usable = np.where((joints >= 0) & (joints < count), joints, 0)
+    starts, ends, owners = bone_segments(positions, usable, np.where(usable == joints, weights, 0.0),
+                                         context.bind_globals(item.skin), context.joint_parents(item.skin), context.axis)
+    order = np.argsort(owners, kind="stable")  # ties between joints go to the lower joint index
+    return starts[order], ends[order], owners[order]
+
+
+def segment_count(parents: np.ndarray) -> int:
+    """How many bone segments ``bone_segments`` makes for a joint parent array ``(J,)``: one per child, one per
+    leaf."""
+    parents = np.asarray(parents, dtype=np.int64)
+    return int((parents >= 0).sum()) + len(parents) - len(np.unique(parents[parents >= 0]))
+
+
+def _pairs_beyond_ceiling(context: ValidationContext, item: SkinnedPrimitive, code: str) -> Finding | None:
+    """A finding saying rule ``code`` skips the primitive when its vertex-segment pairs exceed MAX_BONE_PAIRS."""
+    pairs = item.primitive.vertex_count * segment_count(context.joint_parents(item.skin))
+    if pairs <= MAX_BONE_PAIRS:
+        return None
+    return Finding(
+        f"{context.primitive_label(item)}: not checked: its {item.primitive.vertex_count:,} vertices and "
+        f"{pairs // max(item.primitive.vertex_count, 1):,} bone segments make {pairs:,} distances, more than the "
+        f"{MAX_BONE_PAIRS:,} {code} measures",
+        severity=Severity.WARNING, data={"pairs": pairs, "ceiling": MAX_BONE_PAIRS, "skipped": True}, **_where(item),
+    )  # fmt: skip
+
+
+def nearest_bones(context: ValidationContext, item: SkinnedPrimitive) -> NearestBones:
+    """The :class:`NearestBones` of a skinned primitive (memoised in the context), in chunks of vertices that hold
+    about PAIRS_PER_CHUNK vertex-segment distances: memory bounded whatever the joint count."""
+    key = ("nearest_bones", item.skin, item.mesh, item.index, context.axis)
+    if key in context.cache:
+        return context.cache[key]
+    joints, weights = _weights(item)
+    count = len(context.asset.skins[item.skin].joints)
+    positions = np.asarray(item.primitive.positions, dtype=np.float64)
+    n = len(positions)
+    distance, joint, to_top = np.full(n, np.inf), np.full(n, -1, dtype=np.int64), np.full(n, np.inf)
+    if count:
+        starts, ends, owners = _segments(context, item)
+        top = _top_joints(joints, weights, count)
+        step = max(1, PAIRS_PER_CHUNK // max(len(starts), 1))
+        for lo in range(0, n if len(starts) else 0, step):
+            d = segment_distances(positions[lo : lo + step], starts, ends)
+            nearest = np.argmin(d, axis=1)
+            distance[lo : lo + step] = d[np.arange(len(d)), nearest]
+            joint[lo : lo + step] = owners[nearest]
+            own = owners[None, :] == top[lo : lo + step, None]
+            to_top[lo : lo + step] = np.where(own, d, np.inf).min(axis=1)
+    context.cache[key] = result = NearestBones(distance, joint, to_top)
+    return result
+
+
 def bone_distances(context: ValidationContext, item: SkinnedPrimitive) -> np.ndarray:
     """Bind-space distance of each vertex to each joint's nearest bone segment (memoised in the context).
 
     Bone segments (method.md section 3) run from each joint to each child joint; a joint without children gets a
     segment along its limb axis as long as the extent of the vertices it dominates along that axis.
+
+    The whole ``(N, J)`` table (tests build rigs from it); the rules read :func:`nearest_bones`, which keeps only
+    what they need.
 
     Returns:
         ``(N, J)`` float64.
@@ -367,12 +457,7 @@ def bone_distances(context: ValidationContext, item: SkinnedPrimitive) -> np.nda
     positions = np.asarray(item.primitive.positions, dtype=np.float64)
     per_joint = np.full((len(positions), count), np.inf)
     if count:
-        usable = np.where((joints >= 0) & (joints < count), joints, 0)
-        starts, ends, owners = bone_segments(positions, usable, np.where(usable == joints, weights, 0.0),
-                                             context.bind_globals(item.skin), context.joint_parents(item.skin),
-                                             context.axis)
-        order = np.argsort(owners, kind="stable")
-        starts, ends, owners = starts[order], ends[order], owners[order]
+        starts, ends, owners = _segments(context, item)
         group_starts = np.searchsorted(owners, np.arange(count))
         for lo in range(0, len(positions), CHUNK):
             distance = segment_distances(positions[lo : lo + CHUNK], starts, ends)
@@ -382,13 +467,23 @@ def bone_distances(context: ValidationContext, item: SkinnedPrimitive) -> np.nda
 
 
 def segment_distances(points: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """``(n, S)`` float64 distance from each point ``(n, 3)`` to each segment ``starts (S, 3)``-``ends (S, 3)``."""
+    """``(n, S)`` float64 distance from each point ``(n, 3)`` to each segment ``starts (S, 3)``-``ends (S, 3)``.
+
+    With ``r = p - a`` and ``D`` the span, ``|r - t D|² = |r|² - t (2 r·D - t |D|²)``; ``r·D`` and ``|r|²`` come from
+    matrix products (``(n, 3) @ (3, S)``), so no ``(n, S, 3)`` temporary is made.  Coordinates are centred on the
+    segments first, which keeps the expansion accurate.
+    """
+    centre = starts.mean(axis=0) if len(starts) else np.zeros(3)
+    points, starts, ends = points - centre, starts - centre, ends - centre
     span = ends - starts
     length2 = np.einsum("ij,ij->i", span, span)
-    relative = points[:, None, :] - starts[None, :, :]
-    t = np.einsum("nsj,sj->ns", relative, span) / np.where(length2 > 0, length2, 1.0)
-    t = np.clip(np.where(length2 > 0, t, 0.0), 0.0, 1.0)
-    return np.linalg.norm(relative - t[..., None] * span[None], axis=-1)
+    along = points @ span.T - np.einsum("ij,ij->i", starts, span)
+    t = np.clip(along / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
+    t[:, length2 <= 0] = 0.0
+    square = np.einsum("ij,ij->i", points, points)[:, None] - 2.0 * points @ starts.T
+    square += np.einsum("ij,ij->i", starts, starts)
+    square -= t * (2.0 * along - t * length2)
+    return np.sqrt(np.maximum(square, 0.0))
 
 
 # --- animation -----------------------------------------------------------------------------------------------------
@@ -439,9 +534,13 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
     """DQ011: inverse bind matrices agree with the rest pose (every joint's rest skin matrix is the same).
 
     At rest each joint's skinning matrix ``G · IBM`` should be one common matrix (the identity, or one transform
-    for the whole skin); a joint whose matrix differs moves its vertices at rest: its bind pose is not the rest
-    pose.  Singular inverse bind matrices are errors.
+    for the whole skin, such as the scale of a centimetre mesh under a 0.01-scaled root); a joint whose matrix
+    differs moves its vertices at rest: its bind pose is not the rest pose.  The move is the largest over the
+    vertices the joint weights (over its own bind position when it weights none); it and the model size are both
+    measured in world space in the rest pose (:attr:`ValidationContext.world_model_size`), in metres.  Singular
+    inverse bind matrices are errors.
     """
+    size = context.world_model_size
     for s, skin in enumerate(context.asset.skins):
         inverse_bind = np.asarray(skin.inverse_bind, dtype=np.float64)
         for j in np.flatnonzero(singular_matrices(inverse_bind)):
@@ -454,16 +553,60 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
             continue
         rest = context.joint_rest_globals(s) @ inverse_bind
         corners = _skin_corners(context, s)
-        deviation = _bind_deviation(rest, _reference_matrix(rest, corners, context.model_size), corners)
-        deviation /= context.model_size
-        for j in np.flatnonzero(deviation > BIND_POSE_TOLERANCE):
-            node = int(skin.joints[j])
-            yield Finding(
-                f"{context.joint_label(s, int(j))}: the inverse bind matrix does not match the rest pose (at rest "
-                f"the joint moves its vertices by up to {deviation[j]:.1%} of the model size)",
-                skin=s, joint=int(j), node=node, name=context.node_name(node),
-                data={"deviation_share": float(deviation[j])},
-            )  # fmt: skip
+        bound = _bound_joints(context, s)
+        reference = _reference_matrix(rest, corners, size, bound)
+        heads = np.concatenate([context.bind_globals(s)[:, :3, 3], np.ones((len(rest), 1))], axis=1)
+        deviation = np.linalg.norm(np.einsum("jab,jb->ja", (rest - reference)[:, :3], heads), axis=1)
+        deviation[bound] = _vertex_deviation(context, s, rest - reference)[bound]
+        yield from _bind_pose_findings(context, s, deviation, bound, size)
+
+
+def _bind_pose_findings(context: ValidationContext, s: int, deviation: np.ndarray, bound: np.ndarray, size: float):
+    """DQ011 findings of skin ``s`` from each joint's world move at rest ``deviation (J,)`` (model units)."""
+    skin, metres = context.asset.skins[s], context.metres_per_unit
+    for j in np.flatnonzero(deviation / size > BIND_POSE_TOLERANCE):
+        node, share = int(skin.joints[j]), float(deviation[j] / size)
+        moved = "its vertices" if bound[j] else "itself (it weights no vertex)"
+        yield Finding(
+            f"{context.joint_label(s, int(j))}: the inverse bind matrix does not match the rest pose (at rest the "
+            f"joint moves {moved} by up to {deviation[j] * metres:.3g} m, {share:.1%} of the model size, "
+            f"{size * metres:.3g} m; world space, rest pose)",
+            skin=s, joint=int(j), node=node, name=context.node_name(node),
+            data={"deviation_share": share, "deviation_m": float(deviation[j] * metres),
+                  "model_size_m": float(size * metres), "space": "world, rest pose"},
+        )  # fmt: skip
+
+
+def _bound_joints(context: ValidationContext, skin: int) -> np.ndarray:
+    """``(J,)`` bool: the joints of the skin that carry weight on a vertex of one of its primitives."""
+    count = len(context.asset.skins[skin].joints)
+    bound = np.zeros(count, dtype=bool)
+    for item in context.skinned_primitives:
+        if item.skin == skin:
+            joints, weights = _weights(item)
+            bound[joints[(weights > 0) & (joints >= 0) & (joints < count)]] = True
+    return bound
+
+
+def _vertex_deviation(context: ValidationContext, skin: int, difference: np.ndarray) -> np.ndarray:
+    """``(J,)`` float64 per joint the largest ``|difference_j · v|`` over the bind positions v it weights.
+
+    Args:
+        difference: ``(J, 4, 4)`` each joint's rest skin matrix minus the reference.
+    """
+    count = len(difference)
+    out = np.zeros(count)
+    for item in context.skinned_primitives:
+        if item.skin != skin:
+            continue
+        joints, weights = _weights(item)
+        positions = np.asarray(item.primitive.positions, dtype=np.float64)
+        for k in range(joints.shape[1]):
+            used = (weights[:, k] > 0) & (joints[:, k] >= 0) & (joints[:, k] < count)
+            rows = difference[joints[used, k], :3]
+            moved = np.einsum("nab,nb->na", rows[:, :, :3], positions[used]) + rows[:, :, 3]
+            np.maximum.at(out, joints[used, k], np.linalg.norm(moved, axis=1))
+    return out
 
 
 def _skin_corners(context: ValidationContext, skin: int) -> np.ndarray:
@@ -482,14 +625,18 @@ def _bind_deviation(matrices: np.ndarray, reference: np.ndarray, corners: np.nda
     return np.linalg.norm(moved[..., :3, :], axis=-2).max(axis=-1)
 
 
-def _reference_matrix(rest: np.ndarray, corners: np.ndarray, size: float) -> np.ndarray:
-    """The rest skinning matrix most joints share: the identity when at least half do, else the most agreed one."""
+def _reference_matrix(rest: np.ndarray, corners: np.ndarray, size: float, bound: np.ndarray) -> np.ndarray:
+    """The rest skinning matrix most of the joints that weight vertices share (all joints when none does): the
+    identity when at least half do, else the one that the most agree with among REFERENCE_CANDIDATES of them,
+    evenly spread (so the choice costs linear time, however many joints)."""
+    voters = rest[bound] if bound.any() else rest
     identity = np.eye(4)
-    close = _bind_deviation(rest, identity, corners) / size <= BIND_POSE_TOLERANCE
-    if 2 * close.sum() >= len(rest):
+    close = _bind_deviation(voters, identity, corners) / size <= BIND_POSE_TOLERANCE
+    if 2 * close.sum() >= len(voters):
         return identity
-    pairwise = _bind_deviation(rest[:, None], rest[None, :], corners) / size <= BIND_POSE_TOLERANCE
-    return rest[int(np.argmax(pairwise.sum(axis=1)))]
+    candidates = voters[np.unique(np.linspace(0, len(voters) - 1, REFERENCE_CANDIDATES).astype(np.int64))]
+    agree = [int((_bind_deviation(voters, c, corners) / size <= BIND_POSE_TOLERANCE).sum()) for c in candidates]
+    return candidates[int(np.argmax(agree))]
 
 
 def check_common_root(context: ValidationContext) -> Iterator[Finding]:
@@ -497,9 +644,8 @@ def check_common_root(context: ValidationContext) -> Iterator[Finding]:
     nodes = context.asset.nodes
     parents = np.asarray(nodes.parents, dtype=np.int64)
     context.node_depth  # raises InputError on a cycle
-    top = np.arange(len(parents))  # the root each node hangs under
-    for level in levels(parents)[1:]:
-        top[level] = top[parents[level]]
+    top = nearest_ancestor_in(parents, parents < 0)  # the root each node hangs under (itself for a root)
+    top = np.where(parents < 0, np.arange(len(parents)), top)
     for s, skin in enumerate(context.asset.skins):
         joints = np.asarray(skin.joints, dtype=np.int64)
         if not len(joints):
@@ -522,11 +668,8 @@ def _skeleton_root_findings(context: ValidationContext, s: int, joints: np.ndarr
     if not 0 <= skeleton < len(parents):
         yield Finding(f"skin {s}: its skeleton root, node {skeleton}, does not exist", skin=s)
         return
-    under = joints == skeleton
-    ancestor = joints.copy()
-    for _ in range(int(context.node_depth.max(initial=0))):
-        ancestor = np.where(ancestor >= 0, parents[np.maximum(ancestor, 0)], -1)
-        under |= ancestor == skeleton
+    is_skeleton = np.arange(len(parents)) == skeleton
+    under = (joints == skeleton) | (nearest_ancestor_in(parents, is_skeleton)[joints] == skeleton)
     for j in np.flatnonzero(~under):
         yield Finding(
             f"skin {s}: its skeleton root {context.node_name(skeleton)!r} (node {skeleton}) is not an ancestor of "

@@ -265,6 +265,40 @@ class ValidationContext:
         """:func:`dqtool.model.model_size` of the asset, computed once."""
         return model_size(self.asset)
 
+    @cached_property
+    def world_model_size(self) -> float:
+        """The diagonal of the bounding box of every skinned vertex posed at rest, in world space (model units):
+        what the skins put where at rest, whatever scale a root or the mesh's own units carry.  Without skinned
+        vertices the rest joints' box; 1.0 when there is nothing."""
+        points = [self._rest_world_points(item) for item in self.skinned_primitives]
+        if not points and self.asset.skins:
+            points = [self.joint_rest_globals(s)[:, :3, 3] for s in range(len(self.asset.skins))]
+        stacked = np.concatenate(points) if points else np.zeros((0, 3))
+        stacked = stacked[np.all(np.isfinite(stacked), axis=1)]
+        size = float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0))) if len(stacked) else 0.0
+        return size if size > 0 else 1.0
+
+    def _rest_world_points(self, item: SkinnedPrimitive) -> np.ndarray:
+        """``(N, 3)`` float64 the primitive's vertices skinned (linearly) with the rest pose: world space."""
+        rest = self.joint_rest_globals(item.skin) @ np.asarray(self.asset.skins[item.skin].inverse_bind, np.float64)
+        positions = np.asarray(item.primitive.positions, dtype=np.float64)
+        joints = np.asarray(item.primitive.joints, dtype=np.int64)
+        weights = np.asarray(item.primitive.weights, dtype=np.float64)
+        usable = (joints >= 0) & (joints < len(rest))
+        weights = np.where(usable, weights, 0.0)
+        total = weights.sum(axis=1, keepdims=True)
+        weights = np.divide(weights, total, out=np.zeros_like(weights), where=total > 0)
+        out = np.zeros_like(positions)
+        for k in range(joints.shape[1]):
+            rows = rest[np.where(usable[:, k], joints[:, k], 0), :3]
+            out += weights[:, k, None] * (np.einsum("nab,nb->na", rows[:, :, :3], positions) + rows[:, :, 3])
+        return out[total[:, 0] > 0]
+
+    @property
+    def metres_per_unit(self) -> float:
+        """Metres per model unit: 1 for glTF, the stage's ``metersPerUnit`` for USD."""
+        return float(self.asset.passthrough.get("usd", {}).get("metersPerUnit", 1.0) or 1.0)
+
     def joint_label(self, skin: int, joint: int) -> str:
         """``joint 3 'LeftArm'`` (``of skin 1`` added when the asset has several skins)."""
         node = int(self.asset.skins[skin].joints[joint])
