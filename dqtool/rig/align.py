@@ -33,7 +33,7 @@ import numpy as np
 
 from ..errors import UsageError
 from ..mathx import quat
-from ..model import Asset, Channel, hierarchy_depth
+from ..model import Asset, Channel, levels, nearest_ancestor_in
 from .rules import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, ValidationContext, angle_degrees, axis_vector
 
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
@@ -67,72 +67,94 @@ def joint_corrections(asset: Asset, axis: str = "+y", tolerance_deg: float = DEF
     context = ValidationContext(asset, axis, tolerance_deg=tolerance_deg)
     local_axis = axis_vector(axis)
     corrections = np.tile(IDENTITY, (len(asset.nodes), 1))
-    decided: set[int] = set()
+    decided = np.zeros(len(asset.nodes), dtype=bool)
     for s, skin in enumerate(asset.skins):
         limbs = context.limbs(s)
-        angles = limbs.off_axis_degrees(local_axis)
-        sizes = subtree_sizes(context.joint_parents(s))
-        for j, node in enumerate(int(n) for n in skin.joints):
-            if node in decided or limbs.child_count[j] == 0:
-                continue
-            decided.add(node)
-            target = _target(limbs, j, angles[j], sizes, tolerance_deg)
-            if target is not None:
-                to_local = np.linalg.inv(context.rest_globals[node][:3, :3])
-                corrections[node] = rotation_between(local_axis, to_local @ target)
-    joints = {int(n) for skin in asset.skins for n in skin.joints}
-    _inherit_for_leaves(asset, corrections, joints - decided, joints)
+        nodes = np.asarray(skin.joints, dtype=np.int64)
+        first = np.zeros(len(nodes), dtype=bool)
+        first[np.unique(nodes, return_index=True)[1]] = True  # a node listed twice is decided once
+        deciding = first & ~decided[nodes] & (limbs.child_count > 0)
+        decided[nodes[deciding]] = True
+        targets, turn = _targets(limbs, limbs.off_axis_degrees(local_axis), context.joint_parents(s), tolerance_deg)
+        chosen = np.flatnonzero(deciding & turn)
+        if len(chosen):
+            to_local = np.linalg.inv(context.rest_globals[nodes[chosen]][:, :3, :3])
+            corrections[nodes[chosen]] = rotations_between(local_axis, np.einsum("jab,jb->ja", to_local, targets[chosen]))
+    _inherit_for_leaves(asset, corrections, decided)
     return corrections
 
 
-def _target(limbs: Limbs, joint: int, angle: float, sizes: np.ndarray, tolerance_deg: float) -> np.ndarray | None:
-    """The world direction joint ``joint``'s axis should take, or None to keep it."""
-    edges = np.flatnonzero(limbs.edge_parent == joint)
-    if len(edges) == 1:
-        return limbs.edge_direction[edges[0]]
-    if angle <= tolerance_deg:
-        return None
-    mean = limbs.mean_direction[joint]
-    if np.linalg.norm(mean) >= MIN_MEAN_LENGTH:
-        return mean / np.linalg.norm(mean)
-    return limbs.edge_direction[edges[np.argmax(sizes[limbs.edge_child[edges]])]]
+def _targets(limbs: Limbs, angles: np.ndarray, parents: np.ndarray, tolerance_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """The world direction each joint's axis should take: ``(J, 3)`` float64, and ``(J,)`` bool where it turns.
+
+    One child: toward it.  Several: none within the tolerance; else their mean direction, or when that points
+    nowhere, the child with the largest subtree (the first such bone on a tie).
+    """
+    count = len(angles)
+    targets, turn = np.zeros((count, 3)), np.zeros(count, dtype=bool)
+    first_edge = np.full(count, -1, dtype=np.int64)
+    first_edge[limbs.edge_parent[::-1]] = np.arange(len(limbs.edge_parent))[::-1]
+    single = limbs.child_count == 1
+    targets[single], turn[single] = limbs.edge_direction[first_edge[single]], True
+    several = (limbs.child_count > 1) & (angles > tolerance_deg)
+    mean_length = np.linalg.norm(limbs.mean_direction, axis=1)
+    agreeing = several & (mean_length >= MIN_MEAN_LENGTH)
+    targets[agreeing] = limbs.mean_direction[agreeing] / mean_length[agreeing, None]
+    spread = np.flatnonzero(several & ~agreeing)
+    if len(spread):
+        edges = np.flatnonzero(np.isin(limbs.edge_parent, spread))
+        sizes = subtree_sizes(parents)[limbs.edge_child[edges]]
+        order = np.lexsort((edges, -sizes, limbs.edge_parent[edges]))  # by joint, largest subtree first
+        owners = limbs.edge_parent[edges[order]]
+        firsts = edges[order][np.r_[True, owners[1:] != owners[:-1]]]
+        targets[limbs.edge_parent[firsts]] = limbs.edge_direction[firsts]
+    turn |= several
+    return targets, turn
 
 
-def _inherit_for_leaves(asset: Asset, corrections: np.ndarray, leaves: set[int], joints: set[int]) -> None:
-    """Give each leaf joint the correction of its nearest ancestor joint (in place), shallowest leaves first."""
-    parents = np.asarray(asset.nodes.parents, dtype=np.int64)
-    depth = hierarchy_depth(parents)
-    for node in sorted(leaves, key=lambda n: depth[n]):
-        ancestor = int(parents[node])
-        while ancestor >= 0 and ancestor not in joints:
-            ancestor = int(parents[ancestor])
-        if ancestor >= 0:
-            corrections[node] = corrections[ancestor]
+def _inherit_for_leaves(asset: Asset, corrections: np.ndarray, decided: np.ndarray) -> None:
+    """Give each leaf joint (a joint no skin decided) the correction of its nearest ancestor joint, in place; through
+    ancestor leaves, that is the nearest decided one (none: the leaf keeps its frame)."""
+    joints = np.zeros(len(asset.nodes), dtype=bool)
+    for skin in asset.skins:
+        joints[np.asarray(skin.joints, dtype=np.int64)] = True
+    leaves = np.flatnonzero(joints & ~decided)
+    ancestor = nearest_ancestor_in(asset.nodes.parents, decided)[leaves]
+    inherit = ancestor >= 0
+    corrections[leaves[inherit]] = corrections[ancestor[inherit]]
 
 
 def subtree_sizes(parents: np.ndarray) -> np.ndarray:
     """``(J,)`` int64 number of joints in each joint's subtree (itself included) from a parent array ``(J,)``."""
     parents = np.asarray(parents, dtype=np.int64)
     sizes = np.ones(len(parents), dtype=np.int64)
-    depth = hierarchy_depth(parents)
-    for d in range(int(depth.max(initial=0)), 0, -1):
-        level = np.flatnonzero(depth == d)
+    for level in levels(parents)[:0:-1]:  # deepest first
         np.add.at(sizes, parents[level], sizes[level])
     return sizes
 
 
-def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The shortest rotation ``(4,)`` taking direction ``a`` (3,) onto direction ``b`` (3,); identity if negligible."""
+def rotations_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The shortest rotations ``(M, 4)`` taking direction ``a`` (3,) onto each direction ``b`` (M, 3); identity
+    where the angle is negligible, a half turn about an axis perpendicular to ``a`` where they are opposite."""
     a = np.asarray(a, dtype=np.float64) / np.linalg.norm(a)
-    b = np.asarray(b, dtype=np.float64) / np.linalg.norm(b)
-    if angle_degrees(a, b) < NEGLIGIBLE_DEG:
-        return IDENTITY.copy()
-    dot = float(np.dot(a, b))
-    if dot < -1.0 + 1e-12:  # opposite: half a turn about any axis perpendicular to a
+    b = np.asarray(b, dtype=np.float64)
+    b = b / np.linalg.norm(b, axis=1, keepdims=True)
+    out = np.tile(IDENTITY, (len(b), 1))
+    dot = b @ a
+    turning = angle_degrees(a, b) >= NEGLIGIBLE_DEG
+    opposite = turning & (dot < -1.0 + 1e-12)
+    if opposite.any():
         helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
         perpendicular = np.cross(a, helper)
-        return np.append(perpendicular / np.linalg.norm(perpendicular), 0.0)
-    return quat.normalize(np.append(np.cross(a, b), 1.0 + dot))
+        out[opposite] = np.append(perpendicular / np.linalg.norm(perpendicular), 0.0)
+    usual = turning & ~opposite
+    out[usual] = quat.normalize(np.concatenate([np.cross(a, b[usual]), 1.0 + dot[usual, None]], axis=1))
+    return out
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The shortest rotation ``(4,)`` taking direction ``a`` (3,) onto direction ``b`` (3,); identity if negligible."""
+    return rotations_between(a, np.asarray(b, dtype=np.float64)[None])[0]
 
 
 # --- applying corrections ------------------------------------------------------------------------------------------
