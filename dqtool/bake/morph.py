@@ -326,7 +326,8 @@ def _merged_animations(asset, weight_channels, replaced_nodes: set[int]) -> list
             animations.append(Animation(name="rest", channels=channels))
             continue
         source = asset.animations[animation_index]
-        kept = [copy.deepcopy(c) for c in source.channels if not (c.path == "weights" and c.node in replaced_nodes)]
+        # shallow copies: the key arrays are only read from here on (a clip of 2**24 keys is not copied again)
+        kept = [copy.copy(c) for c in source.channels if not (c.path == "weights" and c.node in replaced_nodes)]
         animations.append(Animation(name=source.name, channels=kept + channels, extras=copy.deepcopy(source.extras)))
     return animations
 

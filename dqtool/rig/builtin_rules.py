@@ -48,6 +48,7 @@ RIGID_SHARE = 0.9
 CHUNK = 4096
 # DQ005 and DQ010: vertex-segment distances held in memory at once ...
 PAIRS_PER_CHUNK = 1 << 18
+MIN_CHUNK = 16  # vertices: fewer make the per-chunk overhead dominate on skins of many joints
 # ... and at most this many per primitive: beyond it (a mesh of 100,000 vertices on a skin of 5,000 joints) the rule
 # reports that it did not check the primitive instead of running for minutes.
 MAX_BONE_PAIRS = 500_000_000
@@ -425,9 +426,10 @@ def nearest_bones(context: ValidationContext, item: SkinnedPrimitive) -> Nearest
     if count:
         starts, ends, owners = _segments(context, item)
         top = _top_joints(joints, weights, count)
-        step = max(1, PAIRS_PER_CHUNK // max(len(starts), 1))
+        step = max(MIN_CHUNK, PAIRS_PER_CHUNK // max(len(starts), 1))
+        table = SegmentTable(starts, ends)
         for lo in range(0, n if len(starts) else 0, step):
-            d = segment_distances(positions[lo : lo + step], starts, ends)
+            d = table.distances(positions[lo : lo + step])
             nearest = np.argmin(d, axis=1)
             distance[lo : lo + step] = d[np.arange(len(d)), nearest]
             joint[lo : lo + step] = owners[nearest]
@@ -459,31 +461,51 @@ def bone_distances(context: ValidationContext, item: SkinnedPrimitive) -> np.nda
     if count:
         starts, ends, owners = _segments(context, item)
         group_starts = np.searchsorted(owners, np.arange(count))
+        table = SegmentTable(starts, ends)
         for lo in range(0, len(positions), CHUNK):
-            distance = segment_distances(positions[lo : lo + CHUNK], starts, ends)
+            distance = table.distances(positions[lo : lo + CHUNK])
             per_joint[lo : lo + CHUNK] = np.minimum.reduceat(distance, group_starts, axis=1)
     context.cache[key] = per_joint
     return per_joint
 
 
 def segment_distances(points: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """``(n, S)`` float64 distance from each point ``(n, 3)`` to each segment ``starts (S, 3)``-``ends (S, 3)``.
+    """``(n, S)`` float64 distance from each point ``(n, 3)`` to each segment ``starts (S, 3)``-``ends (S, 3)``."""
+    return SegmentTable(starts, ends).distances(points)
+
+
+class SegmentTable:
+    """Bone segments ready for many distance queries: what depends on the segments alone is computed once.
 
     With ``r = p - a`` and ``D`` the span, ``|r - t D|² = |r|² - t (2 r·D - t |D|²)``; ``r·D`` and ``|r|²`` come from
     matrix products (``(n, 3) @ (3, S)``), so no ``(n, S, 3)`` temporary is made.  Coordinates are centred on the
-    segments first, which keeps the expansion accurate.
+    segments, which keeps the expansion accurate.
     """
-    centre = starts.mean(axis=0) if len(starts) else np.zeros(3)
-    points, starts, ends = points - centre, starts - centre, ends - centre
-    span = ends - starts
-    length2 = np.einsum("ij,ij->i", span, span)
-    along = points @ span.T - np.einsum("ij,ij->i", starts, span)
-    t = np.clip(along / np.where(length2 > 0, length2, 1.0), 0.0, 1.0)
-    t[:, length2 <= 0] = 0.0
-    square = np.einsum("ij,ij->i", points, points)[:, None] - 2.0 * points @ starts.T
-    square += np.einsum("ij,ij->i", starts, starts)
-    square -= t * (2.0 * along - t * length2)
-    return np.sqrt(np.maximum(square, 0.0))
+
+    def __init__(self, starts: np.ndarray, ends: np.ndarray) -> None:
+        self.centre = starts.mean(axis=0) if len(starts) else np.zeros(3)
+        self.starts = starts - self.centre
+        self.span = ends - starts
+        self.length2 = np.einsum("ij,ij->i", self.span, self.span)
+        self.inverse_length2 = np.where(self.length2 > 0, 1.0 / np.where(self.length2 > 0, self.length2, 1.0), 0.0)
+        self.start_along = np.einsum("ij,ij->i", self.starts, self.span)
+        self.start_square = np.einsum("ij,ij->i", self.starts, self.starts)
+        self.starts_t, self.span_t = np.ascontiguousarray(self.starts.T), np.ascontiguousarray(self.span.T)
+
+    def distances(self, points: np.ndarray) -> np.ndarray:
+        """``(n, S)`` float64 distance from each point ``(n, 3)`` to each segment."""
+        points = points - self.centre
+        along = points @ self.span_t
+        along -= self.start_along
+        t = np.clip(along * self.inverse_length2, 0.0, 1.0)
+        square = points @ self.starts_t
+        square *= -2.0
+        square += self.start_square
+        square += np.einsum("ij,ij->i", points, points)[:, None]
+        along *= 2.0
+        along -= t * self.length2
+        square -= t * along
+        return np.sqrt(np.maximum(square, 0.0, out=square), out=square)
 
 
 # --- animation -----------------------------------------------------------------------------------------------------
