@@ -85,27 +85,33 @@ def sample_channel(channel: Channel, times: np.ndarray) -> np.ndarray:
 
 
 def local_trs(
-    asset: Asset, animation_index: int | None, times: np.ndarray
+    asset: Asset, animation_index: int | None, times: np.ndarray, nodes: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Local translation, rotation and scale of every node at a batch of times.
+    """Local translation, rotation and scale of every node (or of ``nodes``) at a batch of times.
 
     Args:
         asset: the asset.
         animation_index: index into ``asset.animations``, or None for the rest pose.
         times: ``(F,)`` float times in seconds.
+        nodes: ``(M,)`` int64 distinct node indices to compute, in the order wanted; None: every node.
 
     Returns:
-        ``(t (F, Nn, 3), r (F, Nn, 4), s (F, Nn, 3))`` float64; rotations are unit ``xyzw``.
+        ``(t (F, M, 3), r (F, M, 4), s (F, M, 3))`` float64 (M = Nn without ``nodes``); rotations are unit ``xyzw``.
     """
     times = _as_times(times)
-    nodes = asset.nodes
-    frames, count = len(times), len(nodes)
+    asset_nodes = asset.nodes
+    chosen = np.arange(len(asset_nodes)) if nodes is None else np.asarray(nodes, dtype=np.int64)
+    row = np.full(len(asset_nodes), -1, dtype=np.int64)
+    row[chosen] = np.arange(len(chosen))
+    frames, count = len(times), len(chosen)
     trs = {
-        "translation": np.broadcast_to(np.asarray(nodes.translation, np.float64), (frames, count, 3)).copy(),
-        "rotation": np.broadcast_to(quat.normalize(nodes.rotation), (frames, count, 4)).copy(),
-        "scale": np.broadcast_to(np.asarray(nodes.scale, np.float64), (frames, count, 3)).copy(),
+        "translation": np.broadcast_to(np.asarray(asset_nodes.translation, np.float64)[chosen], (frames, count, 3)).copy(),
+        "rotation": np.broadcast_to(quat.normalize(asset_nodes.rotation[chosen]), (frames, count, 4)).copy(),
+        "scale": np.broadcast_to(np.asarray(asset_nodes.scale, np.float64)[chosen], (frames, count, 3)).copy(),
     }
     for channel in _trs_channels(asset, animation_index):
+        if row[channel.node] < 0:
+            continue
         value = sample_channel(channel, times)
         expected = trs[channel.path].shape[-1]
         if value.shape[-1] != expected:
@@ -114,12 +120,14 @@ def local_trs(
                 f"expected {expected}",
                 asset.source_path,
             )
-        trs[channel.path][:, channel.node] = value
+        trs[channel.path][:, row[channel.node]] = value
     return trs["translation"], trs["rotation"], trs["scale"]
 
 
-def local_matrices(asset: Asset, animation_index: int | None, times: np.ndarray) -> np.ndarray:
-    """Local transform of every node at a batch of times.
+def local_matrices(
+    asset: Asset, animation_index: int | None, times: np.ndarray, nodes: np.ndarray | None = None
+) -> np.ndarray:
+    """Local transform of every node (or of ``nodes``, as :func:`local_trs` takes them) at a batch of times.
 
     Nodes given by a matrix that the animation does not target keep that matrix exactly (shear included).
 
@@ -127,44 +135,78 @@ def local_matrices(asset: Asset, animation_index: int | None, times: np.ndarray)
         asset: the asset.
         animation_index: animation index, or None for the rest pose.
         times: ``(F,)`` float times in seconds.
+        nodes: ``(M,)`` distinct node indices, or None for every node.
 
     Returns:
-        ``(F, Nn, 4, 4)`` float64.
+        ``(F, M, 4, 4)`` float64.
     """
-    translation, rotation, scale = local_trs(asset, animation_index, times)
+    translation, rotation, scale = local_trs(asset, animation_index, times, nodes)
     matrices = quat.compose(translation, rotation, scale)
-    nodes = asset.nodes
-    if nodes.matrix is not None and nodes.has_matrix is not None:
-        keep = np.asarray(nodes.has_matrix, dtype=bool).copy()
+    asset_nodes = asset.nodes
+    if asset_nodes.matrix is not None and asset_nodes.has_matrix is not None:
+        keep = np.asarray(asset_nodes.has_matrix, dtype=bool).copy()
         animated = [c.node for c in _trs_channels(asset, animation_index)]
         keep[animated] = False
-        matrices[:, keep] = np.asarray(nodes.matrix, np.float64)[keep]
+        chosen = slice(None) if nodes is None else np.asarray(nodes, dtype=np.int64)
+        keep = keep[chosen]
+        matrices[:, keep] = np.asarray(asset_nodes.matrix, np.float64)[chosen][keep]
     return matrices
 
 
-def global_matrices(asset: Asset, animation_index: int | None, times: np.ndarray) -> np.ndarray:
-    """World transform of every node at a batch of times, composed level by level from the roots.
+def with_ancestors(parents: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """``(K,)`` int64 sorted indices of ``nodes`` and every ancestor of theirs (one step up per round, each node
+    visited once)."""
+    parents = np.asarray(parents, dtype=np.int64)
+    needed = np.zeros(len(parents), dtype=bool)
+    frontier = np.unique(np.asarray(nodes, dtype=np.int64))
+    while len(frontier):
+        needed[frontier] = True
+        up = parents[frontier]
+        up = np.unique(up[up >= 0])
+        frontier = up[~needed[up]]
+    return np.flatnonzero(needed)
+
+
+def global_matrices(
+    asset: Asset, animation_index: int | None, times: np.ndarray, nodes: np.ndarray | None = None
+) -> np.ndarray:
+    """World transform of every node (or of ``nodes``) at a batch of times, composed level by level from the roots.
+
+    With ``nodes`` only they and their ancestors are computed: the joints of a file with 200,000 other nodes cost
+    what the joints cost.
 
     Args:
         asset: the asset.
         animation_index: animation index, or None for the rest pose.
         times: ``(F,)`` float times in seconds.
+        nodes: ``(M,)`` int64 node indices wanted, in the order wanted; None: every node.
 
     Returns:
-        ``(F, Nn, 4, 4)`` float64.
+        ``(F, Nn, 4, 4)`` float64, or ``(F, M, 4, 4)`` with ``nodes``.
 
     Raises:
         InputError: the node hierarchy has a cycle.
     """
-    local = local_matrices(asset, animation_index, times)
     parents = np.asarray(asset.nodes.parents, dtype=np.int64)
+    if nodes is None:
+        return _composed(local_matrices(asset, animation_index, times), parents, asset)
+    nodes = np.asarray(nodes, dtype=np.int64)
+    kept = with_ancestors(parents, nodes)
+    row = np.full(len(parents), -1, dtype=np.int64)
+    row[kept] = np.arange(len(kept))
+    kept_parents = np.where(parents[kept] >= 0, row[np.maximum(parents[kept], 0)], -1)
+    return _composed(local_matrices(asset, animation_index, times, kept), kept_parents, asset)[:, row[nodes]]
+
+
+def _composed(local: np.ndarray, parents: np.ndarray, asset: Asset) -> np.ndarray:
+    """``(F, M, 4, 4)`` world transforms from local ones and their parents ``(M,)`` (indices into the same M)."""
     try:
         depth_levels = levels(parents)
     except ValueError:
         raise InputError("the node hierarchy has a cycle", asset.source_path) from None
-    world = local.copy()
+    world = local  # in place: each level reads its own locals before it overwrites them
     for level in depth_levels[1:]:
-        world[:, level] = world[:, parents[level]] @ local[:, level]
+        world[:, level] = world[:, parents[level]] @ world[:, level]
     return world
 
 

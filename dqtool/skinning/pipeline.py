@@ -66,14 +66,18 @@ def parse_options(method, raw: dict[str, Any]) -> dict[str, Any]:
     return options
 
 
-def joint_transforms(asset: Asset, skin_index: int, world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def joint_transforms(
+    asset: Asset, skin_index: int, world: np.ndarray, nodes: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """``(skin_matrices (F, J, 4, 4), joint_globals (F, J, 4, 4))`` of one skin from all nodes' world transforms.
 
     Args:
-        world: ``(F, Nn, 4, 4)`` from :func:`dqtool.animation.global_matrices`, computed once for every skin.
+        world: ``(F, Nn, 4, 4)`` from :func:`dqtool.animation.global_matrices`, computed once for every skin; or
+            ``(F, M, 4, 4)`` of the sorted node indices ``nodes (M,)`` (which hold every joint of the skin).
     """
     skin = asset.skins[skin_index]
-    joint_globals = world[:, np.asarray(skin.joints, dtype=np.int64)]
+    joints = np.asarray(skin.joints, dtype=np.int64)
+    joint_globals = world[:, joints if nodes is None else np.searchsorted(nodes, joints)]
     return joint_globals @ np.asarray(skin.inverse_bind, np.float64), joint_globals
 
 
@@ -193,16 +197,17 @@ def pose_asset(
     options = parse_options(method, options or {})
     times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     posed = []
+    joints = skinning_joints(asset)  # only these and their ancestors: unused nodes cost nothing per frame
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, in one line
-        world = anim.global_matrices(asset, animation_index, times)
-        rest_world = anim.global_matrices(asset, None, np.zeros(1))
-    check_finite_transforms(asset, world, times)
-    check_finite_transforms(asset, rest_world, None)
+        world = anim.global_matrices(asset, animation_index, times, joints)
+        rest_world = anim.global_matrices(asset, None, np.zeros(1), joints)
+    check_finite_transforms(asset, world, times, joints)
+    check_finite_transforms(asset, rest_world, None, joints)
     transforms, rest = {}, {}
     for instance, p, primitive in skinned_primitives(asset):
         if instance.skin not in transforms:
-            transforms[instance.skin] = joint_transforms(asset, instance.skin, world)
-            rest[instance.skin] = tuple(m[0] for m in joint_transforms(asset, instance.skin, rest_world))
+            transforms[instance.skin] = joint_transforms(asset, instance.skin, world, joints)
+            rest[instance.skin] = tuple(m[0] for m in joint_transforms(asset, instance.skin, rest_world, joints))
         cache = caches.setdefault((instance.node, p), {}) if caches is not None else None
         job = build_job(asset, instance, primitive, animation_index, times, transforms[instance.skin], cache,
                         rest[instance.skin])
@@ -212,8 +217,18 @@ def pose_asset(
     return posed
 
 
-def check_finite_transforms(asset: Asset, world: np.ndarray, times: np.ndarray | None) -> None:
-    """Refuse world transforms ``(F, Nn, 4, 4)`` that overflow or are NaN (nested huge scales, NaN keys).
+def skinning_joints(asset: Asset) -> np.ndarray:
+    """``(M,)`` int64 sorted node indices of the joints of every skin a skinned primitive uses."""
+    skins = {instance.skin for instance, _, _ in skinned_primitives(asset)}
+    joints = [np.asarray(asset.skins[s].joints, dtype=np.int64) for s in sorted(skins)]
+    return np.unique(np.concatenate(joints)) if joints else np.zeros(0, dtype=np.int64)
+
+
+def check_finite_transforms(
+    asset: Asset, world: np.ndarray, times: np.ndarray | None, nodes: np.ndarray | None = None
+) -> None:
+    """Refuse world transforms ``(F, Nn, 4, 4)`` (or ``(F, M, 4, 4)`` of ``nodes (M,)``) that overflow or are NaN
+    (nested huge scales, NaN keys).
 
     Raises:
         InputError: naming the input file, the first such node and the time (None: the rest pose).
@@ -221,7 +236,8 @@ def check_finite_transforms(asset: Asset, world: np.ndarray, times: np.ndarray |
     finite = np.isfinite(world).all(axis=(2, 3))  # (F, Nn)
     if finite.all():
         return
-    frame, node = (int(i[0]) for i in np.nonzero(~finite))
+    frame, row = (int(i[0]) for i in np.nonzero(~finite))
+    node = row if nodes is None else int(nodes[row])
     when = "in the rest pose" if times is None else f"at {float(times[frame]):.6g} s"
     raise InputError(f"node {node} {asset.nodes.names[node]!r}: its world transform is not finite (NaN or "
                      f"infinity) {when}; nothing written", asset.source_path)
@@ -259,12 +275,13 @@ def attach_radii(asset: Asset, axis: str = "+y") -> Asset:
     from .radii import joint_radii
 
     done: set[int] = set()
-    rest_world = anim.global_matrices(asset, None, np.zeros(1))
+    joints = skinning_joints(asset)
+    rest_world = anim.global_matrices(asset, None, np.zeros(1), joints)
     for instance, _, primitive in skinned_primitives(asset):
         if id(primitive) in done:
             continue
         done.add(id(primitive))
-        rest_skin, rest_globals = (m[0] for m in joint_transforms(asset, instance.skin, rest_world))
+        rest_skin, rest_globals = (m[0] for m in joint_transforms(asset, instance.skin, rest_world, joints))
         primitive.attributes[RADIUS_ATTRIBUTE] = joint_radii(
             rest_positions(primitive, rest_skin),
             np.asarray(primitive.joints, dtype=np.int64),
