@@ -125,6 +125,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--only", action="append", choices=COMMANDS, help="commands to run (default: all)")
     parser.add_argument("--json", type=Path, help="write the figures to this JSON file")
     parser.add_argument("--baseline", type=Path, help="figures of an earlier run (--json) to show beside")
+    parser.add_argument("--baseline-label", default="the code before the bounded-work changes",
+                        help="what the baseline figures were measured on, for the section's text")
     parser.add_argument("--write", action="store_true")
     args = parser.parse_args(argv)
     results = measure(args.timeout, args.memory_gib, args.only)
@@ -138,8 +140,8 @@ def main(argv: list[str]) -> int:
                   "Inputs from `fixtures/big.py` (small meshes; the structure alone is big). Each cell one new "
                   f"`dqtool` process: wall time, peak resident memory, exit code; killed after {args.timeout:.0f} s, "
                   f"address space limited to {args.memory_gib:g} GiB."
-                  + (" The before column is the same run on the code before the bounded-work changes." if baseline
-                     else "") + "\n\n")
+                  + (f" The before column is the same script run on {args.baseline_label}." if baseline else "")
+                  + "\n\n")
         write_section(header + text, HEADING)
     return 0
 

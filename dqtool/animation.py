@@ -105,7 +105,8 @@ def local_trs(
     row[chosen] = np.arange(len(chosen))
     frames, count = len(times), len(chosen)
     trs = {
-        "translation": np.broadcast_to(np.asarray(asset_nodes.translation, np.float64)[chosen], (frames, count, 3)).copy(),
+        "translation": np.broadcast_to(np.asarray(asset_nodes.translation, np.float64)[chosen],
+                                       (frames, count, 3)).copy(),
         "rotation": np.broadcast_to(quat.normalize(asset_nodes.rotation[chosen]), (frames, count, 4)).copy(),
         "scale": np.broadcast_to(np.asarray(asset_nodes.scale, np.float64)[chosen], (frames, count, 3)).copy(),
     }

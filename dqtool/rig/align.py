@@ -79,12 +79,15 @@ def joint_corrections(asset: Asset, axis: str = "+y", tolerance_deg: float = DEF
         chosen = np.flatnonzero(deciding & turn)
         if len(chosen):
             to_local = np.linalg.inv(context.rest_globals[nodes[chosen]][:, :3, :3])
-            corrections[nodes[chosen]] = rotations_between(local_axis, np.einsum("jab,jb->ja", to_local, targets[chosen]))
+            in_frames = np.einsum("jab,jb->ja", to_local, targets[chosen])
+            corrections[nodes[chosen]] = rotations_between(local_axis, in_frames)
     _inherit_for_leaves(asset, corrections, decided)
     return corrections
 
 
-def _targets(limbs: Limbs, angles: np.ndarray, parents: np.ndarray, tolerance_deg: float) -> tuple[np.ndarray, np.ndarray]:
+def _targets(
+    limbs: Limbs, angles: np.ndarray, parents: np.ndarray, tolerance_deg: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The world direction each joint's axis should take: ``(J, 3)`` float64, and ``(J,)`` bool where it turns.
 
     One child: toward it.  Several: none within the tolerance; else their mean direction, or when that points
@@ -183,8 +186,13 @@ def reorient(asset: Asset, corrections: np.ndarray) -> Asset:
     for skin in out.skins:
         joints = np.asarray(skin.joints, dtype=np.int64)
         skin.inverse_bind = _rotation_matrices(quat.conjugate(corrections[joints])) @ skin.inverse_bind
+    # a channel changes only when its node or the node's parent turns: 200,000 channels of nodes that stay cost a
+    # lookup each, and keep their exact values
+    moved = turning | np.any(parent_corrections != IDENTITY, axis=1)
     for a, animation in enumerate(out.animations):
         for c, channel in enumerate(animation.channels):
+            if 0 <= channel.node < len(moved) and not moved[channel.node]:
+                continue
             where = f"in animation {a} channel {c} (scale key or tangent)"
             _reorient_channel(out, channel, corrections, parent_corrections, where)
     return out

@@ -387,7 +387,8 @@ def _segments(context: ValidationContext, item: SkinnedPrimitive) -> tuple[np.nd
     positions = np.asarray(item.primitive.positions, dtype=np.float64)
     usable = np.where((joints >= 0) & (joints < count), joints, 0)
     starts, ends, owners = bone_segments(positions, usable, np.where(usable == joints, weights, 0.0),
-                                         context.bind_globals(item.skin), context.joint_parents(item.skin), context.axis)
+                                         context.bind_globals(item.skin), context.joint_parents(item.skin),
+                                         context.axis)
     order = np.argsort(owners, kind="stable")  # ties between joints go to the lower joint index
     return starts[order], ends[order], owners[order]
 
@@ -477,8 +478,8 @@ def segment_distances(points: np.ndarray, starts: np.ndarray, ends: np.ndarray) 
 class SegmentTable:
     """Bone segments ready for many distance queries: what depends on the segments alone is computed once.
 
-    With ``r = p - a`` and ``D`` the span, ``|r - t D|² = |r|² - t (2 r·D - t |D|²)``; ``r·D`` and ``|r|²`` come from
-    matrix products (``(n, 3) @ (3, S)``), so no ``(n, S, 3)`` temporary is made.  Coordinates are centred on the
+    With ``r = p - a`` and ``D`` the span, ``|r - t D|² = |r|² - t (2 r·D - t |D|²)``; ``r·D`` and ``|r|²`` come
+    from matrix products (``(n, 3) @ (3, S)``), so no ``(n, S, 3)`` temporary is made.  Coordinates are centred on the
     segments, which keeps the expansion accurate.
     """
 
