@@ -10,6 +10,8 @@ Run from the repository root::
     python -m benchmarks.big_inputs --json now.json          # and keep the figures
     python -m benchmarks.big_inputs --write --baseline before.json   # replace the "## Big inputs" section of
                                                              # RESULTS.md, with a column of earlier figures
+    python -m benchmarks.big_inputs --write --results now.json --baseline before.json   # the same, from figures
+                                                             # already measured
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import resource
 import signal
 import subprocess
@@ -113,7 +116,7 @@ def table(results: dict, baseline: dict) -> str:
     for name, runs in results.items():
         for command, result in runs.items():
             earlier = f"{cell(baseline.get(name, {}).get(command))} | " if before else ""
-            said = result["stderr"].replace("|", "\\|").replace(str(Path(tempfile.gettempdir())), "TMP")
+            said = re.sub(r"\S*/out/", "OUT/", result["stderr"]).replace("|", "\\|")
             lines.append(f"| {name} | `{command}` | {earlier}{cell(result)} | {said} |")
     return "\n".join(lines)
 
@@ -127,9 +130,11 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--baseline", type=Path, help="figures of an earlier run (--json) to show beside")
     parser.add_argument("--baseline-label", default="the code before the bounded-work changes",
                         help="what the baseline figures were measured on, for the section's text")
+    parser.add_argument("--results", type=Path, help="render these figures (--json of a run) instead of measuring")
     parser.add_argument("--write", action="store_true")
     args = parser.parse_args(argv)
-    results = measure(args.timeout, args.memory_gib, args.only)
+    results = json.loads(args.results.read_text()) if args.results else measure(args.timeout, args.memory_gib,
+                                                                                  args.only)
     baseline = json.loads(args.baseline.read_text()) if args.baseline else {}
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
