@@ -194,17 +194,22 @@ def global_matrices(
         ``(F, Nn, 4, 4)`` float64, or ``(F, M, 4, 4)`` with ``nodes``.
 
     Raises:
-        InputError: the node hierarchy has a cycle.
+        InputError: the node hierarchy has a cycle; a world transform overflows or is NaN.
     """
     parents = np.asarray(asset.nodes.parents, dtype=np.int64)
+    times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     if nodes is None:
-        return _composed(local_matrices(asset, animation_index, times), parents, asset)
+        world = _composed(local_matrices(asset, animation_index, times), parents, asset)
+        require_finite_world(asset, world, None if animation_index is None else times)
+        return world
     nodes = np.asarray(nodes, dtype=np.int64)
     kept = with_ancestors(parents, nodes)
     row = np.full(len(parents), -1, dtype=np.int64)
     row[kept] = np.arange(len(kept))
     kept_parents = np.where(parents[kept] >= 0, row[np.maximum(parents[kept], 0)], -1)
-    return _composed(local_matrices(asset, animation_index, times, kept), kept_parents, asset)[:, row[nodes]]
+    world = _composed(local_matrices(asset, animation_index, times, kept), kept_parents, asset)
+    require_finite_world(asset, world, None if animation_index is None else times, kept)
+    return world[:, row[nodes]]
 
 
 def _composed(local: np.ndarray, parents: np.ndarray, asset: Asset) -> np.ndarray:
@@ -214,9 +219,29 @@ def _composed(local: np.ndarray, parents: np.ndarray, asset: Asset) -> np.ndarra
     except ValueError:
         raise InputError("the node hierarchy has a cycle", asset.source_path) from None
     world = local  # in place: each level reads its own locals before it overwrites them
-    for level in depth_levels[1:]:
-        world[:, level] = world[:, parents[level]] @ world[:, level]
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused after, in one line
+        for level in depth_levels[1:]:
+            world[:, level] = world[:, parents[level]] @ world[:, level]
     return world
+
+
+def require_finite_world(
+    asset: Asset, world: np.ndarray, times: np.ndarray | None, nodes: np.ndarray | None = None
+) -> None:
+    """Refuse world transforms ``(F, Nn, 4, 4)`` (or ``(F, M, 4, 4)`` of ``nodes (M,)``) that overflow or are NaN
+    (nested huge scales, NaN keys).
+
+    Raises:
+        InputError: naming the input file, the first such node and the time (None: the rest pose).
+    """
+    finite = np.isfinite(world).all(axis=(2, 3))  # (F, Nn)
+    if finite.all():
+        return
+    frame, row = (int(i[0]) for i in np.nonzero(~finite))
+    node = row if nodes is None else int(nodes[row])
+    when = "in the rest pose" if times is None else f"at {float(times[frame]):.6g} s"
+    raise InputError(f"node {node} {asset.nodes.names[node]!r}: its world transform is not finite (NaN or "
+                     f"infinity) {when}; nothing written", asset.source_path)
 
 
 def rest_global_matrices(asset: Asset) -> np.ndarray:

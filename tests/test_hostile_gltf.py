@@ -589,3 +589,12 @@ def test_a_huge_but_usable_node_rotation_is_normalised(run_cli, rig):
     assert lines == [f"dqtool: warning: {rig}: 1 rotations that were not unit quaternions normalised (first: node 1 "
                      "'elbow', length 1.41421e+300)"]
     np.testing.assert_allclose(read_gltf(out).nodes.rotation[1], [0.5**0.5, 0.5**0.5, 0, 0])
+
+
+def test_more_primitives_than_the_ceiling_are_refused_before_any_is_read(run_cli, rig):
+    from dqtool.io.gltf_checks import MAX_PRIMITIVES
+
+    def many(doc):
+        doc["meshes"] = [doc["meshes"][0]] * (MAX_PRIMITIVES + 1)
+    line = refused(run_cli, edit(rig, many), command="inspect")
+    assert f"{MAX_PRIMITIVES + 1} meshes hold {MAX_PRIMITIVES + 1} primitives, above the {MAX_PRIMITIVES}" in line

@@ -31,6 +31,9 @@ PRIMITIVE_MODES = ("points", "lines", "line loop", "line strip", "triangles", "t
 NODE_VECTORS = {"translation": 3, "rotation": 4, "scale": 3, "matrix": 16}
 SHOWN_CHARACTERS = 40
 MAX_FLOAT = int(sys.float_info.max)
+MAX_PRIMITIVES = 16_384
+"""Primitives (over all meshes) a file may hold: each costs the reader about 0.3 ms of Python, so a few megabytes
+of JSON repeating one primitive would otherwise keep every command busy for minutes.  Skinned characters hold tens."""
 _NUMBER, _INT = {float, int}, {int}  # JSON floats are finite: the parser refuses the others
 
 
@@ -216,6 +219,7 @@ class _Checker:
             self.index(skin, "skeleton", "nodes", where)
 
     def meshes(self) -> None:
+        self.primitive_count()
         for m, mesh in enumerate(self.objects("meshes")):
             where = label("mesh", m, mesh)
             self.name(mesh, where)
@@ -225,6 +229,13 @@ class _Checker:
                 raise self.fail(f"{where}: primitives must be a list of objects, got {_type_name(primitives)}")
             for p, primitive in enumerate(primitives):
                 self.primitive(primitive, f"mesh {m} primitive {p}")
+
+    def primitive_count(self) -> None:
+        meshes = [mesh for mesh in self.objects("meshes") if isinstance(mesh, dict)]
+        count = sum(len(m["primitives"]) for m in meshes if isinstance(m.get("primitives"), list))
+        if count > MAX_PRIMITIVES:
+            raise self.fail(f"{len(meshes)} meshes hold {count} primitives, above the {MAX_PRIMITIVES} dqtool reads "
+                            "(a skinned character holds tens; split the file)")
 
     def primitive(self, primitive: Any, where: str) -> None:
         if not isinstance(primitive, dict):

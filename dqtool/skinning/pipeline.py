@@ -78,7 +78,13 @@ def joint_transforms(
     skin = asset.skins[skin_index]
     joints = np.asarray(skin.joints, dtype=np.int64)
     joint_globals = world[:, joints if nodes is None else np.searchsorted(nodes, joints)]
-    return joint_globals @ np.asarray(skin.inverse_bind, np.float64), joint_globals
+    with np.errstate(over="ignore", invalid="ignore"):
+        skin_matrices = joint_globals @ np.asarray(skin.inverse_bind, np.float64)
+    if not np.isfinite(skin_matrices).all():
+        frame, joint = (int(i[0]) for i in np.nonzero(~np.isfinite(skin_matrices).all(axis=(2, 3))))
+        raise InputError(f"skin {skin_index} joint {joint}: world transform times inverse bind matrix overflows "
+                         "(NaN or infinity); nothing written", asset.source_path)
+    return skin_matrices, joint_globals
 
 
 def rest_positions(primitive: Primitive, rest_skin_matrices: np.ndarray) -> np.ndarray:
@@ -198,11 +204,8 @@ def pose_asset(
     times = np.atleast_1d(np.asarray(times, dtype=np.float64))
     posed = []
     joints = skinning_joints(asset)  # only these and their ancestors: unused nodes cost nothing per frame
-    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below, in one line
-        world = anim.global_matrices(asset, animation_index, times, joints)
-        rest_world = anim.global_matrices(asset, None, np.zeros(1), joints)
-    check_finite_transforms(asset, world, times, joints)
-    check_finite_transforms(asset, rest_world, None, joints)
+    world = anim.global_matrices(asset, animation_index, times, joints)  # both refuse an overflow, in one line
+    rest_world = anim.global_matrices(asset, None, np.zeros(1), joints)
     transforms, rest = {}, {}
     for instance, p, primitive in skinned_primitives(asset):
         if instance.skin not in transforms:
@@ -222,25 +225,6 @@ def skinning_joints(asset: Asset) -> np.ndarray:
     skins = {instance.skin for instance, _, _ in skinned_primitives(asset)}
     joints = [np.asarray(asset.skins[s].joints, dtype=np.int64) for s in sorted(skins)]
     return np.unique(np.concatenate(joints)) if joints else np.zeros(0, dtype=np.int64)
-
-
-def check_finite_transforms(
-    asset: Asset, world: np.ndarray, times: np.ndarray | None, nodes: np.ndarray | None = None
-) -> None:
-    """Refuse world transforms ``(F, Nn, 4, 4)`` (or ``(F, M, 4, 4)`` of ``nodes (M,)``) that overflow or are NaN
-    (nested huge scales, NaN keys).
-
-    Raises:
-        InputError: naming the input file, the first such node and the time (None: the rest pose).
-    """
-    finite = np.isfinite(world).all(axis=(2, 3))  # (F, Nn)
-    if finite.all():
-        return
-    frame, row = (int(i[0]) for i in np.nonzero(~finite))
-    node = row if nodes is None else int(nodes[row])
-    when = "in the rest pose" if times is None else f"at {float(times[frame]):.6g} s"
-    raise InputError(f"node {node} {asset.nodes.names[node]!r}: its world transform is not finite (NaN or "
-                     f"infinity) {when}; nothing written", asset.source_path)
 
 
 def default_fps(asset: Asset) -> float:
