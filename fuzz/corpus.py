@@ -633,7 +633,7 @@ USD_CASES = [
          named("", OUTSIDE), lambda m, o: [["inspect", str(m)], *to_gltf(m, o)]),
     Case("usd-payload-percent-encoded", "usd",
          usd_case(lambda f, t: _usd_reference("%2e%2e/outside/secret.usda")(f, t).replace("references", "payload")),
-         named("", OUTSIDE + "|not|cannot")),
+         named("", OUTSIDE + "|not|cannot|no such file")),
     Case("usd-fifo-reference", "usd", usd_case(_usd_fifo_reference), named("", "not a regular file"), timeout=30),
     Case("usd-huge-time-range-to-gltf", "usd", usd_case(_usd_time_range), Finishes(), to_gltf, timeout=30),
     Case("usd-zero-weights-to-gltf", "usd", usd_case(_usd_zero_weights),

@@ -1,7 +1,7 @@
 """The fuzz targets (``fuzz/``) in a CI budget, and the detectors they rely on.
 
 ``test_fuzz_finds_nothing`` runs a fixed number of trials per target with a fixed seed (the same cases everywhere,
-about a minute on two cores) and asserts zero bad outcomes; ``python -m fuzz --minutes 30`` runs longer.
+about 40 s on two cores) and asserts zero bad outcomes; ``python -m fuzz --minutes 30`` runs longer.
 The other tests prove the harness sees what it must: a read outside the folder, a hang, a multi-line refusal.
 """
 
@@ -19,13 +19,7 @@ from fuzz.run import fuzz, table
 from fuzz.targets import TARGETS
 
 CI_SEED = 13
-CI_TRIALS_PER_TARGET = 20
-# What the CI budget finds on main today (see docs/fuzzing.md); empty once the reader fixes land.
-KNOWN_FINDINGS = (
-    "measurements: 'profile arm (detected ...)' printed before every refusal; deep nesting refused only after 12-20 s; "
-    "a profile: name that is no file names no file; profile: internal error RecursionError and 'object is not a "
-    "mapping'; usda: a reference to a FIFO hangs, a layer outside the folder is opened by usd-core before it is "
-    "refused; usdc: a usd-core line before the refusal")
+CI_TRIALS_PER_TARGET = 100  # 600 cases, about 40 s on two cores
 
 
 @pytest.fixture
@@ -39,7 +33,6 @@ def case_root(tmp_path) -> Path:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(bool(KNOWN_FINDINGS), strict=True, reason=f"issue 13: {KNOWN_FINDINGS}")
 def test_fuzz_finds_nothing():
     targets = list(TARGETS)
     tally = fuzz(targets, CI_SEED, seconds=0, out=None, jobs=2, quiet=True, trials=CI_TRIALS_PER_TARGET)
