@@ -28,6 +28,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from . import paths
+from .usd_probe import refuse_crashing_layers
 
 # "Warning: in _Init at line 109 of /opt/USD/pxr/usd/usdSkel/x.cpp -- " before usd-core's message
 _DIAGNOSTIC = re.compile(r"^[A-Za-z ]+: in \S+ at line \d+ of \S+ -- ")
@@ -53,11 +54,15 @@ def open_stage(path: Path):
     if stage is None:
         raise InputError("cannot open as USD", str(path))
     check_layer_paths(stage, path)
+    walked = {layer.identifier for layer in layers}
+    refuse_crashing_layers([layer for layer in stage.GetUsedLayers() if layer.identifier not in walked], path)
     return stage
 
 
 def checked_layers(path: Path) -> list:
     """The root layer of ``path`` and every layer it composes, each dependency checked before it is opened.
+
+    Every crate layer is probed (:mod:`dqtool.io.usd_probe`) as soon as it is opened, before its fields are read.
 
     Returns:
         the opened ``Sdf.Layer`` objects, root first (keep them while composing: usd-core then reuses them).
@@ -67,9 +72,11 @@ def checked_layers(path: Path) -> list:
     root = Sdf.Layer.FindOrOpen(str(path))
     if root is None:
         raise InputError("cannot open as USD", str(path))
+    refuse_crashing_layers([root], path)
     opened, pending, seen = [root], [root], {root.identifier}
     while pending:
         layer = pending.pop()
+        found = []
         named = [(str(spelled), None) for spelled in layer.GetCompositionAssetDependencies()]
         for spelled, where in filter(lambda item: item[0], named + _clip_asset_paths(layer)):  # '': in this layer
             identifier = _checked_dependency(layer, spelled, path, layer is root, where)
@@ -78,8 +85,10 @@ def checked_layers(path: Path) -> list:
             seen.add(identifier)
             child = Sdf.Layer.FindOrOpen(identifier)
             if child is not None:  # a missing or unreadable one is usd-core's warning when composing
-                opened.append(child)
-                pending.append(child)
+                found.append(child)
+        refuse_crashing_layers(found, path)  # before anything reads their fields
+        opened += found
+        pending += found
     return opened
 
 

@@ -1,0 +1,169 @@
+"""Reading a crate layer's values in a forked child first, so that a corrupt crate file is refused, not a crash.
+
+usd-core unpacks a crate (``.usdc``) value only when it is asked for, and some corrupt files make that unpacking
+crash the process (SIGSEGV in C++: no exception, no message).  :func:`refuse_crashing_layers` forks a child that
+reads every field of every spec of the crate layers dqtool has opened (their ``default`` values, time samples,
+metadata, list ops, one byte of every page of an array so that a zero-copy array mapped past the file is touched
+too), then leaves with ``os._exit(0)``; the parent waits.  A child killed by a signal, or still reading after
+:func:`_timeout` seconds (it is then killed), means the layer is refused in one line.
+
+Forking a process that runs threads is safe here because the child only runs code that takes no lock another
+thread could hold: dqtool's own threads start later (the skinning kernels), usd-core's worker threads are idle
+between calls, and usd-core's concurrency is 1 while the child is forked, so what the child calls runs serially in
+its one thread.  The child writes nothing: its stdout and stderr go to ``/dev/null``, it ignores SIGINT (the
+parent acts on a Ctrl-C and kills it), and ``os._exit`` runs no ``atexit`` handler and flushes no buffer.
+
+Text layers (``.usda``) are not probed: their values were parsed when the layer was opened.  Where there is no
+``os.fork`` (Windows) nothing is probed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import time
+import warnings
+from pathlib import Path
+
+from ..errors import InputError
+
+CRATE_MAGIC = b"PXR-USDC"
+_PAGE = 4096
+
+
+def refuse_crashing_layers(layers: list, asset: Path) -> None:
+    """Refuse ``asset`` when reading the values of one of its crate ``layers`` (``Sdf.Layer``) crashes or hangs
+    usd-core; a layer that reads cleanly costs one fork and one more unpacking of its values."""
+    crate = [layer for layer in layers if _is_crate(layer)]
+    if not crate or not hasattr(os, "fork"):
+        return
+    if _probe(crate, _timeout(crate)) is None:
+        return
+    for layer in crate:  # which one: a second probe of each, only when a file is refused
+        problem = _probe([layer], _timeout([layer]))
+        if problem is not None:
+            raise InputError(_layer_name(layer, asset) + problem, str(asset))
+    raise InputError("usd-core crashed reading the layers' values (a corrupt crate file?)", str(asset))
+
+
+def _is_crate(layer) -> bool:
+    """Whether ``layer`` holds crate data: a ``.usdc``, a ``.usd`` starting with the crate magic, a ``.usdz``
+    package or a file inside one (its layers are crate files, rarely text)."""
+    real = layer.realPath or ""
+    if not real or layer.anonymous:
+        return False
+    outer, _, inner = real.partition("[")
+    suffix = Path(inner.rstrip("]") or outer).suffix.lower()
+    if suffix in (".usdc", ".usdz") or inner or Path(outer).suffix.lower() == ".usdz":
+        return suffix != ".usda"
+    if suffix != ".usd":
+        return False
+    try:
+        with open(outer, "rb") as file:
+            return file.read(len(CRATE_MAGIC)) == CRATE_MAGIC
+    except OSError:
+        return False
+
+
+def _timeout(layers: list) -> float:
+    """Seconds the child may take: generous (a loaded machine, a slow disk), growing with the files' size."""
+    size = 0
+    for layer in layers:
+        with contextlib.suppress(OSError):
+            size += os.path.getsize(layer.realPath.split("[", 1)[0])
+    return 30.0 + size / 5e6
+
+
+def _layer_name(layer, asset: Path) -> str:
+    """'' for the asset's root file, ``layer 'sub/x.usdc': `` for another layer (the message's object)."""
+    real = layer.realPath.split("[", 1)[0]
+    if Path(real).resolve() == asset.resolve():
+        return ""
+    return f"layer {os.path.relpath(real, asset.absolute().parent)!r}: "
+
+
+def _probe(layers: list, timeout: float) -> str | None:
+    """None when a forked child read every value of ``layers`` and exited; else what went wrong, for a message."""
+    from pxr import Work
+
+    limit = Work.GetConcurrencyLimit()
+    Work.SetConcurrencyLimit(1)
+    try:
+        with warnings.catch_warnings():  # Python 3.12+ warns of fork in a process with threads (see the docstring)
+            warnings.simplefilter("ignore", DeprecationWarning)
+            pid = os.fork()
+        if pid == 0:
+            _child(layers)
+    finally:
+        if Work.GetConcurrencyLimit() != limit:
+            Work.SetConcurrencyLimit(limit)
+    return _verdict(pid, timeout)
+
+
+def _child(layers: list) -> None:
+    """The forked child: read, then leave without running anything of the parent's (never returns)."""
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        quiet = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(quiet, 1)
+        os.dup2(quiet, 2)
+        for layer in layers:
+            _read_every_value(layer)
+    finally:
+        os._exit(0)
+
+
+def _verdict(pid: int, timeout: float) -> str | None:
+    """Wait for the child ``pid`` (polling, so that a signal to the parent still stops it); kill it if it hangs."""
+    deadline, pause, status = time.monotonic() + timeout, 0.0005, None
+    try:
+        while status is None:
+            done, code = os.waitpid(pid, os.WNOHANG)
+            if done:
+                status = code
+            elif time.monotonic() > deadline:
+                break
+            else:
+                time.sleep(pause)
+                pause = min(pause * 2, 0.05)
+    finally:
+        if status is None:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+    if status is None:
+        return f"usd-core did not finish reading the layer's values in {timeout:.0f} s (a corrupt crate file?)"
+    if os.WIFSIGNALED(status):
+        return "usd-core crashed reading the layer's values (a corrupt crate file?)"
+    return None
+
+
+def _read_every_value(layer) -> None:
+    """Every field of every spec of ``layer``, unpacked (what the stage reader and composition may ask for)."""
+    from pxr import Sdf
+
+    paths: list = []
+    layer.Traverse(Sdf.Path.absoluteRootPath, paths.append)  # reads the children fields
+    for path in paths:
+        spec = layer.GetObjectAtPath(path)
+        if spec is None:  # a relationship target or connection path: no spec object
+            continue
+        for key in spec.ListInfoKeys():
+            try:
+                value = spec.GetInfo(key)
+            except Exception:  # a value usd-core refuses to unpack is an error for the reader to say, not a crash
+                continue
+            for each in dict(value).values() if key == "timeSamples" else (value,):
+                _touch(each)
+
+
+def _touch(value) -> None:
+    """Read one byte of every page of an array value (a zero-copy array is a view of the mapped file)."""
+    try:
+        view = memoryview(value)
+    except TypeError:
+        return
+    if view.nbytes and view.c_contiguous:
+        view.cast("B")[::_PAGE].tobytes()
