@@ -9,6 +9,9 @@ says, and one outside the asset's folder is refused unless that flag is given.  
 the stage is composed, so usd-core uses them rather than opening the files again.  After composing,
 :func:`check_layer_paths` checks every layer the stage used (a resolver may find one the walk did not spell the
 same way; clips named by a ``templateAssetPath`` pattern are only checked there, after usd-core opened them).
+Every crate layer is read first in a forked child (:mod:`dqtool.io.usd_probe`) as soon as it is opened, before
+anything reads its fields (a layer only composing found, after composing): a corrupt crate file that crashes
+usd-core is refused in one line.
 
 usd-core reports problems on file descriptor 2 (TF warnings, each with the C++ function and source line) and
 raises ``Tf.ErrorException`` carrying every pending error: :func:`usd_diagnostics` captures the former,
@@ -42,7 +45,8 @@ def open_stage(path: Path):
 
     Raises:
         InputError: a layer names a file outside the asset's folder (unless allowed) or anything but a regular file,
-            or usd-core cannot read a layer (one line, usd-core's first error).
+            or usd-core cannot read a layer (one line, usd-core's first error), or crashes or hangs reading the
+            values of a crate layer.
     """
     from pxr import Tf, Usd
 

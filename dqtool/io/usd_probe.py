@@ -134,7 +134,7 @@ def _verdict(pid: int, timeout: float) -> str | None:
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
     if status is None:
-        return f"usd-core did not finish reading the layer's values in {timeout:.0f} s (a corrupt crate file?)"
+        return f"usd-core did not finish reading the layer's values in {timeout:.3g} s (a corrupt crate file?)"
     if os.WIFSIGNALED(status):
         return "usd-core crashed reading the layer's values (a corrupt crate file?)"
     return None
