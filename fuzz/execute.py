@@ -261,8 +261,8 @@ class Workers:
         if connection.poll(timeout + 15):
             try:
                 return connection.recv()
-            except EOFError:
-                pass
+            except EOFError:  # it died (a signal): the pipe closes before the process is reaped
+                process.join(5)
         hung = process.is_alive()
         self._stop(slot, kill=True)  # reaps it: exitcode is known after this
         died = process.exitcode if process.exitcode is not None and process.exitcode < 0 else -9
