@@ -357,3 +357,13 @@ def test_writing_usd_from_a_long_step_animation_is_refused_not_sampled_for_ever(
         f"dqtool: {tmp_path / 'long.gltf'}: node 1 rotation (STEP): sampling every time code from 0 to 3e+07 makes "
         "30000001 USD samples, above the ceiling of 100000 dqtool writes"]
     assert not any((tmp_path / "out").iterdir())
+
+
+def test_a_time_code_rate_above_the_bake_ceiling_names_the_rate_not_fps(run_cli, make_usd):
+    import re
+
+    usd = make_usd(lambda text: re.sub(r"timeCodesPerSecond = [0-9.]+", "timeCodesPerSecond = 1000000", text))
+    assert "timeCodesPerSecond = 1000000" in usd.read_text()
+    code, _, stderr = run_cli("bake", usd, "-o", usd.parent.parent / "out" / "baked.usda")
+    assert code == 2 and stderr.strip().splitlines() == [
+        f"dqtool: {usd}: timeCodesPerSecond 1e+06 is above the 1000 frames per second a bake samples at; give --fps"]

@@ -9,7 +9,7 @@ import click
 
 from ..bake.morph import MODES, bake
 from ..bake.sampling import MAX_FPS, BakeOptions
-from ..errors import UsageError
+from ..errors import InputError, UsageError
 from ..skinning.pipeline import default_fps
 from . import batch
 from .batch import FileResult, jobs_option
@@ -85,7 +85,7 @@ def bake_file(asset, output, method, method_options, fps, animation_key, mode, i
     options = BakeOptions(
         method=method,
         method_options=method_options,
-        fps=fps if fps is not None else default_fps(source),
+        fps=fps if fps is not None else _source_fps(source),
         animations=_animations(source, animation_key),
         mode=mode,
         interpolation=interpolation,
@@ -147,3 +147,12 @@ def report(written, summary, seconds: float) -> None:
                    "(pseudo-inverse fallback)", err=True)
     for part, size in size_breakdown(written[0]).items():
         click.echo(f"  {part}: {size} bytes", err=True)
+
+
+def _source_fps(source) -> float:
+    """The frame rate a bake samples at when ``--fps`` is not given: the input's own (a USD's timeCodesPerSecond)."""
+    fps = default_fps(source)
+    if not 0 < fps <= MAX_FPS:
+        raise InputError(f"timeCodesPerSecond {fps:g} is above the {MAX_FPS:g} frames per second a bake samples at; "
+                         "give --fps", source.source_path)
+    return fps
