@@ -196,9 +196,7 @@ def mutate_usda(rng: random.Random, text: str, edits: int) -> tuple[str, list[st
                                    lines[at], count=rng.choice((1, 2)))
                 done.append("joint path")
         else:
-            cut = rng.randrange(len(text)) if text else 0
-            lines = text[:cut].split("\n")
-            done.append(f"truncate {cut}")
+            lines = _truncated_lines(rng, text, done)
         text = "\n".join(lines)
     return text, done
 
@@ -252,8 +250,13 @@ def mutate_yaml_text(rng: random.Random, text: str, edits: int) -> tuple[str, li
             del lines[rng.randrange(len(lines))]
             done.append("drop line")
         else:
-            cut = rng.randrange(len(text)) if text else 0
-            lines = text[:cut].split("\n")
-            done.append(f"truncate {cut}")
+            lines = _truncated_lines(rng, text, done)
         text = "\n".join(lines)
     return text, done
+
+
+def _truncated_lines(rng: random.Random, text: str, done: list[str]) -> list[str]:
+    """The lines of ``text`` cut at a random character (said in ``done``)."""
+    cut = rng.randrange(len(text)) if text else 0
+    done.append(f"truncate {cut}")
+    return text[:cut].split("\n")

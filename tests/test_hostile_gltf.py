@@ -22,18 +22,9 @@ import numpy as np
 import pytest
 
 from gltf_validator import errors, validate_many, validator_available
+from test_hostile_inputs import edit, made_rig  # noqa: F401  (made_rig: the small glTF every case here edits)
 
 POSITION, NORMAL, JOINTS, WEIGHTS, INDICES, INVERSE_BINDS, KEY_TIMES, ROTATIONS = range(8)
-
-
-@pytest.fixture(scope="module")
-def made_rig(tmp_path_factory) -> Path:
-    from dqtool.io.gltf import write_gltf
-    from fixtures.rigs import bent_cylinder
-
-    folder = tmp_path_factory.mktemp("rig")
-    write_gltf(bent_cylinder(rings=4, segments=6, frames=3), folder / "rig.gltf")
-    return folder
 
 
 @pytest.fixture
@@ -42,13 +33,6 @@ def rig(made_rig, tmp_path) -> Path:
     shutil.copytree(made_rig, tmp_path / "asset")
     (tmp_path / "out").mkdir()
     return tmp_path / "asset" / "rig.gltf"
-
-
-def edit(gltf: Path, change) -> Path:
-    doc = json.loads(gltf.read_text())
-    change(doc)
-    gltf.write_text(json.dumps(doc))
-    return gltf
 
 
 def put_floats(gltf: Path, accessor: int, row: int, values) -> Path:
