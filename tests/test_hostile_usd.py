@@ -112,9 +112,12 @@ GATE = {
     "infinite normal": (
         replaced("normal3f[] normals = [(1, 0, 0)", "normal3f[] normals = [(inf, 0, 0)"),
         "/Root/cylinder_1: normals: normal 0 is not finite (NaN or infinity)"),
+    "huge geomBindTransform": (
+        replaced("(1, 0, 0, 0), (0, 1, 0, 0)", "(1, 0, 0, 0), (3.4e38, 1, 0, 0)"),
+        "/Root/cylinder_1: primvars:skel:geomBindTransform is 3.4e+38, beyond the 1e+15 dqtool computes with"),
     "NaN weight": (
         replaced("jointWeights = [1,", "jointWeights = [nan,"),
-        "/Root/cylinder_1: jointWeights of point 0 is not finite"),
+        "/Root/cylinder_1: jointWeights of point 0 is not finite (NaN or infinity)"),
     "NaN bind transform": (
         replaced("bindTransforms = [( (1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1) ), ( (1, 0, 0, 0)",
                  "bindTransforms = [( (1, 0, 0, 0), (0, 1, 0, 0), (0, 0, 1, 0), (0, 0, 0, 1) ), ( (nan, 0, 0, 0)"),

@@ -15,7 +15,7 @@ import numpy as np
 from ..animation import MAX_FRAMES
 from ..mathx import quat
 from ..model import Animation, Channel
-from .usd_values import display_name, matrix_from_gf
+from .usd_values import MAX_MAGNITUDE, display_name, first_non_finite, matrix_from_gf, unusable
 
 QUATERNION_TOLERANCE = 1e-6
 EXACT_TRS = 1e-9
@@ -113,11 +113,11 @@ class AnimationReader:
         keys = np.array(codes if codes else [self.start_code], dtype=np.float64)
         self.check_time_codes(keys, attr.GetPrim().GetPath(), attr.GetName())
         values = np.array([np.array(v, dtype=np.float64).reshape(len(labels), width) for v in values])
-        bad = np.argwhere(~np.isfinite(values).all(axis=-1))
+        bad = np.argwhere(~(np.abs(values) <= MAX_MAGNITUDE).all(axis=-1))
         if len(bad):
             frame, k = bad[0]
             raise self.fail(attr.GetPrim().GetPath(), f"{attr.GetName()} (time code {keys[frame]:g}, {kind} {int(k)} "
-                                                      f"{labels[k]!r}): not finite (NaN or infinity)")
+                                                      f"{labels[k]!r}): {unusable(values[frame, k])}")
         return keys, values
 
     def check_time_codes(self, codes: np.ndarray, prim_path, name: str) -> None:
@@ -188,8 +188,9 @@ class AnimationReader:
                 parent_path = self.nodes.extras[parent].get("usd:path") if parent >= 0 else None
                 parent_world = (matrix_from_gf(cache.GetLocalToWorldTransform(self.stage.GetPrimAtPath(parent_path)))
                                 if parent_path else np.eye(4))
-                if not (np.isfinite(world).all() and np.isfinite(parent_world).all()):
-                    raise self.fail(path, f"transform at time code {code:g} is not finite (NaN or infinity)")
+                if first_non_finite(np.stack([world, parent_world])) is not None:
+                    raise self.fail(path, f"transform at time code {code:g} is "
+                                          f"{unusable(np.stack([world, parent_world]))}")
                 local.append(np.linalg.inv(parent_world) @ world)
             translation, rotation, scale = quat.decompose(np.array(local))
             times = np.array(codes) / self.tcps

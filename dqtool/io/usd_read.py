@@ -64,6 +64,7 @@ from .usd_values import (
     local_from_skel_space,
     matrices_from_gf,
     first_non_finite,
+    unusable,
     matrix_from_gf,
     per_point_values,
     remembered,
@@ -251,7 +252,7 @@ class _StageReader(AnimationReader):
         bad = first_non_finite(values)
         if bad is not None:
             name, row = what.split(": ")
-            raise self.fail(prim_path, f"{name}: {row} {bad} is not finite (NaN or infinity)")
+            raise self.fail(prim_path, f"{name}: {row} {bad} is {unusable(values[bad])}")
 
     # ------------------------------------------------------------------------------------------------ transforms
 
@@ -262,8 +263,8 @@ class _StageReader(AnimationReader):
             InputError: it is not finite (an xformOp holding NaN or infinity).
         """
         world = matrix_from_gf(self.xform_cache.GetLocalToWorldTransform(prim))
-        if not np.isfinite(world).all():
-            raise self.fail(prim.GetPath(), "transform is not finite (NaN or infinity)")
+        if first_non_finite(world) is not None:
+            raise self.fail(prim.GetPath(), f"transform is {unusable(world)}")
         return world
 
     def _transform_varies(self, prim) -> bool:
@@ -395,7 +396,7 @@ class _StageReader(AnimationReader):
         matrices = matrices_from_gf(value)
         bad = first_non_finite(matrices)
         if bad is not None:
-            raise self.fail(path, f"{name} of joint {bad} is not finite (NaN or infinity)")
+            raise self.fail(path, f"{name} of joint {bad} is {unusable(matrices[bad])}")
         return matrices
 
     # --------------------------------------------------------------------------------------- skinned meshes
@@ -493,9 +494,9 @@ class _StageReader(AnimationReader):
             vertex, slot = bad[0]
             raise self.fail(where, f"joint index {int(indices[vertex, slot])} at point {int(vertex)} is outside "
                                    f"0..{len(order) - 1}")
-        if not np.all(np.isfinite(weights)):
-            raise self.fail(where, f"jointWeights of point {int(np.argwhere(~np.isfinite(weights))[0, 0])} "
-                                   "is not finite")
+        bad_weight = first_non_finite(weights)
+        if bad_weight is not None:
+            raise self.fail(where, f"jointWeights of point {bad_weight} is {unusable(weights[bad_weight])}")
         self._refuse_unweighted(weights, where)
         weights = self._normalised_weights(weights, where)
         # a slot without weight names joint 0: USD allows any index there, glTF validators flag a used one
@@ -764,9 +765,8 @@ def _is_texcoord(name: str, type_name) -> bool:
 def _geom_bind(query) -> np.ndarray:
     """The ``(4, 4)`` geomBindTransform of a skinned prim; one that is not finite is refused."""
     matrix = matrix_from_gf(query.GetGeomBindTransform())
-    if not np.isfinite(matrix).all():
-        raise InputError(f"{query.GetPrim().GetPath()}: primvars:skel:geomBindTransform is not finite (NaN or "
-                         "infinity)")
+    if first_non_finite(matrix) is not None:
+        raise InputError(f"{query.GetPrim().GetPath()}: primvars:skel:geomBindTransform is {unusable(matrix)}")
     return matrix
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .gltf_values import MAX_MAGNITUDE
+
 _CORNERS_AGREE = 1e-6
 
 
@@ -144,13 +146,26 @@ def per_point_values(values: np.ndarray, interpolation: str, counts: np.ndarray,
 
 
 def first_non_finite(values: np.ndarray) -> int | None:
-    """Index of the first row (along axis 0) of ``values`` holding NaN or infinity, None when all are finite.
+    """Index of the first row (along axis 0) of ``values`` holding NaN, infinity or a magnitude beyond
+    ``MAX_MAGNITUDE`` (the bound the glTF reader applies: squares and products of larger values overflow), None when
+    every value is usable.
 
     Args:
         values: ``(N, ...)`` float array (points, normals, matrices...).
     """
     values = np.asarray(values)
-    if np.isfinite(np.sum(values)):  # one pass on good input: NaN, infinity (or an overflow) make it not finite
+    with np.errstate(over="ignore", invalid="ignore"):
+        largest = np.max(np.abs(values)) if values.size else 0.0
+    if largest <= MAX_MAGNITUDE:  # one pass on good input; NaN fails the comparison
         return None
-    finite = np.isfinite(values.reshape(len(values), -1)).all(axis=1)
-    return None if finite.all() else int(np.argmin(finite))
+    usable = (np.abs(values.reshape(len(values), -1)) <= MAX_MAGNITUDE).all(axis=1)
+    return None if usable.all() else int(np.argmin(usable))
+
+
+def unusable(row: np.ndarray) -> str:
+    """What is wrong with a row :func:`first_non_finite` found: ``not finite (NaN or infinity)`` or the value
+    beyond ``MAX_MAGNITUDE``."""
+    row = np.asarray(row, dtype=np.float64).reshape(-1)
+    if not np.isfinite(row).all():
+        return "not finite (NaN or infinity)"
+    return f"{row[np.argmax(np.abs(row))]:g}, beyond the {MAX_MAGNITUDE:g} dqtool computes with"
