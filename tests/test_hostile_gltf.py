@@ -582,3 +582,18 @@ def test_more_primitives_than_the_ceiling_are_refused_before_any_is_read(run_cli
         doc["meshes"] = [doc["meshes"][0]] * (MAX_PRIMITIVES + 1)
     line = refused(run_cli, edit(rig, many), command="inspect")
     assert f"{MAX_PRIMITIVES + 1} meshes hold {MAX_PRIMITIVES + 1} primitives, above the {MAX_PRIMITIVES}" in line
+
+
+def test_more_animations_than_the_ceiling_are_refused(run_cli, rig):
+    from dqtool.io.gltf_checks import MAX_ANIMATIONS
+
+    def many(doc):
+        doc["animations"] = [doc["animations"][0]] * (MAX_ANIMATIONS + 1)
+    line = refused(run_cli, edit(rig, many), command="inspect")
+    assert line == f"{MAX_ANIMATIONS + 1} animations, above the {MAX_ANIMATIONS} dqtool reads (split the file)"
+
+
+def test_a_skin_joint_beyond_any_integer_numpy_holds_is_named(run_cli, rig):
+    line = refused(run_cli, edit(rig, lambda doc: doc["skins"][0]["joints"].__setitem__(0, 1 << 63)),
+                   command="inspect")
+    assert line.startswith(f"skin 0: joint node {1 << 63} does not exist")

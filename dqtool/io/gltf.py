@@ -45,7 +45,7 @@ import numpy as np
 from dqtool.errors import InputError
 from dqtool.io import memory, paths
 from dqtool.io.gltf_accessors import SparseEncoding, encode_sparse_if_smaller, read_accessor
-from dqtool.io.gltf_checks import check_document, label
+from dqtool.io.gltf_checks import check_document, label, shown
 from dqtool.io.gltf_document import TOO_DEEP, load_document
 from dqtool.io.gltf_values import (
     KEY_UNIT_TOLERANCE,
@@ -398,10 +398,10 @@ def _skin_joints(skin: dict[str, Any], index: int, node_count: int, path: Path) 
     if len(raw) > min(node_count, MAX_SKIN_JOINTS):
         raise _fail(f"{where}: {len(raw)} joints, more than the file's {node_count} nodes or the "
                     f"{MAX_SKIN_JOINTS} a skin can index", path)
+    outside = next((j for j in raw if not 0 <= j < node_count), None)  # before numpy: any int may be there
+    if outside is not None:
+        raise _fail(f"{where}: joint node {shown(outside)} does not exist (the file has {node_count} nodes)", path)
     joints = np.asarray(raw, dtype=np.int64).reshape(-1)
-    bad = joints[(joints < 0) | (joints >= node_count)]
-    if len(bad):
-        raise _fail(f"{where}: joint node {int(bad[0])} does not exist (the file has {node_count} nodes)", path)
     unique, counts = np.unique(joints, return_counts=True)
     if len(unique) < len(joints):
         raise _fail(f"{where}: joint node {int(unique[counts > 1][0])} is listed more than once", path)

@@ -34,6 +34,8 @@ MAX_FLOAT = int(sys.float_info.max)
 MAX_PRIMITIVES = 16_384
 """Primitives (over all meshes) a file may hold: each costs the reader about 0.3 ms of Python, so a few megabytes
 of JSON repeating one primitive would otherwise keep every command busy for minutes.  Skinned characters hold tens."""
+MAX_ANIMATIONS = 4_096
+"""Animations a file may hold, for the same reason (each becomes its own clip, USD prim or bake): tens are usual."""
 _NUMBER, _INT = {float, int}, {int}  # JSON floats are finite: the parser refuses the others
 
 
@@ -265,6 +267,9 @@ class _Checker:
             self.index_value(accessor, f"{what} {name} accessor {shown(accessor)}", "accessors", where)
 
     def animations(self) -> None:
+        if len(self.objects("animations")) > MAX_ANIMATIONS:
+            raise self.fail(f"{len(self.objects('animations'))} animations, above the {MAX_ANIMATIONS} dqtool reads "
+                            "(split the file)")
         for a, animation in enumerate(self.objects("animations")):
             where = label("animation", a, animation)
             self.name(animation, where)
