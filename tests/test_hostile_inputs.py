@@ -367,3 +367,8 @@ def test_a_reader_warning_is_dropped_when_the_command_then_refuses(run_cli, rig,
     assert code == 0 and err.count("dqtool: warning:") == 1 and "normalised" in err, err
     code, _, err = run_cli("pose", bad, "--time", "0", "--method", "nope", "-o", tmp_path / "again.glb")
     assert code == 2 and len(err.strip().splitlines()) == 1 and "warning" not in err, err
+
+
+def test_a_newline_in_a_file_name_does_not_split_the_message(run_cli, tmp_path):
+    code, _, err = run_cli("inspect", tmp_path / "a\nb.glb")
+    assert code == 2 and err.strip().splitlines() == [f"dqtool: {tmp_path}/a\\nb.glb: no such file"], err

@@ -8,6 +8,7 @@ line and exit 130 and 143 (:mod:`dqtool.interrupts`).
 
 from __future__ import annotations
 
+import re
 import sys
 import traceback
 
@@ -60,7 +61,7 @@ class DqtoolGroup(click.Group):
                 result = super().main(args, **kwargs)
         except Interrupted as stopped:  # SIGINT or SIGTERM, after every cleanup on the way out ran
             _flush_reader_warnings(say=False)
-            click.echo(f"dqtool: {stopped.line()}", err=True)
+            _say(stopped.line())
             sys.exit(stopped.exit_code)
         except click.exceptions.Exit as done:
             _flush_reader_warnings(say=done.exit_code in (EXIT_OK, 1))
@@ -70,26 +71,35 @@ class DqtoolGroup(click.Group):
             sys.exit(EXIT_INPUT)
         except click.UsageError as error:
             hint = f" (see '{error.ctx.command_path} --help')" if error.ctx else ""
-            click.echo(f"dqtool: {error.format_message()}{hint}", err=True)
+            _say(f"{error.format_message()}{hint}")
             sys.exit(EXIT_INPUT)
         except click.ClickException as error:
-            click.echo(f"dqtool: {error.format_message()}", err=True)
+            _say(error.format_message())
             sys.exit(EXIT_INPUT)
         except DqtoolError as error:
             _flush_reader_warnings(say=False)
             if debug:
                 _traceback_and_exit()
             for line in error.lines():
-                click.echo(f"dqtool: {line}", err=True)
+                _say(line)
             sys.exit(EXIT_INPUT)
         except Exception as error:  # anything unforeseen still gets one line, not a traceback
             _flush_reader_warnings(say=False)
             if debug:
                 _traceback_and_exit()
-            click.echo(f"dqtool: internal error: {error.__class__.__name__}: {error} (rerun with --debug)", err=True)
+            _say(f"internal error: {error.__class__.__name__}: {error} (rerun with --debug)")
             sys.exit(EXIT_INPUT)
         _flush_reader_warnings()
         sys.exit(result if isinstance(result, int) else EXIT_OK)
+
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
+def _say(line: str) -> None:
+    """``dqtool: LINE`` on stderr, on one line whatever it holds: a newline or other control character (from a
+    file name, say) is shown escaped."""
+    click.echo("dqtool: " + _CONTROL.sub(lambda m: repr(m.group())[1:-1], line), err=True)
 
 
 def _flush_reader_warnings(say: bool = True) -> None:
