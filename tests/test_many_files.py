@@ -15,17 +15,17 @@ def test_validate_many_in_a_process_pool(run_cli, tmp_path):
     broken = tmp_path / "broken.glb"
     broken.write_bytes(b"not a glb")
     paths = [SMALL[0], broken, SMALL[1]]
-    code, out, err = run_cli("validate", *paths, "--jobs", "2")
+    code, out, err = run_cli("validate", *paths, "--jobs", "2", "--axis", "+y")
     lines = out.splitlines()
     assert code == 2  # the worst: the unreadable file
     assert [line.split(": ")[0] for line in lines] == [str(SMALL[0]), str(SMALL[1])]
     assert lines[0].endswith("ok (0 errors, 0 warnings, 0 info)")
-    assert "problems" in lines[1]  # RiggedSimple has an error finding
+    assert "problems" in lines[1]  # RiggedSimple, a +z rig, has an error finding against +y
     assert err.count("\n") == 1 and err.startswith(str(broken))
 
 
 def test_validate_many_as_json_lines(run_cli):
-    code, out, _ = run_cli("validate", SMALL[0], SMALL[1], "--format", "json", "--jobs", "1")
+    code, out, _ = run_cli("validate", SMALL[0], SMALL[1], "--format", "json", "--jobs", "1", "--axis", "+y")
     reports = [json.loads(line) for line in out.splitlines()]
     assert [r["source"] for r in reports] == [str(SMALL[0]), str(SMALL[1])]
     assert [r["exit_code"] for r in reports] == [0, 1]

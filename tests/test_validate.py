@@ -263,7 +263,7 @@ def test_junit_output(run_cli):
 def test_text_output_and_exit_codes(run_cli, tmp_path):
     code, out, _ = run_cli("validate", asset_path("SimpleSkin"), "--select", "DQ")
     assert code == 0 and "OK 0 errors" in out
-    code, out, _ = run_cli("validate", asset_path("RiggedSimple"))
+    code, out, _ = run_cli("validate", asset_path("RiggedSimple"), "--axis", "+y")
     assert code == 1 and "DQ003 error" in out and "dqtool align" in out
     assert run_cli("validate", asset_path("RiggedSimple"), "--axis", "+z")[0] == 0
     garbage = tmp_path / "broken.glb"
@@ -325,3 +325,9 @@ def test_a_plugin_rule_fires(rule_plugin, run_cli, tmp_path):
 
 def test_the_plugin_rule_is_gone_after_unregistering():
     assert "XT001" not in plugins.rules()
+
+
+def test_the_default_axis_is_detected_as_pose_and_bake_detect_it(run_cli):
+    """RiggedSimple's bones run along +z: pose and bake use +z without a flag, so validate says OK without one."""
+    code, out, _ = run_cli("validate", asset_path("RiggedSimple"), "--select", "DQ003")
+    assert code == 0 and "limb axis +z (detected" in out, out

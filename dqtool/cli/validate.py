@@ -15,8 +15,9 @@ from .common import format_option, stdout_console
 
 @click.command()
 @click.argument("assets", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="ASSET...")
-@click.option("--axis", type=click.Choice(list(AXES) + ["auto"]), default="+y", show_default=True,
-              help="The local limb axis every joint should point along its limb; auto detects the best fit.")
+@click.option("--axis", type=click.Choice(list(AXES) + ["auto"]), default="auto", show_default=True,
+              help="The local limb axis every joint should point along its limb; auto (as in pose and bake) "
+                   "detects the best fit per skin.")
 @click.option("--order", type=click.Choice(ORDERS), default="depth", show_default=True,
               help="Joint order rule: depth (DQ001 and DQ002) or parents-first (DQ002 only).")
 @click.option("--select", metavar="RULES", help="Comma-separated rule codes or prefixes to run (default: all).")
