@@ -15,7 +15,7 @@ import pytest
 
 from fuzz.execute import Trial, Workers, run_subprocess
 from fuzz.outcome import GOOD, Run, outcome
-from fuzz.run import fuzz, table
+from fuzz.run import fuzz, replay, table
 from fuzz.targets import TARGETS
 
 CI_SEED = 13
@@ -128,3 +128,17 @@ def test_outcomes_are_classified(stderr, code, expected):
 def test_a_measurement_file_may_list_several_problems_each_naming_it():
     stderr = "dqtool: ROOT/asset/m.yaml:3: bad\ndqtool: ROOT/asset/m.yaml:4: bad\n"
     assert outcome(Run(code=2, stdout="", stderr=stderr, seconds=0.1), "ROOT", several_lines_ok=True) == "refused"
+
+
+FIXED_FINDINGS = [  # (target, seed, trial) of findings from longer runs, each fixed: they stay fixed
+    ("glb", 99, 39),        # a NaN animation output: a raw numpy cast warning before the refusal
+    ("usdc", 99, 51),       # an empty property name: usd-core's error while authoring the cache, an internal error
+    ("gltf", 2026, 359),    # a skin joint index beyond int64: an internal OverflowError
+    ("usda", 2026, 46),     # a geomBindTransform of 3.4e38: raw numpy warnings in validate
+    ("usda", 2026, 55),     # a bind transform of -1e308: a float32 overflow written to glTF
+]
+
+
+@pytest.mark.parametrize("target, seed, trial", FIXED_FINDINGS)
+def test_a_fixed_finding_stays_fixed(target, seed, trial, capsys):
+    assert replay(target, seed, trial, None) == 0, capsys.readouterr().out

@@ -11,7 +11,7 @@ import dataclasses
 from pathlib import Path
 from typing import Callable
 
-from ..errors import UsageError
+from ..errors import DqtoolError, UsageError
 from ..io import files
 from ..model import Asset
 from .morph import BakeSummary
@@ -41,12 +41,15 @@ def bake_point_cache(asset: Asset, options: BakeOptions, output: str | Path, inp
     for frames, batch in posed_batches(asset, options, animation_index, times, progress):
         summary.note_limb_axis(batch)
         meshes = cache_meshes(asset, batch)
-        if writer is None:
-            vertices = sum(p.deformed.positions.shape[1] for p in batch)
-            shells = [dataclasses.replace(m, positions=None, normals=None) for m in meshes]
-            writer = PointCacheWriter(StageSettings.for_asset(asset), shells, times, options.fps,
-                                      normals=[m.normals is not None for m in meshes])
-        writer.write(frames, [m.positions for m in meshes], [m.normals for m in meshes])
+        try:  # the cache is authored in memory batch by batch; usd-core's errors there are OSErrors of one line
+            if writer is None:
+                vertices = sum(p.deformed.positions.shape[1] for p in batch)
+                shells = [dataclasses.replace(m, positions=None, normals=None) for m in meshes]
+                writer = PointCacheWriter(StageSettings.for_asset(asset), shells, times, options.fps,
+                                          normals=[m.normals is not None for m in meshes])
+            writer.write(frames, [m.positions for m in meshes], [m.normals for m in meshes])
+        except OSError as error:
+            raise DqtoolError(f"cannot write: {error}", str(output)) from error
     summary.vertices = vertices
     with files.atomic_output(output, inputs) as staged:
         summary.warnings += writer.finish(staged)

@@ -583,7 +583,8 @@ def _read_sampler(sampler: dict[str, Any], where: str, target_path: str, read: C
     times = times[:, 0].astype(np.float64)
     checks.add_key_times(times, f"{where}: input accessor {sampler['input']}")
     output = sampler["output"]
-    values = read(output).astype(np.float64)
+    with np.errstate(invalid="ignore", over="ignore"):  # a NaN or an overflow is refused just below, in one line
+        values = read(output).astype(np.float64)
     checks.add_finite(values, f"{where}: output accessor {output}", "element")
     values = _shape_output(values, len(times), target_path, interpolation, path, f"{where}: output accessor {output}")
     if target_path == "rotation":
