@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import InputError, UsageError
 from .mathx import quat
-from .model import INTERPOLATIONS, TRS_PATHS, Animation, Asset, Channel, Mesh, levels
+from .model import INTERPOLATIONS, MAX_MAGNITUDE, TRS_PATHS, Animation, Asset, Channel, Mesh, levels
 
 # Relative tolerance (in frames) under which the last key counts as landing on a frame step.
 _STEP_TOLERANCE = 1e-6
@@ -228,20 +228,22 @@ def _composed(local: np.ndarray, parents: np.ndarray, asset: Asset) -> np.ndarra
 def require_finite_world(
     asset: Asset, world: np.ndarray, times: np.ndarray | None, nodes: np.ndarray | None = None
 ) -> None:
-    """Refuse world transforms ``(F, Nn, 4, 4)`` (or ``(F, M, 4, 4)`` of ``nodes (M,)``) that overflow or are NaN
-    (nested huge scales, NaN keys).
+    """Refuse world transforms ``(F, Nn, 4, 4)`` (or ``(F, M, 4, 4)`` of ``nodes (M,)``) that overflow, are NaN or
+    are beyond ``MAX_MAGNITUDE`` (nested huge scales, NaN keys).
 
     Raises:
         InputError: naming the input file, the first such node and the time (None: the rest pose).
     """
-    finite = np.isfinite(world).all(axis=(2, 3))  # (F, Nn)
-    if finite.all():
+    usable = (np.abs(world) <= MAX_MAGNITUDE).all(axis=(2, 3))  # (F, Nn); NaN fails the comparison
+    if usable.all():
         return
-    frame, row = (int(i[0]) for i in np.nonzero(~finite))
+    frame, row = (int(i[0]) for i in np.nonzero(~usable))
     node = row if nodes is None else int(nodes[row])
     when = "in the rest pose" if times is None else f"at {float(times[frame]):.6g} s"
-    raise InputError(f"node {node} {asset.nodes.names[node]!r}: its world transform is not finite (NaN or "
-                     f"infinity) {when}; nothing written", asset.source_path)
+    what = ("not finite (NaN or infinity)" if not np.isfinite(world[frame, row]).all()
+            else f"beyond the {MAX_MAGNITUDE:g} dqtool computes with")
+    raise InputError(f"node {node} {asset.nodes.names[node]!r}: its world transform is {what} {when}; nothing "
+                     "written", asset.source_path)
 
 
 def rest_global_matrices(asset: Asset) -> np.ndarray:

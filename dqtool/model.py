@@ -18,6 +18,11 @@ from typing import Any
 
 import numpy as np
 
+MAX_MAGNITUDE = 1e15
+"""The largest magnitude of a number dqtool computes with (coordinates, scales, weights, world transforms): far
+beyond what float32 vertex data places with any precision, and small enough that squares, products along a
+hierarchy and float32 results do not overflow.  Readers refuse input values beyond it."""
+
 AXES: dict[str, tuple[float, float, float]] = {
     "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
     "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),

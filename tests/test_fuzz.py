@@ -136,6 +136,8 @@ FIXED_FINDINGS = [  # (target, seed, trial) of findings from longer runs, each f
     ("gltf", 2026, 359),    # a skin joint index beyond int64: an internal OverflowError
     ("usda", 2026, 46),     # a geomBindTransform of 3.4e38: raw numpy warnings in validate
     ("usda", 2026, 55),     # a bind transform of -1e308: a float32 overflow written to glTF
+    ("glb", 5, 180),        # a node scale of 1e200: finite world transforms whose products overflow in validate
+    ("gltf", 5, 232),       # a NaN inverse bind: a raw numpy cast warning before another refusal
 ]
 
 

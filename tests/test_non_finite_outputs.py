@@ -33,5 +33,6 @@ def test_pose_refuses_overflowing_points_in_every_format(run_cli, tmp_path):
     for suffix in (".npy", ".obj", ".glb"):
         code, _, err = run_cli("pose", tmp_path / "huge.glb", "--time", "1", "-o", tmp_path / f"out{suffix}")
         lines = err.strip().splitlines()
-        assert code == 2 and len(lines) == 1 and "NaN or infinity" in lines[0] and "huge.glb" in lines[0], err
+        assert code == 2 and len(lines) == 1 and "huge.glb" in lines[0], err
+        assert "NaN or infinity" in lines[0] or "beyond the 1e+15 dqtool computes with" in lines[0], err
         assert not (tmp_path / f"out{suffix}").exists()

@@ -370,7 +370,8 @@ def _read_skin(skin: dict[str, Any], index: int, read: Callable, nodes: Nodes, c
                 f"{flat.shape[1]} components, expected {len(joints)} MAT4",
                 path,
             )
-        inverse_bind = flat.astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
+        with np.errstate(invalid="ignore", over="ignore"):  # a NaN or an overflow is refused below, in one line
+            inverse_bind = flat.astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
 
         def joint_label(j: int) -> str:
             return f"joint {j} (node {joints[j]} {nodes.names[joints[j]]!r})"

@@ -15,16 +15,13 @@ from typing import Callable
 import numpy as np
 
 from dqtool.errors import InputError
+from dqtool.model import MAX_MAGNITUDE
 
 NODE_UNIT_TOLERANCE = 5e-5
 """How far a node rotation's length may be from 1 before it is normalised (the Khronos validator's tolerance)."""
 KEY_UNIT_TOLERANCE = 1e-3
 """The same for rotation keys, which the validator does not check: exported keys are often off by a few 1e-4
 (SimpleSkin's by 2.3e-4), and interpolation normalises them anyway."""
-MAX_MAGNITUDE = 1e15
-"""The largest magnitude of a number dqtool computes with (coordinates, scales, weights): far beyond what float32
-vertex data places with any precision, and small enough that squares, products along a hierarchy and float32
-results do not overflow."""
 SINGULAR_DETERMINANT = 1e-12
 """A 3x3 part whose determinant is below this times its largest entry cubed counts as singular (scale-free)."""
 

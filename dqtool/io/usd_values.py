@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .gltf_values import MAX_MAGNITUDE
+from ..model import MAX_MAGNITUDE
 
 _CORNERS_AGREE = 1e-6
 
