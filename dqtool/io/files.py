@@ -101,13 +101,13 @@ def check_finite(asset: Asset) -> None:
     Raises:
         InputError: naming the input file and the first object holding such a value.
     """
-    where = _first_non_finite(asset)
+    where = _first_unusable_row(asset)
     if where is not None:
         raise InputError(f"{where} holds NaN or infinity (computed from this input); nothing written",
                          asset.source_path)
 
 
-def _first_non_finite(asset: Asset) -> str | None:
+def _first_unusable_row(asset: Asset) -> str | None:
     nodes = asset.nodes
     for field_name in ("translation", "rotation", "scale"):
         bad = ~np.isfinite(getattr(nodes, field_name)).all(axis=1)

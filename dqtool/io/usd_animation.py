@@ -15,7 +15,7 @@ import numpy as np
 from ..animation import MAX_FRAMES
 from ..mathx import quat
 from ..model import Animation, Channel
-from .usd_values import MAX_MAGNITUDE, display_name, first_non_finite, matrix_from_gf, unusable
+from .usd_values import MAX_MAGNITUDE, display_name, first_unusable_row, matrix_from_gf, unusable
 
 QUATERNION_TOLERANCE = 1e-6
 EXACT_TRS = 1e-9
@@ -188,9 +188,9 @@ class AnimationReader:
                 parent_path = self.nodes.extras[parent].get("usd:path") if parent >= 0 else None
                 parent_world = (matrix_from_gf(cache.GetLocalToWorldTransform(self.stage.GetPrimAtPath(parent_path)))
                                 if parent_path else np.eye(4))
-                if first_non_finite(np.stack([world, parent_world])) is not None:
-                    raise self.fail(path, f"transform at time code {code:g} is "
-                                          f"{unusable(np.stack([world, parent_world]))}")
+                both = np.stack([world, parent_world])
+                if first_unusable_row(both) is not None:
+                    raise self.fail(path, f"transform at time code {code:g} is {unusable(both)}")
                 local.append(np.linalg.inv(parent_world) @ world)
             translation, rotation, scale = quat.decompose(np.array(local))
             times = np.array(codes) / self.tcps

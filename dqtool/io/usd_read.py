@@ -63,7 +63,7 @@ from .usd_values import (
     fan_triangulate,
     local_from_skel_space,
     matrices_from_gf,
-    first_non_finite,
+    first_unusable_row,
     unusable,
     matrix_from_gf,
     per_point_values,
@@ -249,7 +249,7 @@ class _StageReader(AnimationReader):
     def refuse_non_finite(self, values: np.ndarray, prim_path, what: str) -> None:
         """Refuse ``values`` ``(N, ...)`` when a row holds NaN or infinity, naming the row (``what`` names the
         attribute and its rows: ``normals: normal``)."""
-        bad = first_non_finite(values)
+        bad = first_unusable_row(values)
         if bad is not None:
             name, row = what.split(": ")
             raise self.fail(prim_path, f"{name}: {row} {bad} is {unusable(values[bad])}")
@@ -263,7 +263,7 @@ class _StageReader(AnimationReader):
             InputError: it is not finite (an xformOp holding NaN or infinity).
         """
         world = matrix_from_gf(self.xform_cache.GetLocalToWorldTransform(prim))
-        if first_non_finite(world) is not None:
+        if first_unusable_row(world) is not None:
             raise self.fail(prim.GetPath(), f"transform is {unusable(world)}")
         return world
 
@@ -394,7 +394,7 @@ class _StageReader(AnimationReader):
         if len(value) != count:
             raise self.fail(path, f"{name} has {len(value)} matrices for {count} joints")
         matrices = matrices_from_gf(value)
-        bad = first_non_finite(matrices)
+        bad = first_unusable_row(matrices)
         if bad is not None:
             raise self.fail(path, f"{name} of joint {bad} is {unusable(matrices[bad])}")
         return matrices
@@ -494,7 +494,7 @@ class _StageReader(AnimationReader):
             vertex, slot = bad[0]
             raise self.fail(where, f"joint index {int(indices[vertex, slot])} at point {int(vertex)} is outside "
                                    f"0..{len(order) - 1}")
-        bad_weight = first_non_finite(weights)
+        bad_weight = first_unusable_row(weights)
         if bad_weight is not None:
             raise self.fail(where, f"jointWeights of point {bad_weight} is {unusable(weights[bad_weight])}")
         self._refuse_unweighted(weights, where)
@@ -765,7 +765,7 @@ def _is_texcoord(name: str, type_name) -> bool:
 def _geom_bind(query) -> np.ndarray:
     """The ``(4, 4)`` geomBindTransform of a skinned prim; one that is not finite is refused."""
     matrix = matrix_from_gf(query.GetGeomBindTransform())
-    if first_non_finite(matrix) is not None:
+    if first_unusable_row(matrix) is not None:
         raise InputError(f"{query.GetPrim().GetPath()}: primvars:skel:geomBindTransform is {unusable(matrix)}")
     return matrix
 

@@ -145,7 +145,7 @@ def per_point_values(values: np.ndarray, interpolation: str, counts: np.ndarray,
     return mean, agree
 
 
-def first_non_finite(values: np.ndarray) -> int | None:
+def first_unusable_row(values: np.ndarray) -> int | None:
     """Index of the first row (along axis 0) of ``values`` holding NaN, infinity or a magnitude beyond
     ``MAX_MAGNITUDE`` (the bound the glTF reader applies: squares and products of larger values overflow), None when
     every value is usable.
@@ -163,7 +163,7 @@ def first_non_finite(values: np.ndarray) -> int | None:
 
 
 def unusable(row: np.ndarray) -> str:
-    """What is wrong with a row :func:`first_non_finite` found: ``not finite (NaN or infinity)`` or the value
+    """What is wrong with a row :func:`first_unusable_row` found: ``not finite (NaN or infinity)`` or the value
     beyond ``MAX_MAGNITUDE``."""
     row = np.asarray(row, dtype=np.float64).reshape(-1)
     if not np.isfinite(row).all():
