@@ -30,8 +30,9 @@ COMMAND = "python -m benchmarks.bake_memory --write"
 def output_bytes(asset, options: BakeOptions) -> int:
     """Bytes of the float32 per-frame deltas bake must hold: positions, and normals where the mesh has them."""
     frames = sum(len(t) for _, t in clip_times(asset, options))
-    per_frame = sum(p.vertex_count * 3 * 4 * (2 if p.normals is not None else 1)
-                    for _, _, p in skinned_primitives(asset))
+    per_frame = sum(
+        p.vertex_count * 3 * 4 * (2 if p.normals is not None else 1) for _, _, p in skinned_primitives(asset)
+    )
     return frames * per_frame
 
 
@@ -50,8 +51,10 @@ def rows() -> list[str]:
     cases = [("bent cylinder 160x64 (10,306 vertices)", bent_cylinder(rings=160, segments=64, frames=61))]
     if CESIUM.exists():
         cases.append(("CesiumMan (3,273 vertices)", read_gltf(CESIUM)))
-    lines = ["| asset | mode | frames | batch | output MB | peak MB | peak / output | seconds |",
-             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| asset | mode | frames | batch | output MB | peak MB | peak / output | seconds |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for label, asset in cases:
         for mode in ("full", "corrective"):
             for batch in (4, None, 10_000):
@@ -60,8 +63,10 @@ def rows() -> list[str]:
                 frames = sum(len(t) for _, t in clip_times(asset, options))
                 shown = "auto" if batch is None else "all" if batch >= frames else str(batch)
                 output = output_bytes(asset, options)
-                lines.append(f"| {label} | {mode} | {frames} | {shown} | {output / 1e6:.1f} | {peak / 1e6:.0f} "
-                             f"| {peak / output:.2f}x | {seconds:.2f} |")
+                lines.append(
+                    f"| {label} | {mode} | {frames} | {shown} | {output / 1e6:.1f} | {peak / 1e6:.0f} "
+                    f"| {peak / output:.2f}x | {seconds:.2f} |"
+                )
     return lines
 
 
@@ -77,7 +82,7 @@ def main() -> None:
         "tracemalloc's peak during the whole bake (posing, deltas, the baked Asset) over the float32 per-frame",
         "deltas the output must hold (positions and normals). With bounded batches the peak stays a small multiple",
         "of the output; skinning every frame at once ('all') shows what batching saves. 'auto' is the default",
-    "(about 262,000 vertex-frames a batch: 25 frames of the cylinder, 80 of CesiumMan).",
+        "(about 262,000 vertex-frames a batch: 25 frames of the cylinder, 80 of CesiumMan).",
         "",
         *table,
     ]

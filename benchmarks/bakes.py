@@ -31,7 +31,6 @@ import time
 import tracemalloc
 from pathlib import Path
 
-
 from benchmarks import machine
 from benchmarks.results import write_section
 from fixtures.rigs import bent_cylinder
@@ -67,8 +66,9 @@ def dqtool_bake(source: Path, out: Path, *extra: str) -> None:
 
     from dqtool.cli.main import cli
 
-    result = CliRunner().invoke(cli, ["bake", str(source), "-o", str(out), "--method", "dqs-bc", *extra],
-                                catch_exceptions=False)
+    result = CliRunner().invoke(
+        cli, ["bake", str(source), "-o", str(out), "--method", "dqs-bc", *extra], catch_exceptions=False
+    )
     if result.exit_code != 0:
         raise RuntimeError(result.output)
 
@@ -99,16 +99,31 @@ def profile(run) -> dict[str, float]:
     compensation = cum(("compensation.py", "__init__"))
     posing = cum(("pipeline.py", "pose_asset"))
     deltas = cum(("morph.py", "_store_batch"))
-    writing = cum(("gltf.py", "_glb_bytes"), ("pathlib.py", "write_bytes"), ("gltf_accessors.py", "blob"),
-                  ("usd_write.py", "export"))
-    encoding = cum(("gltf.py", "write_gltf"), ("usd_cache.py", "write"), ("usd_cache.py", "__init__"),
-                   ("morph.py", "_build_full"), ("morph.py", "_build_corrective")) - cum(("gltf.py", "_glb_bytes"),
-                                                                                        ("gltf_accessors.py", "blob"))
+    writing = cum(
+        ("gltf.py", "_glb_bytes"),
+        ("pathlib.py", "write_bytes"),
+        ("gltf_accessors.py", "blob"),
+        ("usd_write.py", "export"),
+    )
+    encoding = cum(
+        ("gltf.py", "write_gltf"),
+        ("usd_cache.py", "write"),
+        ("usd_cache.py", "__init__"),
+        ("morph.py", "_build_full"),
+        ("morph.py", "_build_corrective"),
+    ) - cum(("gltf.py", "_glb_bytes"), ("gltf_accessors.py", "blob"))
     if cum(("gltf.py", "write_gltf")):
         encoding -= cum(("pathlib.py", "write_bytes"))
-    return {"reading": reading, "sampling": sampling, "skinning": max(0.0, posing - sampling - compensation),
-            "compensation": compensation, "deltas": deltas, "encoding": max(0.0, encoding), "writing": writing,
-            "total": total}
+    return {
+        "reading": reading,
+        "sampling": sampling,
+        "skinning": max(0.0, posing - sampling - compensation),
+        "compensation": compensation,
+        "deltas": deltas,
+        "encoding": max(0.0, encoding),
+        "writing": writing,
+        "total": total,
+    }
 
 
 def main(args) -> int:
@@ -126,8 +141,9 @@ def main(args) -> int:
             "UsdSkel.BakeSkinning + export": lambda: usdskel_bake(usd, scratch / "usdskel.usdc"),
             "dqtool bake, USD point cache": lambda: dqtool_bake(usd, scratch / "cache.usdc"),
             "dqtool bake, glTF full": lambda: dqtool_bake(glb, scratch / "full.glb", "--mode", "full"),
-            "dqtool bake, glTF corrective": lambda: dqtool_bake(glb, scratch / "corrective.glb", "--mode",
-                                                                "corrective"),
+            "dqtool bake, glTF corrective": lambda: dqtool_bake(
+                glb, scratch / "corrective.glb", "--mode", "corrective"
+            ),
         }
         for run in cases.values():  # warm-up: imports, kernels
             run()
@@ -138,37 +154,70 @@ def main(args) -> int:
                 run()
                 seconds[name] = min(seconds[name], time.perf_counter() - start)
         usdskel = seconds["UsdSkel.BakeSkinning + export"]
-        floors = {"dqtool bake, USD point cache": 1.5, "dqtool bake, glTF full": 2.0,
-                  "dqtool bake, glTF corrective": 3.0}
-        lines += [f"{vertices:,} vertices x {args.frames} frames, dqs-bc.", "",
-                  "| bake | seconds | vs UsdSkel | floor | |", "|---|---:|---:|---:|---|"]
+        floors = {
+            "dqtool bake, USD point cache": 1.5,
+            "dqtool bake, glTF full": 2.0,
+            "dqtool bake, glTF corrective": 3.0,
+        }
+        lines += [
+            f"{vertices:,} vertices x {args.frames} frames, dqs-bc.",
+            "",
+            "| bake | seconds | vs UsdSkel | floor | |",
+            "|---|---:|---:|---:|---|",
+        ]
         for name, value in seconds.items():
             ratio = value / usdskel
             floor = floors.get(name)
             verdict = "" if floor is None else ("PASS" if ratio <= floor else "FAIL")
-            lines.append(f"| {name} | {value:.2f} | {ratio:.2f}x | {'' if floor is None else f'{floor:g}x'} "
-                         f"| {verdict} |")
-        lines += ["", "Per-phase profile (cProfile, one run each; seconds):", "",
-                  "| bake | reading | sampling | skinning | compensation | deltas | encoding | writing | total |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+            lines.append(
+                f"| {name} | {value:.2f} | {ratio:.2f}x | {'' if floor is None else f'{floor:g}x'} | {verdict} |"
+            )
+        lines += [
+            "",
+            "Per-phase profile (cProfile, one run each; seconds):",
+            "",
+            "| bake | reading | sampling | skinning | compensation | deltas | encoding | writing | total |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        ]
         for name, run in list(cases.items())[1:]:
             p = profile(run)
-            lines.append(f"| {name} | " + " | ".join(f"{p[k]:.2f}" for k in (
-                "reading", "sampling", "skinning", "compensation", "deltas", "encoding", "writing", "total")) + " |")
+            lines.append(
+                f"| {name} | "
+                + " | ".join(
+                    f"{p[k]:.2f}"
+                    for k in (
+                        "reading",
+                        "sampling",
+                        "skinning",
+                        "compensation",
+                        "deltas",
+                        "encoding",
+                        "writing",
+                        "total",
+                    )
+                )
+                + " |"
+            )
         tracemalloc.start()
         cases["dqtool bake, USD point cache"]()
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         clip = vertices * args.frames * 3 * 8
-        lines += ["", f"Peak traced memory of the point cache bake: {peak / 1e6:.0f} MB; the clip's float64 "
-                  f"positions would be {clip / 1e6:.0f} MB, and the cache's own float32 points and normals "
-                  f"{vertices * args.frames * 24 / 1e6:.0f} MB.", ""]
+        lines += [
+            "",
+            f"Peak traced memory of the point cache bake: {peak / 1e6:.0f} MB; the clip's float64 "
+            f"positions would be {clip / 1e6:.0f} MB, and the cache's own float32 points and normals "
+            f"{vertices * args.frames * 24 / 1e6:.0f} MB.",
+            "",
+        ]
     text = "\n".join(lines)
     print(text)
     if args.write:
-        header = (f"## Whole bakes\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()};"
-                  f" only the ratios of one run count). Best of {args.repeat} rounds after a warm-up, the bakes "
-                  "taking turns; each bake as the command runs it (read, pose, write a file).\n\n")
+        header = (
+            f"## Whole bakes\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()};"
+            f" only the ratios of one run count). Best of {args.repeat} rounds after a warm-up, the bakes "
+            "taking turns; each bake as the command runs it (read, pose, write a file).\n\n"
+        )
         write_section(header + text, "## Whole bakes")
     return 0
 

@@ -50,8 +50,12 @@ def inputs(folder: Path) -> dict[str, Path]:
 
 
 def arguments(command: str, path: Path, out: Path) -> list[str]:
-    output = {"inspect": [], "validate": [], "convert": [str(out / "out.glb")],
-              "pose": ["--time", "0.5", "-o", str(out / "out.npy")]}
+    output = {
+        "inspect": [],
+        "validate": [],
+        "convert": [str(out / "out.glb")],
+        "pose": ["--time", "0.5", "-o", str(out / "out.npy")],
+    }
     return [*DQTOOL, command, str(path), *output.get(command, ["-o", str(out / "out.glb")])]
 
 
@@ -65,8 +69,9 @@ def run(command: list[str], timeout: float, memory_gib: float) -> dict:
 
     with tempfile.TemporaryFile() as stderr:
         start = time.perf_counter()
-        child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True,
-                                 preexec_fn=limit_memory)
+        child = subprocess.Popen(
+            command, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True, preexec_fn=limit_memory
+        )
         code, usage = None, None
         while time.perf_counter() - start < timeout:
             pid, status, usage = os.wait4(child.pid, os.WNOHANG)
@@ -81,8 +86,13 @@ def run(command: list[str], timeout: float, memory_gib: float) -> dict:
         child.returncode = code if code is not None else -9
         stderr.seek(0)
         lines = stderr.read().decode(errors="replace").strip().splitlines()
-    return {"seconds": round(seconds, 2), "peak_mib": round(usage.ru_maxrss / 1024), "code": code,
-            "stderr": lines[0][:160] if lines else "", "stderr_lines": len(lines)}
+    return {
+        "seconds": round(seconds, 2),
+        "peak_mib": round(usage.ru_maxrss / 1024),
+        "code": code,
+        "stderr": lines[0][:160] if lines else "",
+        "stderr_lines": len(lines),
+    }
 
 
 def measure(timeout: float, memory_gib: float, only: list[str] | None) -> dict[str, dict[str, dict]]:
@@ -111,8 +121,10 @@ def cell(result: dict | None) -> str:
 
 def table(results: dict, baseline: dict) -> str:
     before = bool(baseline)
-    lines = ["| input | command | " + ("before | " if before else "") + "now | what it says (stderr, first line) |",
-             "|---|---|" + ("---|" if before else "") + "---|---|"]
+    lines = [
+        "| input | command | " + ("before | " if before else "") + "now | what it says (stderr, first line) |",
+        "|---|---|" + ("---|" if before else "") + "---|---|",
+    ]
     for name, runs in results.items():
         for command, result in runs.items():
             earlier = f"{cell(baseline.get(name, {}).get(command))} | " if before else ""
@@ -128,25 +140,31 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--only", action="append", choices=COMMANDS, help="commands to run (default: all)")
     parser.add_argument("--json", type=Path, help="write the figures to this JSON file")
     parser.add_argument("--baseline", type=Path, help="figures of an earlier run (--json) to show beside")
-    parser.add_argument("--baseline-label", default="the code before the bounded-work changes",
-                        help="what the baseline figures were measured on, for the section's text")
+    parser.add_argument(
+        "--baseline-label",
+        default="the code before the bounded-work changes",
+        help="what the baseline figures were measured on, for the section's text",
+    )
     parser.add_argument("--results", type=Path, help="render these figures (--json of a run) instead of measuring")
     parser.add_argument("--write", action="store_true")
     args = parser.parse_args(argv)
-    results = json.loads(args.results.read_text()) if args.results else measure(args.timeout, args.memory_gib,
-                                                                                  args.only)
+    results = (
+        json.loads(args.results.read_text()) if args.results else measure(args.timeout, args.memory_gib, args.only)
+    )
     baseline = json.loads(args.baseline.read_text()) if args.baseline else {}
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
     text = table(results, baseline)
     print(text)
     if args.write:
-        header = (f"{HEADING}\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()}). "
-                  "Inputs from `fixtures/big.py` (small meshes; the structure alone is big). Each cell one new "
-                  f"`dqtool` process: wall time, peak resident memory, exit code; killed after {args.timeout:.0f} s, "
-                  f"address space limited to {args.memory_gib:g} GiB."
-                  + (f" The before column is the same script run on {args.baseline_label}." if baseline else "")
-                  + "\n\n")
+        header = (
+            f"{HEADING}\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()}). "
+            "Inputs from `fixtures/big.py` (small meshes; the structure alone is big). Each cell one new "
+            f"`dqtool` process: wall time, peak resident memory, exit code; killed after {args.timeout:.0f} s, "
+            f"address space limited to {args.memory_gib:g} GiB."
+            + (f" The before column is the same script run on {args.baseline_label}." if baseline else "")
+            + "\n\n"
+        )
         write_section(header + text, HEADING)
     return 0
 

@@ -51,8 +51,14 @@ def fit_case(asset, profile, sex: str, percentile: str) -> dict:
         residual = remeasured[(goal.name, goal.side)] - goal.target_mm
         worst[goal.kind] = max(worst[goal.kind], abs(residual) / goal.target_mm * 100)
         within &= abs(residual) <= tolerance_mm(goal.kind, goal.target_mm)
-    return {"worst": worst, "within": within, "seconds": seconds, "rounds": result.rounds,
-            "vertices": sum(p.vertex_count for m in asset.meshes for p in m.primitives), "goals": len(result.goals)}
+    return {
+        "worst": worst,
+        "within": within,
+        "seconds": seconds,
+        "rounds": result.rounds,
+        "vertices": sum(p.vertex_count for m in asset.meshes for p in m.primitives),
+        "goals": len(result.goals),
+    }
 
 
 def table() -> str:
@@ -71,7 +77,8 @@ def table() -> str:
             lines.append(
                 f"| {name} | {case['vertices']} | {sex} {percentile} | {case['goals']} | {w['length']:.4f}% | "
                 f"{w['extent']:.4f}% | {w['girth']:.4f}% | {w['height']:.4f}% | {case['rounds']} | "
-                f"{case['seconds']:.2f} s | {'yes' if case['within'] else 'NO'} |")
+                f"{case['seconds']:.2f} s | {'yes' if case['within'] else 'NO'} |"
+            )
     return "\n".join(lines)
 
 

@@ -49,8 +49,15 @@ def main(argv: list[str]) -> int:
         runs = {}
         for jobs in (1, cores()):
             runs[("validate", jobs)] = [str(DQTOOL), "validate", *paths, "--jobs", str(jobs)]
-            runs[("bake", jobs)] = [str(DQTOOL), "bake", *paths, "--out-dir", str(scratch / f"out{jobs}"),
-                                    "--jobs", str(jobs)]
+            runs[("bake", jobs)] = [
+                str(DQTOOL),
+                "bake",
+                *paths,
+                "--out-dir",
+                str(scratch / f"out{jobs}"),
+                "--jobs",
+                str(jobs),
+            ]
         best = {key: float("inf") for key in runs}
         codes = {}
         for _ in range(args.repeat):
@@ -59,23 +66,30 @@ def main(argv: list[str]) -> int:
                 done = subprocess.run(command, capture_output=True, text=True)
                 best[key] = min(best[key], time.perf_counter() - start)
                 codes[key] = (done.returncode, len(done.stdout.splitlines()))
-    lines = [f"{args.files} files, {cores()} cores.", "",
-             "| command | --jobs | seconds | files per second | speed-up | exit code, result lines |",
-             "|---|---:|---:|---:|---:|---|"]
+    lines = [
+        f"{args.files} files, {cores()} cores.",
+        "",
+        "| command | --jobs | seconds | files per second | speed-up | exit code, result lines |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
     for name in ("validate", "bake"):
         serial = best[(name, 1)]
         for jobs in (1, cores()):
             seconds = best[(name, jobs)]
             code, count = codes[(name, jobs)]
-            lines.append(f"| `dqtool {name}` x{args.files} | {jobs} | {seconds:.2f} | {args.files / seconds:.1f} "
-                         f"| {serial / seconds:.2f}x | {code}, {count} |")
+            lines.append(
+                f"| `dqtool {name}` x{args.files} | {jobs} | {seconds:.2f} | {args.files / seconds:.1f} "
+                f"| {serial / seconds:.2f}x | {code}, {count} |"
+            )
     text = "\n".join(lines)
     print(text)
     if args.write:
-        header = (f"## Many files\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()})."
-                  " Each row one `dqtool` process over all the files (validate: text lines; bake: --mode full "
-                  "into --out-dir); best of "
-                  f"{args.repeat} rounds, the configurations taking turns.\n\n")
+        header = (
+            f"## Many files\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()})."
+            " Each row one `dqtool` process over all the files (validate: text lines; bake: --mode full "
+            "into --out-dir); best of "
+            f"{args.repeat} rounds, the configurations taking turns.\n\n"
+        )
         write_section(header + text, "## Many files")
     return 0
 

@@ -160,13 +160,17 @@ def required_checks(rows: list[Row]) -> list[tuple[str, bool]]:
     bulge_cut = 1.0 - bc.bulge_max / dqs.bulge_max if dqs.bulge_max > 0 else float("nan")
     error_cut = 1.0 - bc.mean_error / dqs.mean_error if dqs.mean_error > 0 else float("nan")
     return [
-        (f"max outward bulge cut by >= 80%: {bulge_cut:.1%} ({dqs.bulge_max:.4f} r -> {bc.bulge_max:.4f} r)",
-         bulge_cut >= 0.8),
-        (f"mean |d-r| cut by >= 30%: {error_cut:.1%} ({dqs.mean_error:.4f} r -> {bc.mean_error:.4f} r)",
-         error_cut >= 0.3),
+        (
+            f"max outward bulge cut by >= 80%: {bulge_cut:.1%} ({dqs.bulge_max:.4f} r -> {bc.bulge_max:.4f} r)",
+            bulge_cut >= 0.8,
+        ),
+        (
+            f"mean |d-r| cut by >= 30%: {error_cut:.1%} ({dqs.mean_error:.4f} r -> {bc.mean_error:.4f} r)",
+            error_cut >= 0.3,
+        ),
         (f"volume within 2% of rest: {bc.volume_ratio:.4f}", abs(bc.volume_ratio - 1.0) <= 0.02),
         (f"seam no worse than dqs: {bc.seam:.4f} vs {dqs.seam:.4f}", bc.seam <= dqs.seam + 1e-9),
-    ]  # fmt: skip
+    ]
 
 
 def quality_section(rows: list[Row]) -> str:

@@ -60,8 +60,10 @@ def run(label, asset, frames, lines):
         peak = tracemalloc.get_traced_memory()[1]
         tracemalloc.stop()
         per = seconds / (len(times) * vertices) * 1e9
-        line = (f"| {label} | {vertices:,} | {len(times)} | {name} | {seconds:.2f} | {per:.0f} "
-                f"| {peak / 1e6:.0f} | {peak / output:.2f}x |")
+        line = (
+            f"| {label} | {vertices:,} | {len(times)} | {name} | {seconds:.2f} | {per:.0f} "
+            f"| {peak / 1e6:.0f} | {peak / output:.2f}x |"
+        )
         if label != "warm-up":
             lines.append(line)
             print(line, flush=True)
@@ -88,17 +90,21 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--write", action="store_true")
     args = parser.parse_args(argv)
     warm_up()
-    lines = ["| sweep | vertices | frames | operation | seconds | ns per vertex-frame | peak MB | peak / deltas |",
-             "|---|---:|---:|---|---:|---:|---:|---:|"]
-    for rings, segments in VERTEX_SWEEP[:args.largest]:
+    lines = [
+        "| sweep | vertices | frames | operation | seconds | ns per vertex-frame | peak MB | peak / deltas |",
+        "|---|---:|---:|---|---:|---:|---:|---:|",
+    ]
+    for rings, segments in VERTEX_SWEEP[: args.largest]:
         run("vertices", bent_cylinder(rings=rings, segments=segments, frames=31), 31, lines)
     for frames in FRAME_SWEEP:
         run("frames", bent_cylinder(rings=160, segments=64, frames=31), frames, lines)
     text = "\n".join(lines)
     if args.write:
-        header = (f"## Scaling\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()}). "
-                  "dqs-bc, default batches (about 262k vertex-frames on numpy, 1M on the kernels, which bakes take "
-                  "from 1M vertex-frames, corrective bakes from 250k); one run each.\n\n")
+        header = (
+            f"## Scaling\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()}). "
+            "dqs-bc, default batches (about 262k vertex-frames on numpy, 1M on the kernels, which bakes take "
+            "from 1M vertex-frames, corrective bakes from 250k); one run each.\n\n"
+        )
         write_section(header + text, "## Scaling")
     return 0
 

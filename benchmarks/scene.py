@@ -19,6 +19,13 @@ from dqtool.compare.figures import (  # noqa: F401
 )
 
 __all__ = [
-    "SceneFigures", "bone_segments", "distance_to_segments", "edge_strain", "is_closed", "scene_figures",
-    "signed_volume", "unique_edges", "vertex_strain_spread",
+    "SceneFigures",
+    "bone_segments",
+    "distance_to_segments",
+    "edge_strain",
+    "is_closed",
+    "scene_figures",
+    "signed_volume",
+    "unique_edges",
+    "vertex_strain_spread",
 ]

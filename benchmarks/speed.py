@@ -148,8 +148,9 @@ def gltf_rig(frames: int) -> tuple[SkinningJob, str] | None:
     animation = 0 if asset.animations else None
     end = asset.animations[0].end if asset.animations else 0.0
     times = np.linspace(asset.animations[0].start if asset.animations else 0.0, end, frames)
-    job = dataclasses.replace(pipeline.build_job(asset, instance, primitive, animation, times),
-                              normals=None, tangents=None)  # positions only, like UsdSkel.SkinPoints
+    job = dataclasses.replace(
+        pipeline.build_job(asset, instance, primitive, animation, times), normals=None, tangents=None
+    )  # positions only, like UsdSkel.SkinPoints
     return job, f"{path.name} ({primitive.vertex_count} vertices, {len(job.rest_globals)} joints)"
 
 
@@ -198,9 +199,16 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
     from pxr import Work
 
     vertex_frames = job.frame_count * len(job.joints)
-    stored = dataclasses.replace(job, radii=joint_radii(
-        np.asarray(job.positions)[0] if np.ndim(job.positions) == 3 else job.positions,
-        job.joints, job.weights, job.rest_globals, job.joint_parents))
+    stored = dataclasses.replace(
+        job,
+        radii=joint_radii(
+            np.asarray(job.positions)[0] if np.ndim(job.positions) == 3 else job.positions,
+            job.joints,
+            job.weights,
+            job.rest_globals,
+            job.joint_parents,
+        ),
+    )
 
     def dqtool_runner(method, job_used, accelerator):
         def run():
@@ -209,6 +217,7 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
                 method.deform(dataclasses.replace(job_used, cache={}))
             finally:
                 os.environ.pop("DQTOOL_ACCELERATOR", None)
+
         return run
 
     def usd_turn(token, serial):
@@ -223,6 +232,7 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
                 skin()
             finally:
                 Work.SetConcurrencyLimit(1)
+
         return run
 
     runners = {}
@@ -248,39 +258,50 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
                 time.sleep(0.2)
     rows: dict[str, dict[str, float]] = {}
     for name in USD_METHODS:
-        rows[f"usd-{name}"] = {"serial": vertex_frames / best[f"usd-{name} serial"],
-                               "parallel": vertex_frames / best[f"usd-{name} parallel"]}
+        rows[f"usd-{name}"] = {
+            "serial": vertex_frames / best[f"usd-{name} serial"],
+            "parallel": vertex_frames / best[f"usd-{name} parallel"],
+        }
     for name, (method, accelerator, usd_name) in METHODS.items():
         speed = vertex_frames / best[name]
         os.environ["DQTOOL_ACCELERATOR"] = accelerator
         memory = peak_memory_ratio(method, stored if name == STORED_RADII else job)
         os.environ.pop("DQTOOL_ACCELERATOR", None)
-        rows[name] = {"speed": speed, "memory": memory,
-                      "vs_parallel": speed / rows[f"usd-{usd_name}"]["parallel"],
-                      "vs_serial": speed / rows[f"usd-{usd_name}"]["serial"]}
+        rows[name] = {
+            "speed": speed,
+            "memory": memory,
+            "vs_parallel": speed / rows[f"usd-{usd_name}"]["parallel"],
+            "vs_serial": speed / rows[f"usd-{usd_name}"]["serial"],
+        }
     return rows
 
 
 # -------------------------------------------------------------------------------------------------- report
 def table(title: str, rows: dict[str, dict[str, float]], floors: bool = True) -> list[str]:
     lines = [
-        f"### {title}", "",
+        f"### {title}",
+        "",
         "| method | vertex-frames/s | vs UsdSkel parallel | vs UsdSkel serial | peak memory / output |",
         "|---|---:|---:|---:|---:|",
     ]
     for name, (_, _, usd_name) in METHODS.items():
         r = rows[name]
-        lines.append(f"| dqtool {name} (vs {usd_name}) | {r['speed'] / 1e6:.2f} M | {r['vs_parallel']:.2f}x "
-                     f"| {r['vs_serial']:.2f}x | {r['memory']:.2f}x |")
+        lines.append(
+            f"| dqtool {name} (vs {usd_name}) | {r['speed'] / 1e6:.2f} M | {r['vs_parallel']:.2f}x "
+            f"| {r['vs_serial']:.2f}x | {r['memory']:.2f}x |"
+        )
     for name in USD_METHODS:
         r = rows[f"usd-{name}"]
         speeds = f"{r['serial'] / 1e6:.2f} M / {r['parallel'] / 1e6:.2f} M"
         lines.append(f"| UsdSkel {name} serial / parallel | {speeds} | | | |")
     lines.append("")
     if not floors:
-        return lines + ["Issue 10's floors are set for the 200k x 4 x 60 rigs; at this size the commands skin on "
-                        "numpy (below the kernels' 4M vertex-frame threshold), so the first rows equal the numpy "
-                        "ones.", ""]
+        return lines + [
+            "Issue 10's floors are set for the 200k x 4 x 60 rigs; at this size the commands skin on "
+            "numpy (below the kernels' 4M vertex-frame threshold), so the first rows equal the numpy "
+            "ones.",
+            "",
+        ]
     for name, (usd_name, floor) in TARGETS.items():
         ratio = rows[name]["vs_parallel"]
         verdict = "PASS" if ratio >= floor else "FAIL"
@@ -290,17 +311,20 @@ def table(title: str, rows: dict[str, dict[str, float]], floors: bool = True) ->
 
 def section(args: argparse.Namespace, tables: list[str]) -> str:
     defaults = vars(parse_args([]))
-    options = "".join(f" --{key} {value}" for key, value in vars(args).items()
-                      if key != "write" and value != defaults[key])
+    options = "".join(
+        f" --{key} {value}" for key, value in vars(args).items() if key != "write" and value != defaults[key]
+    )
 
     from benchmarks import machine
 
     header = [
-        "## Speed", "",
+        "## Speed",
+        "",
         f"Command: `python -m benchmarks.speed --write{options}` (from the repository root; machine: "
         f"{machine.describe()}; {args.threads} BLAS thread(s) for the numpy rows; the machine was shared with "
         "other jobs: UsdSkel's own figures move by up to 50% between runs, so only the ratios of one run count; "
-        "when the other jobs keep both cores busy, UsdSkel's parallel figure gains little over its serial one).", "",
+        "when the other jobs keep both cores busy, UsdSkel's parallel figure gains little over its serial one).",
+        "",
         f"{args.frames} frames per batch; best of {args.repeat} rounds (more for small rigs) after a warm-up; in "
         "each round every contender runs once, so load from other jobs falls on all of them alike. "
         "dqtool computes in float64 and returns (F, N, 3) float64 on a thread per core (the compiled kernels; "
@@ -309,7 +333,8 @@ def section(args: argparse.Namespace, tables: list[str]) -> str:
         "same run. An output of 8 MB or more reuses the memory of an earlier output nothing refers to any more "
         "(dqtool.skinning.lbs.output_array), as a bake's batches do. Peak memory: tracemalloc peak of one deform "
         "call over its output size, the output's allocation included. Issue 10's floors: "
-        "dqs-bc >= 1.5x and dqs >= 2x UsdSkel dqs parallel, lbs >= 1x UsdSkel lbs parallel.", "",
+        "dqs-bc >= 1.5x and dqs >= 2x UsdSkel dqs parallel, lbs >= 1x UsdSkel lbs parallel.",
+        "",
     ]
     return "\n".join(header + tables)
 

@@ -46,8 +46,15 @@ def commands(scratch: Path) -> dict[str, list[str]]:
         "dqtool inspect": [str(DQTOOL), "inspect", str(SMALL)],
         "dqtool validate": [str(DQTOOL), "validate", str(SMALL)],
         "dqtool methods": [str(DQTOOL), "methods"],
-        "dqtool pose (one frame, .npy)": [str(DQTOOL), "pose", str(SMALL), "--frame", "3", "-o",
-                                          str(scratch / "p.npy")],
+        "dqtool pose (one frame, .npy)": [
+            str(DQTOOL),
+            "pose",
+            str(SMALL),
+            "--frame",
+            "3",
+            "-o",
+            str(scratch / "p.npy"),
+        ],
         "dqtool bake (glTF)": [str(DQTOOL), "bake", str(SMALL), "-o", str(scratch / "b.glb")],
         "dqtool convert (to USD)": [str(DQTOOL), "convert", str(SMALL), str(scratch / "c.usda")],
     }
@@ -58,8 +65,9 @@ def heavy_imports(argv: list[str]) -> str:
         return ""
     done = subprocess.run([sys.executable, "-c", PROBE, *argv[1:]], capture_output=True, text=True)
     modules = set(json.loads(done.stderr.strip().splitlines()[-1]))
-    found = [name for name, module in (("usd-core", "pxr"), ("numba", "numba"), ("numpy", "numpy"))
-             if module in modules]
+    found = [
+        name for name, module in (("usd-core", "pxr"), ("numba", "numba"), ("numpy", "numpy")) if module in modules
+    ]
     return ", ".join(found) or "none of them"
 
 
@@ -78,23 +86,26 @@ def main(argv: list[str]) -> int:
                 best[name] = min(best[name], time.perf_counter() - start)
         imports = {name: heavy_imports(argv_) for name, argv_ in runs.items()}
     base = best["python -c pass"]
-    lines = ["| command | seconds | vs python -c pass | imports of numpy / usd-core / numba |",
-             "|---|---:|---:|---|"]
+    lines = ["| command | seconds | vs python -c pass | imports of numpy / usd-core / numba |", "|---|---:|---:|---|"]
     for name, seconds in best.items():
         lines.append(f"| `{name}` | {seconds:.3f} | {seconds / base:.1f}x | {imports[name]} |")
     version_ratio = best["dqtool --version"] / base
-    lines += ["", f"- {'PASS' if version_ratio <= 4 else 'FAIL'}: `dqtool --version` within 4x of `python -c pass`: "
-              f"{version_ratio:.1f}x"]
+    lines += [
+        "",
+        f"- {'PASS' if version_ratio <= 4 else 'FAIL'}: `dqtool --version` within 4x of `python -c pass`: "
+        f"{version_ratio:.1f}x",
+    ]
     for name in ("dqtool inspect", "dqtool validate"):
         clean = "usd-core" not in imports[name] and "numba" not in imports[name]
-        lines.append(f"- {'PASS' if clean else 'FAIL'}: `{name}` on a small glTF imports neither usd-core nor "
-                     f"numba")
+        lines.append(f"- {'PASS' if clean else 'FAIL'}: `{name}` on a small glTF imports neither usd-core nor numba")
     text = "\n".join(lines)
     print(text)
     if args.write:
-        header = (f"## Start-up\n\nCommand: `{COMMAND}` (from the repository root, with the virtual environment's "
-                  f"python; machine: {machine.describe()}). Each command a new process on the small shared glTF "
-                  f"SimpleSkin (10 vertices); best of {args.repeat} rounds, the commands taking turns.\n\n")
+        header = (
+            f"## Start-up\n\nCommand: `{COMMAND}` (from the repository root, with the virtual environment's "
+            f"python; machine: {machine.describe()}). Each command a new process on the small shared glTF "
+            f"SimpleSkin (10 vertices); best of {args.repeat} rounds, the commands taking turns.\n\n"
+        )
         write_section(header + text, "## Start-up")
     return 0
 

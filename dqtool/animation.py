@@ -16,7 +16,7 @@ TRS, and a node given by a matrix keeps that exact matrix unless the animation t
 from __future__ import annotations
 
 import dataclasses
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -113,8 +113,9 @@ def local_trs(
     row[chosen] = np.arange(len(chosen))
     frames, count = len(times), len(chosen)
     trs = {
-        "translation": np.broadcast_to(np.asarray(asset_nodes.translation, np.float64)[chosen],
-                                       (frames, count, 3)).copy(),
+        "translation": np.broadcast_to(
+            np.asarray(asset_nodes.translation, np.float64)[chosen], (frames, count, 3)
+        ).copy(),
         "rotation": np.broadcast_to(quat.normalize(asset_nodes.rotation[chosen]), (frames, count, 4)).copy(),
         "scale": np.broadcast_to(np.asarray(asset_nodes.scale, np.float64)[chosen], (frames, count, 3)).copy(),
     }
@@ -240,10 +241,15 @@ def require_finite_world(
     frame, row = (int(i[0]) for i in np.nonzero(~usable))
     node = row if nodes is None else int(nodes[row])
     when = "in the rest pose" if times is None else f"at {float(times[frame]):.6g} s"
-    what = ("not finite (NaN or infinity)" if not np.isfinite(world[frame, row]).all()
-            else f"beyond the {MAX_MAGNITUDE:g} dqtool computes with")
-    raise InputError(f"node {node} {asset.nodes.names[node]!r}: its world transform is {what} {when}; nothing "
-                     "written", asset.source_path)
+    what = (
+        "not finite (NaN or infinity)"
+        if not np.isfinite(world[frame, row]).all()
+        else f"beyond the {MAX_MAGNITUDE:g} dqtool computes with"
+    )
+    raise InputError(
+        f"node {node} {asset.nodes.names[node]!r}: its world transform is {what} {when}; nothing written",
+        asset.source_path,
+    )
 
 
 def rest_global_matrices(asset: Asset) -> np.ndarray:
@@ -447,5 +453,6 @@ def starting_at_zero(asset: Asset) -> Asset:
         animations.append(dataclasses.replace(animation, channels=channels))
         asset.passthrough.setdefault("warnings", []).append(
             f"animation {a} {animation.name!r} starts at {start:g} s (a negative time code) and glTF key times cannot "
-            f"be negative: shifted by {-start:g} s so that its first key is at 0 s")
+            f"be negative: shifted by {-start:g} s so that its first key is at 0 s"
+        )
     return dataclasses.replace(asset, animations=animations)

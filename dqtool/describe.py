@@ -49,8 +49,12 @@ def _skin(asset: Asset, index: int) -> dict[str, Any]:
         "root": names[roots[0]] if roots else None,
         "max_depth": int(depth.max(initial=0)),
         "joints": [
-            {"name": names[j], "node": int(skin.joints[j]), "parent": None if parents[j] < 0 else int(parents[j]),
-             "depth": int(depth[j])}
+            {
+                "name": names[j],
+                "node": int(skin.joints[j]),
+                "parent": None if parents[j] < 0 else int(parents[j]),
+                "depth": int(depth[j]),
+            }
             for j in range(len(skin))
         ],
     }

@@ -23,11 +23,13 @@ MAX_MAGNITUDE = 1e15
 beyond what float32 vertex data places with any precision, and small enough that squares, products along a
 hierarchy and float32 results do not overflow.  Readers refuse input values beyond it."""
 
+# fmt: off
 AXES: dict[str, tuple[float, float, float]] = {
     "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
     "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
     "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
-}  # fmt: skip
+}
+# fmt: on
 """The signed local axes a limb axis can be (method.md section 4), as unit vectors."""
 
 RADIUS_ATTRIBUTE = "_DQ_RADIUS"
@@ -373,8 +375,12 @@ def levels(parents: np.ndarray) -> list[np.ndarray]:
 def model_size(asset: Asset) -> float:
     """The diagonal of the bounding box of every skinned bind-space vertex (of the rest joints when there is no
     skinned mesh; 1.0 when there is nothing); the unit of every "to 1e-5 of the model size" tolerance."""
-    points = [np.asarray(p.positions, np.float64) for i in asset.skinned_instances()
-              for p in asset.meshes[i.mesh].primitives if p.weights is not None]
+    points = [
+        np.asarray(p.positions, np.float64)
+        for i in asset.skinned_instances()
+        for p in asset.meshes[i.mesh].primitives
+        if p.weights is not None
+    ]
     if not points and asset.skins:
         from .animation import rest_global_matrices
 

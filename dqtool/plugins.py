@@ -9,8 +9,9 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import pluggy
 
@@ -76,7 +77,8 @@ def _allowed_entry_points() -> list:
     allow = os.environ.get("DQTOOL_LOAD_PLUGINS")
     wanted = None if allow is None else {n.strip() for n in allow.split(",") if n.strip()}
     return [
-        ep for ep in entry_points(group="dqtool")
+        ep
+        for ep in entry_points(group="dqtool")
         if pm.get_plugin(ep.name) is None and (wanted is None or (ep.dist is not None and ep.dist.name in wanted))
     ]
 
@@ -116,17 +118,24 @@ def _collect(hook_name: str, kind: str, adapt: Callable[..., list[tuple[str, Any
     """
     registry = Registry(kind)
     for owner, function in implementations(hook_name):
-
-        def register(*args, **kwargs):
-            try:
-                pairs = adapt(*args, **kwargs)
-            except TypeError as error:
-                raise PluginError(f"plugin {owner}: bad call to register() in {hook_name}: {error}") from None
-            for key, item in pairs:
-                registry.add(key, item, owner)
-
-        function(register=register)
+        function(register=_register_into(registry, owner, hook_name, adapt))
     return registry
+
+
+def _register_into(
+    registry: Registry, owner: str, hook_name: str, adapt: Callable[..., list[tuple[str, Any]]]
+) -> Callable[..., None]:
+    """The ``register`` callback one plugin's hook gets: it adds what the plugin registers under its name."""
+
+    def register(*args, **kwargs):
+        try:
+            pairs = adapt(*args, **kwargs)
+        except TypeError as error:
+            raise PluginError(f"plugin {owner}: bad call to register() in {hook_name}: {error}") from None
+        for key, item in pairs:
+            registry.add(key, item, owner)
+
+    return register
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ frame) build on: the skinned instances leave, each replaced by an unskinned copy
 from __future__ import annotations
 
 import copy
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -26,8 +26,11 @@ def check_finite(asset: Asset, posed: list[PosedPrimitive], when: float) -> None
     for item in posed:
         if not np.isfinite(item.deformed.positions).all():
             mesh = asset.meshes[item.instance.mesh]
-            raise InputError(f"posing at {when:.6g} s gives NaN or infinity on mesh {item.instance.mesh} "
-                             f"{mesh.name!r} primitive {item.primitive_index}; nothing written", asset.source_path)
+            raise InputError(
+                f"posing at {when:.6g} s gives NaN or infinity on mesh {item.instance.mesh} "
+                f"{mesh.name!r} primitive {item.primitive_index}; nothing written",
+                asset.source_path,
+            )
 
 
 def stacked_points(posed: list[PosedPrimitive], frame: int = 0) -> np.ndarray:
@@ -56,8 +59,11 @@ def static_asset(asset: Asset, posed: list[PosedPrimitive], animation_index: int
         primitive.positions = item.deformed.positions[0].astype(np.float32)
         primitive.normals = None if item.deformed.normals is None else item.deformed.normals[0].astype(np.float32)
         if primitive.tangents is not None:
-            primitive.tangents = None if item.deformed.tangents is None else np.concatenate(
-                [item.deformed.tangents[0], primitive.tangents[:, 3:4]], axis=1).astype(np.float32)
+            primitive.tangents = (
+                None
+                if item.deformed.tangents is None
+                else np.concatenate([item.deformed.tangents[0], primitive.tangents[:, 3:4]], axis=1).astype(np.float32)
+            )
         primitive.targets = []
         return primitive
 
@@ -74,7 +80,10 @@ def static_asset(asset: Asset, posed: list[PosedPrimitive], animation_index: int
 
 
 def with_static_meshes(
-    asset: Asset, posed: list, make: Callable[..., Primitive], suffix: str,
+    asset: Asset,
+    posed: list,
+    make: Callable[..., Primitive],
+    suffix: str,
 ) -> tuple[Asset, dict[int, int]]:
     """A copy of ``asset`` whose posed skinned instances are replaced by static meshes on new root nodes.
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -29,8 +29,7 @@ CHART_AREA_FRACTION = 1 / 32
 charts in time far worse than linear in their size (the arm template's 21,000 triangles: 16 s unlimited, 3.5 s
 limited), at the price of some more seams."""
 
-USD_TOPOLOGY_EXTRAS = ("usd:faceVertexCounts", "usd:faceVertexIndices", "usd:orientation",
-                       "usd:normalsInterpolation")
+USD_TOPOLOGY_EXTRAS = ("usd:faceVertexCounts", "usd:faceVertexIndices", "usd:orientation", "usd:normalsInterpolation")
 """USD extras that describe the input's own vertex numbering, no longer valid once vertices are split."""
 
 
@@ -69,10 +68,12 @@ class PrimitiveReport:
 
     def line(self) -> str:
         name = f" {self.mesh_name!r}" if self.mesh_name else ""
-        return (f"mesh {self.mesh}{name} primitive {self.primitive}: TEXCOORD_{self.texcoord_set}, "
-                f"{self.vertices_before} -> {self.vertices_after} vertices ({self.growth:+.1f}%), "
-                f"{self.triangles} triangles, {self.charts} charts, {self.width}x{self.height} px, "
-                f"{self.seconds:.2f} s")
+        return (
+            f"mesh {self.mesh}{name} primitive {self.primitive}: TEXCOORD_{self.texcoord_set}, "
+            f"{self.vertices_before} -> {self.vertices_after} vertices ({self.growth:+.1f}%), "
+            f"{self.triangles} triangles, {self.charts} charts, {self.width}x{self.height} px, "
+            f"{self.seconds:.2f} s"
+        )
 
 
 @dataclass
@@ -91,8 +92,12 @@ def where(asset: Asset, mesh_index: int, primitive_index: int) -> str:
 
 
 def unwrap(
-    asset: Asset, texcoord_set: int | None = None, force: bool = False, resolution: int = DEFAULT_RESOLUTION,
-    padding: int = DEFAULT_PADDING, progress: Callable[[int], None] | None = None,
+    asset: Asset,
+    texcoord_set: int | None = None,
+    force: bool = False,
+    resolution: int = DEFAULT_RESOLUTION,
+    padding: int = DEFAULT_PADDING,
+    progress: Callable[[int], None] | None = None,
 ) -> tuple[Asset, UnwrapReport]:
     """An xatlas atlas for every primitive without texture coordinates (every primitive with ``force``).
 
@@ -126,15 +131,31 @@ def unwrap(
                 continue
             target = len(primitive.texcoords) if texcoord_set is None else texcoord_set
             if target > len(primitive.texcoords):
-                raise UsageError(f"{where(asset, m, p)} has {len(primitive.texcoords)} texture coordinate sets: "
-                                 f"TEXCOORD_{target} would leave a gap (use --set {len(primitive.texcoords)} or less)",
-                                 asset.source_path)
+                raise UsageError(
+                    f"{where(asset, m, p)} has {len(primitive.texcoords)} texture coordinate sets: "
+                    f"TEXCOORD_{target} would leave a gap (use --set {len(primitive.texcoords)} or less)",
+                    asset.source_path,
+                )
             started = time.perf_counter()
-            new, mapping, charts, size = unwrap_primitive(primitive, target, resolution, padding,
-                                                          lambda: where(asset, m, p), asset.source_path)
-            reports.append(PrimitiveReport(
-                m, mesh.name, p, target, primitive.vertex_count, new.vertex_count, len(new.indices) // 3, charts,
-                size[0], size[1], time.perf_counter() - started, mapping))
+            new, mapping, charts, size = unwrap_primitive(
+                primitive, target, resolution, padding, lambda m=m, p=p: where(asset, m, p), asset.source_path
+            )
+            reports.append(
+                PrimitiveReport(
+                    m,
+                    mesh.name,
+                    p,
+                    target,
+                    primitive.vertex_count,
+                    new.vertex_count,
+                    len(new.indices) // 3,
+                    charts,
+                    size[0],
+                    size[1],
+                    time.perf_counter() - started,
+                    mapping,
+                )
+            )
             primitives.append(new)
             changed = True
             if progress is not None:
@@ -154,15 +175,21 @@ def _fresh_usd_stage(passthrough: dict) -> tuple[dict, list[str]]:
     usd = dict(passthrough.get("usd", {}))
     notes = []
     if usd.pop("source", None) is not None:
-        notes.append("unwrapped meshes have new vertices: a USD output is a new stage written from the model (what "
-                     "dqtool does not model, such as materials and other prims of the source, is not copied)")
+        notes.append(
+            "unwrapped meshes have new vertices: a USD output is a new stage written from the model (what "
+            "dqtool does not model, such as materials and other prims of the source, is not copied)"
+        )
     passthrough["usd"] = usd
     return passthrough, notes
 
 
 def unwrap_primitive(
-    primitive: Primitive, texcoord_set: int, resolution: int = DEFAULT_RESOLUTION, padding: int = DEFAULT_PADDING,
-    name: Callable[[], str] = lambda: "primitive", path: str | None = None,
+    primitive: Primitive,
+    texcoord_set: int,
+    resolution: int = DEFAULT_RESOLUTION,
+    padding: int = DEFAULT_PADDING,
+    name: Callable[[], str] = lambda: "primitive",
+    path: str | None = None,
 ) -> tuple[Primitive, np.ndarray, int, tuple[int, int]]:
     """One primitive's atlas: ``(new primitive, mapping (N',) int64, chart count, (width, height))``."""
     import xatlas
@@ -182,8 +209,10 @@ def unwrap_primitive(
         charting = xatlas.ChartOptions()
         if len(triangles) >= LARGE_MESH_TRIANGLES:
             corners = positions[triangles].astype(np.float64)
-            area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
-                                        axis=1).sum()
+            area = (
+                0.5
+                * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1).sum()
+            )
             if area > 0:
                 charting.max_chart_area = float(area * CHART_AREA_FRACTION)
         atlas.generate(charting, pack)
@@ -192,8 +221,9 @@ def unwrap_primitive(
     if atlas.chart_count == 0:
         raise InputError(f"{name()} cannot be unwrapped: all its {len(triangles)} triangles are degenerate", path)
     if atlas.atlas_count != 1:
-        raise InputError(f"{name()}: xatlas needed {atlas.atlas_count} atlases at {resolution} px: "
-                         "use a larger --resolution", path)
+        raise InputError(
+            f"{name()}: xatlas needed {atlas.atlas_count} atlases at {resolution} px: use a larger --resolution", path
+        )
     vmapping, indices, uvs = atlas[0]
     mapping = vmapping.astype(np.int64)
     uvs = np.nan_to_num(np.asarray(uvs, dtype=np.float32), nan=0.0)  # degenerate faces' corners: no chart

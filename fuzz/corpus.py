@@ -17,9 +17,9 @@ import os
 import re
 import shutil
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -70,8 +70,9 @@ class Case:
     family: str
     build: Callable[[Path], Path]
     expect: Refusal | Repair | Finishes
-    commands: Callable[[Path, Path], list[list[str]]] = field(default=lambda main, out: [
-        ["convert", str(main), str(out / "copy.glb")]])
+    commands: Callable[[Path, Path], list[list[str]]] = field(
+        default=lambda main, out: [["convert", str(main), str(out / "copy.glb")]]
+    )
     timeout: float = 60.0
 
 
@@ -93,13 +94,22 @@ def run_bake(main: Path, out: Path) -> list[list[str]]:
 
 def run_reading_commands(main: Path, out: Path) -> list[list[str]]:
     """Every command that reads the asset and writes its bytes somewhere: the leaks of the issue."""
-    return [["inspect", str(main)], ["convert", str(main), str(out / "copy.glb")],
-            ["bake", str(main), "-o", str(out / "baked.glb")], ["radii", str(main), "-o", str(out / "radii.glb")]]
+    return [
+        ["inspect", str(main)],
+        ["convert", str(main), str(out / "copy.glb")],
+        ["bake", str(main), "-o", str(out / "baked.glb")],
+        ["radii", str(main), "-o", str(out / "radii.glb")],
+    ]
 
 
 def run_everything(main: Path, out: Path) -> list[list[str]]:
-    return [["inspect", str(main)], ["validate", "-j", "1", str(main)], *run_pose(main, out), *run_bake(main, out),
-            ["convert", str(main), str(out / "copy.glb")]]
+    return [
+        ["inspect", str(main)],
+        ["validate", "-j", "1", str(main)],
+        *run_pose(main, out),
+        *run_bake(main, out),
+        ["convert", str(main), str(out / "copy.glb")],
+    ]
 
 
 def to_gltf(main: Path, out: Path) -> list[list[str]]:
@@ -164,6 +174,7 @@ class Gltf:
 
 def gltf_case(edit: Callable[[Gltf], object], asset=None) -> Callable[[Path], Path]:
     """A builder: the cylinder as glTF, ``edit`` applied (it may return replacement JSON text)."""
+
     def build(root: Path) -> Path:
         gltf = Gltf(root, asset() if asset else None)
         text = edit(gltf)
@@ -187,6 +198,7 @@ def glb_bytes_case(edit: Callable[[bytearray], bytearray | bytes]) -> Callable[[
 
 def usd_case(edit: Callable[[Path, str], str], suffix: str = ".usda") -> Callable[[Path], Path]:
     """A builder: the cylinder saved by dqtool as ``rig.usda``, its text replaced by ``edit(asset folder, text)``."""
+
     def build(root: Path) -> Path:
         from dqtool.io.files import save
 
@@ -207,15 +219,16 @@ def with_layer_metadata(text: str, entry: str) -> str:
 
 def shared_glb_case(relative: str, edit: Callable[[dict], None]) -> Callable[[Path], Path]:
     """A builder: a shared GLB copied into the asset folder, its JSON chunk edited (the BIN chunk kept)."""
+
     def build(root: Path) -> Path:
         folder = layout(root)
         data = (SHARED / "gltf" / relative).read_bytes()
         length = struct.unpack_from("<I", data, 12)[0]
-        doc = json.loads(data[20:20 + length])
+        doc = json.loads(data[20 : 20 + length])
         edit(doc)
         text = json.dumps(doc).encode()
         text += b" " * (-len(text) % 4)
-        rest = data[20 + length:]
+        rest = data[20 + length :]
         body = struct.pack("<II", len(text), 0x4E4F534A) + text + rest
         path = folder / Path(relative).name
         path.write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body)
@@ -258,34 +271,76 @@ def _huge_sparse(folder: Path) -> None:
 
 OUTSIDE = r"resolves outside the asset's folder"
 PATH_CASES = [
-    Case("buffer-climbing", "paths", buffer_uri("../outside/secret.bin"), named(r"buffer 0 uri", OUTSIDE),
-         run_reading_commands),
-    Case("buffer-absolute", "paths", buffer_uri(lambda f: str(f.parent / "outside" / "secret.bin")),
-         named("buffer 0 uri", OUTSIDE), run_reading_commands),
+    Case(
+        "buffer-climbing",
+        "paths",
+        buffer_uri("../outside/secret.bin"),
+        named(r"buffer 0 uri", OUTSIDE),
+        run_reading_commands,
+    ),
+    Case(
+        "buffer-absolute",
+        "paths",
+        buffer_uri(lambda f: str(f.parent / "outside" / "secret.bin")),
+        named("buffer 0 uri", OUTSIDE),
+        run_reading_commands,
+    ),
     Case("buffer-percent-encoded", "paths", buffer_uri("%2e%2e/outside/secret.bin"), named("buffer 0 uri", OUTSIDE)),
-    Case("buffer-percent-encoded-slash", "paths", buffer_uri("..%2Foutside%2Fsecret.bin"),
-         named("buffer 0 uri", OUTSIDE)),
-    Case("buffer-symlink-out", "paths", buffer_uri("link.bin", _symlink_out), named("buffer 0 uri", OUTSIDE),
-         run_reading_commands),
+    Case(
+        "buffer-percent-encoded-slash", "paths", buffer_uri("..%2Foutside%2Fsecret.bin"), named("buffer 0 uri", OUTSIDE)
+    ),
+    Case(
+        "buffer-symlink-out",
+        "paths",
+        buffer_uri("link.bin", _symlink_out),
+        named("buffer 0 uri", OUTSIDE),
+        run_reading_commands,
+    ),
     Case("buffer-etc-passwd", "paths", buffer_uri("/etc/passwd"), named("buffer 0 uri", OUTSIDE)),
-    Case("buffer-proc-environ", "paths", buffer_uri("/proc/self/environ"), named("buffer 0 uri", OUTSIDE),
-         run_inspect),
+    Case("buffer-proc-environ", "paths", buffer_uri("/proc/self/environ"), named("buffer 0 uri", OUTSIDE), run_inspect),
     Case("buffer-https", "paths", buffer_uri("https://example.com/rig.bin"), named("buffer 0 uri", "never fetched")),
-    Case("buffer-http-localhost", "paths", buffer_uri("http://127.0.0.1:9/rig.bin"),
-         named("buffer 0 uri", "never fetched")),
+    Case(
+        "buffer-http-localhost",
+        "paths",
+        buffer_uri("http://127.0.0.1:9/rig.bin"),
+        named("buffer 0 uri", "never fetched"),
+    ),
     Case("buffer-file-scheme", "paths", buffer_uri("file:///etc/passwd"), named("buffer 0 uri", "never fetched")),
-    Case("buffer-fifo", "paths", buffer_uri("pipe.bin", _fifo), named("buffer 0 uri", "not a regular file"),
-         timeout=30),
-    Case("buffer-folder", "paths", buffer_uri("sub", lambda f: (f / "sub").mkdir()),
-         named("buffer 0 uri", "not a regular file")),
-    Case("buffer-dev-zero", "paths", buffer_uri("/dev/zero"), named("buffer 0 uri", OUTSIDE + "|not a regular file"),
-         timeout=30),
-    Case("buffer-huge-data-uri", "paths",
-         buffer_uri("data:application/octet-stream;base64," + "A" * (8 << 20)), Finishes(), run_reading_commands),
-    Case("image-climbing", "paths", gltf_case(lambda g: g.doc.update(images=[{"uri": "../outside/secret.bin"}])),
-         named("image 0 uri", OUTSIDE)),
-    Case("image-https", "paths", gltf_case(lambda g: g.doc.update(images=[{"uri": "https://example.com/t.png"}])),
-         named("image 0 uri", "never fetched")),
+    Case(
+        "buffer-fifo", "paths", buffer_uri("pipe.bin", _fifo), named("buffer 0 uri", "not a regular file"), timeout=30
+    ),
+    Case(
+        "buffer-folder",
+        "paths",
+        buffer_uri("sub", lambda f: (f / "sub").mkdir()),
+        named("buffer 0 uri", "not a regular file"),
+    ),
+    Case(
+        "buffer-dev-zero",
+        "paths",
+        buffer_uri("/dev/zero"),
+        named("buffer 0 uri", OUTSIDE + "|not a regular file"),
+        timeout=30,
+    ),
+    Case(
+        "buffer-huge-data-uri",
+        "paths",
+        buffer_uri("data:application/octet-stream;base64," + "A" * (8 << 20)),
+        Finishes(),
+        run_reading_commands,
+    ),
+    Case(
+        "image-climbing",
+        "paths",
+        gltf_case(lambda g: g.doc.update(images=[{"uri": "../outside/secret.bin"}])),
+        named("image 0 uri", OUTSIDE),
+    ),
+    Case(
+        "image-https",
+        "paths",
+        gltf_case(lambda g: g.doc.update(images=[{"uri": "https://example.com/t.png"}])),
+        named("image 0 uri", "never fetched"),
+    ),
 ]
 
 
@@ -352,39 +407,120 @@ def _usd_samples_far_apart(folder: Path, text: str) -> str:
 
 
 HANG_CASES = [
-    Case("huge-sparse-buffer-file", "hangs", buffer_uri("huge.bin", _huge_sparse), Finishes(or_refused=False),
-         run_inspect, timeout=30),
-    *[Case(f"unbacked-accessor-count-2^{p}", "hangs", gltf_case(_unbacked_count(1 << p)),
-           named(r"accessor \d+", "without a bufferView|above the ceiling|count|elements"), run_inspect, timeout=30)
-      for p in (25, 28)],
-    Case("count-beyond-bytes-2^40", "hangs", gltf_case(_position_edit(count=1 << 40)),
-         named(r"accessor \d+"), run_inspect, timeout=30),
-    Case("huge-byte-length", "hangs", gltf_case(lambda g: g.doc["buffers"][0].update(byteLength=1 << 40)),
-         named("buffer 0", "byteLength|truncated|holds"), run_inspect, timeout=30),
-    Case("huge-view-byte-length", "hangs",
-         gltf_case(lambda g: g.doc["bufferViews"][0].update(byteLength=1 << 40)), named(r"bufferView 0|accessor 0"),
-         run_inspect, timeout=30),
-    Case("skin-200000-joints-repeated", "hangs",
-         gltf_case(lambda g: g.doc["skins"][0].update(joints=[0] * 200_000)), named("skin 0", "joints"),
-         run_validate, timeout=30),
-    Case("skin-70000-joints", "hangs", gltf_case(_many_joints(70_000)), named("skin 0", "joints"), run_inspect,
-         timeout=30),
-    Case("200000-unused-nodes", "hangs", gltf_case(_unused_nodes(200_000)), Finishes(),
-         lambda m, o: [["inspect", str(m)], ["validate", "-j", "1", str(m)]], timeout=30),
-    Case("2^24-unbacked-animation-keys", "hangs", gltf_case(_unbacked_keys(1 << 24)), Finishes(),
-         lambda m, o: [["inspect", str(m)], *run_bake(m, o)], timeout=30),
-    Case("bake-fps-1e6", "hangs", gltf_case(lambda g: None), Refusal(r"--fps", names_file=False),
-         lambda m, o: [["bake", str(m), "--fps", "1e6", "-o", str(o / "baked.glb")]]),
-    Case("key-times-10000-s", "hangs", gltf_case(_scaled_times(10_000)), named("animation 0", "frames.*ceiling"),
-         run_bake, timeout=30),
-    Case("mesh-70000-primitives", "hangs",
-         gltf_case(lambda g: g.doc["meshes"][0].update(primitives=g.doc["meshes"][0]["primitives"] * 70_000)),
-         Finishes(), run_inspect, timeout=30),
-    Case("usd-huge-time-range", "hangs", usd_case(_usd_time_range), Finishes(),
-         lambda m, o: [["inspect", str(m)], ["bake", str(m), "-o", str(o / "baked.usda")], *to_gltf(m, o)],
-         timeout=30),
-    Case("usd-time-samples-1e15-apart", "hangs", usd_case(_usd_samples_far_apart), Finishes(),
-         lambda m, o: [["bake", str(m), "-o", str(o / "baked.usda")]], timeout=30),
+    Case(
+        "huge-sparse-buffer-file",
+        "hangs",
+        buffer_uri("huge.bin", _huge_sparse),
+        Finishes(or_refused=False),
+        run_inspect,
+        timeout=30,
+    ),
+    *[
+        Case(
+            f"unbacked-accessor-count-2^{p}",
+            "hangs",
+            gltf_case(_unbacked_count(1 << p)),
+            named(r"accessor \d+", "without a bufferView|above the ceiling|count|elements"),
+            run_inspect,
+            timeout=30,
+        )
+        for p in (25, 28)
+    ],
+    Case(
+        "count-beyond-bytes-2^40",
+        "hangs",
+        gltf_case(_position_edit(count=1 << 40)),
+        named(r"accessor \d+"),
+        run_inspect,
+        timeout=30,
+    ),
+    Case(
+        "huge-byte-length",
+        "hangs",
+        gltf_case(lambda g: g.doc["buffers"][0].update(byteLength=1 << 40)),
+        named("buffer 0", "byteLength|truncated|holds"),
+        run_inspect,
+        timeout=30,
+    ),
+    Case(
+        "huge-view-byte-length",
+        "hangs",
+        gltf_case(lambda g: g.doc["bufferViews"][0].update(byteLength=1 << 40)),
+        named(r"bufferView 0|accessor 0"),
+        run_inspect,
+        timeout=30,
+    ),
+    Case(
+        "skin-200000-joints-repeated",
+        "hangs",
+        gltf_case(lambda g: g.doc["skins"][0].update(joints=[0] * 200_000)),
+        named("skin 0", "joints"),
+        run_validate,
+        timeout=30,
+    ),
+    Case(
+        "skin-70000-joints",
+        "hangs",
+        gltf_case(_many_joints(70_000)),
+        named("skin 0", "joints"),
+        run_inspect,
+        timeout=30,
+    ),
+    Case(
+        "200000-unused-nodes",
+        "hangs",
+        gltf_case(_unused_nodes(200_000)),
+        Finishes(),
+        lambda m, o: [["inspect", str(m)], ["validate", "-j", "1", str(m)]],
+        timeout=30,
+    ),
+    Case(
+        "2^24-unbacked-animation-keys",
+        "hangs",
+        gltf_case(_unbacked_keys(1 << 24)),
+        Finishes(),
+        lambda m, o: [["inspect", str(m)], *run_bake(m, o)],
+        timeout=30,
+    ),
+    Case(
+        "bake-fps-1e6",
+        "hangs",
+        gltf_case(lambda g: None),
+        Refusal(r"--fps", names_file=False),
+        lambda m, o: [["bake", str(m), "--fps", "1e6", "-o", str(o / "baked.glb")]],
+    ),
+    Case(
+        "key-times-10000-s",
+        "hangs",
+        gltf_case(_scaled_times(10_000)),
+        named("animation 0", "frames.*ceiling"),
+        run_bake,
+        timeout=30,
+    ),
+    Case(
+        "mesh-70000-primitives",
+        "hangs",
+        gltf_case(lambda g: g.doc["meshes"][0].update(primitives=g.doc["meshes"][0]["primitives"] * 70_000)),
+        Finishes(),
+        run_inspect,
+        timeout=30,
+    ),
+    Case(
+        "usd-huge-time-range",
+        "hangs",
+        usd_case(_usd_time_range),
+        Finishes(),
+        lambda m, o: [["inspect", str(m)], ["bake", str(m), "-o", str(o / "baked.usda")], *to_gltf(m, o)],
+        timeout=30,
+    ),
+    Case(
+        "usd-time-samples-1e15-apart",
+        "hangs",
+        usd_case(_usd_samples_far_apart),
+        Finishes(),
+        lambda m, o: [["bake", str(m), "-o", str(o / "baked.usda")]],
+        timeout=30,
+    ),
 ]
 
 
@@ -432,6 +568,7 @@ def _glb_json_chunk_huge(data: bytearray) -> bytearray:
 
 def _profile_case(text: str) -> Callable[[Path], Path]:
     """A builder: the cylinder as glTF beside a profile YAML holding ``text`` (``measure --profile`` reads it)."""
+
     def build(root: Path) -> Path:
         gltf = Gltf(root)
         (gltf.folder / "profile.yaml").write_text(text)
@@ -445,42 +582,107 @@ def _measure_with_profile(main: Path, out: Path) -> list[list[str]]:
 
 
 ERROR_CASES = [
-    Case("nan-weights", "errors", gltf_case(_set_values("WEIGHTS_0", np.nan)),
-         named(r"(WEIGHTS_0|accessor \d+|weights)", r"NaN|finite"), run_everything),
-    Case("nan-inverse-bind", "errors", gltf_case(_set_values("ibm", np.nan)),
-         named(r"(skin 0|accessor \d+|inverse bind)", r"NaN|finite"), run_everything),
-    Case("decreasing-key-times", "errors", gltf_case(_key_times([0.0, 1.0, 0.5])),
-         named(r"(animation 0|accessor \d+|sampler)", r"increas"), run_everything),
-    Case("nan-key-time", "errors", gltf_case(_key_times([0.0, np.nan, 1.0])),
-         named(r"(animation 0|accessor \d+|sampler)", r"NaN|finite"), run_everything),
-    Case("huge-key-time", "errors", gltf_case(_key_times([0.0, 0.5, 3e38])),
-         named(r"(animation 0|accessor \d+|sampler)", r"frames|ceiling|time|huge"), run_bake, timeout=30),
-    Case("deep-json-nesting", "errors", gltf_case(_deep_json), named("", "nest|deep|JSON"),
-         lambda m, o: [["inspect", str(m)], ["validate", "-j", "1", str(m)]]),
+    Case(
+        "nan-weights",
+        "errors",
+        gltf_case(_set_values("WEIGHTS_0", np.nan)),
+        named(r"(WEIGHTS_0|accessor \d+|weights)", r"NaN|finite"),
+        run_everything,
+    ),
+    Case(
+        "nan-inverse-bind",
+        "errors",
+        gltf_case(_set_values("ibm", np.nan)),
+        named(r"(skin 0|accessor \d+|inverse bind)", r"NaN|finite"),
+        run_everything,
+    ),
+    Case(
+        "decreasing-key-times",
+        "errors",
+        gltf_case(_key_times([0.0, 1.0, 0.5])),
+        named(r"(animation 0|accessor \d+|sampler)", r"increas"),
+        run_everything,
+    ),
+    Case(
+        "nan-key-time",
+        "errors",
+        gltf_case(_key_times([0.0, np.nan, 1.0])),
+        named(r"(animation 0|accessor \d+|sampler)", r"NaN|finite"),
+        run_everything,
+    ),
+    Case(
+        "huge-key-time",
+        "errors",
+        gltf_case(_key_times([0.0, 0.5, 3e38])),
+        named(r"(animation 0|accessor \d+|sampler)", r"frames|ceiling|time|huge"),
+        run_bake,
+        timeout=30,
+    ),
+    Case(
+        "deep-json-nesting",
+        "errors",
+        gltf_case(_deep_json),
+        named("", "nest|deep|JSON"),
+        lambda m, o: [["inspect", str(m)], ["validate", "-j", "1", str(m)]],
+    ),
     Case("glb-wrong-magic", "errors", glb_bytes_case(_wrong_magic), named("", r"magic|not a GLB|glTF"), run_inspect),
-    Case("glb-length-lies", "errors", glb_bytes_case(_glb_length_lies), named("", r"length|truncated|bytes"),
-         run_inspect),
-    Case("glb-json-chunk-huge", "errors", glb_bytes_case(_glb_json_chunk_huge), named("", r"chunk|length|bytes"),
-         run_inspect),
-    Case("skins-is-an-object", "errors", gltf_case(lambda g: g.doc.update(skins={"0": g.doc["skins"][0]})),
-         named("skins", "list|array")),
-    Case("node-is-a-number", "errors", gltf_case(lambda g: g.doc["nodes"].__setitem__(2, 7)),
-         named("node 2", "object|mapping")),
-    Case("children-is-a-string", "errors", gltf_case(lambda g: g.doc["nodes"][0].update(children="1")),
-         named("node 0", "child")),
-    Case("accessor-count-is-a-string", "errors", gltf_case(_position_edit(count="32")),
-         named(r"accessor \d+", "count")),
-    Case("primitive-attribute-index-out-of-range", "errors",
-         gltf_case(lambda g: g.doc["meshes"][0]["primitives"][0]["attributes"].update(NORMAL=99)),
-         named(r"(accessor 99|mesh 0|NORMAL)")),
-    Case("profile-deep-nesting", "errors", _profile_case("measurements: " + "[" * 50_000 + "]" * 50_000 + "\n"),
-         Refusal(r"profile\.yaml"), _measure_with_profile),
-    Case("profile-measurement-not-a-mapping", "errors",
-         _profile_case("schema: dqtool-profile/1\nname: p\nmeasurements:\n  stature: [1, 2]\n"),
-         Refusal(r"profile\.yaml.*stature"), _measure_with_profile),
-    Case("channel-node-out-of-range", "errors",
-         gltf_case(lambda g: g.doc["animations"][0]["channels"][0]["target"].update(node=99)),
-         named(r"(animation 0|channel|node 99)")),
+    Case(
+        "glb-length-lies", "errors", glb_bytes_case(_glb_length_lies), named("", r"length|truncated|bytes"), run_inspect
+    ),
+    Case(
+        "glb-json-chunk-huge",
+        "errors",
+        glb_bytes_case(_glb_json_chunk_huge),
+        named("", r"chunk|length|bytes"),
+        run_inspect,
+    ),
+    Case(
+        "skins-is-an-object",
+        "errors",
+        gltf_case(lambda g: g.doc.update(skins={"0": g.doc["skins"][0]})),
+        named("skins", "list|array"),
+    ),
+    Case(
+        "node-is-a-number",
+        "errors",
+        gltf_case(lambda g: g.doc["nodes"].__setitem__(2, 7)),
+        named("node 2", "object|mapping"),
+    ),
+    Case(
+        "children-is-a-string",
+        "errors",
+        gltf_case(lambda g: g.doc["nodes"][0].update(children="1")),
+        named("node 0", "child"),
+    ),
+    Case(
+        "accessor-count-is-a-string", "errors", gltf_case(_position_edit(count="32")), named(r"accessor \d+", "count")
+    ),
+    Case(
+        "primitive-attribute-index-out-of-range",
+        "errors",
+        gltf_case(lambda g: g.doc["meshes"][0]["primitives"][0]["attributes"].update(NORMAL=99)),
+        named(r"(accessor 99|mesh 0|NORMAL)"),
+    ),
+    Case(
+        "profile-deep-nesting",
+        "errors",
+        _profile_case("measurements: " + "[" * 50_000 + "]" * 50_000 + "\n"),
+        Refusal(r"profile\.yaml"),
+        _measure_with_profile,
+    ),
+    Case(
+        "profile-measurement-not-a-mapping",
+        "errors",
+        _profile_case("schema: dqtool-profile/1\nname: p\nmeasurements:\n  stature: [1, 2]\n"),
+        Refusal(r"profile\.yaml.*stature"),
+        _measure_with_profile,
+    ),
+    Case(
+        "channel-node-out-of-range",
+        "errors",
+        gltf_case(lambda g: g.doc["animations"][0]["channels"][0]["target"].update(node=99)),
+        named(r"(animation 0|channel|node 99)"),
+    ),
 ]
 
 
@@ -499,15 +701,33 @@ def _huge_positions(gltf: Gltf) -> None:
 
 
 NON_FINITE_CASES = [
-    Case("overflowing-joint-scales", "non-finite", gltf_case(_overflowing_scales),
-         named("", r"NaN or infinity|finite|overflow"),
-         lambda m, o: [*run_pose(m, o), *run_bake(m, o), ["radii", str(m), "-o", str(o / "radii.glb")],
-                       ["align", str(m), "-o", str(o / "a.glb")]]),
+    Case(
+        "overflowing-joint-scales",
+        "non-finite",
+        gltf_case(_overflowing_scales),
+        named("", r"NaN or infinity|finite|overflow"),
+        lambda m, o: [
+            *run_pose(m, o),
+            *run_bake(m, o),
+            ["radii", str(m), "-o", str(o / "radii.glb")],
+            ["align", str(m), "-o", str(o / "a.glb")],
+        ],
+    ),
     # Each scale is a valid number: commands that only copy the nodes may write them as they are.
-    Case("overflowing-joint-scales-copied", "non-finite", gltf_case(_overflowing_scales), Finishes(),
-         lambda m, o: [["convert", str(m), str(o / "copy.glb")], ["reorder", str(m), "-o", str(o / "r.glb")]]),
-    Case("positions-near-float32-max", "non-finite", gltf_case(_huge_positions), Finishes(),
-         lambda m, o: [*run_pose(m, o), *run_bake(m, o), ["radii", str(m), "-o", str(o / "radii.glb")]]),
+    Case(
+        "overflowing-joint-scales-copied",
+        "non-finite",
+        gltf_case(_overflowing_scales),
+        Finishes(),
+        lambda m, o: [["convert", str(m), str(o / "copy.glb")], ["reorder", str(m), "-o", str(o / "r.glb")]],
+    ),
+    Case(
+        "positions-near-float32-max",
+        "non-finite",
+        gltf_case(_huge_positions),
+        Finishes(),
+        lambda m, o: [*run_pose(m, o), *run_bake(m, o), ["radii", str(m), "-o", str(o / "radii.glb")]],
+    ),
 ]
 
 
@@ -545,43 +765,105 @@ def _joint_index_out_of_range(gltf: Gltf) -> None:
 
 
 INVALID_CASES = [
-    Case("negative-accessor-byte-offset", "invalid", gltf_case(_byte_offset(-4)),
-         named(r"accessor \d+", "byteOffset")),
-    Case("negative-view-byte-offset", "invalid",
-         gltf_case(lambda g: g.doc["bufferViews"][g.doc["accessors"][g.accessor("POSITION")]["bufferView"]].update(
-             byteOffset=-12)), named(r"accessor \d+|bufferView", "byteOffset")),
-    Case("bare-nan-in-json", "invalid", gltf_case(_bare_nan), named(r"(node 1|NaN|JSON)", ""),
-         lambda m, o: [["validate", "-j", "1", str(m)], *to_gltf(m, o)]),
-    Case("skeleton-index-out-of-range", "invalid", gltf_case(lambda g: g.doc["skins"][0].update(skeleton=99)),
-         named("skin 0", "skeleton")),
-    Case("primitive-mode-99", "invalid",
-         gltf_case(lambda g: g.doc["meshes"][0]["primitives"][0].update(mode=99)), named(r"mesh 0.*primitive 0|mode")),
+    Case("negative-accessor-byte-offset", "invalid", gltf_case(_byte_offset(-4)), named(r"accessor \d+", "byteOffset")),
+    Case(
+        "negative-view-byte-offset",
+        "invalid",
+        gltf_case(
+            lambda g: g.doc["bufferViews"][g.doc["accessors"][g.accessor("POSITION")]["bufferView"]].update(
+                byteOffset=-12
+            )
+        ),
+        named(r"accessor \d+|bufferView", "byteOffset"),
+    ),
+    Case(
+        "bare-nan-in-json",
+        "invalid",
+        gltf_case(_bare_nan),
+        named(r"(node 1|NaN|JSON)", ""),
+        lambda m, o: [["validate", "-j", "1", str(m)], *to_gltf(m, o)],
+    ),
+    Case(
+        "skeleton-index-out-of-range",
+        "invalid",
+        gltf_case(lambda g: g.doc["skins"][0].update(skeleton=99)),
+        named("skin 0", "skeleton"),
+    ),
+    Case(
+        "primitive-mode-99",
+        "invalid",
+        gltf_case(lambda g: g.doc["meshes"][0]["primitives"][0].update(mode=99)),
+        named(r"mesh 0.*primitive 0|mode"),
+    ),
     Case("duplicate-skin-joints", "invalid", gltf_case(_duplicate_joint), named("skin 0", "more than once")),
-    Case("zero-node-matrix", "invalid",
-         gltf_case(lambda g: (g.doc["nodes"][1].pop("translation"), g.doc["nodes"][1].update(matrix=[0.0] * 16))),
-         named("node 1", "matrix")),
-    Case("zero-node-rotation", "invalid", gltf_case(lambda g: g.doc["nodes"][1].update(rotation=[0, 0, 0, 0])),
-         named("node 1", "rotation|quaternion")),
-    Case("zero-quaternion-key", "invalid", gltf_case(_zero_quaternion_keys),
-         named(r"(animation 0|accessor \d+|sampler)", "quaternion|zero|unit"), run_everything),
-    Case("zero-inverse-bind", "invalid", gltf_case(_set_values("ibm", 0.0, slice(1, 2))),
-         named(r"(skin 0|accessor \d+|inverse bind)", "singular|invert|zero")),
-    Case("equal-key-times", "invalid", gltf_case(_equal_key_times),
-         named(r"(animation 0|accessor \d+|sampler)", "increas"), run_everything),
-    Case("all-zero-weights", "invalid", gltf_case(_zero_weights),
-         named(r"(mesh 0|WEIGHTS_0|accessor \d+|weights)", "zero|weight"), run_everything),
-    Case("joint-index-out-of-range", "invalid", gltf_case(_joint_index_out_of_range),
-         named(r"(mesh 0|JOINTS_0|accessor \d+|skin 0)", "joint"), run_everything),
-    Case("node-cycle", "invalid",
-         gltf_case(lambda g: g.doc["nodes"][2].setdefault("children", []).append(0)), named("node", "cycle"),
-         run_inspect),
-    Case("shared-asset-duplicate-joints", "invalid",
-         shared_glb_case("RiggedSimple/RiggedSimple.glb",
-                         lambda d: d["skins"][0]["joints"].__setitem__(1, d["skins"][0]["joints"][0])),
-         named("skin 0", "more than once")),
-    Case("shared-asset-mode-99", "invalid",
-         shared_glb_case("RiggedSimple/RiggedSimple.glb",
-                         lambda d: d["meshes"][0]["primitives"][0].update(mode=99)), named(r"mesh 0|mode")),
+    Case(
+        "zero-node-matrix",
+        "invalid",
+        gltf_case(lambda g: (g.doc["nodes"][1].pop("translation"), g.doc["nodes"][1].update(matrix=[0.0] * 16))),
+        named("node 1", "matrix"),
+    ),
+    Case(
+        "zero-node-rotation",
+        "invalid",
+        gltf_case(lambda g: g.doc["nodes"][1].update(rotation=[0, 0, 0, 0])),
+        named("node 1", "rotation|quaternion"),
+    ),
+    Case(
+        "zero-quaternion-key",
+        "invalid",
+        gltf_case(_zero_quaternion_keys),
+        named(r"(animation 0|accessor \d+|sampler)", "quaternion|zero|unit"),
+        run_everything,
+    ),
+    Case(
+        "zero-inverse-bind",
+        "invalid",
+        gltf_case(_set_values("ibm", 0.0, slice(1, 2))),
+        named(r"(skin 0|accessor \d+|inverse bind)", "singular|invert|zero"),
+    ),
+    Case(
+        "equal-key-times",
+        "invalid",
+        gltf_case(_equal_key_times),
+        named(r"(animation 0|accessor \d+|sampler)", "increas"),
+        run_everything,
+    ),
+    Case(
+        "all-zero-weights",
+        "invalid",
+        gltf_case(_zero_weights),
+        named(r"(mesh 0|WEIGHTS_0|accessor \d+|weights)", "zero|weight"),
+        run_everything,
+    ),
+    Case(
+        "joint-index-out-of-range",
+        "invalid",
+        gltf_case(_joint_index_out_of_range),
+        named(r"(mesh 0|JOINTS_0|accessor \d+|skin 0)", "joint"),
+        run_everything,
+    ),
+    Case(
+        "node-cycle",
+        "invalid",
+        gltf_case(lambda g: g.doc["nodes"][2].setdefault("children", []).append(0)),
+        named("node", "cycle"),
+        run_inspect,
+    ),
+    Case(
+        "shared-asset-duplicate-joints",
+        "invalid",
+        shared_glb_case(
+            "RiggedSimple/RiggedSimple.glb",
+            lambda d: d["skins"][0]["joints"].__setitem__(1, d["skins"][0]["joints"][0]),
+        ),
+        named("skin 0", "more than once"),
+    ),
+    Case(
+        "shared-asset-mode-99",
+        "invalid",
+        shared_glb_case("RiggedSimple/RiggedSimple.glb", lambda d: d["meshes"][0]["primitives"][0].update(mode=99)),
+        named(r"mesh 0|mode"),
+    ),
 ]
 
 
@@ -602,8 +884,11 @@ def _usd_fifo_reference(folder: Path, text: str) -> str:
 
 
 def _usd_zero_weights(folder: Path, text: str) -> str:
-    return re.sub(r"(float\[\] primvars:skel:jointWeights = \[)([^\]]*)\]",
-                  lambda m: m.group(1) + ", ".join("0" for _ in m.group(2).split(",")) + "]", text)
+    return re.sub(
+        r"(float\[\] primvars:skel:jointWeights = \[)([^\]]*)\]",
+        lambda m: m.group(1) + ", ".join("0" for _ in m.group(2).split(",")) + "]",
+        text,
+    )
 
 
 def _usd_negative_time_codes(folder: Path, text: str) -> str:
@@ -620,30 +905,76 @@ def _usd_nan_points(folder: Path, text: str) -> str:
 
 
 USD_CASES = [
-    Case("usd-sublayer-climbing", "usd", usd_case(_usd_sublayer("../outside/secret.usda")),
-         named("subLayer", OUTSIDE), lambda m, o: [["inspect", str(m)], *to_gltf(m, o)]),
-    Case("usd-sublayer-absolute", "usd",
-         usd_case(lambda f, t: _usd_sublayer(str(f.parent / "outside" / "secret.usda"))(f, t)),
-         named("subLayer", OUTSIDE)),
-    Case("usd-sublayer-http", "usd", usd_case(_usd_sublayer("http://127.0.0.1:9/x.usda")),
-         named("subLayer", "never fetched"), lambda m, o: [["inspect", str(m)], *to_gltf(m, o)]),
-    Case("usd-sublayer-dev-zero", "usd", usd_case(_usd_sublayer("/dev/zero")), named("subLayer", OUTSIDE + "|regular"),
-         timeout=30),
-    Case("usd-reference-climbing", "usd", usd_case(_usd_reference("../outside/secret.usda")),
-         named("", OUTSIDE), lambda m, o: [["inspect", str(m)], *to_gltf(m, o)]),
-    Case("usd-payload-percent-encoded", "usd",
-         usd_case(lambda f, t: _usd_reference("%2e%2e/outside/secret.usda")(f, t).replace("references", "payload")),
-         named("", OUTSIDE + "|not|cannot|no such file")),
+    Case(
+        "usd-sublayer-climbing",
+        "usd",
+        usd_case(_usd_sublayer("../outside/secret.usda")),
+        named("subLayer", OUTSIDE),
+        lambda m, o: [["inspect", str(m)], *to_gltf(m, o)],
+    ),
+    Case(
+        "usd-sublayer-absolute",
+        "usd",
+        usd_case(lambda f, t: _usd_sublayer(str(f.parent / "outside" / "secret.usda"))(f, t)),
+        named("subLayer", OUTSIDE),
+    ),
+    Case(
+        "usd-sublayer-http",
+        "usd",
+        usd_case(_usd_sublayer("http://127.0.0.1:9/x.usda")),
+        named("subLayer", "never fetched"),
+        lambda m, o: [["inspect", str(m)], *to_gltf(m, o)],
+    ),
+    Case(
+        "usd-sublayer-dev-zero",
+        "usd",
+        usd_case(_usd_sublayer("/dev/zero")),
+        named("subLayer", OUTSIDE + "|regular"),
+        timeout=30,
+    ),
+    Case(
+        "usd-reference-climbing",
+        "usd",
+        usd_case(_usd_reference("../outside/secret.usda")),
+        named("", OUTSIDE),
+        lambda m, o: [["inspect", str(m)], *to_gltf(m, o)],
+    ),
+    Case(
+        "usd-payload-percent-encoded",
+        "usd",
+        usd_case(lambda f, t: _usd_reference("%2e%2e/outside/secret.usda")(f, t).replace("references", "payload")),
+        named("", OUTSIDE + "|not|cannot|no such file"),
+    ),
     Case("usd-fifo-reference", "usd", usd_case(_usd_fifo_reference), named("", "not a regular file"), timeout=30),
     Case("usd-huge-time-range-to-gltf", "usd", usd_case(_usd_time_range), Finishes(), to_gltf, timeout=30),
-    Case("usd-zero-weights-to-gltf", "usd", usd_case(_usd_zero_weights),
-         Refusal(r"/Root/cylinder.*weight", repair=r"weight"), to_gltf),
-    Case("usd-negative-time-codes-to-gltf", "usd", usd_case(_usd_negative_time_codes),
-         Refusal(r"time", repair=r"time|negative|shift"), to_gltf),
-    Case("usd-invalid-joint-paths", "usd", usd_case(_usd_bad_joint_paths), named(r"/Root/cylinder", "joint"),
-         lambda m, o: [["validate", "-j", "1", str(m)], *to_gltf(m, o)]),
-    Case("usd-nan-points", "usd", usd_case(_usd_nan_points), named(r"/Root/cylinder", "NaN|finite"),
-         lambda m, o: [*run_pose(m, o), *to_gltf(m, o)]),
+    Case(
+        "usd-zero-weights-to-gltf",
+        "usd",
+        usd_case(_usd_zero_weights),
+        Refusal(r"/Root/cylinder.*weight", repair=r"weight"),
+        to_gltf,
+    ),
+    Case(
+        "usd-negative-time-codes-to-gltf",
+        "usd",
+        usd_case(_usd_negative_time_codes),
+        Refusal(r"time", repair=r"time|negative|shift"),
+        to_gltf,
+    ),
+    Case(
+        "usd-invalid-joint-paths",
+        "usd",
+        usd_case(_usd_bad_joint_paths),
+        named(r"/Root/cylinder", "joint"),
+        lambda m, o: [["validate", "-j", "1", str(m)], *to_gltf(m, o)],
+    ),
+    Case(
+        "usd-nan-points",
+        "usd",
+        usd_case(_usd_nan_points),
+        named(r"/Root/cylinder", "NaN|finite"),
+        lambda m, o: [*run_pose(m, o), *to_gltf(m, o)],
+    ),
 ]
 
 CASES: list[Case] = PATH_CASES + HANG_CASES + ERROR_CASES + NON_FINITE_CASES + INVALID_CASES + USD_CASES
@@ -651,8 +982,7 @@ FAMILIES = sorted({case.family for case in CASES})
 
 # Cases main refuses or handles wrongly today (see tests/test_corpus.py): name -> what main does now. Filled in
 # from a run of the corpus on main; a strict xfail turns red the day a reader fix lands, and the entry goes.
-FAILS_ON_MAIN: dict[str, str] = {
-}
+FAILS_ON_MAIN: dict[str, str] = {}
 
 
 # ------------------------------------------------------------------------------------------------ checking a run
@@ -708,7 +1038,7 @@ def _refusal_breaches(expect: Refusal, command: str, main: Path, run, lines: lis
     if len(lines) != 1:
         found.append(f"{command}: {len(lines)} stderr lines, expected one: {said}")
     line = lines[-1] if lines else ""
-    if expect.names_file and not any(l.startswith(f"dqtool: {main.parent}/") for l in lines):
+    if expect.names_file and not any(said_line.startswith(f"dqtool: {main.parent}/") for said_line in lines):
         found.append(f"{command}: the refusal does not name the file: {said}")
     if not re.search(expect.pattern, line):
         found.append(f"{command}: the refusal does not match {expect.pattern!r}: {said}")

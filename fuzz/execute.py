@@ -13,7 +13,6 @@ Two ways, same facts (:class:`fuzz.outcome.Run`):
 from __future__ import annotations
 
 import hashlib
-import io
 import multiprocessing
 import os
 import resource
@@ -93,17 +92,32 @@ def run_subprocess(trial: Trial, timeout: float = 60.0, memory: int = MEMORY_LIM
     log = Path(tempfile.mkstemp(prefix="dqtool-fuzz-reads-", suffix=".txt")[1])
     scratch = Path(trial.root) / ".tmp"  # the child's TMPDIR: tempfile's probe file then stays inside the case
     scratch.mkdir(exist_ok=True)
-    env = dict(os.environ, TMPDIR=str(scratch), PYTHONPATH=str(SITECUSTOMIZE), DQTOOL_FUZZ_REPO=str(REPO),
-               DQTOOL_FUZZ_ROOT=trial.root,
-               DQTOOL_FUZZ_OUTSIDE_LOG=str(log), DQTOOL_FUZZ_ALLOW=os.pathsep.join(_cache_dirs()),
-               PYTHONWARNINGS="default", COLUMNS="200", **trial.env)
+    env = dict(
+        os.environ,
+        TMPDIR=str(scratch),
+        PYTHONPATH=str(SITECUSTOMIZE),
+        DQTOOL_FUZZ_REPO=str(REPO),
+        DQTOOL_FUZZ_ROOT=trial.root,
+        DQTOOL_FUZZ_OUTSIDE_LOG=str(log),
+        DQTOOL_FUZZ_ALLOW=os.pathsep.join(_cache_dirs()),
+        PYTHONWARNINGS="default",
+        COLUMNS="200",
+        **trial.env,
+    )
     before = fingerprint(trial.asset)
     started = time.perf_counter()
     timed_out = False
     with watching(Path(trial.root), trial.outside) as outside_inotify:
-        child = subprocess.Popen([sys.executable, "-m", "dqtool", *trial.argv], cwd=trial.root, env=env,
-                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
-                                 preexec_fn=lambda: _limit_memory(memory), start_new_session=True)
+        child = subprocess.Popen(
+            [sys.executable, "-m", "dqtool", *trial.argv],
+            cwd=trial.root,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            stdin=subprocess.DEVNULL,
+            preexec_fn=lambda: _limit_memory(memory),
+            start_new_session=True,
+        )
         try:
             stdout, stderr = child.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
@@ -112,13 +126,20 @@ def run_subprocess(trial: Trial, timeout: float = 60.0, memory: int = MEMORY_LIM
             stdout, stderr = child.communicate()
     seconds = time.perf_counter() - started
     outside = [line for line in log.read_text().splitlines() if line] + [
-        p for p in outside_inotify if not p.startswith(trial.root + "/asset")]
+        p for p in outside_inotify if not p.startswith(trial.root + "/asset")
+    ]
     log.unlink()
     code = child.returncode
-    return Run(code=code, stdout=stdout.decode(errors="replace"), stderr=stderr.decode(errors="replace"),
-               seconds=seconds, timed_out=timed_out, outside=sorted(set(outside)),
-               outputs_on_refusal=_outputs(trial) if code == 2 else [],
-               inputs_changed=_changed(before, fingerprint(trial.asset)))
+    return Run(
+        code=code,
+        stdout=stdout.decode(errors="replace"),
+        stderr=stderr.decode(errors="replace"),
+        seconds=seconds,
+        timed_out=timed_out,
+        outside=sorted(set(outside)),
+        outputs_on_refusal=_outputs(trial) if code == 2 else [],
+        inputs_changed=_changed(before, fingerprint(trial.asset)),
+    )
 
 
 def _cache_dirs() -> list[str]:
@@ -161,11 +182,12 @@ def run_in_process(trial: Trial, timeout: float) -> Run:
             code = done.code if isinstance(done.code, int) else (0 if done.code is None else 2)
         except TrialTimeout:
             timed_out = True
-        except BaseException as error:  # noqa: BLE001: escaped dqtool's own handlers: report as a traceback
+        except BaseException as error:  # noqa: BLE001 - escaped dqtool's own handlers: report as a traceback
             import traceback
 
-            sys.stderr.write("Traceback (most recent call last): escaped the CLI\n" + "".join(
-                traceback.format_exception(error)))
+            sys.stderr.write(
+                "Traceback (most recent call last): escaped the CLI\n" + "".join(traceback.format_exception(error))
+            )
             code = 2
         finally:
             signal.setitimer(signal.ITIMER_REAL, 0)
@@ -182,9 +204,16 @@ def run_in_process(trial: Trial, timeout: float) -> Run:
         text[fd] = handle.read().decode(errors="replace")
         handle.close()
     outside = [p for p in outside if not p.startswith(str(trial.asset))]
-    return Run(code=code, stdout=text[1], stderr=text[2], seconds=seconds, timed_out=timed_out,
-               outside=sorted(set(outside)), outputs_on_refusal=_outputs(trial) if code == 2 else [],
-               inputs_changed=_changed(before, fingerprint(trial.asset)))
+    return Run(
+        code=code,
+        stdout=text[1],
+        stderr=text[2],
+        seconds=seconds,
+        timed_out=timed_out,
+        outside=sorted(set(outside)),
+        outputs_on_refusal=_outputs(trial) if code == 2 else [],
+        inputs_changed=_changed(before, fingerprint(trial.asset)),
+    )
 
 
 def _worker_main(connection, memory: int) -> None:
@@ -193,7 +222,6 @@ def _worker_main(connection, memory: int) -> None:
     import warnings
 
     warnings.simplefilter("default")  # as a fresh process shows them: a raw warning is a finding
-    import dqtool.cli.main  # noqa: F401: imported once, before the first trial's clock starts
 
     while True:
         try:
@@ -266,5 +294,12 @@ class Workers:
         hung = process.is_alive()
         self._stop(slot, kill=True)  # reaps it: exitcode is known after this
         died = process.exitcode if process.exitcode is not None and process.exitcode < 0 else -9
-        return Run(code=0 if hung else died, stdout="", stderr="", seconds=time.perf_counter() - started,
-                   timed_out=hung, outputs_on_refusal=_outputs(trial), inputs_changed=[])
+        return Run(
+            code=0 if hung else died,
+            stdout="",
+            stderr="",
+            seconds=time.perf_counter() - started,
+            timed_out=hung,
+            outputs_on_refusal=_outputs(trial),
+            inputs_changed=[],
+        )

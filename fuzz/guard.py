@@ -24,9 +24,24 @@ from contextlib import contextmanager
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-HARMLESS = ("/dev/null", "/dev/urandom", "/dev/shm/", "/etc/localtime", "/usr/share/zoneinfo/", "/etc/ld.so",
-            "/proc/self/maps", "/sys/devices/system/cpu/", "/proc/cpuinfo", "/proc/meminfo", "/sys/fs/cgroup/",
-            "/proc/self/cgroup", "/proc/self/mountinfo", "/proc/self/status", "/etc/mime.types", "/etc/os-release")
+HARMLESS = (
+    "/dev/null",
+    "/dev/urandom",
+    "/dev/shm/",
+    "/etc/localtime",
+    "/usr/share/zoneinfo/",
+    "/etc/ld.so",
+    "/proc/self/maps",
+    "/sys/devices/system/cpu/",
+    "/proc/cpuinfo",
+    "/proc/meminfo",
+    "/sys/fs/cgroup/",
+    "/proc/self/cgroup",
+    "/proc/self/mountinfo",
+    "/proc/self/status",
+    "/etc/mime.types",
+    "/etc/os-release",
+)
 
 
 def _install_roots() -> tuple[str, ...]:
@@ -101,7 +116,7 @@ class Inotify:
                 offset = 0
                 while offset + 16 <= len(data):
                     _, _, _, length = struct.unpack_from("iIII", data, offset)
-                    name = data[offset + 16: offset + 16 + length].rstrip(b"\0").decode(errors="replace")
+                    name = data[offset + 16 : offset + 16 + length].rstrip(b"\0").decode(errors="replace")
                     found.append(name or ".")
                     offset += 16 + length
         except BlockingIOError:

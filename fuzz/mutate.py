@@ -20,10 +20,25 @@ from typing import Any
 HUGE_INTS = (2**31 - 1, 2**31, 2**32, 2**40, 2**53 + 1, 2**63, 2**64 + 7, 10**30, 1 << 24, 1 << 28)
 SMALL_INTS = (-1, -2, -(2**31), 0, 1, 2, 3, 4, 99, 65535, 65536, 5120, 5126, 34962)
 FLOATS = (math.nan, math.inf, -math.inf, 1e308, -1e308, 1e-310, 0.0, -0.0, 1.5, -1e9, 3.4028236e38)
-OUTSIDE_URIS = ("../outside/secret.bin", "%2e%2e/outside/secret.bin", "..%2Foutside%2Fsecret.bin", "/etc/passwd",
-                "/proc/self/environ", "/dev/zero", "/dev/urandom", "pipe.bin", "link-out.bin", "sub",
-                "http://127.0.0.1:9/x.bin", "file:///etc/passwd", "data:application/octet-stream;base64,AAAA====",
-                "data:application/octet-stream;base64," + "A" * 4096, "main.bin?x=1", "", "main.bin#frag")
+OUTSIDE_URIS = (
+    "../outside/secret.bin",
+    "%2e%2e/outside/secret.bin",
+    "..%2Foutside%2Fsecret.bin",
+    "/etc/passwd",
+    "/proc/self/environ",
+    "/dev/zero",
+    "/dev/urandom",
+    "pipe.bin",
+    "link-out.bin",
+    "sub",
+    "http://127.0.0.1:9/x.bin",
+    "file:///etc/passwd",
+    "data:application/octet-stream;base64,AAAA====",
+    "data:application/octet-stream;base64," + "A" * 4096,
+    "main.bin?x=1",
+    "",
+    "main.bin#frag",
+)
 
 
 def prepare_bait(folder: Path) -> None:
@@ -75,9 +90,18 @@ def _replacement(rng: random.Random, key: Any, value: Any) -> Any:
     if isinstance(value, str):
         return rng.choice(["", "x" * 10_000, value + "\n2nd line", "\x00", "é", value * 2, "../" + value, 7])
     if isinstance(value, list) and value:
-        return rng.choice([[], value * rng.choice((2, 100)), value[::-1], value[:1], [value[0]] * 70_000,
-                           value + [len(value)], [v + 1 if isinstance(v, int) else v for v in value],
-                           deep(50) if rng.random() < 0.5 else deep(100_000)])
+        return rng.choice(
+            [
+                [],
+                value * rng.choice((2, 100)),
+                value[::-1],
+                value[:1],
+                [value[0]] * 70_000,
+                value + [len(value)],
+                [v + 1 if isinstance(v, int) else v for v in value],
+                deep(50) if rng.random() < 0.5 else deep(100_000),
+            ]
+        )
     if isinstance(value, dict):
         return rng.choice([{}, [], {"extras": value}, dict(value, extras=deep(rng.choice((500, 100_000))))])
     return rng.choice(FLOATS + HUGE_INTS)
@@ -112,8 +136,10 @@ def mutate_tree(rng: random.Random, tree: Any, edits: int) -> list[str]:
 
 
 def interesting_int(rng: random.Random) -> bytes:
-    return struct.pack("<I", rng.choice((0, 1, 0xFFFFFFFF, 0x7FFFFFFF, 0x80000000, 0x46546C67, 0x4E4F534A, 0x004E4942,
-                                         0xFFFF, 1 << 24)))
+    return struct.pack(
+        "<I",
+        rng.choice((0, 1, 0xFFFFFFFF, 0x7FFFFFFF, 0x80000000, 0x46546C67, 0x4E4F534A, 0x004E4942, 0xFFFF, 1 << 24)),
+    )
 
 
 def mutate_bytes(rng: random.Random, data: bytes, edits: int) -> tuple[bytes, list[str]]:
@@ -133,23 +159,33 @@ def mutate_bytes(rng: random.Random, data: bytes, edits: int) -> tuple[bytes, li
             done.append(f"truncate {at}")
         elif action < 0.65:
             start = rng.randrange(len(data))
-            data[at:at] = data[start:start + rng.randrange(1, 512)]
+            data[at:at] = data[start : start + rng.randrange(1, 512)]
             done.append(f"splice {at}")
         elif action < 0.85:
-            data[at:at + 4] = interesting_int(rng)
+            data[at : at + 4] = interesting_int(rng)
             done.append(f"int {at}")
         else:
-            data[at:at + rng.randrange(1, 64)] = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 64)))
+            data[at : at + rng.randrange(1, 64)] = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 64)))
             done.append(f"random {at}")
     return bytes(data), done
 
 
 USD_NUMBER = re.compile(r"(?<![\w.@])-?\d+(\.\d+)?(e[-+]?\d+)?(?![\w@])")
 USD_EXTRAS = (
-    "subLayers = [@../outside/secret.usda@]", "subLayers = [@link-out.usda@]", "subLayers = [@pipe.usda@]",
-    "subLayers = [@/dev/zero@]", "subLayers = [@main.usda@]", "subLayers = [@http://127.0.0.1:9/x.usda@]",
-    "startTimeCode = -1e300", "endTimeCode = 1e300", "timeCodesPerSecond = 1e-300", "timeCodesPerSecond = 0",
-    "framesPerSecond = 1e9", "endTimeCode = 16777216", "startTimeCode = nan", "metersPerUnit = 0",
+    "subLayers = [@../outside/secret.usda@]",
+    "subLayers = [@link-out.usda@]",
+    "subLayers = [@pipe.usda@]",
+    "subLayers = [@/dev/zero@]",
+    "subLayers = [@main.usda@]",
+    "subLayers = [@http://127.0.0.1:9/x.usda@]",
+    "startTimeCode = -1e300",
+    "endTimeCode = 1e300",
+    "timeCodesPerSecond = 1e-300",
+    "timeCodesPerSecond = 0",
+    "framesPerSecond = 1e9",
+    "endTimeCode = 16777216",
+    "startTimeCode = nan",
+    "metersPerUnit = 0",
 )
 USD_PRIMS = (
     'def "Extra" ( references = @../outside/secret.usda@</SecretPrim> ) {}',
@@ -158,8 +194,21 @@ USD_PRIMS = (
     'def "Extra" ( references = @/etc/passwd@ ) {}',
     'over "Extra" ( references = @./main.usda@ ) {}',
 )
-USD_VALUES = ("nan", "inf", "-inf", "-1", "0", "1e308", "-1e308", "16777216", "2147483648", "99", "1e-320",
-              "-2147483649", "3.4e38")
+USD_VALUES = (
+    "nan",
+    "inf",
+    "-inf",
+    "-1",
+    "0",
+    "1e308",
+    "-1e308",
+    "16777216",
+    "2147483648",
+    "99",
+    "1e-320",
+    "-2147483649",
+    "3.4e38",
+)
 
 
 def mutate_usda(rng: random.Random, text: str, edits: int) -> tuple[str, list[str]]:
@@ -172,7 +221,7 @@ def mutate_usda(rng: random.Random, text: str, edits: int) -> tuple[str, list[st
             numbers = list(USD_NUMBER.finditer(text))
             if numbers:
                 match = rng.choice(numbers)
-                text = text[:match.start()] + rng.choice(USD_VALUES) + text[match.end():]
+                text = text[: match.start()] + rng.choice(USD_VALUES) + text[match.end() :]
                 done.append(f"number at {match.start()}")
                 continue
         if action < 0.5 and len(lines) > 3:
@@ -192,8 +241,12 @@ def mutate_usda(rng: random.Random, text: str, edits: int) -> tuple[str, list[st
             joints = [i for i, line in enumerate(lines) if "joints" in line and "[" in line and '"' in line]
             if joints:
                 at = rng.choice(joints)
-                lines[at] = re.sub(r'"[^"]*"', rng.choice(['"../x"', '"A"', '""', '"/Abs/Path"', '"a//b"', '"1bad"']),
-                                   lines[at], count=rng.choice((1, 2)))
+                lines[at] = re.sub(
+                    r'"[^"]*"',
+                    rng.choice(['"../x"', '"A"', '""', '"/Abs/Path"', '"a//b"', '"1bad"']),
+                    lines[at],
+                    count=rng.choice((1, 2)),
+                )
                 done.append("joint path")
         else:
             lines = _truncated_lines(rng, text, done)
@@ -205,20 +258,39 @@ def _with_layer_metadata(lines: list[str], entry: str) -> list[str]:
     """``entry`` added to the layer's metadata block (created after the ``#usda`` line when there is none)."""
     for at, line in enumerate(lines[1:6], start=1):
         if line.strip() == "(":
-            return lines[:at + 1] + ["    " + entry] + lines[at + 1:]
+            return lines[: at + 1] + ["    " + entry] + lines[at + 1 :]
         if line.strip():
             break
     return lines[:1] + ["(", "    " + entry, ")"] + lines[1:]
 
 
 YAML_TEXT_EDITS = (
-    "!!python/object/apply:os.getcwd []", "&a [*a]", ".nan", ".inf", "-.inf", "-1", "0", "1e400", "'171'", "true",
-    "null", "[" * 5000 + "]" * 5000, "{" * 2000 + "}" * 2000, "!custom 3", "!!binary AAAA", "0x10", "1_000",
-    "~", "171 cm", "1.7e2 mm",
+    "!!python/object/apply:os.getcwd []",
+    "&a [*a]",
+    ".nan",
+    ".inf",
+    "-.inf",
+    "-1",
+    "0",
+    "1e400",
+    "'171'",
+    "true",
+    "null",
+    "[" * 5000 + "]" * 5000,
+    "{" * 2000 + "}" * 2000,
+    "!custom 3",
+    "!!binary AAAA",
+    "0x10",
+    "1_000",
+    "~",
+    "171 cm",
+    "1.7e2 mm",
 )
 BILLION_LAUGHS = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
     f"{chr(98 + k)}: &{chr(98 + k)} [*{chr(97 + k)}, *{chr(97 + k)}, *{chr(97 + k)}, *{chr(97 + k)}, *{chr(97 + k)}, "
-    f"*{chr(97 + k)}, *{chr(97 + k)}, *{chr(97 + k)}, *{chr(97 + k)}]\n" for k in range(8))
+    f"*{chr(97 + k)}, *{chr(97 + k)}, *{chr(97 + k)}, *{chr(97 + k)}]\n"
+    for k in range(8)
+)
 
 
 def mutate_yaml_text(rng: random.Random, text: str, edits: int) -> tuple[str, list[str]]:
@@ -242,9 +314,22 @@ def mutate_yaml_text(rng: random.Random, text: str, edits: int) -> tuple[str, li
             lines.append(BILLION_LAUGHS if rng.random() < 0.5 else "extra: " + "[" * 100_000 + "]" * 100_000)
             done.append("anchors or nesting")
         elif action < 0.76:
-            lines.insert(rng.randrange(len(lines) + 1), rng.choice(["\t- x", "\xff\xfe", "name: Jane Doe",
-                                                                     "date_of_birth: 1970-01-01", "%YAML 9.9", "---",
-                                                                     "...", "? [a, b]\n: c", "<<: *undefined"]))
+            lines.insert(
+                rng.randrange(len(lines) + 1),
+                rng.choice(
+                    [
+                        "\t- x",
+                        "\xff\xfe",
+                        "name: Jane Doe",
+                        "date_of_birth: 1970-01-01",
+                        "%YAML 9.9",
+                        "---",
+                        "...",
+                        "? [a, b]\n: c",
+                        "<<: *undefined",
+                    ]
+                ),
+            )
             done.append("odd line")
         elif action < 0.85 and lines:
             del lines[rng.randrange(len(lines))]

@@ -12,18 +12,34 @@ import re
 from dataclasses import dataclass, field
 
 GOOD = ("ok", "refused")
-BAD = ("hang", "kill", "read-outside", "traceback", "internal-error", "wrong-exit-code", "input-modified",
-       "output-on-refusal", "multi-line-stderr", "raw-warning", "unnamed-file", "python-internals")
+BAD = (
+    "hang",
+    "kill",
+    "read-outside",
+    "traceback",
+    "internal-error",
+    "wrong-exit-code",
+    "input-modified",
+    "output-on-refusal",
+    "multi-line-stderr",
+    "raw-warning",
+    "unnamed-file",
+    "python-internals",
+)
 PYTHON_INTERNALS = re.compile(
     r"object has no attribute|object is not (subscriptable|iterable|callable)|unhashable type|"
     r"\b(KeyError|IndexError|TypeError|ValueError|AttributeError|ZeroDivisionError|OverflowError|"
     r"RecursionError|MemoryError|LinAlgError|UnicodeDecodeError)\b|NoneType|not supported between instances|"
-    r"invalid literal for int|could not convert string to float|list index out of range")
+    r"invalid literal for int|could not convert string to float|list index out of range"
+)
 
 # A raw Python warning ("file.py:12: RuntimeWarning: ...") or a usd-core/TF diagnostic, not one of dqtool's lines.
-RAW_DIAGNOSTIC = re.compile(r"^\S+:\d+: \w*Warning: |^\s*(Warning|Error|Coding Error|Runtime Error|Fatal Error|"
-                            r"Failed verification)( in |: )|^\s+\S.*\bfile .* line \d+|"
-                            r"^(?!dqtool: ).*\b[Ee]rror\b|usd-core: \S+\.py:\d+: \w*Warning", re.M)
+RAW_DIAGNOSTIC = re.compile(
+    r"^\S+:\d+: \w*Warning: |^\s*(Warning|Error|Coding Error|Runtime Error|Fatal Error|"
+    r"Failed verification)( in |: )|^\s+\S.*\bfile .* line \d+|"
+    r"^(?!dqtool: ).*\b[Ee]rror\b|usd-core: \S+\.py:\d+: \w*Warning",
+    re.M,
+)
 
 
 @dataclass
@@ -89,8 +105,10 @@ def outcome(run: Run, named: str, several_lines_ok: bool = False) -> str:
 def shape(message: str, root: str) -> str:
     """A message with the case's paths, numbers and quoted names replaced: failures that differ only there are one."""
     lines = [line for line in message.strip().splitlines() if line.strip()]
-    first = next((line for line in lines if "internal error" in line),
-                 next((line for line in lines if root in line), lines[0] if lines else ""))
+    first = next(
+        (line for line in lines if "internal error" in line),
+        next((line for line in lines if root in line), lines[0] if lines else ""),
+    )
     first = first.replace(root, "CASE")
     first = re.sub(r"'[^']*'|\"[^\"]*\"", "'…'", first)
     first = re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "N", first)

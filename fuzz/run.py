@@ -70,8 +70,12 @@ def save_case(trial: Trial, out: Path, line: str, run: Run, kind: str) -> Path:
         shutil.rmtree(folder)
 
     def special(directory, names):
-        return [n for n in names if not stat.S_ISREG(os.lstat(os.path.join(directory, n)).st_mode)
-                and not stat.S_ISDIR(os.lstat(os.path.join(directory, n)).st_mode)]
+        return [
+            n
+            for n in names
+            if not stat.S_ISREG(os.lstat(os.path.join(directory, n)).st_mode)
+            and not stat.S_ISDIR(os.lstat(os.path.join(directory, n)).st_mode)
+        ]
 
     shutil.copytree(trial.root, folder, ignore=special)
     for path in Path(trial.root).rglob("*"):
@@ -83,7 +87,8 @@ def save_case(trial: Trial, out: Path, line: str, run: Run, kind: str) -> Path:
             copy.symlink_to(os.readlink(path))
     (folder / "REPRODUCE.txt").write_text(
         f"{kind}\n{line}\ncd {folder} && {trial.command_line()}\n\nexit {run.code}, {run.seconds:.1f} s\n"
-        f"stderr:\n{run.stderr[:4000]}\noutside: {run.outside}\n")
+        f"stderr:\n{run.stderr[:4000]}\noutside: {run.outside}\n"
+    )
     return folder
 
 
@@ -105,8 +110,15 @@ def record(tally: Tally, target: str, seed: int, index: int, trial: Trial, run: 
     return kind
 
 
-def fuzz(targets: list[str], seed: int, seconds: float, out: Path | None, jobs: int = 2,
-         quiet: bool = False, trials: int | None = None) -> Tally:
+def fuzz(
+    targets: list[str],
+    seed: int,
+    seconds: float,
+    out: Path | None,
+    jobs: int = 2,
+    quiet: bool = False,
+    trials: int | None = None,
+) -> Tally:
     """Run trials round-robin over ``targets`` on ``jobs`` in-process workers for ``seconds``, or, with ``trials``,
     exactly that many per target (the same cases on every machine: what CI runs)."""
     from .seeds import make_seeds
@@ -180,8 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     budget.add_argument("--minutes", type=float, help="time budget in minutes")
     budget.add_argument("--seconds", type=float, help="time budget in seconds [default: 60]")
     parser.add_argument("--seed", type=int, default=0, help="the seed: same seed, same cases [default: 0]")
-    parser.add_argument("--target", action="append", choices=sorted(TARGETS),
-                        help="fuzz only this reader (repeatable) [default: all]")
+    parser.add_argument(
+        "--target", action="append", choices=sorted(TARGETS), help="fuzz only this reader (repeatable) [default: all]"
+    )
     parser.add_argument("--out", type=Path, help="save each distinct failing case here, with REPRODUCE.txt")
     parser.add_argument("--jobs", type=int, default=2, help="worker processes [default: 2]")
     parser.add_argument("--trials", type=int, help="run exactly this many trials per target (no time budget)")
@@ -198,8 +211,10 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     tally = fuzz(targets, args.seed, seconds, args.out, args.jobs, trials=args.trials)
     print(table(tally, targets))
-    print(f"\n{tally.tried} cases in {time.monotonic() - started:.0f} s, seed {args.seed}: "
-          f"{tally.bad} bad outcomes, {len(tally.findings)} distinct")
+    print(
+        f"\n{tally.tried} cases in {time.monotonic() - started:.0f} s, seed {args.seed}: "
+        f"{tally.bad} bad outcomes, {len(tally.findings)} distinct"
+    )
     for finding in sorted(tally.findings.values(), key=lambda f: (f.target, f.outcome, -f.count)):
         print(f"- {finding.target} {finding.outcome} x{finding.count}: {finding.message}\n    {finding.command}")
     return 1 if tally.bad else 0

@@ -15,17 +15,22 @@ from .guard import REPO
 SHARED = REPO.parent / "shared" / "assets"
 SHARED_GLB = ("RiggedSimple/RiggedSimple.glb", "RiggedFigure/RiggedFigure.glb")
 SHARED_GLTF = ("SimpleSkin/SimpleSkin.gltf",)
-SHARED_USDA = ("usd__usdSkel__doxygen__skinnedArm.usda",
-               "usdImaging__usdImagingGL__testenv__testUsdImagingGLUsdSkel__arm.usda",
-               "usd__usdSkel__testenv__testUsdSkelSkinningQuery__jointInfluences.usda")
+SHARED_USDA = (
+    "usd__usdSkel__doxygen__skinnedArm.usda",
+    "usdImaging__usdImagingGL__testenv__testUsdImagingGLUsdSkel__arm.usda",
+    "usd__usdSkel__testenv__testUsdSkelSkinningQuery__jointInfluences.usda",
+)
 
 
 def fixture_assets() -> dict:
     """Small procedural rigs: name -> dqtool.model.Asset (small so that a trial stays well under a second)."""
     from fixtures.rigs import bent_cylinder, random_rig, simple_arm
 
-    return {"arm": simple_arm(), "random": random_rig(seed=3, joints=5, vertices=60, frames=3),
-            "cylinder": bent_cylinder(rings=4, segments=6, frames=3)}
+    return {
+        "arm": simple_arm(),
+        "random": random_rig(seed=3, joints=5, vertices=60, frames=3),
+        "cylinder": bent_cylinder(rings=4, segments=6, frames=3),
+    }
 
 
 def _seed(folder: Path, name: str) -> Path:
@@ -45,8 +50,11 @@ def make_seeds(folder: Path) -> dict[str, list[Path]]:
             seed = _seed(folder, f"{target}-{name}")
             save(asset, seed / f"main{suffix}")
             seeds[target].append(seed)
-    for target, names, base in (("glb", SHARED_GLB, SHARED / "gltf"), ("gltf", SHARED_GLTF, SHARED / "gltf"),
-                                ("usda", SHARED_USDA, SHARED / "usd")):
+    for target, names, base in (
+        ("glb", SHARED_GLB, SHARED / "gltf"),
+        ("gltf", SHARED_GLTF, SHARED / "gltf"),
+        ("usda", SHARED_USDA, SHARED / "usd"),
+    ):
         for relative in names:
             source = base / relative
             if source.is_file():

@@ -10,9 +10,9 @@ import json
 import random
 import shutil
 import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import yaml
 
@@ -89,8 +89,8 @@ def _mutate_gltf(rng: random.Random, asset: Path) -> list[str]:
 
 def split_glb(data: bytes) -> tuple[dict, bytes]:
     length = struct.unpack_from("<I", data, 12)[0]
-    doc = json.loads(data[20:20 + length])
-    rest = data[20 + length:]
+    doc = json.loads(data[20 : 20 + length])
+    rest = data[20 + length :]
     return doc, rest[8:] if len(rest) >= 8 else b""
 
 
@@ -155,8 +155,16 @@ def _mutate_yaml_file(name: str) -> Callable[[random.Random, Path], list[str]]:
 
 
 def _individualize(asset: Path, out: Path, *extra: str) -> list[str]:
-    return ["individualize", str(asset / "template.glb"), str(asset / "main.yaml"), "-o", str(out / "twin.glb"),
-            "--report", str(out / "report.json"), *extra]
+    return [
+        "individualize",
+        str(asset / "template.glb"),
+        str(asset / "main.yaml"),
+        "-o",
+        str(out / "twin.glb"),
+        "--report",
+        str(out / "report.json"),
+        *extra,
+    ]
 
 
 def _profile_argv(rng: random.Random, asset: Path, out: Path) -> list[str]:
@@ -169,12 +177,20 @@ def _mesh(suffix: str, usd: bool):
     return lambda rng, asset, out: mesh_argv(rng, asset / f"main{suffix}", out, usd)
 
 
-TARGETS: dict[str, Target] = {t.name: t for t in (
-    Target("gltf", "gltf", _mutate_gltf, _mesh(".gltf", False)),
-    Target("glb", "glb", _mutate_glb, _mesh(".glb", False)),
-    Target("usda", "usda", _mutate_usda, _mesh(".usda", True)),
-    Target("usdc", "usdc", _mutate_usdc, _mesh(".usdc", True)),
-    Target("measurements", "measurements", _mutate_yaml_file("main.yaml"),
-           lambda rng, asset, out: _individualize(asset, out), several_lines_ok=True),
-    Target("profile", "profile", _mutate_yaml_file("profile.yaml"), _profile_argv, several_lines_ok=True),
-)}
+TARGETS: dict[str, Target] = {
+    t.name: t
+    for t in (
+        Target("gltf", "gltf", _mutate_gltf, _mesh(".gltf", False)),
+        Target("glb", "glb", _mutate_glb, _mesh(".glb", False)),
+        Target("usda", "usda", _mutate_usda, _mesh(".usda", True)),
+        Target("usdc", "usdc", _mutate_usdc, _mesh(".usdc", True)),
+        Target(
+            "measurements",
+            "measurements",
+            _mutate_yaml_file("main.yaml"),
+            lambda rng, asset, out: _individualize(asset, out),
+            several_lines_ok=True,
+        ),
+        Target("profile", "profile", _mutate_yaml_file("profile.yaml"), _profile_argv, several_lines_ok=True),
+    )
+}

@@ -67,8 +67,18 @@ def run_blender(job: dict[str, Any], timeout: float = TIMEOUT_SECONDS) -> dict[s
     with tempfile.TemporaryDirectory(prefix="dq_blender_") as folder:
         job_path, out_path = Path(folder) / "job.json", Path(folder) / "out.json"
         job_path.write_text(json.dumps(job))
-        command = [BLENDER, "-b", "--factory-startup", "--python-exit-code", "1", "--python", str(Path(__file__)),
-                   "--", str(job_path), str(out_path)]  # fmt: skip
+        command = [
+            BLENDER,
+            "-b",
+            "--factory-startup",
+            "--python-exit-code",
+            "1",
+            "--python",
+            str(Path(__file__)),
+            "--",
+            str(job_path),
+            str(out_path),
+        ]
         done = subprocess.run(command, capture_output=True, text=True, timeout=timeout, check=False)
         if done.returncode != 0 or not out_path.exists():
             tail = (done.stdout + done.stderr)[-3000:]

@@ -7,7 +7,7 @@ Every helper takes an :class:`~dqtool.model.Asset` and returns a changed deep co
 from __future__ import annotations
 
 import copy
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -229,4 +229,3 @@ BREAKERS: dict[str, Callable[[Asset], Asset]] = {
     "DQ013": duplicate_joint,
     "DQ014": hard_weights,
 }
-

@@ -7,8 +7,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from conftest import GLTF_ASSETS, USD_ASSETS, asset_id
+
 from dqtool.io import files
 from dqtool.model import model_size
 from dqtool.skinning import accel
@@ -73,8 +73,11 @@ def corner_case_job(influences: int, seed: int = 0) -> SkinningJob:
     joints, frames, n = 12, 3, 600
     parents = np.array([-1] + [int(rng.integers(0, j)) for j in range(1, joints)])
     bind = quat.compose(rng.normal(size=(joints, 3)), quat.normalize(rng.normal(size=(joints, 4))), np.ones(3))
-    skin = quat.compose(rng.normal(scale=0.2, size=(frames, joints, 3)),
-                        quat.normalize(rng.normal(size=(frames, joints, 4))), np.ones(3))
+    skin = quat.compose(
+        rng.normal(scale=0.2, size=(frames, joints, 3)),
+        quat.normalize(rng.normal(size=(frames, joints, 4))),
+        np.ones(3),
+    )
     skin[1, 3, :3, :3] = skin[1, 3, :3, :3] @ np.diag([1.5, 0.7, 1.0])
     skin[1, 5, :3, :3] = skin[1, 5, :3, :3] @ np.diag([-1.0, 1.0, 1.0])  # a mirror
     ids = np.argsort(rng.random((n, joints)), axis=1)[:, :influences]
@@ -85,8 +88,9 @@ def corner_case_job(influences: int, seed: int = 0) -> SkinningJob:
     if influences > 2:
         ids[100:150, -1] = ids[100:150, 0]
     positions = rng.normal(size=(n, 3))
-    return SkinningJob(positions, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), ids, weights, skin,
-                       skin @ bind, parents, bind)
+    return SkinningJob(
+        positions, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), ids, weights, skin, skin @ bind, parents, bind
+    )
 
 
 @pytest.mark.parametrize("influences", [1, 2, 4, 6])
@@ -100,10 +104,8 @@ def test_kernels_match_numpy_on_corner_cases(influences, monkeypatch):
         for name in ("positions", "normals", "tangents"):
             assert np.abs(getattr(a, name) - getattr(b, name)).max() <= 1e-9, (method.__name__, name)
     positions = job.positions
-    numpy_radii = joint_radii(positions, job.joints, job.weights, job.rest_globals, job.joint_parents,
-                              compiled=False)
-    compiled_radii = joint_radii(positions, job.joints, job.weights, job.rest_globals, job.joint_parents,
-                                 compiled=True)
+    numpy_radii = joint_radii(positions, job.joints, job.weights, job.rest_globals, job.joint_parents, compiled=False)
+    compiled_radii = joint_radii(positions, job.joints, job.weights, job.rest_globals, job.joint_parents, compiled=True)
     assert np.abs(numpy_radii - compiled_radii).max() <= 1e-9
 
 

@@ -6,17 +6,16 @@ import copy
 
 import numpy as np
 import pytest
-
 from conftest import SHARED_ASSETS
+from gltf_validator import errors, validate_many, validator_available
+
 from dqtool import animation as anim
 from dqtool.bake.morph import bake
 from dqtool.bake.sampling import BakeOptions
-from dqtool.model import model_size
 from dqtool.io.gltf import read_gltf, read_json, write_gltf
-from dqtool.model import Channel
+from dqtool.model import Channel, model_size
 from dqtool.skinning.pipeline import morphed_attributes, pose_asset
 from fixtures.rigs import bent_cylinder
-from gltf_validator import errors, validate_many, validator_available
 
 CESIUM = SHARED_ASSETS / "gltf" / "CesiumMan" / "CesiumMan.glb"
 FIGURE = SHARED_ASSETS / "gltf" / "RiggedFigure" / "RiggedFigure.glb"
@@ -128,8 +127,11 @@ def test_the_weights_animation_is_stored_sparse(cylinder, tmp_path):
     write_gltf(baked, path, sparse=True)
     document = read_json(path)
     samplers = document["animations"][0]["samplers"]
-    outputs = [samplers[c["sampler"]]["output"] for c in document["animations"][0]["channels"]
-               if c["target"]["path"] == "weights"]
+    outputs = [
+        samplers[c["sampler"]]["output"]
+        for c in document["animations"][0]["channels"]
+        if c["target"]["path"] == "weights"
+    ]
     assert outputs and all(document["accessors"][i]["sparse"]["count"] == 11 for i in outputs)
 
 
@@ -141,8 +143,9 @@ def test_sparse_targets_are_smaller_and_read_back_equal(tmp_path):
     write_gltf(baked, sparse, sparse=True)
     assert sparse.stat().st_size < 0.9 * dense.stat().st_size
     mesh = baked.skinned_instances()[0].mesh
-    for got, want in zip(read_gltf(sparse).meshes[mesh].primitives[0].targets,
-                         read_gltf(dense).meshes[mesh].primitives[0].targets):
+    for got, want in zip(
+        read_gltf(sparse).meshes[mesh].primitives[0].targets, read_gltf(dense).meshes[mesh].primitives[0].targets
+    ):
         np.testing.assert_array_equal(got["POSITION"], want["POSITION"])
 
 

@@ -34,8 +34,9 @@ def inputs(tmp_path_factory):
 
 def dqtool(*args) -> subprocess.CompletedProcess:
     """``python -m dqtool ARGS`` in a new process, killed (and the test failed) past HANG_GUARD_S seconds."""
-    return subprocess.run([sys.executable, "-m", "dqtool", *map(str, args)], capture_output=True, text=True,
-                          timeout=HANG_GUARD_S)
+    return subprocess.run(
+        [sys.executable, "-m", "dqtool", *map(str, args)], capture_output=True, text=True, timeout=HANG_GUARD_S
+    )
 
 
 def test_the_key_times_are_2_to_the_24_increasing_float32_below_one_second():
@@ -143,8 +144,13 @@ def comb(teeth: int):
 
     parents = np.concatenate([np.arange(-1, teeth - 1), np.arange(teeth)])
     count = len(parents)
-    nodes = Nodes(names=[f"n{i}" for i in range(count)], parents=parents, translation=np.zeros((count, 3)),
-                  rotation=np.tile([0.0, 0.0, 0.0, 1.0], (count, 1)), scale=np.ones((count, 3)))
+    nodes = Nodes(
+        names=[f"n{i}" for i in range(count)],
+        parents=parents,
+        translation=np.zeros((count, 3)),
+        rotation=np.tile([0.0, 0.0, 0.0, 1.0], (count, 1)),
+        scale=np.ones((count, 3)),
+    )
     return nodes, Skin("teeth", np.arange(teeth, 2 * teeth), np.tile(np.eye(4), (teeth, 1, 1)))
 
 
@@ -157,8 +163,13 @@ def test_joint_parents_skip_plain_nodes_between_joints():
     from dqtool.model import Nodes, Skin
 
     # 0 (joint) -> 1 (plain) -> 2 (joint) -> 3 (plain) -> 4 (joint); joints listed out of order
-    nodes = Nodes(names=list("abcde"), parents=np.array([-1, 0, 1, 2, 3]), translation=np.zeros((5, 3)),
-                  rotation=np.tile([0.0, 0.0, 0.0, 1.0], (5, 1)), scale=np.ones((5, 3)))
+    nodes = Nodes(
+        names=list("abcde"),
+        parents=np.array([-1, 0, 1, 2, 3]),
+        translation=np.zeros((5, 3)),
+        rotation=np.tile([0.0, 0.0, 0.0, 1.0], (5, 1)),
+        scale=np.ones((5, 3)),
+    )
     skin = Skin("", np.array([4, 0, 2]), np.tile(np.eye(4), (3, 1, 1)))
     assert skin.joint_parents(nodes).tolist() == [2, -1, 1]
 
@@ -181,8 +192,10 @@ def test_nearest_bone_rules_refuse_past_their_ceiling_in_one_finding(monkeypatch
     findings = validate(big.star_asset(200), select="DQ005,DQ010").findings
     assert [f.code for f in findings] == ["DQ005", "DQ010"]
     for finding in findings:
-        assert finding.message.startswith("mesh 0 'strip' primitive 0: not checked: its 512 vertices and 398 bone "
-                                          "segments make 203,776 distances, more than the 1,000")
+        assert finding.message.startswith(
+            "mesh 0 'strip' primitive 0: not checked: its 512 vertices and 398 bone "
+            "segments make 203,776 distances, more than the 1,000"
+        )
         assert finding.data["skipped"] is True
 
 

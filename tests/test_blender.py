@@ -27,16 +27,15 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from blender_oracle import importer_vertex_order, run_blender
 from conftest import SHARED_ASSETS
+
 from dqtool import animation as anim
 from dqtool.bake.morph import BakeSummary, bake
 from dqtool.bake.sampling import BakeOptions
-from dqtool.model import model_size
 from dqtool.io.gltf import read_gltf, write_gltf
 from dqtool.mathx import dualquat
-from dqtool.model import Asset
+from dqtool.model import Asset, model_size
 from dqtool.skinning.pipeline import pose_asset
 from fixtures.rigs import bent_cylinder, random_rig
 
@@ -82,8 +81,9 @@ def bake_cases(folder: Path) -> list[Case]:
         path = folder / f"cylinder_{name}.glb"
         write_gltf(baked, path, quantize_targets=name.endswith("quantized"))
         spec = {"path": str(path), "fps": BAKE_FPS, "frames": list(range(len(times)))}
-        cases.append(Case(name, path, cylinder, mesh_indices(baked, baked.instances[-1].mesh), times, spec,
-                          baked, summary))  # fmt: skip
+        cases.append(
+            Case(name, path, cylinder, mesh_indices(baked, baked.instances[-1].mesh), times, spec, baked, summary)
+        )
     # The same full bake at another scene fps, sampled at fractional frames t * fps: pins the time mapping.
     full = cases[0]
     spec = {"path": str(full.path), "fps": SCENE_FPS, "frames": (times * SCENE_FPS).tolist()}
@@ -106,8 +106,12 @@ def skinned_cases(folder: Path) -> list[Case]:
         asset = read_gltf(path)
         times = key_times(asset, 11 if name == "cylinder" else 6)
         for preserve_volume in (True, False):
-            spec = {"path": str(path), "fps": SCENE_FPS, "frames": (times * SCENE_FPS).tolist(),
-                    "preserve_volume": preserve_volume}  # fmt: skip
+            spec = {
+                "path": str(path),
+                "fps": SCENE_FPS,
+                "frames": (times * SCENE_FPS).tolist(),
+                "preserve_volume": preserve_volume,
+            }
             label = f"{name}-{'dqs' if preserve_volume else 'lbs'}"
             cases.append(Case(label, path, asset, mesh_indices(asset, asset.instances[0].mesh), times, spec))
     return cases

@@ -9,7 +9,6 @@ import sys
 import numpy as np
 import pygltflib
 import pytest
-
 from conftest import GLTF_ASSETS, asset_id
 
 import dqtool
@@ -38,8 +37,9 @@ def test_garbage_file_is_one_line_and_exit_2_without_traceback(tmp_path):
 def test_debug_shows_the_traceback(tmp_path):
     bad = tmp_path / "bad.gltf"
     bad.write_text("{not json")
-    result = subprocess.run([sys.executable, "-m", "dqtool", "--debug", "inspect", str(bad)],
-                            capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "dqtool", "--debug", "inspect", str(bad)], capture_output=True, text=True
+    )
     assert result.returncode == 2 and "Traceback" in result.stderr
 
 

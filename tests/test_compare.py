@@ -32,10 +32,18 @@ def files(tmp_path_factory):
     write_gltf(bent_cylinder(rings=40, segments=16), folder / "cylinder.glb")
     positions, normals, triangles = cylinder_mesh(1.0, 2.0, 4, 8)
     static = Asset(
-        nodes=trs_nodes(["mesh"], [-1], np.zeros(3), [0.0, 0.0, 0.0, 1.0]), skins=[],
-        meshes=[Mesh("mesh", [Primitive(positions.astype(np.float32), normals.astype(np.float32),
-                                        indices=triangles.reshape(-1))])],
-        instances=[Instance(node=0, mesh=0)], animations=[], scene_roots=[0], source_format="procedural",
+        nodes=trs_nodes(["mesh"], [-1], np.zeros(3), [0.0, 0.0, 0.0, 1.0]),
+        skins=[],
+        meshes=[
+            Mesh(
+                "mesh",
+                [Primitive(positions.astype(np.float32), normals.astype(np.float32), indices=triangles.reshape(-1))],
+            )
+        ],
+        instances=[Instance(node=0, mesh=0)],
+        animations=[],
+        scene_roots=[0],
+        source_format="procedural",
     )
     write_gltf(static, folder / "static.glb")
     return folder
@@ -49,8 +57,21 @@ def json_run(files):
     from dqtool.cli.main import cli
 
     output = files / "three.png"
-    result = CliRunner().invoke(cli, ["compare", str(files / "cylinder.glb"), "--time", "1", "--methods", THREE,
-                                      "-o", str(output), "--format", "json"])
+    result = CliRunner().invoke(
+        cli,
+        [
+            "compare",
+            str(files / "cylinder.glb"),
+            "--time",
+            "1",
+            "--methods",
+            THREE,
+            "-o",
+            str(output),
+            "--format",
+            "json",
+        ],
+    )
     return result, output
 
 
@@ -108,27 +129,46 @@ def test_the_cylinder_figures_are_the_benchmarks(json_run):
 
 def test_a_named_joint_and_a_frame_number(run_cli, files, tmp_path):
     output = tmp_path / "root.png"
-    code, out, err = run_cli("compare", files / "cylinder.glb", "--frame", "15", "--fps", "30", "--joint", "root",
-                             "--methods", "dqs", "--no-timing", "-o", output, "--format", "json")
+    code, out, err = run_cli(
+        "compare",
+        files / "cylinder.glb",
+        "--frame",
+        "15",
+        "--fps",
+        "30",
+        "--joint",
+        "root",
+        "--methods",
+        "dqs",
+        "--no-timing",
+        "-o",
+        output,
+        "--format",
+        "json",
+    )
     assert code == 0, err
     report = json.loads(out)
     assert report["time"] == pytest.approx(0.5)
     assert report["joint"] == {**report["joint"], "name": "root", "chosen": "given", "bend_deg": 0.0}
     assert report["methods"][0]["ms_per_frame"] is None
-    code, out, err = run_cli("compare", files / "cylinder.glb", "--time", "1", "--methods", "lbs", "--no-timing",
-                             "-o", output)
+    code, out, err = run_cli(
+        "compare", files / "cylinder.glb", "--time", "1", "--methods", "lbs", "--no-timing", "-o", output
+    )
     assert code == 0 and out.splitlines()[0].split()[:3] == ["method", "volume", "bulge"]
     assert out.splitlines()[1].split()[0] == "lbs"
 
 
-@pytest.mark.parametrize("arguments, message", [
-    (["--time", "1", "--methods", "lbs,nope"], "unknown skinning method 'nope'"),
-    (["--time", "1", "--methods", "dqs,dqs"], "twice"),
-    (["--time", "1", "--joint", "knee"], "no joint named 'knee'"),
-    (["--time", "1", "--frame", "3"], "exactly one of --time or --frame"),
-    ([], "exactly one of --time or --frame"),
-    (["--time", "1", "--fps", "24"], "--fps goes with --frame"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (["--time", "1", "--methods", "lbs,nope"], "unknown skinning method 'nope'"),
+        (["--time", "1", "--methods", "dqs,dqs"], "twice"),
+        (["--time", "1", "--joint", "knee"], "no joint named 'knee'"),
+        (["--time", "1", "--frame", "3"], "exactly one of --time or --frame"),
+        ([], "exactly one of --time or --frame"),
+        (["--time", "1", "--fps", "24"], "--fps goes with --frame"),
+    ],
+)
 def test_bad_input_is_one_line_and_writes_nothing(run_cli, files, tmp_path, arguments, message):
     output = tmp_path / "bad.png"
     code, out, err = run_cli("compare", files / "cylinder.glb", *arguments, "-o", output)
@@ -156,8 +196,17 @@ def test_without_matplotlib_one_line_says_what_to_install(run_cli, files, tmp_pa
 def test_the_same_input_gives_the_same_bytes(run_cli, files, tmp_path):
     pictures = []
     for name in ("a.png", "b.png"):
-        code, _, err = run_cli("compare", files / "cylinder.glb", "--time", "0.7", "--methods", "dqs,lbs",
-                               "--no-timing", "-o", tmp_path / name)
+        code, _, err = run_cli(
+            "compare",
+            files / "cylinder.glb",
+            "--time",
+            "0.7",
+            "--methods",
+            "dqs,lbs",
+            "--no-timing",
+            "-o",
+            tmp_path / name,
+        )
         assert code == 0, err
         pictures.append((tmp_path / name).read_bytes())
     assert pictures[0] == pictures[1]
@@ -165,10 +214,12 @@ def test_the_same_input_gives_the_same_bytes(run_cli, files, tmp_path):
 
 
 def test_other_commands_never_import_matplotlib():
-    script = ("import sys\nfrom click.testing import CliRunner\nfrom dqtool.cli.main import cli\n"
-              "for args in (['methods'], ['compare', '--help'], ['pose', '--help']):\n"
-              "    assert CliRunner().invoke(cli, args).exit_code == 0\n"
-              "print('matplotlib' in sys.modules)\n")
+    script = (
+        "import sys\nfrom click.testing import CliRunner\nfrom dqtool.cli.main import cli\n"
+        "for args in (['methods'], ['compare', '--help'], ['pose', '--help']):\n"
+        "    assert CliRunner().invoke(cli, args).exit_code == 0\n"
+        "print('matplotlib' in sys.modules)\n"
+    )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "False"
 

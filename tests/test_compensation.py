@@ -40,8 +40,14 @@ def normal_cdf(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.vectorize(math.erf)(x / math.sqrt(2.0)))
 
 
-def cylinder_job(bend: float = 90.0, radius: float = 1.0, length: float = 5.0, scale: float = 1.0,
-                 rings: int = 81, segments: int = 24) -> tuple[SkinningJob, tuple[np.ndarray, np.ndarray]]:
+def cylinder_job(
+    bend: float = 90.0,
+    radius: float = 1.0,
+    length: float = 5.0,
+    scale: float = 1.0,
+    rings: int = 81,
+    segments: int = 24,
+) -> tuple[SkinningJob, tuple[np.ndarray, np.ndarray]]:
     """Two bones along +y (root, elbow at ``length``, end joint at the tip), bent about z at the elbow;
     weights ``Φ(y / (σ r))`` around the elbow.  Returns the job and the bent skeleton's segments."""
     y = np.linspace(0.0, 2.0 * length, rings)
@@ -50,15 +56,25 @@ def cylinder_job(bend: float = 90.0, radius: float = 1.0, length: float = 5.0, s
     positions = np.stack([radius * np.cos(aa), yy, radius * np.sin(aa)], axis=-1).reshape(-1, 3)
     child = normal_cdf((positions[:, 1] - length) / (SIGMA * radius))
     bind = np.stack([translate((0, 0, 0)), translate((0, length, 0)), translate((0, 2 * length, 0))])
-    posed = np.stack([translate((0, 0, 0)), translate((0, length, 0)) @ rotate_z(bend),
-                      translate((0, length, 0)) @ rotate_z(bend) @ translate((0, length, 0))])
+    posed = np.stack(
+        [
+            translate((0, 0, 0)),
+            translate((0, length, 0)) @ rotate_z(bend),
+            translate((0, length, 0)) @ rotate_z(bend) @ translate((0, length, 0)),
+        ]
+    )
     world = np.diag([scale, scale, scale, 1.0])
     bind, posed, positions = world @ bind, world @ posed, positions * scale
     job = SkinningJob(
-        positions=positions, normals=None, tangents=None,
-        joints=np.tile([0, 1], (len(positions), 1)), weights=np.stack([1.0 - child, child], axis=1),
-        skin_matrices=(posed @ np.linalg.inv(bind))[None], joint_globals=posed[None],
-        joint_parents=np.array([-1, 0, 1]), rest_globals=bind,
+        positions=positions,
+        normals=None,
+        tangents=None,
+        joints=np.tile([0, 1], (len(positions), 1)),
+        weights=np.stack([1.0 - child, child], axis=1),
+        skin_matrices=(posed @ np.linalg.inv(bind))[None],
+        joint_globals=posed[None],
+        joint_parents=np.array([-1, 0, 1]),
+        rest_globals=bind,
     )
     return job, (posed[:2, :3, 3], posed[1:, :3, 3])
 
@@ -67,15 +83,22 @@ def random_job(seed: int, vertices: int = 300, joints: int = 6, frames: int = 2)
     rng = np.random.default_rng(seed)
     parents = np.array([-1] + [int(rng.integers(0, j)) for j in range(1, joints)])
     bind = quat.compose(rng.normal(size=(joints, 3)), quat.normalize(rng.normal(size=(joints, 4))), np.ones(3))
-    globals_ = quat.compose(rng.normal(size=(frames, joints, 3)), quat.normalize(rng.normal(size=(frames, joints, 4))),
-                            np.ones(3))
+    globals_ = quat.compose(
+        rng.normal(size=(frames, joints, 3)), quat.normalize(rng.normal(size=(frames, joints, 4))), np.ones(3)
+    )
     weights = rng.random((vertices, 4)) ** 2
     weights /= weights.sum(axis=1, keepdims=True)
     return SkinningJob(
-        positions=rng.normal(size=(vertices, 3)), normals=rng.normal(size=(vertices, 3)), tangents=None,
-        joints=np.argsort(rng.random((vertices, joints)), axis=1)[:, :4], weights=weights,
-        skin_matrices=globals_ @ np.linalg.inv(bind), joint_globals=globals_, joint_parents=parents,
-        rest_globals=bind, radii=rng.uniform(0.5, 2.0, vertices),
+        positions=rng.normal(size=(vertices, 3)),
+        normals=rng.normal(size=(vertices, 3)),
+        tangents=None,
+        joints=np.argsort(rng.random((vertices, joints)), axis=1)[:, :4],
+        weights=weights,
+        skin_matrices=globals_ @ np.linalg.inv(bind),
+        joint_globals=globals_,
+        joint_parents=parents,
+        rest_globals=bind,
+        radii=rng.uniform(0.5, 2.0, vertices),
     )
 
 
@@ -114,9 +137,14 @@ def expected_offset(job: SkinningJob, frame: int, vertex: int, coefficients, str
     return v_off * length
 
 
-@pytest.mark.parametrize("seed, strength, polynomial, axis", [
-    (0, 1.0, "paper", "+y"), (1, 0.5, "errata", "-z"), (2, 2.0, "1.5,-4", "+x"),
-])
+@pytest.mark.parametrize(
+    "seed, strength, polynomial, axis",
+    [
+        (0, 1.0, "paper", "+y"),
+        (1, 0.5, "errata", "-z"),
+        (2, 2.0, "1.5,-4", "+x"),
+    ],
+)
 def test_offsets_follow_the_formula(seed, strength, polynomial, axis):
     job = random_job(seed)
     got = offsets(job, strength=strength, polynomial=polynomial, axis=axis)
@@ -186,8 +214,7 @@ def test_nothing_when_the_top_two_bones_do_not_rotate_relative_to_each_other():
     moved = np.eye(4)
     moved[:3, :3] = quat.to_matrix3(quat.normalize(np.array([0.3, -0.2, 0.5, 0.8])))
     moved[:3, 3] = [1.0, 2.0, 3.0]
-    rigid = dataclasses.replace(job, skin_matrices=moved @ job.skin_matrices,
-                                joint_globals=moved @ job.joint_globals)
+    rigid = dataclasses.replace(job, skin_matrices=moved @ job.skin_matrices, joint_globals=moved @ job.joint_globals)
     for case in (job, rigid):
         assert np.all(offsets(case) == 0.0)
 
@@ -199,8 +226,11 @@ def test_continuous_where_second_and_third_bones_swap():
     for eps in (1e-2, 1e-3, 1e-4):
         pair = []
         for sign in (1.0, -1.0):
-            case = dataclasses.replace(job, joints=np.array([[0, 2, 3, 5]]),
-                                       weights=np.array([[0.5, 0.25 + sign * eps, 0.25 - sign * eps, 0.0]]))
+            case = dataclasses.replace(
+                job,
+                joints=np.array([[0, 2, 3, 5]]),
+                weights=np.array([[0.5, 0.25 + sign * eps, 0.25 - sign * eps, 0.0]]),
+            )
             pair.append(offsets(case)[:, 0])
         gaps.append(np.abs(pair[0] - pair[1]).max())
         assert max(np.abs(pair[0]).max(), np.abs(pair[1]).max()) < 20 * eps
@@ -215,8 +245,13 @@ def test_offset_scales_with_the_model_through_the_radius():
 
 def test_stored_radii_are_used():
     job, _ = cylinder_job()
-    computed = joint_radii(job.rest_positions if job.rest_positions is not None else job.positions, job.joints,
-                           job.weights, job.rest_globals, job.joint_parents)
+    computed = joint_radii(
+        job.rest_positions if job.rest_positions is not None else job.positions,
+        job.joints,
+        job.weights,
+        job.rest_globals,
+        job.joint_parents,
+    )
     doubled = dataclasses.replace(job, radii=2.0 * computed)
     np.testing.assert_allclose(offsets(doubled), 2.0 * offsets(job), atol=1e-12)
     assert np.abs(offsets(job)).max() > 1e-3
@@ -256,7 +291,11 @@ def test_the_sign_rule_follows_the_hierarchy_not_the_listed_order():
     parents = np.full(count, -1)
     parents[flip[job.joint_parents >= 0]] = flip[job.joint_parents[job.joint_parents >= 0]]
     relabelled = dataclasses.replace(
-        job, joints=flip[job.joints], skin_matrices=job.skin_matrices[:, ::-1], joint_globals=job.joint_globals[:, ::-1],
-        joint_parents=parents, rest_globals=job.rest_globals[::-1],
+        job,
+        joints=flip[job.joints],
+        skin_matrices=job.skin_matrices[:, ::-1],
+        joint_globals=job.joint_globals[:, ::-1],
+        joint_parents=parents,
+        rest_globals=job.rest_globals[::-1],
     )
     np.testing.assert_allclose(offsets(relabelled), offsets(job), atol=1e-12)

@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from test_compensation import random_job, rotate_z, translate
 
 from benchmarks import quality
 from dqtool import plugins
@@ -18,7 +19,6 @@ from dqtool.skinning.compensation_x import ExtendedCompensatedDqs, dqs_bcx, memb
 from dqtool.skinning.dqs import dqs
 from dqtool.skinning.pipeline import build_job
 from fixtures.rigs import bent_cylinder
-from test_compensation import random_job, rotate_z, translate
 
 
 def cylinder_job(times, **options) -> SkinningJob:
@@ -41,14 +41,18 @@ def forearm_job(forearm_deg: np.ndarray, elbow_deg: float = 60.0) -> SkinningJob
         forearm = elbow @ translate((0, 1, 0)) @ rotate_z(angle)
         posed.append(np.stack([np.eye(4), elbow, forearm, forearm @ translate((0, 3, 0))]))
     posed = np.array(posed)
-    return dataclasses.replace(base, skin_matrices=posed @ np.linalg.inv(rest), joint_globals=posed,
-                               rest_globals=rest, cache={})
+    return dataclasses.replace(
+        base, skin_matrices=posed @ np.linalg.inv(rest), joint_globals=posed, rest_globals=rest, cache={}
+    )
 
 
 def single_frames(job: SkinningJob) -> list[SkinningJob]:
-    return [dataclasses.replace(job, skin_matrices=job.skin_matrices[f:f + 1],
-                                joint_globals=job.joint_globals[f:f + 1], cache={})
-            for f in range(job.frame_count)]
+    return [
+        dataclasses.replace(
+            job, skin_matrices=job.skin_matrices[f : f + 1], joint_globals=job.joint_globals[f : f + 1], cache={}
+        )
+        for f in range(job.frame_count)
+    ]
 
 
 # ------------------------------------------------------------------------------------------ limiting cases
@@ -126,8 +130,14 @@ def test_membership_is_smooth_and_bounded():
 def test_bad_options_are_usage_errors():
     method = ExtendedCompensatedDqs()
     job = random_job(0)
-    for options in ({"twist": "maybe"}, {"group_low": -1.0}, {"strength": float("nan")}, {"polynomial": "x"},
-                    {"axis": "+w"}, {"sharpness": 1.0}):
+    for options in (
+        {"twist": "maybe"},
+        {"group_low": -1.0},
+        {"strength": float("nan")},
+        {"polynomial": "x"},
+        {"axis": "+w"},
+        {"sharpness": 1.0},
+    ):
         with pytest.raises(UsageError):
             method.deform(job, **options)
 
@@ -138,11 +148,17 @@ def largest_steps(positions: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(positions, axis=0), axis=-1).max())
 
 
-@pytest.mark.parametrize("name, make, window", [
-    ("forearm comes apart from the elbow", lambda a: forearm_job(a), (0.0, 10.0)),
-    ("elbow comes apart from the root", lambda a: cylinder_job(a / 90.0, bend_deg=90.0, three_bone=True),
-     (0.0, 10.0)),
-])
+@pytest.mark.parametrize(
+    "name, make, window",
+    [
+        ("forearm comes apart from the elbow", lambda a: forearm_job(a), (0.0, 10.0)),
+        (
+            "elbow comes apart from the root",
+            lambda a: cylinder_job(a / 90.0, bend_deg=90.0, three_bone=True),
+            (0.0, 10.0),
+        ),
+    ],
+)
 def test_continuous_through_the_grouping_switch(name, make, window):
     """Pose at finely spaced angles through the membership window (2° to 6°): the largest step of any vertex
     halves when the angle step halves (Lipschitz, no jump); a hard switch at 4° jumps by a step that does not."""
@@ -156,11 +172,14 @@ def test_continuous_through_the_grouping_switch(name, make, window):
     assert hard_fine > 0.8 * hard_coarse  # the jump stays: the test can see one
 
 
-@pytest.mark.parametrize("make", [
-    lambda: forearm_job(np.linspace(0.0, 25.0, 9)),
-    lambda: cylinder_job(np.linspace(0.0, 1.0, 7), bend_deg=90.0, twist_deg=45.0, three_bone=True),
-    lambda: random_job(5, frames=4),
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: forearm_job(np.linspace(0.0, 25.0, 9)),
+        lambda: cylinder_job(np.linspace(0.0, 1.0, 7), bend_deg=90.0, twist_deg=45.0, three_bone=True),
+        lambda: random_job(5, frames=4),
+    ],
+)
 def test_frames_in_one_call_equal_single_frame_calls(make):
     job = make()
     together = dqs_bcx(job).positions

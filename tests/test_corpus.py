@@ -16,8 +16,11 @@ from fuzz.corpus import CASES, FAILS_ON_MAIN, run_case
 
 
 def _param(case):
-    marks = [pytest.mark.xfail(strict=True, reason=f"issue 13: {FAILS_ON_MAIN[case.name]}")] \
-        if case.name in FAILS_ON_MAIN else []
+    marks = (
+        [pytest.mark.xfail(strict=True, reason=f"issue 13: {FAILS_ON_MAIN[case.name]}")]
+        if case.name in FAILS_ON_MAIN
+        else []
+    )
     return pytest.param(case, id=f"{case.family}-{case.name}", marks=marks)
 
 

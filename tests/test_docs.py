@@ -5,12 +5,14 @@ from __future__ import annotations
 import inspect
 
 from conftest import REPO
+
 from dqtool import hookspecs
 
 
 def hook_names() -> list[str]:
-    return [name for name, function in inspect.getmembers(hookspecs, inspect.isfunction)
-            if hasattr(function, "dqtool_spec")]
+    return [
+        name for name, function in inspect.getmembers(hookspecs, inspect.isfunction) if hasattr(function, "dqtool_spec")
+    ]
 
 
 def test_every_hook_has_a_section_in_the_plugin_docs():

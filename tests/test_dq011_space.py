@@ -11,13 +11,12 @@ import copy
 
 import numpy as np
 import pytest
+from conftest import SHARED_ASSETS
 
 from dqtool.animation import rest_global_matrices
 from dqtool.model import Nodes
 from dqtool.rig.validate import validate
 from fixtures.rigs import bent_cylinder
-
-from conftest import SHARED_ASSETS
 
 ROBOT = SHARED_ASSETS / "gltf" / "RobotExpressive" / "RobotExpressive.glb"
 
@@ -36,8 +35,9 @@ def world_rest_size(asset) -> float:
         for primitive in asset.meshes[instance.mesh].primitives:
             v = np.c_[np.asarray(primitive.positions, np.float64), np.ones(primitive.vertex_count)]
             w = np.asarray(primitive.weights, np.float64)
-            skinned = sum(w[:, k, None] * np.einsum("nab,nb->na", matrices[primitive.joints[:, k]], v)
-                          for k in range(w.shape[1]))
+            skinned = sum(
+                w[:, k, None] * np.einsum("nab,nb->na", matrices[primitive.joints[:, k]], v) for k in range(w.shape[1])
+            )
             points.append(skinned[:, :3] / w.sum(axis=1, keepdims=True))
     points = np.concatenate(points)
     return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
@@ -72,9 +72,14 @@ def under_scaled_armature(asset, scale: float):
     parents = np.where(nodes.parents >= 0, nodes.parents + 1, -1)
     joints = out.skins[0].joints
     parents[joints[nodes.parents[joints] < 0]] = 0  # the skeleton's root hangs under the Armature (new node 0)
-    out.nodes = Nodes(["Armature"] + nodes.names, np.concatenate([[-1], parents]),
-                      np.vstack([np.zeros(3), nodes.translation]), np.vstack([[0, 0, 0, 1.0], nodes.rotation]),
-                      np.vstack([np.full(3, scale), nodes.scale]), extras=[{}] + list(nodes.extras))
+    out.nodes = Nodes(
+        ["Armature"] + nodes.names,
+        np.concatenate([[-1], parents]),
+        np.vstack([np.zeros(3), nodes.translation]),
+        np.vstack([[0, 0, 0, 1.0], nodes.rotation]),
+        np.vstack([np.full(3, scale), nodes.scale]),
+        extras=[{}] + list(nodes.extras),
+    )
     for skin in out.skins:
         skin.joints = skin.joints + 1
         skin.skeleton = None if skin.skeleton is None else skin.skeleton + 1
@@ -95,8 +100,12 @@ def with_rest_turned(asset, joint_name: str, degrees: float):
     turn = np.array([0.0, 0.0, np.sin(half), np.cos(half)])
     x1, y1, z1, w1 = out.nodes.rotation[node]
     x2, y2, z2, w2 = turn
-    out.nodes.rotation[node] = [w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                                w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2, w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2]
+    out.nodes.rotation[node] = [
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+    ]
     return out
 
 
@@ -123,13 +132,17 @@ def test_a_scaled_armature_gives_the_same_share_as_the_unscaled_rig(scale):
     assert 0.12 < finding.data["deviation_share"] < 0.2
     assert findings[tip].data["deviation_m"] == pytest.approx(largest_move(rig, tip, reference), rel=1e-9)
     assert "moves itself (it weights no vertex)" in findings[tip].message
-    assert (f"by up to {move:.3g} m, {move / size:.1%} of the model size, {size:.3g} m; world space, rest pose)"
-            in finding.message)
+    assert (
+        f"by up to {move:.3g} m, {move / size:.1%} of the model size, {size:.3g} m; world space, rest pose)"
+        in finding.message
+    )
 
 
 def test_the_share_does_not_depend_on_the_armature_scale():
-    shares = [dq011(with_rest_turned(under_scaled_armature(bent_cylinder(rings=16, segments=8), scale), "elbow",
-                                     20.0)) for scale in (1.0, 100.0)]
+    shares = [
+        dq011(with_rest_turned(under_scaled_armature(bent_cylinder(rings=16, segments=8), scale), "elbow", 20.0))
+        for scale in (1.0, 100.0)
+    ]
     assert shares[0].keys() == shares[1].keys() and len(shares[0]) == 2
     for a, b in zip(shares[0].values(), shares[1].values()):
         assert a.data["deviation_share"] == pytest.approx(b.data["deviation_share"], rel=1e-6)
@@ -186,10 +199,20 @@ def test_robot_expressive_reports_its_bind_rest_difference_in_world_space():
         skin = finding.skin
         matrices = rest_skin_matrices(asset, skin)
         # the reference: the rest skin matrix the most weighted joints of this skin share exactly (to 1e-6)
-        weighted = np.unique(np.concatenate([p.joints[p.weights > 0] for i in asset.skinned_instances()
-                                             if i.skin == skin for p in asset.meshes[i.mesh].primitives]))
-        agree = [sum(np.allclose(matrices[j], matrices[k], atol=1e-6 * np.abs(matrices[k]).max()) for j in weighted)
-                 for k in weighted]
+        weighted = np.unique(
+            np.concatenate(
+                [
+                    p.joints[p.weights > 0]
+                    for i in asset.skinned_instances()
+                    if i.skin == skin
+                    for p in asset.meshes[i.mesh].primitives
+                ]
+            )
+        )
+        agree = [
+            sum(np.allclose(matrices[j], matrices[k], atol=1e-6 * np.abs(matrices[k]).max()) for j in weighted)
+            for k in weighted
+        ]
         reference = matrices[weighted[int(np.argmax(agree))]]
         expected = largest_move(asset, finding.joint, reference, skin) / size
         assert finding.data["deviation_share"] == pytest.approx(expected, rel=1e-6)

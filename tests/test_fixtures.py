@@ -90,7 +90,8 @@ def test_cylinder_bends_the_tip_to_a_known_place(bend):
     theta = math.radians(bend)
     np.testing.assert_allclose(joint_globals[0, :, :3, 3], [[0, 0, 0], [0, 4, 0], [0, 8, 0]], atol=1e-12)
     np.testing.assert_allclose(
-        joint_globals[1, :, :3, 3], [[0, 0, 0], [0, 4, 0], [-4 * math.sin(theta), 4 + 4 * math.cos(theta), 0]],
+        joint_globals[1, :, :3, 3],
+        [[0, 0, 0], [0, 4, 0], [-4 * math.sin(theta), 4 + 4 * math.cos(theta), 0]],
         atol=1e-12,
     )
     expected = quat.to_matrix3(quat.multiply(rigs.axis_angle([0, 0, 1], bend), rigs.axis_angle([0, 1, 0], 30.0)))

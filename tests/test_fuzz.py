@@ -69,9 +69,9 @@ def test_a_read_outside_the_folder_is_seen_in_process(case_root):
 
 def test_a_usd_layer_read_by_usd_core_is_seen(tmp_path):
     """usd-core opens layers in C++, past any Python hook: the inotify watch on ``outside/`` still sees it."""
-    from fuzz.corpus import layout, with_layer_metadata
     from dqtool.io.files import save
     from fixtures.rigs import simple_arm
+    from fuzz.corpus import layout, with_layer_metadata
 
     asset = layout(tmp_path)
     save(simple_arm(), asset / "arm.usda")
@@ -109,18 +109,24 @@ def test_the_memory_limit_applies(case_root):
     assert outcome(run, str(case_root)) not in GOOD, (run.code, run.stderr[-500:])
 
 
-@pytest.mark.parametrize("stderr, code, expected", [
-    ("dqtool: ROOT/asset/a.glb: accessor 3: bad\n", 2, "refused"),
-    ("dqtool: ROOT/asset/a.glb: accessor 3: bad\ndqtool: ROOT/asset/a.glb: accessor 4: bad\n", 2,
-     "multi-line-stderr"),
-    ("dqtool: accessor 3: bad\n", 2, "unnamed-file"),
-    ("dqtool: ROOT/asset/a.glb: cannot read: KeyError: 0\n", 2, "python-internals"),
-    ("dqtool: internal error: IndexError: x (rerun with --debug)\n", 2, "internal-error"),
-    ("x.py:3: RuntimeWarning: overflow\n  y = a * b\n", 0, "raw-warning"),
-    ("ROOT/out/b.glb: 3 frames\ndqtool: warning: skin 0: normalised\n", 0, "ok"),
-    ("", 3, "wrong-exit-code"),
-    ("", -9, "kill"),
-])
+@pytest.mark.parametrize(
+    "stderr, code, expected",
+    [
+        ("dqtool: ROOT/asset/a.glb: accessor 3: bad\n", 2, "refused"),
+        (
+            "dqtool: ROOT/asset/a.glb: accessor 3: bad\ndqtool: ROOT/asset/a.glb: accessor 4: bad\n",
+            2,
+            "multi-line-stderr",
+        ),
+        ("dqtool: accessor 3: bad\n", 2, "unnamed-file"),
+        ("dqtool: ROOT/asset/a.glb: cannot read: KeyError: 0\n", 2, "python-internals"),
+        ("dqtool: internal error: IndexError: x (rerun with --debug)\n", 2, "internal-error"),
+        ("x.py:3: RuntimeWarning: overflow\n  y = a * b\n", 0, "raw-warning"),
+        ("ROOT/out/b.glb: 3 frames\ndqtool: warning: skin 0: normalised\n", 0, "ok"),
+        ("", 3, "wrong-exit-code"),
+        ("", -9, "kill"),
+    ],
+)
 def test_outcomes_are_classified(stderr, code, expected):
     assert outcome(Run(code=code, stdout="", stderr=stderr, seconds=0.1), "ROOT") == expected
 
@@ -131,13 +137,13 @@ def test_a_measurement_file_may_list_several_problems_each_naming_it():
 
 
 FIXED_FINDINGS = [  # (target, seed, trial) of findings from longer runs, each fixed: they stay fixed
-    ("glb", 99, 39),        # a NaN animation output: a raw numpy cast warning before the refusal
-    ("usdc", 99, 51),       # an empty property name: usd-core's error while authoring the cache, an internal error
-    ("gltf", 2026, 359),    # a skin joint index beyond int64: an internal OverflowError
-    ("usda", 2026, 46),     # a geomBindTransform of 3.4e38: raw numpy warnings in validate
-    ("usda", 2026, 55),     # a bind transform of -1e308: a float32 overflow written to glTF
-    ("glb", 5, 180),        # a node scale of 1e200: finite world transforms whose products overflow in validate
-    ("gltf", 5, 232),       # a NaN inverse bind: a raw numpy cast warning before another refusal
+    ("glb", 99, 39),  # a NaN animation output: a raw numpy cast warning before the refusal
+    ("usdc", 99, 51),  # an empty property name: usd-core's error while authoring the cache, an internal error
+    ("gltf", 2026, 359),  # a skin joint index beyond int64: an internal OverflowError
+    ("usda", 2026, 46),  # a geomBindTransform of 3.4e38: raw numpy warnings in validate
+    ("usda", 2026, 55),  # a bind transform of -1e308: a float32 overflow written to glTF
+    ("glb", 5, 180),  # a node scale of 1e200: finite world transforms whose products overflow in validate
+    ("gltf", 5, 232),  # a NaN inverse bind: a raw numpy cast warning before another refusal
 ]
 
 

@@ -159,8 +159,9 @@ def test_matrix_nodes_are_written_as_matrices(round_trips):
     document = json.loads(written[".gltf"][0].read_text())
     assert sum("matrix" in node for node in document["nodes"]) == 3
     recomposed = quat.compose(original.nodes.translation, original.nodes.rotation, original.nodes.scale)
-    np.testing.assert_allclose(recomposed[original.nodes.has_matrix], original.nodes.matrix[original.nodes.has_matrix],
-                               atol=1e-6)  # fmt: skip
+    np.testing.assert_allclose(
+        recomposed[original.nodes.has_matrix], original.nodes.matrix[original.nodes.has_matrix], atol=1e-6
+    )
 
 
 def check_layout(document):
@@ -190,7 +191,12 @@ def check_layout(document):
         if i in index:
             assert accessor["componentType"] in (U16, U32)
         element = {F32: 4, U32: 4, U16: 2, I16: 2, U8: 1, I8: 1}[accessor["componentType"]] * {
-            "SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}[accessor["type"]]  # fmt: skip
+            "SCALAR": 1,
+            "VEC2": 2,
+            "VEC3": 3,
+            "VEC4": 4,
+            "MAT4": 16,
+        }[accessor["type"]]
         assert ("byteStride" in view) == (i in vertex and element % 4 != 0), (i, view)
     for accessor in accessors:
         if "sparse" in accessor:
@@ -271,14 +277,27 @@ class Doc:
     def view(self, data: bytes, stride=None, target=None) -> int:
         self.blob += b"\0" * (-len(self.blob) % 4)
         self.gltf.bufferViews.append(
-            pygltflib.BufferView(buffer=0, byteOffset=len(self.blob), byteLength=len(data), byteStride=stride,
-                                 target=target)  # fmt: skip
+            pygltflib.BufferView(
+                buffer=0, byteOffset=len(self.blob), byteLength=len(data), byteStride=stride, target=target
+            )
         )
         self.blob += data
         return len(self.gltf.bufferViews) - 1
 
-    def accessor(self, array, component_type, kind, *, normalized=False, view=None, offset=0, count=None,
-                 target=None, sparse=None, min_max=False) -> int:  # fmt: skip
+    def accessor(
+        self,
+        array,
+        component_type,
+        kind,
+        *,
+        normalized=False,
+        view=None,
+        offset=0,
+        count=None,
+        target=None,
+        sparse=None,
+        min_max=False,
+    ) -> int:
         if view is None and array is not None:
             view = self.view(np.ascontiguousarray(array).tobytes(), target=target)
         extra = {}
@@ -286,19 +305,27 @@ class Doc:
             flat = np.asarray(array).reshape(len(array), -1)
             extra = {"min": flat.min(axis=0).tolist(), "max": flat.max(axis=0).tolist()}
         self.gltf.accessors.append(
-            pygltflib.Accessor(bufferView=view, byteOffset=offset, componentType=component_type,
-                               normalized=normalized, count=len(array) if count is None else count, type=kind,
-                               sparse=sparse, **extra)  # fmt: skip
+            pygltflib.Accessor(
+                bufferView=view,
+                byteOffset=offset,
+                componentType=component_type,
+                normalized=normalized,
+                count=len(array) if count is None else count,
+                type=kind,
+                sparse=sparse,
+                **extra,
+            )
         )
         return len(self.gltf.accessors) - 1
 
     def sparse(self, indices: np.ndarray, values: np.ndarray) -> pygltflib.Sparse:
         return pygltflib.Sparse(
             count=len(indices),
-            indices=pygltflib.AccessorSparseIndices(bufferView=self.view(indices.tobytes()),
-                                                    componentType={1: U8, 2: U16, 4: U32}[indices.itemsize]),
+            indices=pygltflib.AccessorSparseIndices(
+                bufferView=self.view(indices.tobytes()), componentType={1: U8, 2: U16, 4: U32}[indices.itemsize]
+            ),
             values=pygltflib.AccessorSparseValues(bufferView=self.view(np.ascontiguousarray(values).tobytes())),
-        )  # fmt: skip
+        )
 
     def primitive(self, *, positions=None, joints=None, weights=None, targets=None, **attributes) -> None:
         """Append a primitive; attributes not given default to plain float/uint8 ones."""
@@ -309,8 +336,11 @@ class Doc:
             **attributes,
         }
         self.gltf.meshes[0].primitives.append(
-            pygltflib.Primitive(attributes=pygltflib.Attributes(**attrs), indices=self.accessor(INDICES, U16, "SCALAR"),
-                                targets=targets or [])  # fmt: skip
+            pygltflib.Primitive(
+                attributes=pygltflib.Attributes(**attrs),
+                indices=self.accessor(INDICES, U16, "SCALAR"),
+                targets=targets or [],
+            )
         )
 
     def save(self, path: Path, buffer: str = "glb") -> Path:
@@ -410,8 +440,11 @@ def test_sparse_accessors_with_and_without_buffer_view(tmp_path):
     delta[2] = [0.25, 0.5, -0.5]
     target = doc.accessor(None, F32, "VEC3", count=4, sparse=doc.sparse(np.array([2], np.uint16), delta[[2]]))
     zeros = doc.accessor(None, F32, "VEC3", count=4)  # no bufferView, no sparse: all zeros
-    doc.primitive(positions=positions, NORMAL=doc.accessor(NORMALS, F32, "VEC3"),
-                  targets=[pygltflib.Attributes(POSITION=target, NORMAL=zeros)])  # fmt: skip
+    doc.primitive(
+        positions=positions,
+        NORMAL=doc.accessor(NORMALS, F32, "VEC3"),
+        targets=[pygltflib.Attributes(POSITION=target, NORMAL=zeros)],
+    )
     asset = read_gltf(doc.save(tmp_path / "in.glb"))
     primitive = asset.meshes[0].primitives[0]
     np.testing.assert_array_equal(primitive.positions, moved)
@@ -444,13 +477,28 @@ def test_quantized_mesh(tmp_path):
     delta_padded = np.zeros((4, 4), np.int16)
     delta_padded[:, :3] = delta_i16
     doc.primitive(
-        positions=doc.accessor(positions_i16, I16, "VEC3", min_max=True,
-                               view=doc.view(np.pad(positions_i16, ((0, 0), (0, 1))).tobytes(), stride=8)),
+        positions=doc.accessor(
+            positions_i16,
+            I16,
+            "VEC3",
+            min_max=True,
+            view=doc.view(np.pad(positions_i16, ((0, 0), (0, 1))).tobytes(), stride=8),
+        ),
         NORMAL=doc.accessor(normals_i8, I8, "VEC3", normalized=True, view=doc.view(normal_padded.tobytes(), stride=4)),
         TEXCOORD_0=doc.accessor(uv_u16, U16, "VEC2", normalized=True),
-        targets=[pygltflib.Attributes(POSITION=doc.accessor(delta_i16, I16, "VEC3", normalized=True, min_max=True,
-                                                             view=doc.view(delta_padded.tobytes(), stride=8)))],
-    )  # fmt: skip
+        targets=[
+            pygltflib.Attributes(
+                POSITION=doc.accessor(
+                    delta_i16,
+                    I16,
+                    "VEC3",
+                    normalized=True,
+                    min_max=True,
+                    view=doc.view(delta_padded.tobytes(), stride=8),
+                )
+            )
+        ],
+    )
     doc.gltf.nodes[3].scale = [0.001, 0.001, 0.001]
     doc.gltf.extensionsUsed = doc.gltf.extensionsRequired = ["KHR_mesh_quantization"]
     asset = read_gltf(doc.save(tmp_path / "in.glb"))
@@ -475,9 +523,14 @@ def test_quantize_targets_option(tmp_path):
     doc = Doc()
     rng = np.random.default_rng(3)
     big, small = rng.uniform(-3, 3, (4, 3)).astype(np.float32), rng.uniform(-0.9, 0.9, (4, 3)).astype(np.float32)
-    doc.primitive(NORMAL=doc.accessor(NORMALS, F32, "VEC3"),
-                  targets=[pygltflib.Attributes(POSITION=doc.accessor(big, F32, "VEC3", min_max=True),
-                                                NORMAL=doc.accessor(small, F32, "VEC3"))])  # fmt: skip
+    doc.primitive(
+        NORMAL=doc.accessor(NORMALS, F32, "VEC3"),
+        targets=[
+            pygltflib.Attributes(
+                POSITION=doc.accessor(big, F32, "VEC3", min_max=True), NORMAL=doc.accessor(small, F32, "VEC3")
+            )
+        ],
+    )
     asset = read_gltf(doc.save(tmp_path / "in.glb"))
     path, again = write_and_reread(asset, tmp_path, "quantized.glb", quantize_targets=True)
     assert_same_asset(asset, again, quantized=True)
@@ -500,13 +553,17 @@ def test_two_joint_sets_and_custom_attribute(tmp_path):
     doc.gltf.nodes += [pygltflib.Node(name=f"finger{i}") for i in range(4)]
     doc.gltf.nodes[2].children = [4, 5, 6, 7]
     doc.gltf.skins[0].joints = [1, 2, 4, 5, 6, 7]  # 6 joints: indices up to 5
-    doc.gltf.skins[0].inverseBindMatrices = doc.accessor(np.tile(np.eye(4, dtype=np.float32).reshape(1, 16), (6, 1)),
-                                                          F32, "MAT4")  # fmt: skip
+    doc.gltf.skins[0].inverseBindMatrices = doc.accessor(
+        np.tile(np.eye(4, dtype=np.float32).reshape(1, 16), (6, 1)), F32, "MAT4"
+    )
     joints1 = np.array([[2, 3, 4, 5]] * 4, np.uint16)
     weights1 = np.array([[0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0]], np.float32)
     radius = np.float32([0.1, 0.2, 0.3, 0.4])
-    doc.primitive(JOINTS_1=doc.accessor(joints1, U16, "VEC4"), WEIGHTS_1=doc.accessor(weights1, F32, "VEC4"),
-                  _DQ_RADIUS=doc.accessor(radius, F32, "SCALAR"))  # fmt: skip
+    doc.primitive(
+        JOINTS_1=doc.accessor(joints1, U16, "VEC4"),
+        WEIGHTS_1=doc.accessor(weights1, F32, "VEC4"),
+        _DQ_RADIUS=doc.accessor(radius, F32, "SCALAR"),
+    )
     asset = read_gltf(doc.save(tmp_path / "in.glb"))
     primitive = asset.meshes[0].primitives[0]
     assert primitive.joints.shape == primitive.weights.shape == (4, 8)
@@ -537,15 +594,22 @@ def test_cubicspline_and_morph_weights_animation(tmp_path):
     weights = np.arange(18, dtype=np.float32) / 18  # (T * 3 * targets,)
     rotation = np.int16([[0, 0, 0, 32767], [0, 0, 23170, 23170], [0, 0, -32768, 0]])
     inputs = doc.accessor(times, F32, "SCALAR", min_max=True)
-    outputs = [doc.accessor(translation, F32, "VEC3"), doc.accessor(weights, F32, "SCALAR"),
-               doc.accessor(rotation, I16, "VEC4", normalized=True)]  # fmt: skip
-    doc.gltf.animations = [pygltflib.Animation(
-        name="wave",
-        samplers=[pygltflib.AnimationSampler(input=inputs, output=outputs[0], interpolation="CUBICSPLINE"),
-                  pygltflib.AnimationSampler(input=inputs, output=outputs[1], interpolation="CUBICSPLINE"),
-                  pygltflib.AnimationSampler(input=inputs, output=outputs[2], interpolation="STEP")],
-        channels=[channel(0, 1, "translation"), channel(1, 3, "weights"), channel(2, 2, "rotation")],
-    )]  # fmt: skip
+    outputs = [
+        doc.accessor(translation, F32, "VEC3"),
+        doc.accessor(weights, F32, "SCALAR"),
+        doc.accessor(rotation, I16, "VEC4", normalized=True),
+    ]
+    doc.gltf.animations = [
+        pygltflib.Animation(
+            name="wave",
+            samplers=[
+                pygltflib.AnimationSampler(input=inputs, output=outputs[0], interpolation="CUBICSPLINE"),
+                pygltflib.AnimationSampler(input=inputs, output=outputs[1], interpolation="CUBICSPLINE"),
+                pygltflib.AnimationSampler(input=inputs, output=outputs[2], interpolation="STEP"),
+            ],
+            channels=[channel(0, 1, "translation"), channel(1, 3, "weights"), channel(2, 2, "rotation")],
+        )
+    ]
     asset = read_gltf(doc.save(tmp_path / "in.glb"))
     mesh = asset.meshes[0]
     assert mesh.target_names == ["smile", "frown"] and mesh.extras == {"extras": {"author": "test"}}
@@ -578,8 +642,9 @@ def test_matrix_node_with_shear(tmp_path):
     asset = read_gltf(doc.save(tmp_path / "in.glb"))
     np.testing.assert_array_equal(asset.nodes.has_matrix, [True, True, False, False])
     np.testing.assert_array_equal(asset.nodes.matrix[0], sheared)
-    np.testing.assert_allclose(quat.compose(asset.nodes.translation[1], asset.nodes.rotation[1], asset.nodes.scale[1]),
-                               rigid, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        quat.compose(asset.nodes.translation[1], asset.nodes.rotation[1], asset.nodes.scale[1]), rigid, atol=1e-12
+    )
     np.testing.assert_array_equal(asset.nodes.translation[0], [3.0, 2.0, 1.0])
     path, again = write_and_reread(asset, tmp_path, "matrix.gltf")
     assert_same_asset(asset, again)
@@ -599,8 +664,12 @@ def test_passthrough_of_materials_cameras_and_extras(tmp_path):
     png = tiny_png()
     doc.gltf.images = [pygltflib.Image(bufferView=doc.view(png), mimeType="image/png", name="tex")]
     doc.gltf.textures = [pygltflib.Texture(source=0)]
-    doc.gltf.materials = [pygltflib.Material(name="skin", pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(
-        baseColorTexture=pygltflib.TextureInfo(index=0)))]  # fmt: skip
+    doc.gltf.materials = [
+        pygltflib.Material(
+            name="skin",
+            pbrMetallicRoughness=pygltflib.PbrMetallicRoughness(baseColorTexture=pygltflib.TextureInfo(index=0)),
+        )
+    ]
     doc.gltf.meshes[0].primitives[0].material = 0
     doc.gltf.meshes[0].primitives[0].extras = {"layer": 2}
     doc.gltf.cameras = [pygltflib.Camera(type="perspective", perspective=pygltflib.Perspective(yfov=0.8, znear=0.1))]
@@ -624,15 +693,20 @@ def test_passthrough_of_materials_cameras_and_extras(tmp_path):
 
 def test_read_accessor_every_component_type_and_matrix_padding():
     values = {
-        I8: np.int8([[-128, 127]]), U8: np.uint8([[0, 255]]), I16: np.int16([[-32768, 32767]]),
-        U16: np.uint16([[0, 65535]]), U32: np.uint32([[0, 4294967295]]), F32: np.float32([[-1.5, 2.25]]),
-    }  # fmt: skip
+        I8: np.int8([[-128, 127]]),
+        U8: np.uint8([[0, 255]]),
+        I16: np.int16([[-32768, 32767]]),
+        U16: np.uint16([[0, 65535]]),
+        U32: np.uint32([[0, 4294967295]]),
+        F32: np.float32([[-1.5, 2.25]]),
+    }
     blob = bytearray()
     doc = {"accessors": [], "bufferViews": [], "buffers": []}
     for component_type, array in values.items():
         doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": array.nbytes})
-        doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": component_type,
-                                 "count": 1, "type": "VEC2"})  # fmt: skip
+        doc["accessors"].append(
+            {"bufferView": len(doc["bufferViews"]) - 1, "componentType": component_type, "count": 1, "type": "VEC2"}
+        )
         blob += array.tobytes() + b"\0" * (-array.nbytes % 4)
     # MAT3 of int16 (columns padded from 6 to 8 bytes), read normalized; MAT2 of uint8 (columns padded to 4 bytes).
     mat3 = np.arange(1, 10, dtype=np.int16).reshape(3, 3)  # rows = columns as stored
@@ -641,11 +715,18 @@ def test_read_accessor_every_component_type_and_matrix_padding():
         padded = np.zeros((array.shape[0], 4), array.dtype)  # both pad each column to 4 components
         padded[:, : array.shape[1]] = array
         doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": padded.nbytes})
-        doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": component_type,
-                                 "count": 1, "type": kind, "normalized": kind == "MAT3"})  # fmt: skip
+        doc["accessors"].append(
+            {
+                "bufferView": len(doc["bufferViews"]) - 1,
+                "componentType": component_type,
+                "count": 1,
+                "type": kind,
+                "normalized": kind == "MAT3",
+            }
+        )
         blob += padded.tobytes()
     buffers = [bytes(blob)]
-    for index, (component_type, array) in enumerate(values.items()):
+    for index, array in enumerate(values.values()):
         decoded = read_accessor(doc, buffers, index, None)
         assert decoded.dtype == array.dtype and decoded.shape == (1, 2)
         np.testing.assert_array_equal(decoded, array)
@@ -739,7 +820,8 @@ def test_invalid_json(tmp_path):
         read_gltf(path)
     glb = tmp_path / "broken.glb"
     payload = b'{"asset": '
-    glb.write_bytes(struct.pack("<4sII", b"glTF", 2, 20 + len(payload)) + struct.pack("<I4s", len(payload), b"JSON")
-                    + payload)  # fmt: skip
+    glb.write_bytes(
+        struct.pack("<4sII", b"glTF", 2, 20 + len(payload)) + struct.pack("<I4s", len(payload), b"JSON") + payload
+    )
     with pytest.raises(InputError, match="invalid JSON"):
         read_gltf(glb)

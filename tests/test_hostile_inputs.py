@@ -75,8 +75,10 @@ OUTSIDE = {
 def test_a_buffer_outside_the_folder_is_refused(run_cli, rig, tmp_path, spelling):
     uri = OUTSIDE[spelling](tmp_path)
     line = refused(run_cli, buffer_uri(rig, uri))
-    assert line == (f"dqtool: {rig}: buffer 0 uri {uri!r}: resolves outside the asset's folder; "
-                    "pass --allow-external-paths to read it")
+    assert line == (
+        f"dqtool: {rig}: buffer 0 uri {uri!r}: resolves outside the asset's folder; "
+        "pass --allow-external-paths to read it"
+    )
 
 
 def test_a_symlink_pointing_out_is_refused(run_cli, rig, tmp_path):
@@ -102,8 +104,10 @@ def test_allow_external_paths_reads_outside(run_cli, rig, tmp_path):
 def test_a_buffer_with_a_scheme_is_never_fetched(run_cli, rig, uri):
     line = refused(run_cli, buffer_uri(rig, uri), "--allow-external-paths")
     scheme = uri.split(":")[0]
-    assert line.endswith(f"buffer 0 uri {uri!r}: {scheme}: URIs are never fetched; put the file next to the asset "
-                         "and name it by a relative path")
+    assert line.endswith(
+        f"buffer 0 uri {uri!r}: {scheme}: URIs are never fetched; put the file next to the asset "
+        "and name it by a relative path"
+    )
 
 
 def test_a_fifo_is_refused_without_blocking(run_cli, rig):
@@ -146,8 +150,10 @@ def test_a_huge_buffer_file_is_read_only_up_to_byte_length(run_cli, rig):
 def test_an_image_uri_outside_the_folder_is_refused(run_cli, rig):
     gltf = edit(rig, lambda doc: doc.update(images=[{"uri": "../outside/secret.bin"}]))
     line = refused(run_cli, gltf)
-    assert line.endswith("image 0 uri '../outside/secret.bin': resolves outside the asset's folder; "
-                         "pass --allow-external-paths to read it")
+    assert line.endswith(
+        "image 0 uri '../outside/secret.bin': resolves outside the asset's folder; "
+        "pass --allow-external-paths to read it"
+    )
 
 
 def test_an_image_uri_with_a_scheme_is_refused(run_cli, rig):
@@ -177,8 +183,9 @@ def test_an_unbacked_accessor_above_the_ceiling_is_refused(run_cli, rig):
     edit(gltf, lambda doc: doc["accessors"][index].pop("bufferView"))
     line = refused(run_cli, gltf, "--max-memory", "256MiB", command="inspect")
     assert f"accessor {index}: decoding {1 << 25} VEC3 elements" in line
-    assert line.endswith("needs about 1.5 GiB of memory, above the ceiling of 256 MiB "
-                         "(raise it with dqtool --max-memory SIZE)")
+    assert line.endswith(
+        "needs about 1.5 GiB of memory, above the ceiling of 256 MiB (raise it with dqtool --max-memory SIZE)"
+    )
 
 
 def test_a_count_beyond_the_bytes_is_refused(run_cli, rig):
@@ -241,7 +248,8 @@ def test_a_node_cycle_is_refused(run_cli, rig):
     gltf = edit(rig, child_of_its_child)
     name = json.loads(gltf.read_text())["nodes"][0].get("name", "")
     assert refused(run_cli, gltf, command="inspect").endswith(
-        f"node 0 {name!r}: the node hierarchy has a cycle through it")
+        f"node 0 {name!r}: the node hierarchy has a cycle through it"
+    )
 
 
 def test_a_long_node_cycle_is_refused_quickly(run_cli, rig):
@@ -284,7 +292,8 @@ def test_bake_refuses_too_many_frames_before_any_work(run_cli, tmp_path):
     code, _, stderr = run_cli("bake", gltf, "-o", tmp_path / "out" / "baked.glb")
     assert code == 2 and stderr.strip().splitlines() == [
         f"dqtool: {gltf}: animation 0 'bend': 0 s to 10000 s at 30 fps makes 300002 frames, above the ceiling of "
-        f"{MAX_FRAMES} a bake samples"]
+        f"{MAX_FRAMES} a bake samples"
+    ]
     assert not any((tmp_path / "out").iterdir())
 
 
@@ -322,7 +331,8 @@ def test_a_usd_sublayer_outside_the_folder_is_refused(run_cli, made_usd, tmp_pat
     code, stdout, stderr = run_cli("convert", usd, tmp_path / "out" / "copy.glb")
     assert code == 2 and stderr.strip().splitlines() == [
         f"dqtool: {usd}: subLayer '../outside/secret.usda': resolves outside the asset's folder; "
-        "pass --allow-external-paths to read it"]
+        "pass --allow-external-paths to read it"
+    ]
     assert not any((tmp_path / "out").iterdir()) and "SecretPrim" not in stdout + stderr
 
 
@@ -360,8 +370,10 @@ def test_allow_external_paths_reaches_the_workers_of_a_batch(run_cli, rig, tmp_p
 
 def test_a_reader_warning_is_dropped_when_the_command_then_refuses(run_cli, rig, tmp_path):
     """A repaired rotation is said after a command that succeeds; before a refusal it would make two lines."""
+
     def unnormalised(doc):
         doc["nodes"][1]["rotation"] = [0.0, 0.0, 0.0, 2.0]
+
     bad = edit(rig, unnormalised)
     code, _, err = run_cli("pose", bad, "--time", "0", "-o", tmp_path / "posed.glb")
     assert code == 0 and err.count("dqtool: warning:") == 1 and "normalised" in err, err

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import pytest
+from test_individualize import BOX_ARM_PROFILE
 
 from dqtool.errors import InputError
 from dqtool.individualize.profiles import load_profile, parse_profile
 from dqtool.individualize.yaml_depth import MAX_DEPTH, too_deep
-from test_individualize import BOX_ARM_PROFILE
 
 GOOD = "schema: dqtool-measurements/1\nunits: cm\nmeasurements:\n  upper_arm_length: 30\n"
 
@@ -38,18 +38,20 @@ def test_deep_nesting_is_refused_before_yaml_composes_it(run_cli, template_arm, 
     (tmp_path / "patient.yaml").write_text(GOOD + f"  forearm_length: {nested}\n")
     code, _, err = run_cli("individualize", template_arm, tmp_path / "patient.yaml", "-o", tmp_path / "twin.glb")
     assert code == 2 and err.strip().splitlines() == [
-        f"dqtool: {tmp_path / 'patient.yaml'}: not a measurement file: nested deeper than {MAX_DEPTH} levels"]
+        f"dqtool: {tmp_path / 'patient.yaml'}: not a measurement file: nested deeper than {MAX_DEPTH} levels"
+    ]
 
 
 def test_nesting_counts_neither_quoted_brackets_nor_comments():
-    assert not too_deep("a: '" + "[" * 100 + "'\nb: \"" + "{" * 100 + "\"  # " + "[" * 100 + "\n")
+    assert not too_deep("a: '" + "[" * 100 + "'\nb: \"" + "{" * 100 + '"  # ' + "[" * 100 + "\n")
     assert too_deep("a: " + "[" * (MAX_DEPTH + 1) + "]" * (MAX_DEPTH + 1))
     assert too_deep("".join(" " * (2 * i) + f"k{i}:\n" for i in range(MAX_DEPTH + 2)))
 
 
 @pytest.mark.parametrize("name", ["x" * 5000, "a\x00b", "nope"])
-def test_a_profile_named_by_the_measurement_file_that_is_no_profile_names_that_file(run_cli, template_arm,
-                                                                                     tmp_path, name):
+def test_a_profile_named_by_the_measurement_file_that_is_no_profile_names_that_file(
+    run_cli, template_arm, tmp_path, name
+):
     (tmp_path / "patient.yaml").write_text(GOOD + f"profile: {name!r}\n".replace("\\x00", "\\0"))
     code, _, err = run_cli("individualize", template_arm, tmp_path / "patient.yaml", "-o", tmp_path / "twin.glb")
     lines = err.strip().splitlines()

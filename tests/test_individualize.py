@@ -6,11 +6,11 @@ import copy
 
 import numpy as np
 import pytest
+from test_rest_pose_units import in_centimetres_under_a_scaled_root
 
 from dqtool import animation as anim
-from dqtool.errors import InputError
+from dqtool.errors import InputError, InputErrors
 from dqtool.individualize import sections
-from dqtool.errors import InputErrors
 from dqtool.individualize.fit import Request, individualize
 from dqtool.individualize.measure import measure, rest_geometry
 from dqtool.individualize.profiles import builtin_names, detect_profile, load_profile, parse_profile
@@ -18,7 +18,6 @@ from dqtool.individualize.report import tolerance_mm
 from dqtool.rig.validate import validate
 from dqtool.skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii, pose_asset
 from fixtures.rigs import axis_angle, cylinder_mesh, simple_arm
-from test_rest_pose_units import in_centimetres_under_a_scaled_root
 
 BOX_ARM_PROFILE = """\
 schema: dqtool-profile/1
@@ -54,8 +53,9 @@ def test_girth_of_a_cylinder_is_its_polygon_perimeter():
 def test_a_tilted_plane_measures_the_ellipse_round_the_limb():
     points, _, triangles = cylinder_mesh(1.0, 8.0, 64, 256)
     tilt = np.radians(30.0)
-    perimeter, _ = sections.girth(points, triangles, np.array([0.0, 4.0, 0.0]),
-                                  np.array([np.sin(tilt), np.cos(tilt), 0.0]))
+    perimeter, _ = sections.girth(
+        points, triangles, np.array([0.0, 4.0, 0.0]), np.array([np.sin(tilt), np.cos(tilt), 0.0])
+    )
     a, b = 1.0 / np.cos(tilt), 1.0  # the ellipse's semi-axes; Ramanujan's perimeter
     h = ((a - b) / (a + b)) ** 2
     assert perimeter == pytest.approx(np.pi * (a + b) * (1 + 3 * h / (10 + np.sqrt(4 - 3 * h))), rel=2e-3)
@@ -146,9 +146,13 @@ def bent_at_the_elbow(asset, degrees):
 # --- fitting ----------------------------------------------------------------------------------------------------------
 
 
-ARM_REQUESTS = [Request("upper_arm_length", "both", 1500.0), Request("forearm_length", "both", 1800.0),
-                Request("upper_arm_girth", "both", 1300.0), Request("forearm_girth", "both", 2300.0),
-                Request("wrist_girth", "both", 1600.0)]
+ARM_REQUESTS = [
+    Request("upper_arm_length", "both", 1500.0),
+    Request("forearm_length", "both", 1800.0),
+    Request("upper_arm_girth", "both", 1300.0),
+    Request("forearm_girth", "both", 2300.0),
+    Request("wrist_girth", "both", 1600.0),
+]
 
 
 def check_met(result):
@@ -177,8 +181,11 @@ def test_fit_keeps_joints_connected_and_bone_directions(box_profile):
     ratios = np.linalg.norm(bones_after, axis=1) / np.linalg.norm(bones_before, axis=1)
     np.testing.assert_allclose(ratios[:2], [0.75, 0.9])
     assert ratios[2] == pytest.approx(result.k)  # the unmeasured hand takes the global factor
-    np.testing.assert_allclose(bones_after / np.linalg.norm(bones_after, axis=1, keepdims=True),
-                               bones_before / np.linalg.norm(bones_before, axis=1, keepdims=True), atol=1e-12)
+    np.testing.assert_allclose(
+        bones_after / np.linalg.norm(bones_after, axis=1, keepdims=True),
+        bones_before / np.linalg.norm(bones_before, axis=1, keepdims=True),
+        atol=1e-12,
+    )
 
 
 def test_the_twin_binds_at_its_rest_pose_and_validates_clean(box_profile):
@@ -192,8 +199,7 @@ def test_stature_sets_the_unmeasured_segments_and_lengths_set_it_otherwise(box_p
     _, result = individualize(simple_arm(), box_profile, ARM_REQUESTS[:2])
     assert result.k == pytest.approx(np.sqrt(0.75 * 0.9))
     height_profile = parse_profile(BOX_ARM_PROFILE + "  span: {kind: height}\n", "p.yaml")
-    twin, result = individualize(simple_arm(), height_profile,
-                                 ARM_REQUESTS[:2] + [Request("span", "both", 450.0)])
+    twin, result = individualize(simple_arm(), height_profile, ARM_REQUESTS[:2] + [Request("span", "both", 450.0)])
     check_met(result)  # the arm lies along x: its "height" is its thickness, set by k alone
     assert result.k == pytest.approx(0.9, rel=1e-3)
 
@@ -231,8 +237,9 @@ def test_fit_recomputes_stored_joint_radii_and_scales_morph_targets(box_profile)
 
 def test_problems_before_a_fit_are_reported_together(box_profile):
     with pytest.raises(InputErrors) as caught:
-        individualize(simple_arm(), box_profile,
-                      [Request("stature", "both", 1700.0), Request("upper_arm_length", "left", 300.0)])
+        individualize(
+            simple_arm(), box_profile, [Request("stature", "both", 1700.0), Request("upper_arm_length", "left", 300.0)]
+        )
     assert len(caught.value.lines()) == 2
 
 
@@ -267,15 +274,20 @@ measurements:
 
 def test_a_shared_rig_with_a_users_profile_fits_within_tolerance():
     from conftest import SHARED_ASSETS
+
     from dqtool.io.files import load
 
     figure = load(SHARED_ASSETS / "gltf" / "RiggedFigure" / "RiggedFigure.glb")  # flat-shaded: split vertices
     profile = parse_profile(FIGURE_PROFILE, "figure.yaml")
     template = by_name(measure(figure, profile))
     assert template[("thigh_girth", "left")] > 0
-    requests = [Request("stature", "both", 1700.0), Request("upper_arm_length", "left", 300.0),
-                Request("upper_arm_length", "right", 310.0), Request("thigh_length", "both", 420.0),
-                Request("thigh_girth", "both", 1.1 * template[("thigh_girth", "left")])]
+    requests = [
+        Request("stature", "both", 1700.0),
+        Request("upper_arm_length", "left", 300.0),
+        Request("upper_arm_length", "right", 310.0),
+        Request("thigh_length", "both", 420.0),
+        Request("thigh_girth", "both", 1.1 * template[("thigh_girth", "left")]),
+    ]
     twin, result = individualize(figure, profile, requests)
     check_met(result)
     before = {(f.code, f.severity) for f in validate(figure).findings}

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from gltf_validator import errors, validate_many, validator_available
 
 from dqtool import animation as anim
 from dqtool.individualize.fit import Request, individualize
@@ -17,7 +18,6 @@ from dqtool.io.files import save
 from dqtool.rig.validate import validate
 from dqtool.skinning.pipeline import pose_asset
 from fixtures.mixamo import mixamo_character
-from gltf_validator import errors, validate_many, validator_available
 
 SUBJECTS = (("female", "p5"), ("male", "p95"))
 
@@ -84,8 +84,9 @@ def test_the_walk_does_not_slide_on_longer_legs(twins):
     rest = anim.global_matrices(template, None, np.zeros(1))[0]
     rest_twin = anim.global_matrices(twin, None, np.zeros(1))[0]
     hip, ankle = template.nodes.names.index("hip_l"), template.nodes.names.index("ankle_l")
-    leg_scale = (np.linalg.norm(rest_twin[hip, :3, 3] - rest_twin[ankle, :3, 3])
-                 / np.linalg.norm(rest[hip, :3, 3] - rest[ankle, :3, 3]))
+    leg_scale = np.linalg.norm(rest_twin[hip, :3, 3] - rest_twin[ankle, :3, 3]) / np.linalg.norm(
+        rest[hip, :3, 3] - rest[ankle, :3, 3]
+    )
     stride_before = np.ptp(before[:, 2])
     stride_after = np.ptp(after[:, 2])
     assert stride_before > 0.05

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
-
 from conftest import SHARED_ASSETS
+
 from dqtool.io.files import save
 from dqtool.skinning.pipeline import pose_asset
 from fixtures.rigs import bent_cylinder

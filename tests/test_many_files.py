@@ -7,8 +7,11 @@ import json
 from conftest import SHARED_ASSETS
 
 GLTF = SHARED_ASSETS / "gltf"
-SMALL = [GLTF / "SimpleSkin" / "SimpleSkin.gltf", GLTF / "RiggedSimple" / "RiggedSimple.glb",
-         GLTF / "RiggedFigure" / "RiggedFigure.glb"]
+SMALL = [
+    GLTF / "SimpleSkin" / "SimpleSkin.gltf",
+    GLTF / "RiggedSimple" / "RiggedSimple.glb",
+    GLTF / "RiggedFigure" / "RiggedFigure.glb",
+]
 
 
 def test_validate_many_in_a_process_pool(run_cli, tmp_path):
@@ -40,8 +43,9 @@ def test_validate_many_refuses_single_file_formats(run_cli):
 def test_bake_many_into_a_folder(run_cli, tmp_path):
     missing = tmp_path / "missing.glb"
     out_dir = tmp_path / "baked"
-    code, out, err = run_cli("bake", SMALL[0], missing, SMALL[2], "--out-dir", out_dir, "--format", "json",
-                             "--jobs", "2")
+    code, out, err = run_cli(
+        "bake", SMALL[0], missing, SMALL[2], "--out-dir", out_dir, "--format", "json", "--jobs", "2"
+    )
     results = [json.loads(line) for line in out.splitlines()]
     assert code == 2
     assert [r["source"] for r in results] == [str(SMALL[0]), str(missing), str(SMALL[2])]

@@ -12,9 +12,19 @@ import pytest
 from dqtool.cli.main import DqtoolGroup
 from dqtool.errors import DqtoolError, InputError
 from dqtool.individualize import reference
-from dqtool.individualize.measurements import (SCHEMA, STANDARD_NAMES, STANDARD_SIDES, UNITS, MeasurementErrors,
-                                               Target, dump_measurements, is_identifying, parse_measurements,
-                                               peek_profile, read_measurements)
+from dqtool.individualize.measurements import (
+    SCHEMA,
+    STANDARD_NAMES,
+    STANDARD_SIDES,
+    UNITS,
+    MeasurementErrors,
+    Target,
+    dump_measurements,
+    is_identifying,
+    parse_measurements,
+    peek_profile,
+    read_measurements,
+)
 from dqtool.individualize.reference import REFERENCE, percentile_targets
 
 REPO = Path(__file__).resolve().parents[1]
@@ -65,9 +75,12 @@ def test_the_spec_example_reads_in_millimetres(tmp_path):
     assert result.warnings == []
     assert result.targets == [
         Target("stature", "both", 1710.0, 6),
-        Target("upper_arm_length", "left", 309.0, 7), Target("upper_arm_length", "right", 313.0, 7),
-        Target("forearm_length", "left", 258.0, 8), Target("forearm_length", "right", 258.0, 8),
-        Target("thigh_girth", "left", 550.0, 9), Target("thigh_girth", "right", 550.0, 9),
+        Target("upper_arm_length", "left", 309.0, 7),
+        Target("upper_arm_length", "right", 313.0, 7),
+        Target("forearm_length", "left", 258.0, 8),
+        Target("forearm_length", "right", 258.0, 8),
+        Target("thigh_girth", "left", 550.0, 9),
+        Target("thigh_girth", "right", 550.0, 9),
     ]
 
 
@@ -93,24 +106,35 @@ def test_units_default_to_millimetres():
 
 
 def test_a_value_may_name_its_own_unit_and_left_right_may_share_one():
-    result = measurements("units: cm\nmeasurements:\n"
-                          "  hand_length: {left: 18.6, right: {value: 189, units: mm}}\n"
-                          "  wrist_girth: {left: 6.5, right: 6.6, units: in}\n"
-                          "  foot_length: {value: 0.26, units: m}\n"
-                          "  calf_girth: {left: {value: 15, units: in}, right: 38, units: cm}\n")
-    assert values(result) == pytest.approx({
-        ("hand_length", "left"): 186.0, ("hand_length", "right"): 189.0,
-        ("wrist_girth", "left"): 165.1, ("wrist_girth", "right"): 167.64,
-        ("foot_length", "left"): 260.0, ("foot_length", "right"): 260.0,
-        ("calf_girth", "left"): 381.0, ("calf_girth", "right"): 380.0,
-    })
+    result = measurements(
+        "units: cm\nmeasurements:\n"
+        "  hand_length: {left: 18.6, right: {value: 189, units: mm}}\n"
+        "  wrist_girth: {left: 6.5, right: 6.6, units: in}\n"
+        "  foot_length: {value: 0.26, units: m}\n"
+        "  calf_girth: {left: {value: 15, units: in}, right: 38, units: cm}\n"
+    )
+    assert values(result) == pytest.approx(
+        {
+            ("hand_length", "left"): 186.0,
+            ("hand_length", "right"): 189.0,
+            ("wrist_girth", "left"): 165.1,
+            ("wrist_girth", "right"): 167.64,
+            ("foot_length", "left"): 260.0,
+            ("foot_length", "right"): 260.0,
+            ("calf_girth", "left"): 381.0,
+            ("calf_girth", "right"): 380.0,
+        }
+    )
 
 
 def test_a_bare_number_gives_every_side_the_profile_defines():
     known = {"stature": frozenset({"both"}), "forearm_length": frozenset({"left"}), "span": frozenset({"both"})}
     result = measurements("measurements:\n  stature: 1710\n  forearm_length: 258\n  span: 1800\n", known=known)
-    assert [(t.name, t.side) for t in result.targets] == [("stature", "both"), ("forearm_length", "left"),
-                                                        ("span", "both")]
+    assert [(t.name, t.side) for t in result.targets] == [
+        ("stature", "both"),
+        ("forearm_length", "left"),
+        ("span", "both"),
+    ]
 
 
 def test_either_side_may_be_missing():
@@ -125,8 +149,9 @@ def test_standard_sides():
 
 def test_numbers_in_exponent_notation_and_with_a_byte_order_mark(tmp_path):
     path = tmp_path / "m.yaml"
-    path.write_bytes(b"\xef\xbb\xbf" + b"schema: dqtool-measurements/1\nmeasurements:\n  stature: 1.71e3\n"
-                                      b"  neck_girth: 38e1\n")
+    path.write_bytes(
+        b"\xef\xbb\xbf" + b"schema: dqtool-measurements/1\nmeasurements:\n  stature: 1.71e3\n  neck_girth: 38e1\n"
+    )
     assert values(read_measurements(path)) == {("stature", "both"): 1710.0, ("neck_girth", "both"): 380.0}
 
 
@@ -143,16 +168,18 @@ def test_peek_profile(tmp_path):
 
 
 def test_every_problem_is_reported_at_once_in_line_order():
-    text = ("schema: dqtool-measurements/1\n"      # 1
-            "units: inch\n"                        # 2
-            "colour: blue\n"                       # 3
-            "measurements:\n"                      # 4
-            "  uper_arm_length: 30\n"              # 5
-            "  forearm_length: -3\n"               # 6
-            "  hand_length: abc\n"                 # 7
-            "  neck_girth: {left: 38}\n"           # 8
-            "  wrist_girth: {left: 16, rigth: 16}\n"  # 9
-            "  stature: 170\n")                    # 10
+    text = (
+        "schema: dqtool-measurements/1\n"  # 1
+        "units: inch\n"  # 2
+        "colour: blue\n"  # 3
+        "measurements:\n"  # 4
+        "  uper_arm_length: 30\n"  # 5
+        "  forearm_length: -3\n"  # 6
+        "  hand_length: abc\n"  # 7
+        "  neck_girth: {left: 38}\n"  # 8
+        "  wrist_girth: {left: 16, rigth: 16}\n"  # 9
+        "  stature: 170\n"
+    )  # 10
     assert problems(text) == [
         "m.yaml:2: units 'inch' is not known (use one of mm, cm, m, in)",
         "m.yaml:3: colour: unknown key (known: schema, subject, units, profile, measurements)",
@@ -164,42 +191,50 @@ def test_every_problem_is_reported_at_once_in_line_order():
     ]
 
 
-@pytest.mark.parametrize("value, expected", [
-    ("abc", "stature: 'abc' is not a number"),
-    ("'1710'", "stature: '1710' is quoted text, not a number (remove the quotes)"),
-    ("171 cm", "stature: '171 cm' is not a number (give the unit apart: {value: 171, units: cm})"),
-    ("true", "stature: true is not a number"),
-    ("yes", "stature: yes is not a number"),
-    (".nan", "stature: .nan is not a finite number"),
-    (".inf", "stature: .inf is not a finite number"),
-    ("-.inf", "stature: -.inf is not a finite number"),
-    ("1e999", "stature: 1e999 is not a finite number"),
-    ("0", "stature: 0 must be positive"),
-    ("-1710", "stature: -1710 must be positive"),
-    ("", "stature: no value given"),
-    ("[1710]", "stature: expected a number, found a list"),
-    ("0x6BE", "stature: '0x6BE' is not a number"),
-    ("{}", "stature: needs a number, {left: .., right: ..} or {value: .., units: ..}"),
-    ("{units: cm}", "stature: needs a number, {left: .., right: ..} or {value: .., units: ..}"),
-    ("{value: 171, left: 3}", "stature: give either 'value' or 'left'/'right', not both"),
-    ("{value: 171, units: furlong}", "units 'furlong' is not known (use one of mm, cm, m, in)"),
-    ("{valeu: 171}", "valeu: unknown key in stature; did you mean value?"),
-])
+@pytest.mark.parametrize(
+    "value, expected",
+    [
+        ("abc", "stature: 'abc' is not a number"),
+        ("'1710'", "stature: '1710' is quoted text, not a number (remove the quotes)"),
+        ("171 cm", "stature: '171 cm' is not a number (give the unit apart: {value: 171, units: cm})"),
+        ("true", "stature: true is not a number"),
+        ("yes", "stature: yes is not a number"),
+        (".nan", "stature: .nan is not a finite number"),
+        (".inf", "stature: .inf is not a finite number"),
+        ("-.inf", "stature: -.inf is not a finite number"),
+        ("1e999", "stature: 1e999 is not a finite number"),
+        ("0", "stature: 0 must be positive"),
+        ("-1710", "stature: -1710 must be positive"),
+        ("", "stature: no value given"),
+        ("[1710]", "stature: expected a number, found a list"),
+        ("0x6BE", "stature: '0x6BE' is not a number"),
+        ("{}", "stature: needs a number, {left: .., right: ..} or {value: .., units: ..}"),
+        ("{units: cm}", "stature: needs a number, {left: .., right: ..} or {value: .., units: ..}"),
+        ("{value: 171, left: 3}", "stature: give either 'value' or 'left'/'right', not both"),
+        ("{value: 171, units: furlong}", "units 'furlong' is not known (use one of mm, cm, m, in)"),
+        ("{valeu: 171}", "valeu: unknown key in stature; did you mean value?"),
+    ],
+)
 def test_bad_values(value, expected):
     assert one_problem(f"schema: dqtool-measurements/1\nmeasurements:\n  stature: {value}\n") == f"m.yaml:3: {expected}"
 
 
 def test_bad_side_values_name_the_side():
-    assert one_problem("schema: dqtool-measurements/1\nmeasurements:\n  hand_length: {left: 186, right: x}\n") == \
-        "m.yaml:3: hand_length (right): 'x' is not a number"
-    assert one_problem("schema: dqtool-measurements/1\nmeasurements:\n  hand_length:\n    left: {units: cm}\n") \
+    assert (
+        one_problem("schema: dqtool-measurements/1\nmeasurements:\n  hand_length: {left: 186, right: x}\n")
+        == "m.yaml:3: hand_length (right): 'x' is not a number"
+    )
+    assert (
+        one_problem("schema: dqtool-measurements/1\nmeasurements:\n  hand_length:\n    left: {units: cm}\n")
         == "m.yaml:4: hand_length (left): needs 'value' (and optionally 'units')"
+    )
 
 
 def test_a_side_the_profile_does_not_define():
     known = {"forearm_length": frozenset({"left"})}
-    line = one_problem("schema: dqtool-measurements/1\nmeasurements:\n  forearm_length: {left: 258, right: 260}\n",
-                       known=known)
+    line = one_problem(
+        "schema: dqtool-measurements/1\nmeasurements:\n  forearm_length: {left: 258, right: 260}\n", known=known
+    )
     assert line == "m.yaml:3: forearm_length: side 'right' is not defined by the profile (it defines left)"
 
 
@@ -214,8 +249,10 @@ def test_odd_keys_stay_on_one_line_and_are_reported_once():
 
 def test_a_standard_name_the_profile_lacks_and_a_profile_specific_name():
     known = {"stature": frozenset({"both"}), "biacromial_breadth": frozenset({"both"})}
-    found = problems("schema: dqtool-measurements/1\nmeasurements:\n  stature: 1710\n  knee_girth: 380\n"
-                     "  biacromial_bredth: 400\n", known=known)
+    found = problems(
+        "schema: dqtool-measurements/1\nmeasurements:\n  stature: 1710\n  knee_girth: 380\n  biacromial_bredth: 400\n",
+        known=known,
+    )
     assert found == [
         "m.yaml:4: knee_girth: the profile does not define this measurement (it defines: stature, biacromial_breadth)",
         "m.yaml:5: biacromial_bredth: unknown measurement; did you mean biacromial_breadth?",
@@ -223,13 +260,17 @@ def test_a_standard_name_the_profile_lacks_and_a_profile_specific_name():
 
 
 def test_unknown_top_level_key_with_the_nearest_valid_one():
-    assert one_problem("schema: dqtool-measurements/1\nunit: cm\nmeasurements: {stature: 1710}\n") == \
-        "m.yaml:2: unit: unknown key; did you mean units?"
+    assert (
+        one_problem("schema: dqtool-measurements/1\nunit: cm\nmeasurements: {stature: 1710}\n")
+        == "m.yaml:2: unit: unknown key; did you mean units?"
+    )
 
 
 def test_line_numbers_point_at_each_value():
-    result = measurements("measurements:\n\n  upper_arm_length:\n    left: 309\n    # a comment\n    right: 313\n"
-                          "  neck_girth:\n    {value: 38, units: cm}\n")
+    result = measurements(
+        "measurements:\n\n  upper_arm_length:\n    left: 309\n    # a comment\n    right: 313\n"
+        "  neck_girth:\n    {value: 38, units: cm}\n"
+    )
     assert [(t.side, t.line) for t in result.targets] == [("left", 5), ("right", 7), ("both", 9)]
 
 
@@ -238,10 +279,14 @@ def test_missing_keys():
         "m.yaml:1: schema: missing (start the file with 'schema: dqtool-measurements/1')",
         "m.yaml:1: measurements: missing (a mapping of measurement names to values)",
     ]
-    assert one_problem("schema: dqtool-measurements/1\nmeasurements: {}\n") == \
-        "m.yaml:2: measurements: empty (give at least one measurement)"
-    assert one_problem("schema: dqtool-measurements/1\nmeasurements: [1, 2]\n") == \
-        "m.yaml:2: measurements: expected a mapping of measurement names to values, found a list"
+    assert (
+        one_problem("schema: dqtool-measurements/1\nmeasurements: {}\n")
+        == "m.yaml:2: measurements: empty (give at least one measurement)"
+    )
+    assert (
+        one_problem("schema: dqtool-measurements/1\nmeasurements: [1, 2]\n")
+        == "m.yaml:2: measurements: expected a mapping of measurement names to values, found a list"
+    )
 
 
 def test_subject_and_profile_must_be_text():
@@ -260,17 +305,20 @@ def test_the_wrong_schema_version_is_named_and_nothing_else_checked(version):
 def test_a_profile_given_as_a_measurement_file():
     assert one_problem("schema: dqtool-profile/1\nname: x\n") == (
         "m.yaml:1: schema 'dqtool-profile/1' is not supported (this dqtool reads dqtool-measurements/1); "
-        "this is a profile, not a measurement file")
+        "this is a profile, not a measurement file"
+    )
 
 
 def test_duplicate_keys_are_refused_at_every_level():
-    text = ("schema: dqtool-measurements/1\n"
-            "units: cm\n"
-            "measurements:\n"
-            "  stature: 171\n"
-            "  hand_length: {left: 18, left: 19}\n"
-            "  stature: 172\n"
-            "units: mm\n")
+    text = (
+        "schema: dqtool-measurements/1\n"
+        "units: cm\n"
+        "measurements:\n"
+        "  stature: 171\n"
+        "  hand_length: {left: 18, left: 19}\n"
+        "  stature: 172\n"
+        "units: mm\n"
+    )
     assert problems(text) == [
         "m.yaml:5: left: duplicate key (first given at line 5)",
         "m.yaml:6: stature: duplicate key (first given at line 4)",
@@ -281,23 +329,43 @@ def test_duplicate_keys_are_refused_at_every_level():
 # --- file-level problems ------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("", "m.yaml: the file is empty (expected 'schema: dqtool-measurements/1' and 'measurements:')"),
-    ("# only a comment\n", "m.yaml: the file is empty (expected 'schema: dqtool-measurements/1' and 'measurements:')"),
-    ("---\n", "m.yaml: the file is empty (expected 'schema: dqtool-measurements/1' and 'measurements:')"),
-    ("- stature\n- 1710\n", "m.yaml:1: not a measurement file: expected a mapping with "
-                            "'schema: dqtool-measurements/1' and 'measurements:', found a list"),
-    ("just text\n", "m.yaml:1: not a measurement file: expected a mapping with "
-                    "'schema: dqtool-measurements/1' and 'measurements:', found text"),
-    ("schema: dqtool-measurements/1\nmeasurements: {stature: [1\n",
-     "m.yaml:3: not valid YAML: expected ',' or ']', but got '<stream end>'"),
-    ("schema: dqtool-measurements/1\n  measurements: x\n", "m.yaml:2: not valid YAML: mapping values are not allowed "
-                                                          "here"),
-    ("schema: dqtool-measurements/1\n---\nschema: dqtool-measurements/1\n",
-     "m.yaml:2: not valid YAML: expected a single document in the stream, but found another document"),
-    ("schema: dqtool-measurements/1\nsubject: a\x07b\n",
-     "m.yaml:2: not valid YAML: special characters are not allowed (U+0007)"),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("", "m.yaml: the file is empty (expected 'schema: dqtool-measurements/1' and 'measurements:')"),
+        (
+            "# only a comment\n",
+            "m.yaml: the file is empty (expected 'schema: dqtool-measurements/1' and 'measurements:')",
+        ),
+        ("---\n", "m.yaml: the file is empty (expected 'schema: dqtool-measurements/1' and 'measurements:')"),
+        (
+            "- stature\n- 1710\n",
+            "m.yaml:1: not a measurement file: expected a mapping with "
+            "'schema: dqtool-measurements/1' and 'measurements:', found a list",
+        ),
+        (
+            "just text\n",
+            "m.yaml:1: not a measurement file: expected a mapping with "
+            "'schema: dqtool-measurements/1' and 'measurements:', found text",
+        ),
+        (
+            "schema: dqtool-measurements/1\nmeasurements: {stature: [1\n",
+            "m.yaml:3: not valid YAML: expected ',' or ']', but got '<stream end>'",
+        ),
+        (
+            "schema: dqtool-measurements/1\n  measurements: x\n",
+            "m.yaml:2: not valid YAML: mapping values are not allowed here",
+        ),
+        (
+            "schema: dqtool-measurements/1\n---\nschema: dqtool-measurements/1\n",
+            "m.yaml:2: not valid YAML: expected a single document in the stream, but found another document",
+        ),
+        (
+            "schema: dqtool-measurements/1\nsubject: a\x07b\n",
+            "m.yaml:2: not valid YAML: special characters are not allowed (U+0007)",
+        ),
+    ],
+)
 def test_file_level_problems(text, expected):
     assert problems(text) == [expected]
 
@@ -316,8 +384,9 @@ def test_a_file_that_is_not_utf8(tmp_path):
 def test_a_missing_file_and_a_huge_one(tmp_path):
     with pytest.raises(MeasurementErrors) as caught:
         read_measurements(tmp_path / "nope.yaml")
-    assert caught.value.lines() == [f"{tmp_path / 'nope.yaml'}: cannot read the measurement file: "
-                                    "No such file or directory"]
+    assert caught.value.lines() == [
+        f"{tmp_path / 'nope.yaml'}: cannot read the measurement file: No such file or directory"
+    ]
     huge = tmp_path / "huge.yaml"
     huge.write_bytes(b"#" * (2 << 20))
     with pytest.raises(MeasurementErrors, match="too large for a measurement file"):
@@ -334,26 +403,33 @@ def test_an_alias_bomb_is_walked_once_per_node():
 # --- tags ---------------------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("value, tag", [
-    ("!!python/object/apply:os.system ['echo hi']", "!!python/object/apply:os.system"),
-    ("!!python/object:collections.OrderedDict {}", "!!python/object:collections.OrderedDict"),
-    ("!!python/name:os.system ''", "!!python/name:os.system"),
-    ("!!binary aGVsbG8=", "!!binary"),
-    ("!!set {a, b}", "!!set"),
-    ("!custom 1710", "!custom"),
-    ("!<tag:example.com,2024:length> 1710", "tag:example.com,2024:length"),
-])
+@pytest.mark.parametrize(
+    "value, tag",
+    [
+        ("!!python/object/apply:os.system ['echo hi']", "!!python/object/apply:os.system"),
+        ("!!python/object:collections.OrderedDict {}", "!!python/object:collections.OrderedDict"),
+        ("!!python/name:os.system ''", "!!python/name:os.system"),
+        ("!!binary aGVsbG8=", "!!binary"),
+        ("!!set {a, b}", "!!set"),
+        ("!custom 1710", "!custom"),
+        ("!<tag:example.com,2024:length> 1710", "tag:example.com,2024:length"),
+    ],
+)
 def test_tags_that_construct_objects_are_refused_with_their_line(value, tag):
     text = f"schema: dqtool-measurements/1\nmeasurements:\n  stature: 1710\n  neck_girth: {value}\n"
-    assert one_problem(text) == (f"m.yaml:4: YAML tag '{tag}' is refused: a measurement file holds plain numbers "
-                                 "and text only")
+    assert one_problem(text) == (
+        f"m.yaml:4: YAML tag '{tag}' is refused: a measurement file holds plain numbers and text only"
+    )
 
 
 def test_a_refused_tag_is_never_constructed(tmp_path):
     marker = tmp_path / "constructed"
     path = tmp_path / "m.yaml"
-    path.write_text(f"schema: dqtool-measurements/1\nx: !!python/object/apply:os.system ['touch {marker}']\n"
-                    "measurements: {stature: 1710}\n", encoding="utf-8")
+    path.write_text(
+        f"schema: dqtool-measurements/1\nx: !!python/object/apply:os.system ['touch {marker}']\n"
+        "measurements: {stature: 1710}\n",
+        encoding="utf-8",
+    )
     with pytest.raises(MeasurementErrors, match="refused"):
         read_measurements(path)
     assert not marker.exists()
@@ -365,8 +441,9 @@ def test_plain_tags_are_fine():
 
 
 def test_merge_keys_are_refused():
-    assert problems("schema: dqtool-measurements/1\nbase: &b {left: 186}\nmeasurements:\n"
-                    "  hand_length: {<<: *b, right: 189}\n") == [
+    assert problems(
+        "schema: dqtool-measurements/1\nbase: &b {left: 186}\nmeasurements:\n  hand_length: {<<: *b, right: 189}\n"
+    ) == [
         "m.yaml:2: base: unknown key (known: schema, subject, units, profile, measurements)",
         "m.yaml:4: YAML merge keys (<<) are not supported in measurement files",
     ]
@@ -375,46 +452,91 @@ def test_merge_keys_are_refused():
 # --- privacy ------------------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("key", [
-    "name", "Name", "first_name", "First Name", "last-name", "surname", "patient_name", "Patient Name",
-    "birth_date", "date_of_birth", "Date-Of-Birth", "DOB", "birthday", "address", "street", "postcode", "zip",
-    "phone", "telephone", "mobile", "email", "E-Mail", "mrn", "MRN", "medical_record_number", "record_number",
-    "insurance_number", "ssn", "nhs_number", "NHS number", "patient_dob", "subject_email",
-])
+@pytest.mark.parametrize(
+    "key",
+    [
+        "name",
+        "Name",
+        "first_name",
+        "First Name",
+        "last-name",
+        "surname",
+        "patient_name",
+        "Patient Name",
+        "birth_date",
+        "date_of_birth",
+        "Date-Of-Birth",
+        "DOB",
+        "birthday",
+        "address",
+        "street",
+        "postcode",
+        "zip",
+        "phone",
+        "telephone",
+        "mobile",
+        "email",
+        "E-Mail",
+        "mrn",
+        "MRN",
+        "medical_record_number",
+        "record_number",
+        "insurance_number",
+        "ssn",
+        "nhs_number",
+        "NHS number",
+        "patient_dob",
+        "subject_email",
+    ],
+)
 def test_identifying_keys_are_refused_without_echoing_the_value(key):
     text = f"schema: dqtool-measurements/1\n{key}: Jane Q. Public 1980-01-01\nmeasurements: {{stature: 1710}}\n"
     line = one_problem(text)
-    assert line == (f"m.yaml:2: {key}: identifying data is refused: keep it out of measurement files (use a "
-                    "pseudonymous subject code)")
+    assert line == (
+        f"m.yaml:2: {key}: identifying data is refused: keep it out of measurement files (use a "
+        "pseudonymous subject code)"
+    )
     assert "Jane" not in line and "1980" not in line
 
 
 def test_identifying_keys_are_refused_anywhere():
-    text = ("schema: dqtool-measurements/1\nmeasurements:\n  stature: 1710\n  name: 12\n"
-            "  hand_length: {left: 186, email: x@y.org}\nnotes:\n  - {phone: 123}\n")
+    text = (
+        "schema: dqtool-measurements/1\nmeasurements:\n  stature: 1710\n  name: 12\n"
+        "  hand_length: {left: 186, email: x@y.org}\nnotes:\n  - {phone: 123}\n"
+    )
     found = problems(text)
     assert [line.split(": ")[0:2] for line in found] == [
-        ["m.yaml:4", "name"], ["m.yaml:5", "email"], ["m.yaml:6", "notes"], ["m.yaml:7", "phone"]]
+        ["m.yaml:4", "name"],
+        ["m.yaml:5", "email"],
+        ["m.yaml:6", "notes"],
+        ["m.yaml:7", "phone"],
+    ]
     assert "x@y.org" not in "".join(found)
 
 
 def test_keys_that_only_resemble_identifying_ones_are_not_identifying():
-    assert not any(is_identifying(k) for k in ("subject", "profile", "units", "hand_length", "neck_girth", "zipper",
-                                               "names_of_bones", "patient"))
+    assert not any(
+        is_identifying(k)
+        for k in ("subject", "profile", "units", "hand_length", "neck_girth", "zipper", "names_of_bones", "patient")
+    )
 
 
-@pytest.mark.parametrize("subject, what", [
-    ("jane.doe@example.org", "an e-mail address"),
-    ("1980-01-01", "a date"),          # YAML reads it as a date
-    ("'1980-01-01'", "a date"),
-    ("P-12/03/1980", "a date"),
-    ("'+44 20 7946 0958'", "a phone number"),
-    ("'(555) 123-4567'", "a phone number"),
-])
+@pytest.mark.parametrize(
+    "subject, what",
+    [
+        ("jane.doe@example.org", "an e-mail address"),
+        ("1980-01-01", "a date"),  # YAML reads it as a date
+        ("'1980-01-01'", "a date"),
+        ("P-12/03/1980", "a date"),
+        ("'+44 20 7946 0958'", "a phone number"),
+        ("'(555) 123-4567'", "a phone number"),
+    ],
+)
 def test_a_subject_that_looks_identifying_is_refused(subject, what):
     line = one_problem(f"schema: dqtool-measurements/1\nsubject: {subject}\nmeasurements: {{stature: 1710}}\n")
-    assert line == (f"m.yaml:2: subject: looks like {what}: identifying data is refused (use a pseudonymous code "
-                    "such as P-0042)")
+    assert line == (
+        f"m.yaml:2: subject: looks like {what}: identifying data is refused (use a pseudonymous code such as P-0042)"
+    )
     assert subject.strip("'") not in line
 
 
@@ -429,19 +551,29 @@ def test_pseudonymous_subject_codes_are_kept(subject):
 
 def test_the_spec_unit_slip():
     line = one_problem("schema: dqtool-measurements/1\nunits: cm\nmeasurements:\n  stature: 1.71\n")
-    assert line == ("m.yaml:4: stature 1.71 cm: did you mean m? (17.1 mm is far below the adult reference range "
-                    "1482.6-1927 mm)")
+    assert line == (
+        "m.yaml:4: stature 1.71 cm: did you mean m? (17.1 mm is far below the adult reference range 1482.6-1927 mm)"
+    )
 
 
-@pytest.mark.parametrize("body, expected", [
-    ("measurements:\n  hand_length: 19\n", "m.yaml:3: hand_length 19 mm: did you mean cm? (19 mm is far below"),
-    ("units: m\nmeasurements:\n  thigh_girth: {left: 60, right: 0.6}\n",
-     "m.yaml:4: thigh_girth (left) 60 m: did you mean cm? (60000 mm is far above"),
-    ("units: in\nmeasurements:\n  stature: 171\n", "m.yaml:4: stature 171 in: did you mean cm? (4343.4 mm is far "
-                                                    "above"),
-    ("measurements:\n  foot_length: {value: 10.5, units: cm}\n",
-     "m.yaml:3: foot_length 10.5 cm: did you mean in? (105 mm is far below"),
-])
+@pytest.mark.parametrize(
+    "body, expected",
+    [
+        ("measurements:\n  hand_length: 19\n", "m.yaml:3: hand_length 19 mm: did you mean cm? (19 mm is far below"),
+        (
+            "units: m\nmeasurements:\n  thigh_girth: {left: 60, right: 0.6}\n",
+            "m.yaml:4: thigh_girth (left) 60 m: did you mean cm? (60000 mm is far above",
+        ),
+        (
+            "units: in\nmeasurements:\n  stature: 171\n",
+            "m.yaml:4: stature 171 in: did you mean cm? (4343.4 mm is far above",
+        ),
+        (
+            "measurements:\n  foot_length: {value: 10.5, units: cm}\n",
+            "m.yaml:3: foot_length 10.5 cm: did you mean in? (105 mm is far below",
+        ),
+    ],
+)
 def test_unit_slips(body, expected):
     assert one_problem("schema: dqtool-measurements/1\n" + body).startswith(expected)
 
@@ -457,8 +589,9 @@ def test_outside_the_range_is_a_warning():
 
 def test_a_warning_carries_a_unit_hint_when_another_unit_fits():
     result = measurements("units: in\nmeasurements:\n  knee_girth: 38\n")
-    assert result.warnings == ["m.yaml:4: knee_girth 38 in = 965.2 mm is above the adult reference range "
-                               "312.7-620.5 mm (did you mean cm?)"]
+    assert result.warnings == [
+        "m.yaml:4: knee_girth 38 in = 965.2 mm is above the adult reference range 312.7-620.5 mm (did you mean cm?)"
+    ]
 
 
 def test_far_outside_the_range_is_an_error():
@@ -528,10 +661,14 @@ def test_the_cli_prints_every_line_of_an_error(capsys):
 
 
 TEMPLATE_VALUES = [
-    Target("forearm_length", "left", 258.04), Target("forearm_length", "right", 257.96),
-    Target("stature", "both", 1755.0), Target("hand_length", "right", 193.0),
-    Target("upper_arm_length", "left", 309.0), Target("upper_arm_length", "right", 313.26),
-    Target("biacromial_breadth", "both", 415.0), Target("arm_span", "both", 1812.0),
+    Target("forearm_length", "left", 258.04),
+    Target("forearm_length", "right", 257.96),
+    Target("stature", "both", 1755.0),
+    Target("hand_length", "right", 193.0),
+    Target("upper_arm_length", "left", 309.0),
+    Target("upper_arm_length", "right", 313.26),
+    Target("biacromial_breadth", "both", 415.0),
+    Target("arm_span", "both", 1812.0),
 ]
 
 
@@ -568,8 +705,11 @@ def test_dump_then_read_round_trips_to_a_tenth_of_a_millimetre(units):
 
 
 def test_dump_of_a_percentile_person_reads_back_without_warnings():
-    targets = [Target(name, side, value) for name, value in percentile_targets("female", "p5").items()
-               for side in sorted(STANDARD_SIDES[name])]
+    targets = [
+        Target(name, side, value)
+        for name, value in percentile_targets("female", "p5").items()
+        for side in sorted(STANDARD_SIDES[name])
+    ]
     result = parse_measurements(dump_measurements(targets, units="cm", profile=None), "m.yaml")
     assert result.warnings == [] and result.profile is None and result.subject is None
     assert values(result) == pytest.approx({(t.name, t.side): t.value_mm for t in targets}, abs=0.05)
@@ -605,8 +745,13 @@ def test_stature_reference_matches_ansur():
 
 def test_every_range_is_ordered():
     for name, r in REFERENCE.items():
-        assert 0 < r.low_mm < min(r.median_female_mm, r.median_male_mm) <= max(r.median_female_mm,
-                                                                              r.median_male_mm) < r.high_mm, name
+        assert (
+            0
+            < r.low_mm
+            < min(r.median_female_mm, r.median_male_mm)
+            <= max(r.median_female_mm, r.median_male_mm)
+            < r.high_mm
+        ), name
 
 
 @pytest.mark.skipif(not ANSUR.is_file(), reason="the shared ANSUR II percentiles are not here")
@@ -614,7 +759,8 @@ def test_the_packaged_table_matches_ansur_ii():
     derived = reference.derive_reference_table(ANSUR.read_text(encoding="utf-8"))
     assert reference.load_reference_table() == derived, (
         "regenerate: python -m dqtool.individualize.reference ../shared/anthropometry/ansur2-percentiles.csv "
-        "> dqtool/individualize/data/reference_ranges.yaml")
+        "> dqtool/individualize/data/reference_ranges.yaml"
+    )
     packaged = (PACKAGE / "data" / "reference_ranges.yaml").read_text(encoding="utf-8")
     assert reference.render_reference_yaml(derived) == packaged
 
@@ -627,8 +773,9 @@ def test_low_is_the_womens_p1_and_high_the_mens_p99():
             assert REFERENCE[name].low_mm == ansur[variable, "female"]["p1"], name
             assert REFERENCE[name].high_mm == ansur[variable, "male"]["p99"], name
     thigh = REFERENCE["thigh_length"]
-    assert thigh.median_male_mm == pytest.approx(ansur["trochanterionheight", "male"]["p50"]
-                                                 - ansur["kneeheightmidpatella", "male"]["p50"])
+    assert thigh.median_male_mm == pytest.approx(
+        ansur["trochanterionheight", "male"]["p50"] - ansur["kneeheightmidpatella", "male"]["p50"]
+    )
     knee = REFERENCE["knee_girth"]
     assert knee.low_mm == REFERENCE["calf_girth"].low_mm
     assert REFERENCE["calf_girth"].high_mm < knee.high_mm < REFERENCE["thigh_girth"].high_mm
@@ -684,6 +831,7 @@ def _refs_resolve(schema: dict) -> bool:
         elif isinstance(node, list):
             for child in node:
                 walk(child)
+
     walk(schema)
     return True
 

@@ -8,8 +8,8 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import SHARED_ASSETS
+
 from dqtool import animation as anim
 from dqtool.bake.morph import bake
 from dqtool.bake.sampling import BakeOptions
@@ -19,15 +19,20 @@ from dqtool.model import Instance, Mesh, Primitive
 from dqtool.skinning.pipeline import pose_asset
 from fixtures.rigs import bent_cylinder
 
-PNG = bytes.fromhex("89504e470d0a1a0a0000000d4948445200000001000000010806000000"
-                    "1f15c4890000000d49444154789c6360000002000154a24f5d0000000049454e44ae426082")
+PNG = bytes.fromhex(
+    "89504e470d0a1a0a0000000d4948445200000001000000010806000000"
+    "1f15c4890000000d49444154789c6360000002000154a24f5d0000000049454e44ae426082"
+)
 
 
 def cylinder_with_texture(folder):
     """A .gltf cylinder with its buffer in data.bin and an external texture tex.png."""
     asset = bent_cylinder(rings=10, segments=6)
-    asset.passthrough["gltf"] = {"images": [{"uri": "tex.png"}], "textures": [{"source": 0}],
-                                 "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}]}
+    asset.passthrough["gltf"] = {
+        "images": [{"uri": "tex.png"}],
+        "textures": [{"source": 0}],
+        "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}],
+    }
     asset.meshes[0].primitives[0].material = 0
     (folder / "tex.png").write_bytes(PNG)
     path = folder / "rig.gltf"
@@ -91,10 +96,17 @@ def test_a_static_pose_of_a_usd_rig_leaves_no_skeleton_behind(tmp_path, run_cli)
     assert code == 0, err
     stage = pxr.Usd.Stage.Open(str(out))
     assert not [p for p in stage.Traverse() if p.IsA(pxr.UsdSkel.Skeleton) or p.HasAPI(pxr.UsdSkel.BindingAPI)]
-    points = np.concatenate([np.array(pxr.UsdGeom.Mesh(p).GetPointsAttr().Get()) for p in stage.Traverse()
-                             if p.IsA(pxr.UsdGeom.Mesh)])
-    expected = np.concatenate([p.deformed.positions[0] for p in pose_asset(
-        files.load(source), "dqs-bc", 0, [5 / pxr.Usd.Stage.Open(str(source)).GetTimeCodesPerSecond()])])
+    points = np.concatenate(
+        [np.array(pxr.UsdGeom.Mesh(p).GetPointsAttr().Get()) for p in stage.Traverse() if p.IsA(pxr.UsdGeom.Mesh)]
+    )
+    expected = np.concatenate(
+        [
+            p.deformed.positions[0]
+            for p in pose_asset(
+                files.load(source), "dqs-bc", 0, [5 / pxr.Usd.Stage.Open(str(source)).GetTimeCodesPerSecond()]
+            )
+        ]
+    )
     np.testing.assert_allclose(np.sort(points, axis=0), np.sort(expected, axis=0), atol=1e-5)
 
 

@@ -10,13 +10,12 @@ import sys
 import click
 import numpy as np
 import pytest
+from conftest import registered_plugin
 
 import dqtool
 from dqtool import hookspecs, plugins
 from dqtool.errors import PluginError
 from dqtool.skinning.base import Deformed, Param
-
-from conftest import registered_plugin
 
 
 def test_builtin_features_come_through_the_hooks():
@@ -73,7 +72,9 @@ def test_a_method_registered_twice_is_one_line_naming_both_plugins(test_plugin, 
         pass
 
     with registered_plugin(Again(), "dqtool-test-plugin-again"):
-        with pytest.raises(PluginError, match="registered twice: by dqtool-test-plugin and by dqtool-test-plugin-again"):
+        with pytest.raises(
+            PluginError, match="registered twice: by dqtool-test-plugin and by dqtool-test-plugin-again"
+        ):
             plugins.skinning_methods()
         code, _, err = run_cli("methods")
         assert code == 2 and "registered twice" in err and len(err.strip().splitlines()) == 1
@@ -150,8 +151,9 @@ def test_the_example_plugin_is_installed_and_loaded(run_cli):
 def test_the_allow_list_decides_which_installed_plugins_load(allow, loaded):
     pytest.importorskip("dqtool_example")
     env = {**os.environ, "DQTOOL_LOAD_PLUGINS": allow}
-    done = subprocess.run([sys.executable, "-m", "dqtool", "plugins", "--format", "json"], env=env,
-                          capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, "-m", "dqtool", "plugins", "--format", "json"], env=env, capture_output=True, text=True
+    )
     assert done.returncode == 0, done.stderr
     names = {p["name"] for p in json.loads(done.stdout)}
     assert ("dqtool-example" in names) is loaded

@@ -7,8 +7,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from conftest import SHARED_ASSETS
+
 from dqtool.io import files
 from dqtool.io.gltf_accessors import column_extremes, nonzero_rows
 from dqtool.io.usd_cache import _extents
@@ -41,16 +41,30 @@ def test_batches_give_the_same_cache(tmp_path, source):
     asset = files.load(path)
     times = np.linspace(asset.animations[0].start, asset.animations[0].end, 9)
     posed = pose_asset(asset, "dqs-bc", 0, times)
-    meshes = [CacheMesh(f"{asset.meshes[p.instance.mesh].name}_{k}", asset.meshes[p.instance.mesh].primitives[
-        p.primitive_index], p.deformed.positions, p.deformed.normals) for k, p in enumerate(posed)]
+    meshes = [
+        CacheMesh(
+            f"{asset.meshes[p.instance.mesh].name}_{k}",
+            asset.meshes[p.instance.mesh].primitives[p.primitive_index],
+            p.deformed.positions,
+            p.deformed.normals,
+        )
+        for k, p in enumerate(posed)
+    ]
     whole = tmp_path / "whole.usda"
     write_point_cache(whole, StageSettings.for_asset(asset), meshes, times, 24.0)
-    writer = PointCacheWriter(StageSettings.for_asset(asset),
-                              [dataclasses.replace(m, positions=None, normals=None) for m in meshes], times, 24.0,
-                              normals=[m.normals is not None for m in meshes])
+    writer = PointCacheWriter(
+        StageSettings.for_asset(asset),
+        [dataclasses.replace(m, positions=None, normals=None) for m in meshes],
+        times,
+        24.0,
+        normals=[m.normals is not None for m in meshes],
+    )
     for frames in (slice(0, 4), slice(4, 5), slice(5, 9)):
-        writer.write(frames, [m.positions[frames] for m in meshes],
-                     [None if m.normals is None else m.normals[frames] for m in meshes])
+        writer.write(
+            frames,
+            [m.positions[frames] for m in meshes],
+            [None if m.normals is None else m.normals[frames] for m in meshes],
+        )
     batched = tmp_path / "batched.usda"
     writer.finish(batched)
     a, b = samples(whole), samples(batched)

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import GLTF_ASSETS, asset_id
+from gltf_validator import errors, validate, validator_available
+
 from dqtool import animation as anim
-from dqtool.model import model_size
 from dqtool.io.gltf import read_gltf, write_gltf
+from dqtool.model import model_size
 from dqtool.skinning.pipeline import build_job, joint_transforms, pose_asset, skinned_primitives
 from fixtures.rigs import bent_cylinder
-from gltf_validator import errors, validate, validator_available
 
 pxr = pytest.importorskip("pxr")
 from usdskel_oracle import skin_points  # noqa: E402
@@ -34,7 +34,7 @@ def test_pose_matches_usdskel_on_shared_assets(path, method, token):
     posed = pose_asset(asset, method, animation_index, times)
     size = model_size(asset)
     world = anim.global_matrices(asset, animation_index, times)
-    for item, (instance, p, primitive) in zip(posed, skinned_primitives(asset)):
+    for item, (instance, _, primitive) in zip(posed, skinned_primitives(asset)):
         transforms = joint_transforms(asset, instance.skin, world)
         job = build_job(asset, instance, primitive, animation_index, times, transforms)
         for frame in range(len(times)):

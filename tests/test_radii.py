@@ -55,11 +55,18 @@ def test_leaf_segment_follows_the_joint_frame_and_axis():
     points = cylinder(0.5, [1.0, 2.0, 3.0], [1, 0, 0], 3.0)
     for rotation, axis in ((to_x_from_y, "+y"), (to_x_from_minus_z, "-z")):
         bind = frame([1.0, 2.0, 3.0], rotation)[None]
-        radii = joint_radii(points, np.zeros((len(points), 1), int), np.ones((len(points), 1)), bind,
-                            np.array([-1]), axis=axis)
+        radii = joint_radii(
+            points, np.zeros((len(points), 1), int), np.ones((len(points), 1)), bind, np.array([-1]), axis=axis
+        )
         np.testing.assert_allclose(radii, 0.5, rtol=1e-9)
-        wrong = joint_radii(points, np.zeros((len(points), 1), int), np.ones((len(points), 1)), bind,
-                            np.array([-1]), axis="+z" if axis == "+y" else "+y")
+        wrong = joint_radii(
+            points,
+            np.zeros((len(points), 1), int),
+            np.ones((len(points), 1)),
+            bind,
+            np.array([-1]),
+            axis="+z" if axis == "+y" else "+y",
+        )
         assert wrong.max() > 2.0  # a leaf segment pointing elsewhere leaves the far vertices far away
 
 
@@ -90,8 +97,11 @@ def test_bone_segments_of_a_small_tree():
     starts, ends, _ = bone_segments(points, np.array([[2], [3]]), np.ones((2, 1)), bind, parents)
     segments = {(tuple(a), tuple(b)) for a, b in zip(starts.round(12), ends.round(12))}
     assert segments == {
-        ((0, 0, 0), (0, 1, 0)), ((0, 1, 0), (1, 1, 0)), ((0, 1, 0), (-1, 1, 0)),
-        ((1, 1, 0), (1, 1.7, 0)), ((-1, 1, 0), (-1, 1.2, 0)),
+        ((0, 0, 0), (0, 1, 0)),
+        ((0, 1, 0), (1, 1, 0)),
+        ((0, 1, 0), (-1, 1, 0)),
+        ((1, 1, 0), (1, 1.7, 0)),
+        ((-1, 1, 0), (-1, 1.2, 0)),
     }
 
 

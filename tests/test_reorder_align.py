@@ -4,13 +4,14 @@ output written as glTF passes the Khronos validator with materials and extras ke
 from __future__ import annotations
 
 import copy
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
-
 from broken_rigs import shuffled_joints, unaligned_axis
 from conftest import GLTF_ASSETS, USD_ASSETS
+from gltf_validator import errors, validate_many, validator_available
+
 from dqtool.animation import global_matrices, skin_matrices
 from dqtool.errors import UsageError
 from dqtool.io.files import load
@@ -22,7 +23,6 @@ from dqtool.rig.reorder import joint_permutation, permute_joints, plan_reorder, 
 from dqtool.rig.validate import validate as validate_with_registry
 from dqtool.skinning.pipeline import pose_asset
 from fixtures.rigs import bent_cylinder, random_rig, simple_arm
-from gltf_validator import errors, validate_many, validator_available
 
 BUILTIN = {rule.code: rule for rule in BUILTIN_RULES}
 TOLERANCE = 1e-5  # of the model size
@@ -32,7 +32,7 @@ def validate(asset, **options):
     return validate_with_registry(asset, rules=BUILTIN, **options)
 
 
-@lru_cache(maxsize=None)
+@cache
 def shared(stem: str):
     return load(next(p for p in GLTF_ASSETS if p.stem == stem))
 
@@ -64,8 +64,6 @@ def lbs_positions(asset, animation_index, times) -> np.ndarray:
             blended = np.einsum("nk,fnkij->fnij", primitive.weights.astype(np.float64), mats[:, primitive.joints])
             out.append(np.einsum("fnij,nj->fni", blended, points)[..., :3])
     return np.concatenate(out, axis=1)
-
-
 
 
 def assert_same_lbs(before, after, animations=None):
@@ -283,10 +281,10 @@ def test_repaired_files_pass_the_khronos_validator_and_keep_the_rest(tmp_path):
             outputs.append(out)
             sources.append((original, repaired))
     reports = validate_many(outputs + list(GLTF_ASSETS))
-    known = {path.stem: _where(report) for path, report in zip(GLTF_ASSETS, reports[len(outputs):])}
+    known = {path.stem: _where(report) for path, report in zip(GLTF_ASSETS, reports[len(outputs) :])}
     for out, report in zip(outputs, reports):
         assert _where(report) <= known[out.name.split(".")[0]], out.name  # no error the input did not have
-    for out, (original, repaired) in zip(outputs, sources):
+    for out, (original, _) in zip(outputs, sources):
         back = read_gltf(out)
         for key in ("materials", "textures", "images", "extras"):
             assert back.passthrough["gltf"].get(key) == original.passthrough["gltf"].get(key), (out.name, key)

@@ -28,7 +28,9 @@ def in_centimetres_under_a_scaled_root(asset):
     translation = np.vstack([nodes.translation, np.zeros((1, 3))])
     translation[skin.joints] *= 100.0
     out.nodes = Nodes(
-        names=nodes.names + ["centimetres"], parents=parents, translation=translation,
+        names=nodes.names + ["centimetres"],
+        parents=parents,
+        translation=translation,
         rotation=np.vstack([nodes.rotation, [[0.0, 0.0, 0.0, 1.0]]]),
         scale=np.vstack([nodes.scale, [[0.01, 0.01, 0.01]]]),
         extras=(nodes.extras or [{} for _ in range(root)]) + [{}],

@@ -36,8 +36,13 @@ def big_rig(tmp_path_factory) -> Path:
 
 def interrupted(args: list, out: Path, signum: int) -> tuple[int, str]:
     """Run ``python -m dqtool ARGS``; send ``signum`` once a temporary file exists in ``out``; (exit code, stderr)."""
-    process = subprocess.Popen([sys.executable, "-m", "dqtool", *map(str, args)], cwd=REPO, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "dqtool", *map(str, args)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + WAIT
         while not any(out.glob(".*/*")):
@@ -64,8 +69,9 @@ def test_a_signal_mid_write_leaves_nothing(big_rig, tmp_path, case):
     source, output, signum = BAKES[case]
     out = tmp_path / "out"
     out.mkdir()
-    code, stderr = interrupted(["bake", big_rig / source, "-o", out / output, "--fps", "100", "--method", "lbs"], out,
-                               signum)
+    code, stderr = interrupted(
+        ["bake", big_rig / source, "-o", out / output, "--fps", "100", "--method", "lbs"], out, signum
+    )
     assert code == 128 + signum, stderr
     assert stderr.strip().splitlines() == [f"dqtool: interrupted by {signal.Signals(signum).name}"]
     assert list(out.iterdir()) == [], "no partial output, no temporary file"
@@ -76,8 +82,11 @@ def test_sigterm_stops_a_many_file_bake_and_its_workers(big_rig, tmp_path):
     out.mkdir()
     second = tmp_path / "second.usda"
     second.write_bytes((big_rig / "rig.usda").read_bytes())
-    code, stderr = interrupted(["bake", big_rig / "rig.usda", second, "--out-dir", out, "--jobs", "2", "--fps", "100",
-                                "--method", "lbs"], out, signal.SIGTERM)
+    code, stderr = interrupted(
+        ["bake", big_rig / "rig.usda", second, "--out-dir", out, "--jobs", "2", "--fps", "100", "--method", "lbs"],
+        out,
+        signal.SIGTERM,
+    )
     assert code == 143, stderr
     assert stderr.strip().splitlines() == ["dqtool: interrupted by SIGTERM"]
     time.sleep(0.5)  # the workers' own cleanup, after the parent has gone

@@ -31,8 +31,14 @@ def unit(v: np.ndarray) -> np.ndarray:
 
 
 def random_job(
-    seed: int, vertices: int = 400, influences: int = 4, joints: int = 12, frames: int = 2,
-    stretch: bool = False, zero_fraction: float = 0.3, weight_sum: float = 1.0,
+    seed: int,
+    vertices: int = 400,
+    influences: int = 4,
+    joints: int = 12,
+    frames: int = 2,
+    stretch: bool = False,
+    zero_fraction: float = 0.3,
+    weight_sum: float = 1.0,
 ) -> SkinningJob:
     """Random rotations (any angle, so relative rotations past 180 degrees), optional scale, shear and a
     mirrored joint."""
@@ -53,9 +59,15 @@ def random_job(
     tangents = f32(unit(np.cross(normals, rng.normal(size=(vertices, 3)))))
     bind = np.tile(np.eye(4), (joints, 1, 1))
     return SkinningJob(
-        positions=f32(rng.normal(scale=2.0, size=(vertices, 3))), normals=normals, tangents=tangents,
-        joints=rng.integers(0, joints, (vertices, influences)), weights=weights, skin_matrices=skin,
-        joint_globals=skin @ bind, joint_parents=np.full(joints, -1), rest_globals=bind,
+        positions=f32(rng.normal(scale=2.0, size=(vertices, 3))),
+        normals=normals,
+        tangents=tangents,
+        joints=rng.integers(0, joints, (vertices, influences)),
+        weights=weights,
+        skin_matrices=skin,
+        joint_globals=skin @ bind,
+        joint_parents=np.full(joints, -1),
+        rest_globals=bind,
     )
 
 
@@ -120,9 +132,15 @@ def test_dqs_hemisphere_fix_past_180_degrees():
     rotations = np.stack([np.zeros(2), np.zeros(2), np.sin(angles / 2), np.cos(angles / 2)], axis=1)
     skin = quat.compose(np.zeros((1, 2, 3)), rotations[None], np.ones(3))
     job = SkinningJob(
-        positions=np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.5]]), normals=None, tangents=None,
-        joints=np.array([[0, 1], [1, 0]]), weights=np.array([[0.5, 0.5], [0.5, 0.5]]), skin_matrices=skin,
-        joint_globals=skin, joint_parents=np.array([-1, -1]), rest_globals=np.tile(np.eye(4), (2, 1, 1)),
+        positions=np.array([[1.0, 0.0, 0.0], [0.0, 2.0, 0.5]]),
+        normals=None,
+        tangents=None,
+        joints=np.array([[0, 1], [1, 0]]),
+        weights=np.array([[0.5, 0.5], [0.5, 0.5]]),
+        skin_matrices=skin,
+        joint_globals=skin,
+        joint_parents=np.array([-1, -1]),
+        rest_globals=np.tile(np.eye(4), (2, 1, 1)),
     )
     result = dqs(job).positions[0]
     np.testing.assert_allclose(result, [[-1.0, 0.0, 0.0], [0.0, -2.0, 0.5]], atol=1e-12)
@@ -136,7 +154,8 @@ def test_dqs_independent_of_influence_order():
     rng = np.random.default_rng(0)
     permutation = np.argsort(rng.random(job.joints.shape), axis=1)
     shuffled = dataclasses.replace(
-        job, joints=np.take_along_axis(job.joints, permutation, 1),
+        job,
+        joints=np.take_along_axis(job.joints, permutation, 1),
         weights=np.take_along_axis(job.weights, permutation, 1),
     )
     a, b = dqs(job), dqs(shuffled)
@@ -149,11 +168,17 @@ def test_dqs_pivot_tie_does_not_depend_on_order():
     rotations = quat.normalize(np.array([[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 0.8, -0.6], [0.6, 0.0, 0.6, 0.5]]))
     skin = quat.compose(np.array([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]]), rotations[None], np.ones(3))
     base = dict(
-        positions=np.array([[0.3, 0.2, 0.1]] * 2), normals=None, tangents=None, skin_matrices=skin,
-        joint_globals=skin, joint_parents=np.full(3, -1), rest_globals=np.tile(np.eye(4), (3, 1, 1)),
+        positions=np.array([[0.3, 0.2, 0.1]] * 2),
+        normals=None,
+        tangents=None,
+        skin_matrices=skin,
+        joint_globals=skin,
+        joint_parents=np.full(3, -1),
+        rest_globals=np.tile(np.eye(4), (3, 1, 1)),
     )
-    job = SkinningJob(joints=np.array([[0, 1, 2], [2, 1, 0]]), weights=np.array([[0.4, 0.4, 0.2], [0.2, 0.4, 0.4]]),
-                      **base)
+    job = SkinningJob(
+        joints=np.array([[0, 1, 2], [2, 1, 0]]), weights=np.array([[0.4, 0.4, 0.2], [0.2, 0.4, 0.4]]), **base
+    )
     result = dqs(job).positions[0]
     np.testing.assert_allclose(result[0], result[1], atol=1e-12)
 
@@ -212,8 +237,9 @@ def test_positions_with_a_frame_axis_skin_each_frame_with_its_matrices():
     for method in (lbs, dqs):
         batch = method(animated).positions
         for frame in range(3):
-            single = dataclasses.replace(animated, positions=morphed[frame],
-                                         skin_matrices=job.skin_matrices[frame : frame + 1])
+            single = dataclasses.replace(
+                animated, positions=morphed[frame], skin_matrices=job.skin_matrices[frame : frame + 1]
+            )
             np.testing.assert_allclose(batch[frame], method(single).positions[0], atol=1e-12)
 
 
@@ -284,8 +310,11 @@ def test_dual_quaternion_algebra():
     np.testing.assert_allclose(rotation, q, atol=1e-12)
     np.testing.assert_allclose(translation, t, atol=1e-12)
     composed = dualquat.multiply(dq, dq[::-1])
-    np.testing.assert_allclose(dualquat.transform_points(composed, p),
-                               dualquat.transform_points(dq, dualquat.transform_points(dq[::-1], p)), atol=1e-12)
+    np.testing.assert_allclose(
+        dualquat.transform_points(composed, p),
+        dualquat.transform_points(dq, dualquat.transform_points(dq[::-1], p)),
+        atol=1e-12,
+    )
     identity = dualquat.multiply(dq, dualquat.conjugate(dq))
     np.testing.assert_allclose(identity, np.tile([0, 0, 0, 1, 0, 0, 0, 0], (5, 1)), atol=1e-12)
 

@@ -8,7 +8,6 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import SHARED_ASSETS
 
 SMALL = SHARED_ASSETS / "gltf" / "SimpleSkin" / "SimpleSkin.gltf"
@@ -26,8 +25,7 @@ print(json.dumps({"code": code, "modules": sorted(sys.modules)}), file=sys.stder
 
 
 def imported(*args: str) -> tuple[int, set[str]]:
-    result = subprocess.run([sys.executable, "-c", PROBE, *map(str, args)], capture_output=True, text=True,
-                            timeout=120)
+    result = subprocess.run([sys.executable, "-c", PROBE, *map(str, args)], capture_output=True, text=True, timeout=120)
     report = json.loads(result.stderr.strip().splitlines()[-1])
     return report["code"], {name.split(".")[0] for name in report["modules"]}
 

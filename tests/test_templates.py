@@ -12,9 +12,9 @@ from gltf_validator import validate_many, validator_available
 
 from dqtool import animation as anim
 from dqtool.cli import template as template_command
-from dqtool.io.files import load, save
 from dqtool.individualize import templates
 from dqtool.individualize.templates import skeleton_positions
+from dqtool.io.files import load, save
 from dqtool.model import hierarchy_depth
 from dqtool.rig.validate import validate
 from fixtures.mixamo import CENTIMETRES, REST_ARM_DROP_DEG, STOCKY, mixamo_character, mixamo_skeleton
@@ -23,10 +23,18 @@ needs_validator = pytest.mark.skipif(not validator_available(), reason="node or 
 
 NAMES = ("human", "arm", "leg", "mixamo")
 HUMAN_JOINTS = {
-    "pelvis", "spine", "chest", "neck", "head", "head_end",
-    *(f"{j}_{s}" for s in "lr" for j in ("clavicle", "shoulder", "elbow", "wrist", "hand_end",
-                                          "hip", "knee", "ankle", "foot", "toe_end")),
-}  # fmt: skip
+    "pelvis",
+    "spine",
+    "chest",
+    "neck",
+    "head",
+    "head_end",
+    *(
+        f"{j}_{s}"
+        for s in "lr"
+        for j in ("clavicle", "shoulder", "elbow", "wrist", "hand_end", "hip", "knee", "ankle", "foot", "toe_end")
+    ),
+}
 
 
 @functools.cache
@@ -153,8 +161,9 @@ def test_weights_and_uvs(name):
 # --- the skeleton ----------------------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name, joints", [("human", HUMAN_JOINTS), ("arm", set(templates.ARM_CHAIN)),
-                                          ("leg", set(templates.LEG_CHAIN))])
+@pytest.mark.parametrize(
+    "name, joints", [("human", HUMAN_JOINTS), ("arm", set(templates.ARM_CHAIN)), ("leg", set(templates.LEG_CHAIN))]
+)
 def test_joint_names_depth_order_and_bind_pose(name, joints):
     asset = built(name)
     skin = asset.skins[0]
@@ -284,8 +293,10 @@ def test_human_walk_moves_forward_and_loops():
     assert knee[0] > 45 and knee[1] < 10  # the swing leg bends, the stance leg is nearly straight
 
 
-@pytest.mark.parametrize("name, chain, peak", [("arm", ("shoulder_l", "elbow_l", "wrist_l"), 120.0),
-                                                ("leg", ("hip_l", "knee_l", "ankle_l"), 90.0)])
+@pytest.mark.parametrize(
+    "name, chain, peak",
+    [("arm", ("shoulder_l", "elbow_l", "wrist_l"), 120.0), ("leg", ("hip_l", "knee_l", "ankle_l"), 90.0)],
+)
 def test_flex_bends_the_middle_joint_and_returns(name, chain, peak):
     asset = built(name)
     (flex,) = asset.animations
@@ -323,9 +334,11 @@ def test_cli_writes_a_usd_template_that_loads_and_validates(run_cli, tmp_path, m
     monkeypatch.setitem(template_command.TEMPLATES, "human", lambda: asset_of("human"))  # built once per session
     code, _, stderr = run_cli("template", "human", "-o", tmp_path / "human.usda")
     assert code == 0, stderr
-    assert stderr.strip() == (f"{tmp_path / 'human.usda'}: template human: {primitive_of(built('human')).vertex_count} "
-                              f"vertices, {len(primitive_of(built('human')).triangles())} triangles, 26 joints, "
-                              "animation 'walk' (1 s)")  # fmt: skip
+    assert stderr.strip() == (
+        f"{tmp_path / 'human.usda'}: template human: {primitive_of(built('human')).vertex_count} "
+        f"vertices, {len(primitive_of(built('human')).triangles())} triangles, 26 joints, "
+        "animation 'walk' (1 s)"
+    )
     back = load(tmp_path / "human.usda")
     report = validate(back)
     assert not report.has_errors and not {"DQ003", "DQ005", "DQ010"} & {f.code for f in report.findings}
@@ -341,8 +354,15 @@ def test_cli_no_animation(run_cli, tmp_path):
     assert primitive_of(back).vertex_count == primitive_of(built("leg")).vertex_count
 
 
-@pytest.mark.parametrize("args", [("template", "torso", "-o", "x.glb"), ("template", "arm", "-o", "x.obj"),
-                                  ("template", "arm", "-o", "missing/x.glb"), ("template", "arm")])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("template", "torso", "-o", "x.glb"),
+        ("template", "arm", "-o", "x.obj"),
+        ("template", "arm", "-o", "missing/x.glb"),
+        ("template", "arm"),
+    ],
+)
 def test_cli_bad_input_is_one_line_and_exit_2(run_cli, tmp_path, monkeypatch, args):
     monkeypatch.chdir(tmp_path)
     code, _, stderr = run_cli(*args)
@@ -371,9 +391,16 @@ def test_mixamo_fixture_layout():
     depth = hierarchy_depth(skin.joint_parents(nodes))
     assert np.all(np.diff(depth) >= 0)
     parent = {names[j]: names[p] for j, p in enumerate(skin.joint_parents(nodes)) if p >= 0}
-    for child, expected in [("Spine2", "Spine1"), ("LeftShoulder", "Spine2"), ("LeftHandMiddle4", "LeftHandMiddle3"),
-                            ("LeftHandIndex1", "LeftHand"), ("RightHandThumb1", "RightHand"),
-                            ("LeftToe_End", "LeftToeBase"), ("RightUpLeg", "Hips"), ("HeadTop_End", "Head")]:
+    for child, expected in [
+        ("Spine2", "Spine1"),
+        ("LeftShoulder", "Spine2"),
+        ("LeftHandMiddle4", "LeftHandMiddle3"),
+        ("LeftHandIndex1", "LeftHand"),
+        ("RightHandThumb1", "RightHand"),
+        ("LeftToe_End", "LeftToeBase"),
+        ("RightUpLeg", "Hips"),
+        ("HeadTop_End", "Head"),
+    ]:
         assert parent["mixamorig:" + child] == "mixamorig:" + expected
     positions = primitive_of(asset).positions
     assert np.ptp(positions[:, 1]) == pytest.approx(STOCKY.stature * CENTIMETRES, rel=0.01)  # centimetres

@@ -32,8 +32,14 @@ for prim in stage.TraverseAll():
 
 
 def run_python(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=cwd, timeout=120,
-                          env={**os.environ, "PYTHONPATH": str(REPO)})
+    return subprocess.run(
+        [sys.executable, *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
 
 
 def assert_usd_core_crashes(path: Path) -> None:
@@ -117,10 +123,11 @@ def test_a_corrupt_crate_sublayer_of_a_text_layer_is_named(tmp_path, out, corrup
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "bad.usdc").write_bytes(corrupt_crate)
     root = tmp_path / "root.usda"
-    root.write_text('#usda 1.0\n(\n    subLayers = [@sub/bad.usdc@]\n)\n')
+    root.write_text("#usda 1.0\n(\n    subLayers = [@sub/bad.usdc@]\n)\n")
     line = refusal("convert", str(root), str(out / "copy.glb"), out=out)
-    assert line == (f"dqtool: {root}: layer 'sub/bad.usdc': usd-core crashed reading the layer's values (a corrupt "
-                    "crate file?)")
+    assert line == (
+        f"dqtool: {root}: layer 'sub/bad.usdc': usd-core crashed reading the layer's values (a corrupt crate file?)"
+    )
 
 
 def test_a_good_crate_file_reads_as_before(tmp_path, out, arm_crate):
@@ -149,7 +156,9 @@ def test_a_hung_probe_is_killed_and_the_file_refused(tmp_path, arm_crate, monkey
     monkeypatch.setattr(usd_probe, "_timeout", lambda layers: 0.5)
     with pytest.raises(InputError) as refused:
         usd_probe.refuse_crashing_layers([layer], path)
-    assert refused.value.message == "usd-core did not finish reading the layer's values in 0.5 s (a corrupt crate file?)"
+    assert (
+        refused.value.message == "usd-core did not finish reading the layer's values in 0.5 s (a corrupt crate file?)"
+    )
 
 
 def test_a_usdz_package_holding_a_corrupt_crate_file_is_refused(tmp_path, out, corrupt_crate):

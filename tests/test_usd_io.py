@@ -36,8 +36,13 @@ SKINNED_SCENES = [
     BAKE + "dqs.usda",
     "usd__usdSkel__testenv__testUsdSkelRoot__root.usda",
 ]
-SMALL_GLTF = ["SimpleSkin/SimpleSkin.gltf", "RiggedSimple/RiggedSimple.glb", "RiggedFigure/RiggedFigure.glb",
-              "CesiumMan/CesiumMan.glb", "KenneyMiniCharacterFemaleA/character-female-a.glb"]
+SMALL_GLTF = [
+    "SimpleSkin/SimpleSkin.gltf",
+    "RiggedSimple/RiggedSimple.glb",
+    "RiggedFigure/RiggedFigure.glb",
+    "CesiumMan/CesiumMan.glb",
+    "KenneyMiniCharacterFemaleA/character-female-a.glb",
+]
 PREDICATE = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
 
 
@@ -66,8 +71,6 @@ def baked_world_points(stage, prim_path: str, code) -> np.ndarray:
     world = matrix_from_gf(UsdGeom.XformCache(code).GetLocalToWorldTransform(prim))
     points = np.array(UsdGeom.Mesh(prim).GetPointsAttr().Get(code), dtype=np.float64)
     return points @ world[:3, :3].T + world[:3, 3]
-
-
 
 
 def validation_errors(stage) -> set[tuple[str, str]]:
@@ -108,13 +111,18 @@ def bake_and_compare(asset, stage, pairs, animation_index, tolerance) -> int:
             assert (codes[0], codes[-1]) == pytest.approx((start, end))
         else:
             codes = [Usd.TimeCode.Default()]
-            assert not np.allclose(baked_world_points(stage, path, codes[0]), before[path]), \
+            assert not np.allclose(baked_world_points(stage, path, codes[0]), before[path]), (
                 f"{path}: BakeSkinning changed nothing"
+            )
         seconds = np.array([0.0 if c == Usd.TimeCode.Default() else c for c in codes]) / stage.GetTimeCodesPerSecond()
         ours = linear_blend(asset, instance, animation_index, seconds)
         for frame, code in enumerate(codes):
-            np.testing.assert_allclose(ours[frame], baked_world_points(stage, path, code), atol=tolerance,
-                                       err_msg=f"{path} at time code {code}")
+            np.testing.assert_allclose(
+                ours[frame],
+                baked_world_points(stage, path, code),
+                atol=tolerance,
+                err_msg=f"{path} at time code {code}",
+            )
         checked += len(codes)
     return checked
 
@@ -209,8 +217,13 @@ def test_every_scene_loads_with_the_joint_and_point_counts_pxr_reads(scene):
     read = {m.extras["usd:path"]: m.primitives[0] for m in asset.meshes}
     for prim in Usd.PrimRange.Stage(stage, PREDICATE):
         points = UsdGeom.Mesh(prim).GetPointsAttr().Get() if prim.IsA(UsdGeom.Mesh) else None
-        points = points if points is not None else (
-            UsdGeom.Mesh(prim).GetPointsAttr().Get(Usd.TimeCode.EarliestTime()) if prim.IsA(UsdGeom.Mesh) else None)
+        points = (
+            points
+            if points is not None
+            else (
+                UsdGeom.Mesh(prim).GetPointsAttr().Get(Usd.TimeCode.EarliestTime()) if prim.IsA(UsdGeom.Mesh) else None
+            )
+        )
         if points is not None and len(points):
             assert read[str(prim.GetPath())].vertex_count == len(points)
     for primitive in read.values():
@@ -229,16 +242,31 @@ def test_the_invalid_scene_raises_one_line_naming_the_prim(capfd):
     assert capfd.readouterr().err == ""  # usd-core's own C++ warnings do not reach the terminal
 
 
-@pytest.mark.parametrize("body, expected", [
-    (('def SkelRoot "R" {\ndef Skeleton "S" {\nuniform token[] joints = ["a/b", "a"]\n'
-      'uniform matrix4d[] bindTransforms = [((1,0,0,0),(0,1,0,0),(0,0,1,0),(0,0,0,1)),'
-      '((1,0,0,0),(0,1,0,0),(0,0,1,0),(0,0,0,1))]\n}\n}'), "/R/S: invalid joint hierarchy"),
-    ('def SkelRoot "R" {\ndef Skeleton "S" {\nuniform token[] joints = ["a"]\n}\n}',
-     "/R/S: skeleton has joints but"),
-    (('def Mesh "M" {\nint[] faceVertexCounts = [3]\nint[] faceVertexIndices = [0, 1, 5]\n'
-      'point3f[] points = [(0,0,0), (1,0,0), (0,1,0)]\n}'), r"/M: faceVertexIndices\[2\] = 5 is outside 0..2"),
-    ('def Mesh "M" {\nint[] faceVertexCounts = [3\n}', "cannot open as USD: .*bad.usda:4:1: parse error"),
-])
+@pytest.mark.parametrize(
+    "body, expected",
+    [
+        (
+            (
+                'def SkelRoot "R" {\ndef Skeleton "S" {\nuniform token[] joints = ["a/b", "a"]\n'
+                "uniform matrix4d[] bindTransforms = [((1,0,0,0),(0,1,0,0),(0,0,1,0),(0,0,0,1)),"
+                "((1,0,0,0),(0,1,0,0),(0,0,1,0),(0,0,0,1))]\n}\n}"
+            ),
+            "/R/S: invalid joint hierarchy",
+        ),
+        (
+            'def SkelRoot "R" {\ndef Skeleton "S" {\nuniform token[] joints = ["a"]\n}\n}',
+            "/R/S: skeleton has joints but",
+        ),
+        (
+            (
+                'def Mesh "M" {\nint[] faceVertexCounts = [3]\nint[] faceVertexIndices = [0, 1, 5]\n'
+                "point3f[] points = [(0,0,0), (1,0,0), (0,1,0)]\n}"
+            ),
+            r"/M: faceVertexIndices\[2\] = 5 is outside 0..2",
+        ),
+        ('def Mesh "M" {\nint[] faceVertexCounts = [3\n}', "cannot open as USD: .*bad.usda:4:1: parse error"),
+    ],
+)
 def test_bad_input_raises_one_line_naming_the_prim(tmp_path, body, expected):
     with pytest.raises(InputError, match=expected):
         read_usd(write_text(tmp_path, "bad.usda", body))
@@ -317,8 +345,9 @@ def test_model_lbs_matches_bake_skinning_at_every_time_code(name):
     force_linear_and_unit_quaternions(stage)
     instances = asset.skinned_instances()
     assert instances
-    checked = bake_and_compare(asset, stage, list(zip(instances, mesh_paths(asset, instances))),
-                               0 if asset.animations else None, 1e-5)
+    checked = bake_and_compare(
+        asset, stage, list(zip(instances, mesh_paths(asset, instances))), 0 if asset.animations else None, 1e-5
+    )
     assert checked >= len(instances)
 
 
@@ -463,8 +492,11 @@ def test_usd_round_trip_rereads_to_equal_arrays_and_validates(scene, tmp_path):
     assert_same_model(asset, again)
     written = Usd.Stage.Open(str(out))
     assert validation_errors(written) <= validation_errors(Usd.Stage.Open(str(scene))) | set()
-    assert not {e for e in validation_errors(written) if e[0] in ("MissingDefaultPrim", "MissingUpAxisMetadata",
-                                                                   "MissingMetersPerUnitMetadata")}
+    assert not {
+        e
+        for e in validation_errors(written)
+        if e[0] in ("MissingDefaultPrim", "MissingUpAxisMetadata", "MissingMetersPerUnitMetadata")
+    }
     assert_valid_skeletons(written)
     for key in ("upAxis", "metersPerUnit", "timeCodesPerSecond", "startTimeCode", "endTimeCode"):
         assert again.passthrough["usd"].get(key) == asset.passthrough["usd"].get(key)
@@ -479,7 +511,8 @@ def test_normals_and_normal_offsets_survive_a_rotating_geom_bind_and_a_new_stage
     primitive.normals = (normals / np.linalg.norm(normals, axis=1, keepdims=True)).astype(np.float32)
     primitive.targets[0]["NORMAL"] = rng.normal(size=(4, 3)).astype(np.float32) * 0.1
     primitive.extras["usd:geomBindTransform"] = np.array(
-        [[0, 1, 0, 0.5], [0, 0, 2, 0], [1, 0, 0, 0], [0, 0, 0, 1]], dtype=np.float64)
+        [[0, 1, 0, 0.5], [0, 0, 2, 0], [1, 0, 0, 0], [0, 0, 0, 1]], dtype=np.float64
+    )
     out = tmp_path / "fresh.usda"
     write_usd(asset, out)
     assert validation_errors(Usd.Stage.Open(str(out))) == set()
@@ -520,8 +553,9 @@ def test_gltf_to_usd_validates_and_bake_skinning_reproduces_the_gltf_pose(relati
         times = np.unique(np.concatenate([c.times for c in asset.animations[a].channels]))[:40]
         assert again.animations[a].name == asset.animations[a].name
         for original, reread in zip(asset.skinned_instances(), again.skinned_instances()):
-            np.testing.assert_allclose(linear_blend(again, reread, a, times), linear_blend(asset, original, a, times),
-                                       atol=1e-5 * size)
+            np.testing.assert_allclose(
+                linear_blend(again, reread, a, times), linear_blend(asset, original, a, times), atol=1e-5 * size
+            )
 
 
 def test_recursive_skeletons_round_trip_with_exact_half_scales(tmp_path):
@@ -535,8 +569,9 @@ def test_recursive_skeletons_round_trip_with_exact_half_scales(tmp_path):
     times = np.unique(np.concatenate([c.times for c in asset.animations[0].channels]))
     size = model_size(asset)
     for original, reread in list(zip(asset.skinned_instances(), again.skinned_instances()))[::20]:
-        np.testing.assert_allclose(linear_blend(again, reread, 0, times), linear_blend(asset, original, 0, times),
-                                   atol=1e-5 * size)
+        np.testing.assert_allclose(
+            linear_blend(again, reread, 0, times), linear_blend(asset, original, 0, times), atol=1e-5 * size
+        )
 
 
 def test_a_skin_order_with_children_first_gets_skel_joints_and_keeps_the_deformation(tmp_path):
@@ -557,9 +592,11 @@ def test_a_skin_order_with_children_first_gets_skel_joints_and_keeps_the_deforma
     assert len(UsdSkel.BindingAPI(mesh).GetJointsAttr().Get()) == len(skin)
     again = read_usd(out)
     times = np.linspace(asset.animations[0].start, asset.animations[0].end, 7)
-    np.testing.assert_allclose(linear_blend(again, again.skinned_instances()[0], 0, times),
-                               linear_blend(asset, asset.skinned_instances()[0], 0, times),
-                               atol=1e-5 * model_size(asset))
+    np.testing.assert_allclose(
+        linear_blend(again, again.skinned_instances()[0], 0, times),
+        linear_blend(asset, asset.skinned_instances()[0], 0, times),
+        atol=1e-5 * model_size(asset),
+    )
 
 
 def test_joint_radius_primvar_round_trip_and_options(tmp_path):
@@ -577,8 +614,9 @@ def test_joint_radius_primvar_round_trip_and_options(tmp_path):
     assert stage.GetTimeCodesPerSecond() == 24.0
     first_key = min(float(c.times[0]) for c in asset.animations[0].channels)
     assert stage.GetStartTimeCode() == pytest.approx(first_key * 24.0)
-    np.testing.assert_allclose(read_usd(out).meshes[0].primitives[0].attributes["_DQ_RADIUS"],
-                               primitive.attributes["_DQ_RADIUS"])
+    np.testing.assert_allclose(
+        read_usd(out).meshes[0].primitives[0].attributes["_DQ_RADIUS"], primitive.attributes["_DQ_RADIUS"]
+    )
     with pytest.raises(UsageError, match="does not take"):
         write_usd(asset, tmp_path / "x.usda", colour="red")
 
@@ -592,8 +630,11 @@ def test_step_channels_are_resampled_at_every_time_code(tmp_path):
     assert any("resampled" in w for w in asset.passthrough["warnings"])
     again = read_usd(out)
     codes = np.arange(np.ceil(asset.animations[0].start * 30), np.floor(asset.animations[0].end * 30) + 1)
-    np.testing.assert_allclose(linear_blend(again, again.skinned_instances()[0], 0, codes / 30),
-                               linear_blend(asset, asset.skinned_instances()[0], 0, codes / 30), atol=1e-5)
+    np.testing.assert_allclose(
+        linear_blend(again, again.skinned_instances()[0], 0, codes / 30),
+        linear_blend(asset, asset.skinned_instances()[0], 0, codes / 30),
+        atol=1e-5,
+    )
 
 
 # ----------------------------------------------------------------------------------------------- point caches
@@ -614,15 +655,23 @@ def assert_clean_cache(stage, frames: int) -> None:
 def test_point_cache_from_usd_keeps_the_stage_and_matches_the_baseline(tmp_path):
     asset = read_usd(USD / (BAKE + "lbs.usda"))
     codes = np.arange(1.0, 31.0)
-    meshes = [CacheMesh(asset.meshes[i.mesh].name, asset.meshes[i.mesh].primitives[0],
-                        linear_blend(asset, i, 0, codes / 24.0)) for i in asset.skinned_instances()]
+    meshes = [
+        CacheMesh(
+            asset.meshes[i.mesh].name, asset.meshes[i.mesh].primitives[0], linear_blend(asset, i, 0, codes / 24.0)
+        )
+        for i in asset.skinned_instances()
+    ]
     out = tmp_path / "cache.usda"
     warnings = write_point_cache(out, StageSettings.for_asset(asset), meshes, codes / 24.0, 24.0)
     assert any("/Root/Sphere" in w for w in warnings)  # a skinned gprim that is not a mesh stops deforming
     stage = Usd.Stage.Open(str(out))
     assert_clean_cache(stage, 30)
-    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode(), stage.GetTimeCodesPerSecond(),
-            stage.GetFramesPerSecond()) == (1.0, 30.0, 24.0, 24.0)
+    assert (
+        stage.GetStartTimeCode(),
+        stage.GetEndTimeCode(),
+        stage.GetTimeCodesPerSecond(),
+        stage.GetFramesPerSecond(),
+    ) == (1.0, 30.0, 24.0, 24.0)
     assert UsdGeom.GetStageUpAxis(stage) == "Y"
     baseline = Usd.Stage.Open(str(USD / (BAKE + "baseline__lbs.baked.usda")))
     for path in ("/Root/Mesh", "/Root/MeshWithNormals"):
@@ -641,8 +690,9 @@ def test_point_cache_from_gltf_is_a_new_stage_with_normals(tmp_path):
     positions = linear_blend(asset, instance, 0, times)
     normals = np.broadcast_to(primitive.normals, positions.shape)
     out = tmp_path / "cache.usdc"
-    write_point_cache(out, StageSettings.for_asset(asset), [CacheMesh("Body", primitive, positions, normals)],
-                      times, 30.0)
+    write_point_cache(
+        out, StageSettings.for_asset(asset), [CacheMesh("Body", primitive, positions, normals)], times, 30.0
+    )
     stage = Usd.Stage.Open(str(out))
     assert_clean_cache(stage, len(times))
     mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Root/Body"))

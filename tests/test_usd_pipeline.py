@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import GLTF_ASSETS, SHARED_ASSETS, asset_id
+
 from dqtool.io import files
 from dqtool.model import model_size
 from dqtool.skinning.pipeline import pose_asset
@@ -26,8 +26,10 @@ def posed_everywhere(asset, method: str = "lbs") -> list[np.ndarray]:
     """Positions of every skinned primitive at every key time of every animation (the rest pose if none)."""
     if not asset.animations:
         return [np.concatenate([p.deformed.positions for p in pose_asset(asset, method, None, [0.0])], axis=1)]
-    return [np.concatenate([p.deformed.positions for p in pose_asset(asset, method, a, key_times(asset, a))],
-                           axis=1) for a in range(len(asset.animations))]
+    return [
+        np.concatenate([p.deformed.positions for p in pose_asset(asset, method, a, key_times(asset, a))], axis=1)
+        for a in range(len(asset.animations))
+    ]
 
 
 @pytest.mark.parametrize("path", [p for p in GLTF_ASSETS if "RecursiveSkeletons" not in p.name], ids=asset_id)
@@ -148,7 +150,9 @@ def test_a_prim_added_under_a_moved_source_root_lands_where_its_node_is(tmp_path
     stage = Usd.Stage.Open(str(USD / "usdImaging__usdImagingGL__testenv__testUsdImagingGLUsdSkel__arm.usda"))
     stage.GetRootLayer().Export(str(tmp_path / "arm.usda"))
     moved = Usd.Stage.Open(str(tmp_path / "arm.usda"))
-    UsdGeom.Xformable(moved.GetPrimAtPath("/Model")).AddTranslateOp(UsdGeom.XformOp.PrecisionDouble, "moved").Set((10, 0, 0))
+    UsdGeom.Xformable(moved.GetPrimAtPath("/Model")).AddTranslateOp(UsdGeom.XformOp.PrecisionDouble, "moved").Set(
+        (10, 0, 0)
+    )
     moved.Save()
     asset = files.load(tmp_path / "arm.usda")
     posed = pose_asset(asset, "lbs", 0, [0.0])

@@ -6,7 +6,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-
 from conftest import GLTF_ASSETS, USD_ASSETS, asset_id
 from gltf_validator import errors, validate_many, validator_available
 
@@ -273,9 +272,10 @@ def test_bake_unwrap_is_a_step(run_cli, tmp_path):
 
 
 def test_individualize_unwrap_is_a_step(run_cli, tmp_path):
-    from fixtures.rigs import simple_arm
-    from test_individualize_cli import ALLOW, MEASUREMENTS
     from test_individualize import BOX_ARM_PROFILE
+    from test_individualize_cli import ALLOW, MEASUREMENTS
+
+    from fixtures.rigs import simple_arm
 
     arm = simple_arm()
     for mesh in arm.meshes:
@@ -284,8 +284,15 @@ def test_individualize_unwrap_is_a_step(run_cli, tmp_path):
     files.save(arm, tmp_path / "arm.glb")
     (tmp_path / "boxarm.yaml").write_text(BOX_ARM_PROFILE)
     (tmp_path / "patient.yaml").write_text(MEASUREMENTS)
-    code, _, stderr = run_cli("individualize", tmp_path / "arm.glb", tmp_path / "patient.yaml", "-o",
-                              tmp_path / "twin.glb", "--unwrap", *ALLOW)
+    code, _, stderr = run_cli(
+        "individualize",
+        tmp_path / "arm.glb",
+        tmp_path / "patient.yaml",
+        "-o",
+        tmp_path / "twin.glb",
+        "--unwrap",
+        *ALLOW,
+    )
     assert code == 0, stderr
     assert "TEXCOORD_0" in stderr
     twin = files.load(tmp_path / "twin.glb")

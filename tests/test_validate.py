@@ -5,16 +5,22 @@ from __future__ import annotations
 
 import json
 import xml.etree.ElementTree as ET
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import numpy as np
 import pytest
+from broken_rigs import (
+    BREAKERS,
+    joint_outside_hierarchy,
+    non_uniform_scale_key,
+    shuffled_joints,
+    unaligned_axis,
+    unnormalised_weights,
+)
+from conftest import GLTF_ASSETS, USD_ASSETS, asset_id, registered_plugin
 
 import dqtool
-from broken_rigs import BREAKERS, joint_outside_hierarchy, non_uniform_scale_key, shuffled_joints
-from broken_rigs import unaligned_axis, unnormalised_weights
-from conftest import GLTF_ASSETS, USD_ASSETS, asset_id, registered_plugin
 from dqtool import plugins
 from dqtool.errors import UsageError
 from dqtool.rig.align import align
@@ -33,14 +39,14 @@ def validate(asset, **options):
     return validate_with_registry(asset, rules=BUILTIN, **options)
 
 
-@lru_cache(maxsize=None)
+@cache
 def shared(stem: str):
     from dqtool.io.files import load
 
     return load(next(p for p in GLTF_ASSETS if p.stem == stem))
 
 
-@lru_cache(maxsize=None)
+@cache
 def clean(name: str):
     return {"cylinder": bent_cylinder, "arm": simple_arm}[name]()
 
@@ -292,8 +298,9 @@ def _long_bones(context):
         lengths = np.linalg.norm(limbs.origins[limbs.edge_child] - limbs.origins[limbs.edge_parent], axis=1)
         for parent, length in zip(limbs.edge_parent, lengths):
             if length > 3.0:
-                yield Finding(f"{context.joint_label(s, int(parent))}: bone {length:.1f} long", skin=s,
-                              joint=int(parent))  # fmt: skip
+                yield Finding(
+                    f"{context.joint_label(s, int(parent))}: bone {length:.1f} long", skin=s, joint=int(parent)
+                )
 
 
 class _RulePlugin:
@@ -301,8 +308,7 @@ class _RulePlugin:
 
     @dqtool.hookimpl
     def register_rules(self, register):
-        register(Rule("XT001", "long-bone", Severity.ERROR, "a bone is longer than 3 units", "shorten it",
-                      _long_bones))  # fmt: skip
+        register(Rule("XT001", "long-bone", Severity.ERROR, "a bone is longer than 3 units", "shorten it", _long_bones))
 
 
 @pytest.fixture

@@ -17,8 +17,8 @@ vertices driven by one bone are exactly zero (linear and dual quaternion skinnin
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -90,8 +90,7 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
         for frames, posed in posed_batches(asset, options, animation_index, times, progress):
             summary.note_limb_axis(posed)
             frames = slice(offset + frames.start, offset + frames.stop)
-            summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size,
-                                                           compiled)
+            summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size, compiled)
         offset += len(times)
     nonzero = sum(int(np.count_nonzero(np.any(t.positions != 0, axis=-1))) for t in tracks)
     summary.zero_delta_share = 1.0 - nonzero / max(total * summary.vertices, 1)
@@ -122,8 +121,9 @@ def _empty_tracks(asset: Asset, frames: int) -> list[_Track]:
     return tracks
 
 
-def _store_batch(asset, mode: str, posed: list[PosedPrimitive], tracks, frames: slice, size: float,
-                 compiled: bool = False) -> int:
+def _store_batch(
+    asset, mode: str, posed: list[PosedPrimitive], tracks, frames: slice, size: float, compiled: bool = False
+) -> int:
     """Write one batch of posed frames into the tracks as deltas; returns the fallback vertex-frame count."""
     fallbacks = 0
     for track, item in zip(tracks, posed):
@@ -190,24 +190,43 @@ def _corrective_compiled(primitive: Primitive, posed: PosedPrimitive, size: floa
     n = len(joints)
     with_normals = primitive.normals is not None and posed.deformed.normals is not None
     rows = np.ascontiguousarray(skin_mats[:, :, :3, :].reshape(frames, joint_count, 12))
-    normal_rows = (np.ascontiguousarray(joint_normal_matrices(skin_mats).transpose(1, 2, 0)) if with_normals
-                   else np.zeros((0, 0, 9)))
+    normal_rows = (
+        np.ascontiguousarray(joint_normal_matrices(skin_mats).transpose(1, 2, 0))
+        if with_normals
+        else np.zeros((0, 0, 9))
+    )
     base = np.ascontiguousarray(primitive.positions, dtype=np.float64)
     base_normals = np.ascontiguousarray(primitive.normals, dtype=np.float64) if with_normals else np.zeros((0, 3))
     posed_p = np.ascontiguousarray(posed.deformed.positions, dtype=np.float64)
-    posed_n = (np.ascontiguousarray(posed.deformed.normals, dtype=np.float64) if with_normals
-               else np.zeros((0, 0, 3)))
+    posed_n = np.ascontiguousarray(posed.deformed.normals, dtype=np.float64) if with_normals else np.zeros((0, 0, 3))
     out_p = np.empty((frames, n, 3), np.float32)
     out_n = np.empty((frames, n, 3), np.float32) if with_normals else np.zeros((0, 0, 3), np.float32)
     bad = np.empty((frames, n, 2), bool)
-    kernels.run(kernels.corrective_kernel, n, joints, weights, rows, normal_rows, base, base_normals, posed_p,
-                posed_n, _ZERO_DELTA * size, _ILL_CONDITIONED, out_p, out_n, bad)
+    kernels.run(
+        kernels.corrective_kernel,
+        n,
+        joints,
+        weights,
+        rows,
+        normal_rows,
+        base,
+        base_normals,
+        posed_p,
+        posed_n,
+        _ZERO_DELTA * size,
+        _ILL_CONDITIONED,
+        out_p,
+        out_n,
+        bad,
+    )
     single = (weights > 0).sum(axis=1) <= 1
     f_idx, v_idx = np.nonzero(bad[..., 0] & ~single)
     if len(f_idx):
         blended = np.einsum("bk,bkij->bij", weights[v_idx], skin_mats[f_idx[:, None], joints[v_idx], :3, :])
-        delta = np.einsum("bij,bj->bi", np.linalg.pinv(blended[..., :3]),
-                          posed_p[f_idx, v_idx] - blended[..., 3]) - base[v_idx]
+        delta = (
+            np.einsum("bij,bj->bi", np.linalg.pinv(blended[..., :3]), posed_p[f_idx, v_idx] - blended[..., 3])
+            - base[v_idx]
+        )
         delta[np.linalg.norm(delta, axis=-1) < _ZERO_DELTA * size] = 0.0
         out_p[f_idx, v_idx] = delta
     f_idx, v_idx = np.nonzero(bad[..., 1] & ~single) if with_normals else ((), ())
@@ -250,8 +269,13 @@ def _inverse_or_pseudo_inverse(matrices: np.ndarray) -> tuple[np.ndarray, np.nda
 def _weights_animation(node: int, times: np.ndarray, first: int, total: int, interpolation: str):
     values = np.zeros((len(times), total))
     values[np.arange(len(times)), first + np.arange(len(times))] = 1.0
-    return Channel(node=node, path="weights", times=_key_times(times).astype(np.float64), values=values,
-                   interpolation=interpolation)
+    return Channel(
+        node=node,
+        path="weights",
+        times=_key_times(times).astype(np.float64),
+        values=values,
+        interpolation=interpolation,
+    )
 
 
 def _targets(track: _Track) -> list[dict[str, np.ndarray]]:
@@ -287,8 +311,9 @@ def _build_full(asset: Asset, tracks: list[_Track], clips, options: BakeOptions)
     for node in new_nodes.values():
         mesh = out.meshes[next(i.mesh for i in out.instances if i.node == node)]
         mesh.weights, mesh.target_names = np.zeros(total), _frame_names(asset, clips)
-    out.animations = _merged_animations(asset, _animations_for(clips, options, list(new_nodes.values()), total),
-                                        replaced_nodes=set(new_nodes))
+    out.animations = _merged_animations(
+        asset, _animations_for(clips, options, list(new_nodes.values()), total), replaced_nodes=set(new_nodes)
+    )
     return out
 
 
@@ -313,8 +338,7 @@ def _build_corrective(asset: Asset, tracks: list[_Track], clips, options: BakeOp
         for primitive in out.meshes[mesh_index].primitives:  # primitives that were not skinned still need targets
             if len(primitive.targets) != total:
                 primitive.targets = [{"POSITION": np.zeros_like(primitive.positions)} for _ in range(total)]
-    out.animations = _merged_animations(asset, _animations_for(clips, options, nodes, total),
-                                        replaced_nodes=set(nodes))
+    out.animations = _merged_animations(asset, _animations_for(clips, options, nodes, total), replaced_nodes=set(nodes))
     return out
 
 

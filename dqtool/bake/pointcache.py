@@ -8,8 +8,8 @@ range; a glTF input gets timeCodesPerSecond = framesPerSecond = fps, so glTF tim
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from ..errors import DqtoolError, UsageError
 from ..io import files
@@ -18,7 +18,9 @@ from .morph import BakeSummary
 from .sampling import BakeOptions, clip_name, clip_times, posed_batches
 
 
-def bake_point_cache(asset: Asset, options: BakeOptions, output: str | Path, inputs=(), progress: Callable | None = None):
+def bake_point_cache(
+    asset: Asset, options: BakeOptions, output: str | Path, inputs=(), progress: Callable | None = None
+):
     """Pose one animation of ``asset`` at ``options.fps`` and write the point cache ``output`` atomically.
 
     Frames are posed a batch at a time (:func:`dqtool.bake.sampling.posed_batches`) and each batch goes straight
@@ -34,7 +36,7 @@ def bake_point_cache(asset: Asset, options: BakeOptions, output: str | Path, inp
 
     if len(options.animations) > 1:
         raise UsageError("a point cache holds one animation: choose it with --animation NAME|INDEX")
-    (animation_index, times), = clip_times(asset, options)
+    ((animation_index, times),) = clip_times(asset, options)
     writer = None
     vertices = 0
     summary = BakeSummary(frames={clip_name(asset, animation_index): len(times)}, targets=0)
@@ -45,8 +47,13 @@ def bake_point_cache(asset: Asset, options: BakeOptions, output: str | Path, inp
             if writer is None:
                 vertices = sum(p.deformed.positions.shape[1] for p in batch)
                 shells = [dataclasses.replace(m, positions=None, normals=None) for m in meshes]
-                writer = PointCacheWriter(StageSettings.for_asset(asset), shells, times, options.fps,
-                                          normals=[m.normals is not None for m in meshes])
+                writer = PointCacheWriter(
+                    StageSettings.for_asset(asset),
+                    shells,
+                    times,
+                    options.fps,
+                    normals=[m.normals is not None for m in meshes],
+                )
             writer.write(frames, [m.positions for m in meshes], [m.normals for m in meshes])
         except OSError as error:
             raise DqtoolError(f"cannot write: {error}", str(output)) from error

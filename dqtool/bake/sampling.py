@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import contextlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -73,8 +74,6 @@ def no_progress(description: str, total: int):
     yield lambda n=1: None
 
 
-
-
 def check_frame_budget(asset: Asset, options: BakeOptions) -> None:
     """Refuse, before any work, a bake above ``MAX_FPS`` or of more than ``MAX_FRAMES`` frames (about: two more per
     animation than its time range at ``fps``, counted without making them).
@@ -83,16 +82,20 @@ def check_frame_budget(asset: Asset, options: BakeOptions) -> None:
         InputError: naming the file, and the animation whose time range is too long (or not finite).
     """
     if not 0 < options.fps <= MAX_FPS:
-        raise InputError(f"{options.fps:g} frames per second: a bake samples above 0 and at most {MAX_FPS:g}",
-                         asset.source_path)
+        raise InputError(
+            f"{options.fps:g} frames per second: a bake samples above 0 and at most {MAX_FPS:g}", asset.source_path
+        )
     frames = 0.0
     for index in options.animations:
         animation = asset.animations[index]
         frames += (animation.end - animation.start) * options.fps + 2
         if not frames <= MAX_FRAMES:  # NaN too
-            raise InputError(f"animation {index} {animation.name!r}: {animation.start:g} s to {animation.end:g} s at "
-                             f"{options.fps:g} fps makes {frames:.0f} frames, above the ceiling of {MAX_FRAMES} a "
-                             "bake samples", asset.source_path)
+            raise InputError(
+                f"animation {index} {animation.name!r}: {animation.start:g} s to {animation.end:g} s at "
+                f"{options.fps:g} fps makes {frames:.0f} frames, above the ceiling of {MAX_FRAMES} a "
+                "bake samples",
+                asset.source_path,
+            )
 
 
 def clip_times(asset: Asset, options: BakeOptions) -> list[tuple[int | None, np.ndarray]]:
@@ -114,7 +117,10 @@ def clip_name(asset: Asset, animation_index: int | None) -> str:
 
 
 def posed_batches(
-    asset: Asset, options: BakeOptions, animation_index: int | None, times: np.ndarray,
+    asset: Asset,
+    options: BakeOptions,
+    animation_index: int | None,
+    times: np.ndarray,
     progress: Callable | None = None,
 ) -> Iterator[tuple[slice, list[PosedPrimitive]]]:
     """Pose one clip a batch of frames at a time (:func:`frames_per_batch`); yields ``(frames of the clip, posed)``.
@@ -131,6 +137,8 @@ def posed_batches(
     with (progress or no_progress)(f"baking {clip_name(asset, animation_index)}", len(times)) as advance:
         for start in range(0, len(times), size):
             batch = times[start : start + size]
-            yield slice(start, start + len(batch)), pose_asset(
-                asset, options.method, animation_index, batch, options.method_options, caches)
+            yield (
+                slice(start, start + len(batch)),
+                pose_asset(asset, options.method, animation_index, batch, options.method_options, caches),
+            )
             advance(len(batch))

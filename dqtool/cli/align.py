@@ -5,18 +5,30 @@ from __future__ import annotations
 import click
 import numpy as np
 
-from .common import load_asset, save_asset
 from ..rig.align import joint_corrections, reorient
 from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG
+from .common import load_asset, save_asset
 
 
 @click.command()
 @click.argument("asset", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Where to write the result.")
-@click.option("--axis", type=click.Choice(list(AXES)), default="+y", show_default=True,
-              help="The local axis that should run from each joint toward its child.")
-@click.option("--tolerance", "tolerance_deg", type=float, default=DEFAULT_TOLERANCE_DEG, show_default=True,
-              metavar="DEG", help="A joint with several children already within this angle is left as it is.")
+@click.option(
+    "--axis",
+    type=click.Choice(list(AXES)),
+    default="+y",
+    show_default=True,
+    help="The local axis that should run from each joint toward its child.",
+)
+@click.option(
+    "--tolerance",
+    "tolerance_deg",
+    type=float,
+    default=DEFAULT_TOLERANCE_DEG,
+    show_default=True,
+    metavar="DEG",
+    help="A joint with several children already within this angle is left as it is.",
+)
 def command(asset: str, output: str, axis: str, tolerance_deg: float) -> None:
     """Turn the joint frames of ASSET so AXIS runs toward each joint's child, and write OUTPUT.
 
@@ -29,5 +41,7 @@ def command(asset: str, output: str, axis: str, tolerance_deg: float) -> None:
     written = save_asset(reorient(source, corrections), output, inputs=(asset,))
     turned = np.abs(corrections[:, 3]) < 1.0 - 1e-15
     joints = {int(n) for skin in source.skins for n in skin.joints}
-    click.echo(f"{written[0]}: {int(turned.sum())} of {len(joints)} joints re-oriented so that {axis} runs along "
-               "the limb", err=True)
+    click.echo(
+        f"{written[0]}: {int(turned.sum())} of {len(joints)} joints re-oriented so that {axis} runs along the limb",
+        err=True,
+    )

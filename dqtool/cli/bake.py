@@ -21,30 +21,86 @@ USD_SUFFIXES = (".usda", ".usdc", ".usd")
 
 @click.command()
 @click.argument("assets", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="ASSET...")
-@click.option("-o", "--output", type=click.Path(dir_okay=False),
-              help="OUT.glb / OUT.gltf (morph targets) or OUT.usda / .usdc / .usd (point cache); one ASSET.")
-@click.option("--out-dir", type=click.Path(file_okay=False),
-              help="Write each ASSET's bake into this folder under the ASSET's own file name (several ASSETs).")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    help="OUT.glb / OUT.gltf (morph targets) or OUT.usda / .usdc / .usd (point cache); one ASSET.",
+)
+@click.option(
+    "--out-dir",
+    type=click.Path(file_okay=False),
+    help="Write each ASSET's bake into this folder under the ASSET's own file name (several ASSETs).",
+)
 @method_options
-@click.option("--fps", type=click.FloatRange(min=0, max=MAX_FPS, min_open=True), default=None,
-              help=f"Frames per second, at most {MAX_FPS:g} [default: 30; USD input: its time codes].")
+@click.option(
+    "--fps",
+    type=click.FloatRange(min=0, max=MAX_FPS, min_open=True),
+    default=None,
+    help=f"Frames per second, at most {MAX_FPS:g} [default: 30; USD input: its time codes].",
+)
 @click.option("--animation", "animation_key", default=None, help="Animation name, index, or 'all' [default: first].")
-@click.option("--mode", type=click.Choice(MODES), default="full", show_default=True,
-              help="full: static mesh + per-frame targets; corrective: keep the skin, targets correct its LBS.")
-@click.option("--interpolation", type=click.Choice(("step", "linear")), default="step", show_default=True,
-              help="How the weights animation moves between frames.")
-@click.option("--sparse/--no-sparse", default=True, show_default=True,
-              help="Store targets and the weights animation as sparse accessors where smaller.")
+@click.option(
+    "--mode",
+    type=click.Choice(MODES),
+    default="full",
+    show_default=True,
+    help="full: static mesh + per-frame targets; corrective: keep the skin, targets correct its LBS.",
+)
+@click.option(
+    "--interpolation",
+    type=click.Choice(("step", "linear")),
+    default="step",
+    show_default=True,
+    help="How the weights animation moves between frames.",
+)
+@click.option(
+    "--sparse/--no-sparse",
+    default=True,
+    show_default=True,
+    help="Store targets and the weights animation as sparse accessors where smaller.",
+)
 @click.option("--quantize", is_flag=True, help="Store target deltas with KHR_mesh_quantization (int16).")
-@click.option("--unwrap", is_flag=True,
-              help="First give primitives without texture coordinates an xatlas atlas (as `dqtool uv` does).")
-@click.option("--batch-frames", type=click.IntRange(min=1), default=None,
-              help="Frames skinned at once, which bounds peak memory [default: about 262,000 vertex-frames].")
-@click.option("--format", "output_format", type=click.Choice(("text", "json")), default="text", show_default=True,
-              help="Several ASSETs: one result line per file, as text or JSON lines.")
+@click.option(
+    "--unwrap",
+    is_flag=True,
+    help="First give primitives without texture coordinates an xatlas atlas (as `dqtool uv` does).",
+)
+@click.option(
+    "--batch-frames",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Frames skinned at once, which bounds peak memory [default: about 262,000 vertex-frames].",
+)
+@click.option(
+    "--format",
+    "output_format",
+    type=click.Choice(("text", "json")),
+    default="text",
+    show_default=True,
+    help="Several ASSETs: one result line per file, as text or JSON lines.",
+)
 @jobs_option
-def command(assets, output, out_dir, method, strength, polynomial, axis, extra_options, fps, animation_key, mode,
-            interpolation, sparse, quantize, unwrap, batch_frames, output_format, jobs):
+def command(
+    assets,
+    output,
+    out_dir,
+    method,
+    strength,
+    polynomial,
+    axis,
+    extra_options,
+    fps,
+    animation_key,
+    mode,
+    interpolation,
+    sparse,
+    quantize,
+    unwrap,
+    batch_frames,
+    output_format,
+    jobs,
+):
     """Bake ASSET's animation, skinned with --method, so any viewer plays it.
 
     glTF output: one morph target per frame and a weights animation that selects it.  USD output: each skinned mesh
@@ -56,24 +112,47 @@ def command(assets, output, out_dir, method, strength, polynomial, axis, extra_o
     if output is not None and len(assets) > 1:
         raise UsageError(f"-o names one output for {len(assets)} ASSETs: use --out-dir DIR")
     context = click.get_current_context()
-    settings = dict(method=method, method_options=collect_method_options(strength, polynomial, axis, extra_options),
-                    fps=fps, animation_key=animation_key, mode=mode, interpolation=interpolation, sparse=sparse,
-                    quantize=quantize, batch_frames=batch_frames, unwrap=unwrap,
-                    morph_options=[f"--{name.replace('_', '-')}" for name in ("mode", "interpolation", "sparse",
-                                   "quantize") if context.get_parameter_source(name)
-                                   is click.core.ParameterSource.COMMANDLINE])
+    settings = dict(
+        method=method,
+        method_options=collect_method_options(strength, polynomial, axis, extra_options),
+        fps=fps,
+        animation_key=animation_key,
+        mode=mode,
+        interpolation=interpolation,
+        sparse=sparse,
+        quantize=quantize,
+        batch_frames=batch_frames,
+        unwrap=unwrap,
+        morph_options=[
+            f"--{name.replace('_', '-')}"
+            for name in ("mode", "interpolation", "sparse", "quantize")
+            if context.get_parameter_source(name) is click.core.ParameterSource.COMMANDLINE
+        ],
+    )
     if output is not None:
         written, summary, seconds = bake_file(assets[0], output, **settings)
         report(written, summary, seconds)
         return 0
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     debug = bool(context.find_root().params.get("debug"))
-    return batch.report(batch.run(bake_into, list(assets), jobs, dict(settings, out_dir=out_dir), debug),
-                        output_format)
+    return batch.report(batch.run(bake_into, list(assets), jobs, dict(settings, out_dir=out_dir), debug), output_format)
 
 
-def bake_file(asset, output, method, method_options, fps, animation_key, mode, interpolation, sparse, quantize,
-              batch_frames, morph_options=(), unwrap=False):
+def bake_file(
+    asset,
+    output,
+    method,
+    method_options,
+    fps,
+    animation_key,
+    mode,
+    interpolation,
+    sparse,
+    quantize,
+    batch_frames,
+    morph_options=(),
+    unwrap=False,
+):
     """Bake one file as the command does; returns ``(files written, BakeSummary, seconds)``."""
     started = time.perf_counter()
     source = load_asset(asset)
@@ -94,8 +173,9 @@ def bake_file(asset, output, method, method_options, fps, animation_key, mode, i
     output = Path(output)
     if output.suffix.lower() in USD_SUFFIXES:
         if morph_options:
-            raise UsageError(f"{', '.join(morph_options)} shape glTF morph targets; a USD point cache takes none of "
-                             "them")
+            raise UsageError(
+                f"{', '.join(morph_options)} shape glTF morph targets; a USD point cache takes none of them"
+            )
         from ..bake.pointcache import bake_point_cache
 
         written, summary = bake_point_cache(source, options, output, inputs=(asset,), progress=progress)
@@ -113,13 +193,24 @@ def bake_into(path: str, out_dir: str, **settings) -> FileResult:
     written, summary, seconds = bake_file(path, output, **settings)
     frames = sum(summary.frames.values())
     size = sum(p.stat().st_size for p in written)
-    line = (f"{path} -> {written[0]}: {frames} frames, {summary.vertices} vertices, {size} bytes, {seconds:.2f} s"
-            + (f", {summary.limb_axis}" if summary.limb_axis else "")
-            + "".join(f"; warning: {w}" for w in summary.warnings))
-    data = {"source": path, "exit_code": 0, "output": [str(p) for p in written], "frames": summary.frames,
-            "targets": summary.targets, "vertices": summary.vertices, "bytes": size, "seconds": round(seconds, 3),
-            "fallback_vertex_frames": summary.fallback_vertex_frames, "limb_axis": summary.limb_axis,
-            "warnings": summary.warnings}
+    line = (
+        f"{path} -> {written[0]}: {frames} frames, {summary.vertices} vertices, {size} bytes, {seconds:.2f} s"
+        + (f", {summary.limb_axis}" if summary.limb_axis else "")
+        + "".join(f"; warning: {w}" for w in summary.warnings)
+    )
+    data = {
+        "source": path,
+        "exit_code": 0,
+        "output": [str(p) for p in written],
+        "frames": summary.frames,
+        "targets": summary.targets,
+        "vertices": summary.vertices,
+        "bytes": size,
+        "seconds": round(seconds, 3),
+        "fallback_vertex_frames": summary.fallback_vertex_frames,
+        "limb_axis": summary.limb_axis,
+        "warnings": summary.warnings,
+    }
     return FileResult(path, 0, line, data)
 
 
@@ -138,13 +229,19 @@ def report(written, summary, seconds: float) -> None:
     frames = ", ".join(f"{name} {count}" for name, count in summary.frames.items())
     total = sum(p.stat().st_size for p in written)
     axis = f", {summary.limb_axis}" if summary.limb_axis else ""
-    click.echo(f"{written[0]}: {sum(summary.frames.values())} frames ({frames}), {summary.targets} targets, "
-               f"{summary.vertices} vertices, {total} bytes, {seconds:.2f} s{axis}", err=True)
+    click.echo(
+        f"{written[0]}: {sum(summary.frames.values())} frames ({frames}), {summary.targets} targets, "
+        f"{summary.vertices} vertices, {total} bytes, {seconds:.2f} s{axis}",
+        err=True,
+    )
     for warning in summary.warnings:
         click.echo(f"  warning: {warning}", err=True)
     if summary.fallback_vertex_frames:
-        click.echo(f"  {summary.fallback_vertex_frames} vertex-frames had an ill-conditioned skinning matrix "
-                   "(pseudo-inverse fallback)", err=True)
+        click.echo(
+            f"  {summary.fallback_vertex_frames} vertex-frames had an ill-conditioned skinning matrix "
+            "(pseudo-inverse fallback)",
+            err=True,
+        )
     for part, size in size_breakdown(written[0]).items():
         click.echo(f"  {part}: {size} bytes", err=True)
 
@@ -153,6 +250,8 @@ def _source_fps(source) -> float:
     """The frame rate a bake samples at when ``--fps`` is not given: the input's own (a USD's timeCodesPerSecond)."""
     fps = default_fps(source)
     if not 0 < fps <= MAX_FPS:
-        raise InputError(f"timeCodesPerSecond {fps:g} is above the {MAX_FPS:g} frames per second a bake samples at; "
-                         "give --fps", source.source_path)
+        raise InputError(
+            f"timeCodesPerSecond {fps:g} is above the {MAX_FPS:g} frames per second a bake samples at; give --fps",
+            source.source_path,
+        )
     return fps

@@ -15,8 +15,9 @@ import json
 import os
 import sys
 import traceback
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import click
 
@@ -41,9 +42,13 @@ def cores() -> int:
 
 
 def jobs_option(function):
-    return click.option("--jobs", "-j", type=click.IntRange(min=1), default=None,
-                        help="Files processed at once, each in its own process [default: the number of cores].")(
-        function)
+    return click.option(
+        "--jobs",
+        "-j",
+        type=click.IntRange(min=1),
+        default=None,
+        help="Files processed at once, each in its own process [default: the number of cores].",
+    )(function)
 
 
 def guarded(task: Callable[..., FileResult], path: str, kwargs: dict[str, Any], debug: bool = False) -> FileResult:
@@ -72,8 +77,9 @@ def _worker_init(threads: int, allow_external_paths: bool, max_memory: int | Non
     memory.set_ceiling(max_memory)
 
 
-def run(task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwargs: dict[str, Any],
-        debug: bool = False) -> Iterator[FileResult]:
+def run(
+    task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwargs: dict[str, Any], debug: bool = False
+) -> Iterator[FileResult]:
     """Yield each file's result in the order of ``paths``, running up to ``jobs`` files at once."""
     jobs = min(jobs or cores(), len(paths))
     if jobs <= 1:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any, Iterator
+from typing import Any
 
 import click
 from rich.console import Console
@@ -18,7 +19,11 @@ stderr_console = Console(stderr=True)
 def format_option(*choices: str, default: str = "text"):
     """A ``--format`` option with the given choices."""
     return click.option(
-        "--format", "output_format", type=click.Choice(choices), default=default, show_default=True,
+        "--format",
+        "output_format",
+        type=click.Choice(choices),
+        default=default,
+        show_default=True,
         help="Output format.",
     )
 
@@ -34,8 +39,12 @@ def progress(description: str, total: int) -> Iterator[Any]:
         yield lambda n=1: None
         return
     with Progress(
-        TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-        TimeRemainingColumn(), console=stderr_console, transient=True,
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeRemainingColumn(),
+        console=stderr_console,
+        transient=True,
     ) as bar:
         task = bar.add_task(description, total=total)
         yield lambda n=1: bar.advance(task, n)

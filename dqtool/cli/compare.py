@@ -18,11 +18,19 @@ from .skinning_options import animation_option, check_time_options, resolve_anim
 @click.argument("asset", type=click.Path(dir_okay=False))
 @time_options
 @animation_option
-@click.option("--methods", default=None, metavar="A,B,...",
-              help="Comma-separated skinning methods, default options [default: every registered method].")
+@click.option(
+    "--methods",
+    default=None,
+    metavar="A,B,...",
+    help="Comma-separated skinning methods, default options [default: every registered method].",
+)
 @click.option("--joint", default=None, metavar="NAME", help="Joint to frame and measure [default: the most bent].")
-@click.option("--timing/--no-timing", default=True, show_default=True,
-              help="Time each method and write its ms/frame; with --no-timing the PNG is a pure function of the input.")
+@click.option(
+    "--timing/--no-timing",
+    default=True,
+    show_default=True,
+    help="Time each method and write its ms/frame; with --no-timing the PNG is a pure function of the input.",
+)
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="The picture (.png).")
 @format_option("text", "json")
 def command(asset, seconds, frame, fps, animation_key, methods, joint, timing, output, output_format):
@@ -62,5 +70,6 @@ def picture_module():
     try:
         return importlib.import_module("dqtool.compare.render")
     except ImportError as error:
-        raise DqtoolError(f"dqtool compare draws with matplotlib, which is missing ({error}): "
-                          "pip install 'dqtool[compare]'") from None
+        raise DqtoolError(
+            f"dqtool compare draws with matplotlib, which is missing ({error}): pip install 'dqtool[compare]'"
+        ) from None

@@ -14,5 +14,7 @@ def command(source: str, output: str) -> None:
     """Read SOURCE and write it as OUTPUT; the suffix picks the format (.glb .gltf .usda .usdc .usd)."""
     asset = load_asset(source)
     written = save_asset(asset, output, inputs=(source,))
-    click.echo(f"{written[0]}: {len(asset.skins)} skins, {len(asset.meshes)} meshes, "
-               f"{len(asset.animations)} animations", err=True)
+    click.echo(
+        f"{written[0]}: {len(asset.skins)} skins, {len(asset.meshes)} meshes, {len(asset.animations)} animations",
+        err=True,
+    )

@@ -18,21 +18,51 @@ from .measure import announce_detection, pick_profile
 @click.command()
 @click.argument("template", type=click.Path(dir_okay=False))
 @click.argument("measurements", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="The twin (.glb/.gltf/.usda/.usdc/.usd).")
-@click.option("--report", "report_path", type=click.Path(dir_okay=False), default=None,
-              help="Write the report as JSON (all lengths in mm).")
-@click.option("--profile", "profile_name", default=None,
-              help="Profile name or file; overrides the measurement file's 'profile' (default: that, else detected).")
-@click.option("--allow-outside-reference", "allow_reason", metavar="REASON", default=None,
-              help="Accept values far outside the adult reference ranges, for this reason (recorded in the report).")
-@click.option("--embed-measurements", is_flag=True,
-              help="Record the subject code and the targets in the twin's metadata (off by default: privacy).")
-@click.option("--unwrap", is_flag=True,
-              help="Give the twin's primitives without texture coordinates an xatlas atlas (as `dqtool uv` does).")
+@click.option(
+    "-o", "--output", required=True, type=click.Path(dir_okay=False), help="The twin (.glb/.gltf/.usda/.usdc/.usd)."
+)
+@click.option(
+    "--report",
+    "report_path",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Write the report as JSON (all lengths in mm).",
+)
+@click.option(
+    "--profile",
+    "profile_name",
+    default=None,
+    help="Profile name or file; overrides the measurement file's 'profile' (default: that, else detected).",
+)
+@click.option(
+    "--allow-outside-reference",
+    "allow_reason",
+    metavar="REASON",
+    default=None,
+    help="Accept values far outside the adult reference ranges, for this reason (recorded in the report).",
+)
+@click.option(
+    "--embed-measurements",
+    is_flag=True,
+    help="Record the subject code and the targets in the twin's metadata (off by default: privacy).",
+)
+@click.option(
+    "--unwrap",
+    is_flag=True,
+    help="Give the twin's primitives without texture coordinates an xatlas atlas (as `dqtool uv` does).",
+)
 @format_option("text", "json")
-def command(template: str, measurements: str, output: str, report_path: str | None, profile_name: str | None,
-            allow_reason: str | None, embed_measurements: bool, unwrap: bool, output_format: str) -> None:
+def command(
+    template: str,
+    measurements: str,
+    output: str,
+    report_path: str | None,
+    profile_name: str | None,
+    allow_reason: str | None,
+    embed_measurements: bool,
+    unwrap: bool,
+    output_format: str,
+) -> None:
     """Fit TEMPLATE to the sizes in MEASUREMENTS (a dqtool-measurements/1 YAML file).
 
     Lengths scale bones along themselves, girths scale the surface round them, stature sets every unmeasured
@@ -41,7 +71,8 @@ def command(template: str, measurements: str, output: str, report_path: str | No
     """
     from ..individualize.fit import Request, individualize
     from ..individualize.measurements import peek_profile
-    from ..individualize.report import build_report, embed_measurements as embed, missed
+    from ..individualize.report import build_report, missed
+    from ..individualize.report import embed_measurements as embed
 
     if allow_reason is not None and not allow_reason.strip():
         raise InputError("--allow-outside-reference needs a reason")
@@ -53,17 +84,31 @@ def command(template: str, measurements: str, output: str, report_path: str | No
     requests = [Request(t.name, t.side, t.value_mm) for t in patient.targets]
     twin, result = individualize(source, profile, requests)
     if embed_measurements:
-        embed(twin, {"subject": patient.subject, "profile": profile.name, "units": "mm",
-                     "targets": [{"name": t.name, "side": t.side, "value": t.value_mm} for t in patient.targets]})
+        embed(
+            twin,
+            {
+                "subject": patient.subject,
+                "profile": profile.name,
+                "units": "mm",
+                "targets": [{"name": t.name, "side": t.side, "value": t.value_mm} for t in patient.targets],
+            },
+        )
     if unwrap:
         from .uv import echo_report, unwrap_with_progress
 
         twin, unwrapped = unwrap_with_progress(twin)
         echo_report(output, unwrapped)
     save_asset(twin, output, inputs=(template, measurements))
-    report = build_report(template=template, measurements_file=measurements, subject=patient.subject,
-                          profile=profile, result=result, output=output, allow_outside_reference=allow_reason,
-                          warnings=patient.warnings)
+    report = build_report(
+        template=template,
+        measurements_file=measurements,
+        subject=patient.subject,
+        profile=profile,
+        result=result,
+        output=output,
+        allow_outside_reference=allow_reason,
+        warnings=patient.warnings,
+    )
     if report_path:
         with atomic_output(report_path, inputs=(template, measurements, output)) as staged:
             staged.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
@@ -105,8 +150,15 @@ def render_table(report: dict, output: str) -> None:
     for column in columns:
         table.add_column(column, justify="left" if column in ("measurement", "side") else "right", no_wrap=True)
     for row in report["measurements"]:
-        table.add_row(escape(row["name"]), row["side"], f"{row['target']:.1f}", f"{row['template']:.1f}",
-                      f"{row['achieved']:.1f}", f"{row['residual']:+.2f}", f"{row['residual_percent']:+.3f}",
-                      "yes" if row["within_tolerance"] else "NO")
+        table.add_row(
+            escape(row["name"]),
+            row["side"],
+            f"{row['target']:.1f}",
+            f"{row['template']:.1f}",
+            f"{row['achieved']:.1f}",
+            f"{row['residual']:+.2f}",
+            f"{row['residual_percent']:+.3f}",
+            "yes" if row["within_tolerance"] else "NO",
+        )
     wide = stdout_console if stdout_console.is_terminal else Console(width=110)  # a pipe's 80 columns cut it
     wide.print(table)

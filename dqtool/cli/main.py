@@ -134,11 +134,20 @@ class MemorySize(click.ParamType):
 @click.group(cls=DqtoolGroup)
 @click.version_option(__version__, "--version", prog_name="dqtool")
 @click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors (the exit code stays 2).")
-@click.option("--allow-external-paths", is_flag=True,
-              help="Read buffers and layers an asset names outside its own folder (refused by default).")
-@click.option("--max-memory", "max_memory", type=MemorySize(), default=None, metavar="SIZE",
-              help="Refuse an input that would need more memory than this, e.g. 4GiB or 500MB "
-                   "[default: half the machine's physical memory].")
+@click.option(
+    "--allow-external-paths",
+    is_flag=True,
+    help="Read buffers and layers an asset names outside its own folder (refused by default).",
+)
+@click.option(
+    "--max-memory",
+    "max_memory",
+    type=MemorySize(),
+    default=None,
+    metavar="SIZE",
+    help="Refuse an input that would need more memory than this, e.g. 4GiB or 500MB "
+    "[default: half the machine's physical memory].",
+)
 def cli(debug: bool, allow_external_paths: bool, max_memory: int | None) -> None:
     """Dual quaternion skinning with bulge compensation for skinned glTF and USD assets.
 
@@ -156,9 +165,11 @@ def add_plugin_commands(group: click.Group) -> None:
     for owner, commands in plugins.plugin_commands():
         for name, command in commands.items():
             if name in owners:
-                click.echo(f"dqtool: warning: plugin {owner!r}: command {name!r} is already provided by "
-                           f"{owners[name]!r}; skipped", err=True)
+                click.echo(
+                    f"dqtool: warning: plugin {owner!r}: command {name!r} is already provided by "
+                    f"{owners[name]!r}; skipped",
+                    err=True,
+                )
                 continue
             owners[name] = owner
             group.add_command(command, name=name)
-

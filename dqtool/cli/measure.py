@@ -14,14 +14,30 @@ UNIT_CHOICES = ("mm", "cm", "m", "in")
 
 @click.command()
 @click.argument("asset", type=click.Path(dir_okay=False))
-@click.option("--profile", "profile_name", default=None,
-              help="Built-in profile name or profile YAML file (default: detected from the joint names).")
-@click.option("-o", "--output", type=click.Path(dir_okay=False), default=None,
-              help="Write the measurements as a measurement file (YAML) to edit and pass to individualize.")
-@click.option("--units", type=click.Choice(UNIT_CHOICES), default="mm", show_default=True,
-              help="Units of the values written.")
-@click.option("--format", "output_format", type=click.Choice(("text", "json", "yaml")), default="text",
-              show_default=True, help="What to print on stdout.")
+@click.option(
+    "--profile",
+    "profile_name",
+    default=None,
+    help="Built-in profile name or profile YAML file (default: detected from the joint names).",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Write the measurements as a measurement file (YAML) to edit and pass to individualize.",
+)
+@click.option(
+    "--units", type=click.Choice(UNIT_CHOICES), default="mm", show_default=True, help="Units of the values written."
+)
+@click.option(
+    "--format",
+    "output_format",
+    type=click.Choice(("text", "json", "yaml")),
+    default="text",
+    show_default=True,
+    help="What to print on stdout.",
+)
 def command(asset: str, profile_name: str | None, output: str | None, units: str, output_format: str) -> None:
     """Measure ASSET's rest pose as its profile defines each measurement (lengths between joint centres, girths
     round the bones, stature)."""
@@ -38,17 +54,32 @@ def command(asset: str, profile_name: str | None, output: str | None, units: str
         if m.note:
             click.echo(f"dqtool: warning: {asset}: {m.name} ({m.side}): {m.note}", err=True)
     profile_ref = profile.name if profile.source == "built-in" else profile.source
-    text = dump_measurements([Target(m.name, m.side, m.value_mm, None) for m in measured], units=units,
-                             profile=profile_ref)
+    text = dump_measurements(
+        [Target(m.name, m.side, m.value_mm, None) for m in measured], units=units, profile=profile_ref
+    )
     if output:
         with atomic_output(output, inputs=(asset,)) as staged:
             staged.write_text(text, encoding="utf-8")
     if output_format == "yaml":
         click.echo(text, nl=False)
     elif output_format == "json":
-        echo_json({"profile": profile.name, "units": "mm", "measurements": [
-            {"name": m.name, "side": m.side, "kind": m.kind, "value": round(m.value_mm, 3), "joints": list(m.joints),
-             **({"note": m.note} if m.note else {})} for m in measured]})
+        echo_json(
+            {
+                "profile": profile.name,
+                "units": "mm",
+                "measurements": [
+                    {
+                        "name": m.name,
+                        "side": m.side,
+                        "kind": m.kind,
+                        "value": round(m.value_mm, 3),
+                        "joints": list(m.joints),
+                        **({"note": m.note} if m.note else {}),
+                    }
+                    for m in measured
+                ],
+            }
+        )
     else:
         table = Table(title=f"{asset} (profile {profile.name}, rest pose)")
         for column in ("measurement", "side", "kind", "mm", "joints"):

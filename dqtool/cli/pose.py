@@ -8,10 +8,16 @@ import click
 
 from .. import posed as posed_outputs
 from ..io import files, meshfiles
-from .common import echo_warnings, load_asset, save_asset
 from ..skinning.pipeline import frame_time, limb_axis_notes, pose_asset
-from .skinning_options import (animation_option, check_time_options, collect_method_options, method_options,
-                               resolve_animation, time_options)
+from .common import echo_warnings, load_asset, save_asset
+from .skinning_options import (
+    animation_option,
+    check_time_options,
+    collect_method_options,
+    method_options,
+    resolve_animation,
+    time_options,
+)
 
 POINT_SUFFIXES = (".npy", ".obj", ".ply")
 
@@ -21,8 +27,13 @@ POINT_SUFFIXES = (".npy", ".obj", ".ply")
 @time_options
 @animation_option
 @method_options
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Output: .npy (float32 (N, 3) world positions), .obj, .ply, or .glb/.gltf (static mesh).")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Output: .npy (float32 (N, 3) world positions), .obj, .ply, or .glb/.gltf (static mesh).",
+)
 def command(asset, seconds, frame, fps, animation_key, method, strength, polynomial, axis, extra_options, output):
     """Pose ASSET at one time and write the skinned mesh to OUTPUT.
 
@@ -40,8 +51,10 @@ def command(asset, seconds, frame, fps, animation_key, method, strength, polynom
     vertices = sum(item.deformed.positions.shape[1] for item in result)
     axis_note, axis_warnings = limb_axis_notes(result)
     echo_warnings(axis_warnings)
-    click.echo(f"{output}: {vertices} vertices posed with {method} at {when:.6g} s"
-               + (f", {axis_note}" if axis_note else ""), err=True)
+    click.echo(
+        f"{output}: {vertices} vertices posed with {method} at {when:.6g} s" + (f", {axis_note}" if axis_note else ""),
+        err=True,
+    )
 
 
 def write_posed(source, result, output: Path, inputs, animation_index, when: float) -> None:

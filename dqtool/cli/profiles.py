@@ -15,8 +15,14 @@ def profile_table() -> list[dict]:
     rows = []
     for name in builtin_names():
         profile = load_profile(name)
-        rows.append({"name": name, "description": profile.description,
-                     "measurements": list(profile.definitions), "joints": profile.all_joints()})
+        rows.append(
+            {
+                "name": name,
+                "description": profile.description,
+                "measurements": list(profile.definitions),
+                "joints": profile.all_joints(),
+            }
+        )
     return rows
 
 

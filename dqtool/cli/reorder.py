@@ -5,16 +5,21 @@ from __future__ import annotations
 import click
 import numpy as np
 
-from .common import load_asset, save_asset
 from ..rig.reorder import permute_joints, plan_reorder
 from ..rig.rules import ORDERS
+from .common import load_asset, save_asset
 
 
 @click.command()
 @click.argument("asset", type=click.Path(dir_okay=False))
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Where to write the result.")
-@click.option("--order", type=click.Choice(ORDERS), default="depth", show_default=True,
-              help="depth: sorted by depth (what dqs-bc wants); parents-first: each joint after its parent.")
+@click.option(
+    "--order",
+    type=click.Choice(ORDERS),
+    default="depth",
+    show_default=True,
+    help="depth: sorted by depth (what dqs-bc wants); parents-first: each joint after its parent.",
+)
 def command(asset: str, output: str, order: str) -> None:
     """Reorder the joints of every skin in ASSET and write OUTPUT.
 
@@ -27,5 +32,4 @@ def command(asset: str, output: str, order: str) -> None:
     for s, new_to_old in enumerate(plans):
         moved = int(np.count_nonzero(new_to_old != np.arange(len(new_to_old))))
         name = f" {source.skins[s].name!r}" if source.skins[s].name else ""
-        click.echo(f"{written[0]}: skin {s}{name}: {moved} of {len(new_to_old)} joints moved ({order} order)",
-                   err=True)
+        click.echo(f"{written[0]}: skin {s}{name}: {moved} of {len(new_to_old)} joints moved ({order} order)", err=True)

@@ -15,17 +15,29 @@ AXES = tuple(SIGNED_AXES)
 def method_options(function):
     """``--method`` and the options of the built-in methods, plus ``--option KEY=VALUE`` for any method."""
     decorators = [
-        click.option("--method", default="dqs-bc", show_default=True,
-                     help="Skinning method (see 'dqtool methods')."),
-        click.option("--strength", default=None,
-                     help="dqs-bc, dqs-bcx, bulgefree: compensation strength s [default: 1.0]."),
-        click.option("--polynomial", default=None,
-                     help="dqs-bc, dqs-bcx: preset paper|fit|errata or custom 'C1,C2' [default: paper]."),
-        click.option("--axis", default=None, type=click.Choice(AXES + ("auto",)),
-                     help="dqs-bc, dqs-bcx, bulgefree: the signed local limb axis, or auto: detected per skin "
-                          "as 'validate --axis auto' does [default: auto]."),
-        click.option("--option", "extra_options", multiple=True, metavar="KEY=VALUE",
-                     help="Any method option by name (repeatable), for plugin methods."),
+        click.option("--method", default="dqs-bc", show_default=True, help="Skinning method (see 'dqtool methods')."),
+        click.option(
+            "--strength", default=None, help="dqs-bc, dqs-bcx, bulgefree: compensation strength s [default: 1.0]."
+        ),
+        click.option(
+            "--polynomial",
+            default=None,
+            help="dqs-bc, dqs-bcx: preset paper|fit|errata or custom 'C1,C2' [default: paper].",
+        ),
+        click.option(
+            "--axis",
+            default=None,
+            type=click.Choice(AXES + ("auto",)),
+            help="dqs-bc, dqs-bcx, bulgefree: the signed local limb axis, or auto: detected per skin "
+            "as 'validate --axis auto' does [default: auto].",
+        ),
+        click.option(
+            "--option",
+            "extra_options",
+            multiple=True,
+            metavar="KEY=VALUE",
+            help="Any method option by name (repeatable), for plugin methods.",
+        ),
     ]
     for decorator in reversed(decorators):
         function = decorator(function)
@@ -44,8 +56,9 @@ def collect_method_options(strength, polynomial, axis, extra_options) -> dict:
 
 
 def animation_option(function):
-    return click.option("--animation", "animation_key", default=None,
-                        help="Animation name or index [default: the first].")(function)
+    return click.option(
+        "--animation", "animation_key", default=None, help="Animation name or index [default: the first]."
+    )(function)
 
 
 def resolve_animation(asset: Asset, key) -> int | None:
@@ -60,8 +73,12 @@ def time_options(function):
     decorators = [
         click.option("--time", "seconds", type=float, default=None, help="Time in seconds."),
         click.option("--frame", type=click.IntRange(min=0), default=None, help="Frame number (see --fps)."),
-        click.option("--fps", type=float, default=None,
-                     help="Frames per second for --frame [default: 30; USD input: its time codes]."),
+        click.option(
+            "--fps",
+            type=float,
+            default=None,
+            help="Frames per second for --frame [default: 30; USD input: its time codes].",
+        ),
     ]
     for decorator in reversed(decorators):
         function = decorator(function)

@@ -15,10 +15,19 @@ from .common import save_asset
 
 @click.command()
 @click.argument("name", metavar="NAME", type=click.Choice(sorted(TEMPLATES)))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Output asset: .glb, .gltf, .usda, .usdc or .usd.")
-@click.option("--animation/--no-animation", default=True, show_default=True,
-              help="Include the template's animation (human: walk; arm, leg: flex).")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Output asset: .glb, .gltf, .usda, .usdc or .usd.",
+)
+@click.option(
+    "--animation/--no-animation",
+    default=True,
+    show_default=True,
+    help="Include the template's animation (human: walk; arm, leg: flex).",
+)
 def command(name: str, output: str, animation: bool) -> None:
     """Write the built-in template NAME (human, arm or leg): a closed skinned mesh with adult proportions (the
     mean of the male and female ANSUR II medians).
@@ -33,8 +42,11 @@ def command(name: str, output: str, animation: bool) -> None:
     save_asset(asset, output)
     primitive = asset.meshes[0].primitives[0]
     moving = ", ".join(f"animation {a.name!r} ({a.duration:g} s)" for a in asset.animations) or "no animation"
-    click.echo(f"{output}: template {name}: {primitive.vertex_count} vertices, {len(primitive.triangles())} "
-               f"triangles, {len(asset.skins[0].joints)} joints, {moving}", err=True)
+    click.echo(
+        f"{output}: template {name}: {primitive.vertex_count} vertices, {len(primitive.triangles())} "
+        f"triangles, {len(asset.skins[0].joints)} joints, {moving}",
+        err=True,
+    )
 
 
 def check_writable(output: str) -> None:
@@ -42,5 +54,4 @@ def check_writable(output: str) -> None:
     files.check_output(output)
     if files.suffix_of(output) not in plugins.writers():
         known = ", ".join(sorted(plugins.writers()))
-        raise UsageError(f"no writer for {Path(output).suffix or 'files without a suffix'} (writable: {known})",
-                         output)
+        raise UsageError(f"no writer for {Path(output).suffix or 'files without a suffix'} (writable: {known})", output)

@@ -27,21 +27,44 @@ def echo_report(output, report) -> None:
     for line in report.primitives:
         click.echo(f"{output}: {line.line()}", err=True)
     if report.kept:
-        click.echo(f"{output}: {len(report.kept)} primitive(s) with texture coordinates kept as they were "
-                   "(dqtool uv --force unwraps them too)", err=True)
+        click.echo(
+            f"{output}: {len(report.kept)} primitive(s) with texture coordinates kept as they were "
+            "(dqtool uv --force unwraps them too)",
+            err=True,
+        )
 
 
 @click.command()
 @click.argument("asset", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False),
-              help="Output asset (.glb/.gltf: TEXCOORD_n; USD: primvars:st, st1..).")
-@click.option("--set", "texcoord_set", type=click.IntRange(min=0), default=None,
-              help="TEXCOORD_n to write (an existing set is replaced) [default: the first free set].")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="Output asset (.glb/.gltf: TEXCOORD_n; USD: primvars:st, st1..).",
+)
+@click.option(
+    "--set",
+    "texcoord_set",
+    type=click.IntRange(min=0),
+    default=None,
+    help="TEXCOORD_n to write (an existing set is replaced) [default: the first free set].",
+)
 @click.option("--force", is_flag=True, help="Unwrap primitives that already have texture coordinates too.")
-@click.option("--resolution", type=click.IntRange(min=1), default=uv.DEFAULT_RESOLUTION, show_default=True,
-              help="Atlas size in pixels (xatlas fits its texel density to it roughly; the summary gives its size).")
-@click.option("--padding", type=click.IntRange(min=0), default=uv.DEFAULT_PADDING, show_default=True,
-              help="Pixels between charts.")
+@click.option(
+    "--resolution",
+    type=click.IntRange(min=1),
+    default=uv.DEFAULT_RESOLUTION,
+    show_default=True,
+    help="Atlas size in pixels (xatlas fits its texel density to it roughly; the summary gives its size).",
+)
+@click.option(
+    "--padding",
+    type=click.IntRange(min=0),
+    default=uv.DEFAULT_PADDING,
+    show_default=True,
+    help="Pixels between charts.",
+)
 def command(asset: str, output: str, texcoord_set: int | None, force: bool, resolution: int, padding: int) -> None:
     """Give every mesh primitive without texture coordinates (all with --force) an xatlas atlas in [0, 1].
 
@@ -50,7 +73,8 @@ def command(asset: str, output: str, texcoord_set: int | None, force: bool, reso
     """
     files.check_output(output, (asset,))
     source = load_asset(asset)
-    unwrapped, report = unwrap_with_progress(source, texcoord_set=texcoord_set, force=force,
-                                             resolution=resolution, padding=padding)
+    unwrapped, report = unwrap_with_progress(
+        source, texcoord_set=texcoord_set, force=force, resolution=resolution, padding=padding
+    )
     save_asset(unwrapped, output, inputs=(asset,))
     echo_report(output, report)

@@ -15,19 +15,44 @@ from .common import format_option, stdout_console
 
 @click.command()
 @click.argument("assets", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="ASSET...")
-@click.option("--axis", type=click.Choice(list(AXES) + ["auto"]), default="auto", show_default=True,
-              help="The local limb axis every joint should point along its limb; auto (as in pose and bake) "
-                   "detects the best fit per skin.")
-@click.option("--order", type=click.Choice(ORDERS), default="depth", show_default=True,
-              help="Joint order rule: depth (DQ001 and DQ002) or parents-first (DQ002 only).")
+@click.option(
+    "--axis",
+    type=click.Choice(list(AXES) + ["auto"]),
+    default="auto",
+    show_default=True,
+    help="The local limb axis every joint should point along its limb; auto (as in pose and bake) "
+    "detects the best fit per skin.",
+)
+@click.option(
+    "--order",
+    type=click.Choice(ORDERS),
+    default="depth",
+    show_default=True,
+    help="Joint order rule: depth (DQ001 and DQ002) or parents-first (DQ002 only).",
+)
 @click.option("--select", metavar="RULES", help="Comma-separated rule codes or prefixes to run (default: all).")
 @click.option("--ignore", metavar="RULES", help="Comma-separated rule codes or prefixes to leave out.")
-@click.option("--tolerance", "tolerance_deg", type=float, default=DEFAULT_TOLERANCE_DEG, show_default=True,
-              metavar="DEG", help="Largest angle in degrees between a joint's limb axis and its limb.")
+@click.option(
+    "--tolerance",
+    "tolerance_deg",
+    type=float,
+    default=DEFAULT_TOLERANCE_DEG,
+    show_default=True,
+    metavar="DEG",
+    help="Largest angle in degrees between a joint's limb axis and its limb.",
+)
 @format_option("text", "json", "sarif", "junit")
 @jobs_option
-def command(assets: tuple[str, ...], axis: str, order: str, select: str | None, ignore: str | None,
-            tolerance_deg: float, output_format: str, jobs: int | None) -> int:  # fmt: skip
+def command(
+    assets: tuple[str, ...],
+    axis: str,
+    order: str,
+    select: str | None,
+    ignore: str | None,
+    tolerance_deg: float,
+    output_format: str,
+    jobs: int | None,
+) -> int:
     """Check ASSET against what dual quaternion skinning with bulge compensation needs.
 
     Several ASSETs are checked at once (--jobs processes), one result line each (JSON lines with --format json).
@@ -64,8 +89,11 @@ def validate_file(path: str, **options) -> FileResult:
     report.source = path
     counts = {str(s): report.count(s) for s in Severity}
     verdict = "problems" if report.exit_code else "ok"
-    line = f"{path}: {verdict} (" + ", ".join(
-        f"{n} {name}{'' if n == 1 or name == 'info' else 's'}" for name, n in counts.items()) + ")"
+    line = (
+        f"{path}: {verdict} ("
+        + ", ".join(f"{n} {name}{'' if n == 1 or name == 'info' else 's'}" for name, n in counts.items())
+        + ")"
+    )
     data = to_json(report)
     data["exit_code"] = report.exit_code
     return FileResult(path, report.exit_code, line, data)

@@ -148,7 +148,11 @@ def vertex_strain_spread(strain: np.ndarray, edges: np.ndarray, vertex_count: in
 
 
 def radial_figures(
-    rest: np.ndarray, posed: np.ndarray, triangles: np.ndarray, distance: np.ndarray, radius: np.ndarray | float,
+    rest: np.ndarray,
+    posed: np.ndarray,
+    triangles: np.ndarray,
+    distance: np.ndarray,
+    radius: np.ndarray | float,
     inside: np.ndarray,
 ) -> SceneFigures:
     """The figures of one posed mesh over a region.
@@ -234,8 +238,13 @@ class JointRegion:
 
 
 def joint_region(
-    rest: np.ndarray, rest_joints: np.ndarray, joint_parents: np.ndarray, top: np.ndarray, influenced: np.ndarray,
-    joint: int, region: float = REGION,
+    rest: np.ndarray,
+    rest_joints: np.ndarray,
+    joint_parents: np.ndarray,
+    top: np.ndarray,
+    influenced: np.ndarray,
+    joint: int,
+    region: float = REGION,
 ) -> JointRegion:
     """The region and radii around ``joint``.
 
@@ -259,7 +268,11 @@ def joint_region(
 
 
 def joint_figures(
-    rest: np.ndarray, posed: np.ndarray, triangles: np.ndarray, posed_joints: np.ndarray, joint_parents: np.ndarray,
+    rest: np.ndarray,
+    posed: np.ndarray,
+    triangles: np.ndarray,
+    posed_joints: np.ndarray,
+    joint_parents: np.ndarray,
     region: JointRegion,
 ) -> tuple[SceneFigures, np.ndarray]:
     """The figures of one posed mesh around a joint, in joint radii, and its radial change.

@@ -152,12 +152,22 @@ def header(comparison: Comparison) -> str:
     source = Path(comparison.source).name if comparison.source else "asset"
     animation = f", animation {comparison.animation!r}" if comparison.animation else ""
     how = "" if joint.given else " (the most bent)"
-    return (f"{source}{animation}, t = {comparison.time:.4g} s\n"
-            f"joint {joint.name!r}{how}: {joint.bend_deg:.1f}° bend, joint radius r = {joint.radius:.3g}")
+    return (
+        f"{source}{animation}, t = {comparison.time:.4g} s\n"
+        f"joint {joint.name!r}{how}: {joint.bend_deg:.1f}° bend, joint radius r = {joint.radius:.3g}"
+    )
 
 
-def draw_panel(figure: Figure, box: tuple[float, float, float, float], result: MethodResult, camera: Camera,
-               comparison: Comparison, norm, cmap, view: tuple[np.ndarray, np.ndarray]) -> None:
+def draw_panel(
+    figure: Figure,
+    box: tuple[float, float, float, float],
+    result: MethodResult,
+    camera: Camera,
+    comparison: Comparison,
+    norm,
+    cmap,
+    view: tuple[np.ndarray, np.ndarray],
+) -> None:
     """One method's panel: title, shaded surface coloured by radial change, figures."""
     left, width = box[0], box[2]
     width_in, height_in = box[2] * figure.get_figwidth(), box[3] * figure.get_figheight()
@@ -196,18 +206,28 @@ def render(comparison: Comparison, path: str | Path, panel_width: float = PANEL_
         cmap = matplotlib.colormaps[COLOURMAP]
         figure.text(0.05 / width, 1 - 0.05 / HEIGHT, header(comparison), fontsize=8.5, va="top", linespacing=1.3)
         for k, result in enumerate(comparison.results):
-            box = ((k * panel_width + 0.05) / width, MESH_BOTTOM / HEIGHT, (panel_width - 0.1) / width,
-                   (MESH_TOP - MESH_BOTTOM) / HEIGHT)
+            box = (
+                (k * panel_width + 0.05) / width,
+                MESH_BOTTOM / HEIGHT,
+                (panel_width - 0.1) / width,
+                (MESH_TOP - MESH_BOTTOM) / HEIGHT,
+            )
             draw_panel(figure, box, result, camera, comparison, norm, cmap, view)
             panels.append((result.name, pixel_box(k * panel_width, (k + 1) * panel_width)))
-        bar = figure.add_axes(((count * panel_width + 0.2) / width, MESH_BOTTOM / HEIGHT, 0.16 / width,
-                               (MESH_TOP - MESH_BOTTOM) / HEIGHT))
+        bar = figure.add_axes(
+            ((count * panel_width + 0.2) / width, MESH_BOTTOM / HEIGHT, 0.16 / width, (MESH_TOP - MESH_BOTTOM) / HEIGHT)
+        )
         colourbar = figure.colorbar(ScalarMappable(norm=norm, cmap=cmap), cax=bar)
         colourbar.set_label(f"radial change d − r ({COLOUR_UNITS})", fontsize=8, labelpad=2)
         colourbar.set_ticks([norm.vmin, norm.vmin / 2, 0.0, norm.vmax / 2, norm.vmax])
         colourbar.ax.tick_params(labelsize=7)
-        figure.text((count * panel_width + 0.05) / width, (MESH_BOTTOM - 0.12) / HEIGHT,
-                    "red: outward\nblue: inward", fontsize=7, va="top")
+        figure.text(
+            (count * panel_width + 0.05) / width,
+            (MESH_BOTTOM - 0.12) / HEIGHT,
+            "red: outward\nblue: inward",
+            fontsize=7,
+            va="top",
+        )
         figure.savefig(path, format="png", dpi=DPI, metadata={"Software": None})
     return Layout(int(round(width * DPI)), int(round(HEIGHT * DPI)), panels, (float(norm.vmin), float(norm.vmax)))
 

@@ -18,7 +18,7 @@ COLUMNS = (
 )
 DEFINITIONS = {
     "radial_change": "d - r: posed distance to the nearest posed bone segment minus the rest distance to the nearest "
-                     "rest bone segment (segments joint -> child, a childless joint as a point), asset units",
+    "rest bone segment (segments joint -> child, a childless joint as a point), asset units",
     "region": f"vertices within {REGION:g} joint radii of the joint at rest, not on a bone",
     "bulge_max": "max of (d - r) / r over the region, joint radii",
     "bulge_mean": "mean of max((d - r) / r, 0) over the region, joint radii",
@@ -28,7 +28,7 @@ DEFINITIONS = {
     "volume_ratio": "posed / rest signed volume of the merged skinned mesh; null when it is not closed",
     "seam": "largest difference of edge strain (posed / rest length - 1) between two edges of a region vertex",
     "ms_per_frame": "best of 3 deform calls on 8 copies of the frame, method cache warm, divided by 8; null when "
-                    "not timed",
+    "not timed",
 }
 
 
@@ -45,14 +45,22 @@ def as_json(comparison: Comparison, output: str, layout) -> dict[str, Any]:
         "output": str(output),
         "time": comparison.time,
         "animation": comparison.animation,
-        "joint": {"name": joint.name, "skin": joint.skin, "index": joint.index, "bend_deg": joint.bend_deg,
-                  "radius": joint.radius, "chosen": "given" if joint.given else "most bent"},
+        "joint": {
+            "name": joint.name,
+            "skin": joint.skin,
+            "index": joint.index,
+            "bend_deg": joint.bend_deg,
+            "radius": joint.radius,
+            "chosen": "given" if joint.given else "most bent",
+        },
         "methods": method_rows(comparison),
         "definitions": DEFINITIONS,
-        "picture": {"width": layout.width, "height": layout.height,
-                    "panels": [{"method": name, "box": list(box)} for name, box in layout.panels],
-                    "colour": {"quantity": "radial change d - r", "units": "asset units",
-                               "range": list(layout.colour_range)}},
+        "picture": {
+            "width": layout.width,
+            "height": layout.height,
+            "panels": [{"method": name, "box": list(box)} for name, box in layout.panels],
+            "colour": {"quantity": "radial change d - r", "units": "asset units", "range": list(layout.colour_range)},
+        },
     }
 
 
@@ -63,8 +71,10 @@ def text_table(comparison: Comparison) -> str:
     for row in rows:
         cells.append([row["method"]] + [cell(row[key], fmt) for _, key, fmt in COLUMNS])
     widths = [max(len(line[k]) for line in cells) for k in range(len(cells[0]))]
-    lines = ["  ".join(text.ljust(w) if k == 0 else text.rjust(w) for k, (text, w) in enumerate(zip(line, widths)))
-             for line in cells]
+    lines = [
+        "  ".join(text.ljust(w) if k == 0 else text.rjust(w) for k, (text, w) in enumerate(zip(line, widths)))
+        for line in cells
+    ]
     return "\n".join(lines)
 
 
@@ -77,5 +87,7 @@ def summary(comparison: Comparison, output: str) -> str:
     joint = comparison.joint
     how = "given" if joint.given else "most bent"
     count = len(comparison.results)
-    return (f"{output}: {count} method{'' if count == 1 else 's'} at {comparison.time:.6g} s, joint {joint.name!r} ({how}, "
-            f"{joint.bend_deg:.1f}° bend, joint radius {joint.radius:.4g}); bulge and collapse in joint radii")
+    return (
+        f"{output}: {count} method{'' if count == 1 else 's'} at {comparison.time:.6g} s, joint {joint.name!r} ({how}, "
+        f"{joint.bend_deg:.1f}° bend, joint radius {joint.radius:.4g}); bulge and collapse in joint radii"
+    )

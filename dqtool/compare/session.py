@@ -142,9 +142,16 @@ def merged_pose(asset: Asset, skin: int, items: list[tuple[SkinningJob, np.ndarr
     weights = np.concatenate([np.pad(job.weights, ((0, 0), (0, slots - job.weights.shape[1]))) for job in jobs])
     triangles = np.concatenate([t + offset for (_, t), offset in zip(items, offsets)]).astype(np.int64)
     return SkinPose(
-        skin=skin, jobs=jobs, rest=np.concatenate([job.rest_positions for job in jobs]),
-        triangles=triangles.reshape(-1, 3), top=top_joint(joints, weights), joints=joints, weights=weights,
-        rest_globals=jobs[0].rest_globals, posed_globals=jobs[0].joint_globals[0], parents=jobs[0].joint_parents,
+        skin=skin,
+        jobs=jobs,
+        rest=np.concatenate([job.rest_positions for job in jobs]),
+        triangles=triangles.reshape(-1, 3),
+        top=top_joint(joints, weights),
+        joints=joints,
+        weights=weights,
+        rest_globals=jobs[0].rest_globals,
+        posed_globals=jobs[0].joint_globals[0],
+        parents=jobs[0].joint_parents,
         names=asset.skins[skin].joint_names(asset.nodes),
     )
 
@@ -172,8 +179,14 @@ def bend_angles(rotations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Angles ``(J,)`` float64 degrees and unit axes ``(J, 3)`` float64 (zero when unbent) of ``(J, 3, 3)``."""
     trace = np.trace(rotations, axis1=-2, axis2=-1)
     angles = np.degrees(np.arccos(np.clip((trace - 1.0) / 2.0, -1.0, 1.0)))
-    skew = np.stack([rotations[:, 2, 1] - rotations[:, 1, 2], rotations[:, 0, 2] - rotations[:, 2, 0],
-                     rotations[:, 1, 0] - rotations[:, 0, 1]], axis=1)
+    skew = np.stack(
+        [
+            rotations[:, 2, 1] - rotations[:, 1, 2],
+            rotations[:, 0, 2] - rotations[:, 2, 0],
+            rotations[:, 1, 0] - rotations[:, 0, 1],
+        ],
+        axis=1,
+    )
     length = np.linalg.norm(skew, axis=1, keepdims=True)
     axes = np.where(length > 1e-12, skew / np.maximum(length, 1e-300), 0.0)
     return angles, axes
@@ -228,7 +241,8 @@ def batch_job(job: SkinningJob, frames: int) -> SkinningJob:
         return None if array is None or array.ndim < 3 else np.repeat(array, frames, axis=0)
 
     return replace(
-        job, skin_matrices=np.repeat(job.skin_matrices, frames, axis=0),
+        job,
+        skin_matrices=np.repeat(job.skin_matrices, frames, axis=0),
         joint_globals=np.repeat(job.joint_globals, frames, axis=0),
         positions=job.positions if job.positions.ndim == 2 else repeat(job.positions),
         normals=job.normals if job.normals is None or job.normals.ndim == 2 else repeat(job.normals),
@@ -238,7 +252,11 @@ def batch_job(job: SkinningJob, frames: int) -> SkinningJob:
 
 
 def compare(
-    asset: Asset, when: float, animation_index: int | None, methods: dict[str, Any], joint: str | None = None,
+    asset: Asset,
+    when: float,
+    animation_index: int | None,
+    methods: dict[str, Any],
+    joint: str | None = None,
     timing: bool = True,
 ) -> Comparison:
     """Pose, measure and (optionally) time every method of ``methods`` (name -> method, :func:`resolve_methods`)
@@ -251,17 +269,18 @@ def compare(
     choice = choose_joint(poses, joint, asset.source_path)
     pose = poses[choice.skin]
     influenced = ((pose.joints == choice.index) & (pose.weights > 0)).any(axis=1)
-    region = fig.joint_region(pose.rest, pose.rest_globals[:, :3, 3], pose.parents, pose.top, influenced,
-                              choice.index)
+    region = fig.joint_region(pose.rest, pose.rest_globals[:, :3, 3], pose.parents, pose.top, influenced, choice.index)
     if not region.inside.any():
-        raise UsageError(f"no vertex lies within {fig.REGION:g} joint radii of joint {choice.name!r}",
-                         asset.source_path)
+        raise UsageError(
+            f"no vertex lies within {fig.REGION:g} joint radii of joint {choice.name!r}", asset.source_path
+        )
     choice.radius = region.joint_radius
     results = []
     for name, method in methods.items():
         posed = pose_method(pose, method)
-        figures, change = fig.joint_figures(pose.rest, posed, pose.triangles, pose.posed_globals[:, :3, 3],
-                                            pose.parents, region)
+        figures, change = fig.joint_figures(
+            pose.rest, posed, pose.triangles, pose.posed_globals[:, :3, 3], pose.parents, region
+        )
         results.append(MethodResult(name, posed, change, figures, time_method(pose, method) if timing else None))
     animation = None if animation_index is None else asset.animations[animation_index].name
     return Comparison(asset.source_path, float(when), animation, choice, pose, region, results)

@@ -4,8 +4,24 @@ from __future__ import annotations
 
 from dqtool import hookimpl
 
-COMMANDS = ("inspect", "plugins", "methods", "pose", "radii", "validate", "reorder", "align", "bake", "convert",
-            "profiles", "measure", "individualize", "template", "compare", "uv")
+COMMANDS = (
+    "inspect",
+    "plugins",
+    "methods",
+    "pose",
+    "radii",
+    "validate",
+    "reorder",
+    "align",
+    "bake",
+    "convert",
+    "profiles",
+    "measure",
+    "individualize",
+    "template",
+    "compare",
+    "uv",
+)
 
 
 @hookimpl

@@ -88,8 +88,9 @@ def _knots(model: SkinModel, girths: list[Goal], position_of: dict[int, int]) ->
         j = position_of.get(goal.nodes[0])
         if j is not None and np.any(model.axis[j]):
             own.setdefault(j, []).append((goal.at, g))
-    child_of = {int(np.flatnonzero(model.nodes == model.along_node[j])[0]): j for j in own
-                if model.along_node[j] in model.nodes}  # the next joint on the bone's chain -> the joint
+    child_of = {
+        int(np.flatnonzero(model.nodes == model.along_node[j])[0]): j for j in own if model.along_node[j] in model.nodes
+    }  # the next joint on the bone's chain -> the joint
     knots = {}
     for j, entries in own.items():
         points = list(entries)
@@ -110,12 +111,15 @@ def new_bind_positions(model: SkinModel, factors: np.ndarray) -> np.ndarray:
     out = model.positions.copy()
     for level in levels(model.parents)[1:]:
         parent = model.parents[level]
-        out[level] = out[parent] + factors[model.nodes[level], None] * (model.positions[level] - model.positions[parent])
+        out[level] = out[parent] + factors[model.nodes[level], None] * (
+            model.positions[level] - model.positions[parent]
+        )
     return out
 
 
-def joint_factors(model: SkinModel, asset: Asset, factors: np.ndarray, k: float,
-                  top_joints: list[int]) -> tuple[np.ndarray, np.ndarray]:
+def joint_factors(
+    model: SkinModel, asset: Asset, factors: np.ndarray, k: float, top_joints: list[int]
+) -> tuple[np.ndarray, np.ndarray]:
     """``(along (J,), isotropic (J,))`` float64: a bone's ``s_j``, and the geometric mean factor of each joint's
     segments (a leaf's own incoming one; ``k`` for a childless skeleton root)."""
     along = np.where(model.along_node >= 0, factors[np.maximum(model.along_node, 0)], 1.0)
@@ -130,8 +134,16 @@ def joint_factors(model: SkinModel, asset: Asset, factors: np.ndarray, k: float,
     return along, isotropic
 
 
-def fit_primitive(primitive: Primitive, model: SkinModel, moved: np.ndarray, along: np.ndarray,
-                  isotropic: np.ndarray, radial: np.ndarray, k: float, positions_only: bool = False) -> Primitive:
+def fit_primitive(
+    primitive: Primitive,
+    model: SkinModel,
+    moved: np.ndarray,
+    along: np.ndarray,
+    isotropic: np.ndarray,
+    radial: np.ndarray,
+    k: float,
+    positions_only: bool = False,
+) -> Primitive:
     """A copy of ``primitive`` with bind-space positions, normals, tangents and morph deltas fitted.
 
     Args:
@@ -148,8 +160,9 @@ def fit_primitive(primitive: Primitive, model: SkinModel, moved: np.ndarray, alo
     out = np.zeros_like(positions)
     linear = None if positions_only else np.zeros((len(positions), 3, 3))
     for slot in np.flatnonzero(weights.any(axis=0)):
-        mapped, jacobian = _joint_map(positions, joints[:, slot], model, moved, along, isotropic, radial, k,
-                                      with_jacobian=not positions_only)
+        mapped, jacobian = _joint_map(
+            positions, joints[:, slot], model, moved, along, isotropic, radial, k, with_jacobian=not positions_only
+        )
         out += weights[:, slot, None] * mapped
         if linear is not None:
             linear += weights[:, slot, None, None] * jacobian
@@ -162,9 +175,17 @@ def fit_primitive(primitive: Primitive, model: SkinModel, moved: np.ndarray, alo
     return _with_linear_part(primitive, out, linear)
 
 
-def _joint_map(points: np.ndarray, joint: np.ndarray, model: SkinModel, moved: np.ndarray, along: np.ndarray,
-               isotropic: np.ndarray, radial: np.ndarray, k: float,
-               with_jacobian: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+def _joint_map(
+    points: np.ndarray,
+    joint: np.ndarray,
+    model: SkinModel,
+    moved: np.ndarray,
+    along: np.ndarray,
+    isotropic: np.ndarray,
+    radial: np.ndarray,
+    k: float,
+    with_jacobian: bool = True,
+) -> tuple[np.ndarray, np.ndarray | None]:
     """``F_j(x)`` ``(N, 3)`` and its linear part ``(N, 3, 3)`` (or None) for one influence slot (joint ``(N,)``)."""
     offset = points - model.positions[joint]
     u = model.axis[joint]

@@ -103,8 +103,19 @@ def resolve_goals(asset: Asset, profile: Profile, requests: list[Request], geome
                 problems.append(f"{request.name}: the template measures 0 there ({', '.join(site.joints)})")
                 continue
             nodes = tuple(geometry.lookup[j] for j in site.joints)
-            goals.append(Goal(request.name, site.side, definition.kind, nodes, site.at, request.value_mm, template,
-                              site.joints, site.horizontal))
+            goals.append(
+                Goal(
+                    request.name,
+                    site.side,
+                    definition.kind,
+                    nodes,
+                    site.at,
+                    request.value_mm,
+                    template,
+                    site.joints,
+                    site.horizontal,
+                )
+            )
     if problems:
         raise InputErrors([f"{asset.source_path or 'template'}: {p}" for p in problems])
     return goals
@@ -120,8 +131,9 @@ def individualize(asset: Asset, profile: Profile, requests: list[Request]) -> tu
     plan = plan_segments(asset, lengths + extents, profile_nodes)
     models = {s: skin_model(asset, s, plan, girths) for s in range(len(asset.skins))}
     keep_floor = any(d.kind == "height" for d in profile.definitions.values())
-    parameters = _Parameters(_initial_k(lengths, height), np.array([g.ratio for g in girths]),
-                             np.array([g.ratio for g in extents]))
+    parameters = _Parameters(
+        _initial_k(lengths, height), np.array([g.ratio for g in girths]), np.array([g.ratio for g in extents])
+    )
     history: list[tuple[np.ndarray, np.ndarray]] = []
     for rounds in range(1, MAX_ROUNDS + 1):
         for goal, factor in zip(extents, parameters.extent):
@@ -156,8 +168,15 @@ def _converged(goals: list[Goal], achieved: list[float]) -> bool:
     return all(abs(a / g.target_mm - 1.0) < CONVERGED for g, a in zip(goals, achieved) if g.kind != "length")
 
 
-def _update(parameters: _Parameters, girths: list[Goal], extents: list[Goal], height: Goal | None,
-            goals: list[Goal], achieved: list[float], history: list[tuple[np.ndarray, np.ndarray]]) -> None:
+def _update(
+    parameters: _Parameters,
+    girths: list[Goal],
+    extents: list[Goal],
+    height: Goal | None,
+    goals: list[Goal],
+    achieved: list[float],
+    history: list[tuple[np.ndarray, np.ndarray]],
+) -> None:
     """One correcting round: a diagonal secant step in log space on every solved factor (radial by its girth's
     miss, extent by its extent's, ``k`` by the stature's).  The first round assumes each value follows its factor
     one to one."""
@@ -173,7 +192,7 @@ def _update(parameters: _Parameters, girths: list[Goal], extents: list[Goal], he
         slope[moved] = np.clip(dm[moved] / dx[moved], 0.05, 2.0)
     x = np.exp(x - np.clip(miss / slope, -0.3, 0.3))
     parameters.radial = x[: len(girths)]
-    parameters.extent = x[len(girths): len(girths) + len(extents)]
+    parameters.extent = x[len(girths) : len(girths) + len(extents)]
     if height is not None:
         parameters.k = float(x[-1])
 
@@ -185,8 +204,10 @@ def _warnings(goals: list[Goal], achieved: list[float], height: Goal | None) -> 
     reached = achieved[next(i for i, g in enumerate(goals) if g is height)]
     if abs(reached / height.target_mm - 1.0) <= CONVERGED:
         return []
-    return [f"stature: {reached:.1f} mm of {height.target_mm:.1f} mm; the unmeasured segments cannot make up the "
-            "difference (the measured lengths fix most of the height)"]
+    return [
+        f"stature: {reached:.1f} mm of {height.target_mm:.1f} mm; the unmeasured segments cannot make up the "
+        "difference (the measured lengths fix most of the height)"
+    ]
 
 
 def _attribute_names(asset: Asset) -> set[str]:
@@ -203,8 +224,15 @@ def _stored_axis(asset: Asset) -> str:
 # --- applying one set of parameters ---------------------------------------------------------------------------------
 
 
-def apply_fit(asset: Asset, plan: SegmentPlan, models: dict[int, SkinModel], parameters: _Parameters,
-              template: RestGeometry, keep_floor: bool, positions_only: bool = False) -> Asset:
+def apply_fit(
+    asset: Asset,
+    plan: SegmentPlan,
+    models: dict[int, SkinModel],
+    parameters: _Parameters,
+    template: RestGeometry,
+    keep_floor: bool,
+    positions_only: bool = False,
+) -> Asset:
     """A copy of ``asset`` with the joints moved, the meshes fitted, the inverse binds and animations rebuilt
     (with ``positions_only``, the meshes' normals, tangents and morph targets left as they were)."""
     fitted = copy.copy(asset)
@@ -228,7 +256,8 @@ def apply_fit(asset: Asset, plan: SegmentPlan, models: dict[int, SkinModel], par
                     continue
                 fitted_primitives.add((instance.mesh, p))
                 fitted.meshes[instance.mesh].primitives[p] = fit_primitive(
-                    primitive, model, moved, along, isotropic, parameters.radial, parameters.k, positions_only)
+                    primitive, model, moved, along, isotropic, parameters.radial, parameters.k, positions_only
+                )
     fitted.animations = _scaled_animations(asset, factors)
     _move_roots(fitted, asset, plan, template, keep_floor)
     return fitted

@@ -92,8 +92,9 @@ def asset_up(asset: Asset, profile: Profile | None = None) -> np.ndarray:
     return UP_AXES["+y"]
 
 
-def rest_geometry(asset: Asset, profile: Profile | None = None, same_topology: RestGeometry | None = None
-                  ) -> RestGeometry:
+def rest_geometry(
+    asset: Asset, profile: Profile | None = None, same_topology: RestGeometry | None = None
+) -> RestGeometry:
     """The rest-pose geometry of ``asset`` (welded as ``same_topology`` was, when given: a fitted copy of the
     asset that geometry came from).
 
@@ -211,8 +212,9 @@ def measurable(profile: Profile, asset: Asset) -> list[str]:
     return [n for n, d in profile.definitions.items() if all(j in lookup for s in d.sites for j in s.joints)]
 
 
-def measure(asset: Asset, profile: Profile, names: list[str] | None = None,
-            geometry: RestGeometry | None = None) -> list[Measured]:
+def measure(
+    asset: Asset, profile: Profile, names: list[str] | None = None, geometry: RestGeometry | None = None
+) -> list[Measured]:
     """Every measurement of ``profile`` (or the named ones) on ``asset``, one per side, in profile order.
 
     Raises:

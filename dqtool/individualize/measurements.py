@@ -50,8 +50,20 @@ from .yaml_depth import MAX_DEPTH, too_deep
 
 UNITS: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "in": 25.4}  # millimetres per unit
 STANDARD_NAMES: tuple[str, ...] = (
-    "stature", "upper_arm_length", "forearm_length", "hand_length", "thigh_length", "shank_length", "foot_length",
-    "upper_arm_girth", "forearm_girth", "wrist_girth", "thigh_girth", "knee_girth", "calf_girth", "ankle_girth",
+    "stature",
+    "upper_arm_length",
+    "forearm_length",
+    "hand_length",
+    "thigh_length",
+    "shank_length",
+    "foot_length",
+    "upper_arm_girth",
+    "forearm_girth",
+    "wrist_girth",
+    "thigh_girth",
+    "knee_girth",
+    "calf_girth",
+    "ankle_girth",
     "neck_girth",
 )
 UNSIDED_STANDARD_NAMES = frozenset({"stature", "neck_girth"})
@@ -64,21 +76,69 @@ TOP_LEVEL_KEYS = ("schema", "subject", "units", "profile", "measurements")
 VALUE_KEYS = ("left", "right", "value", "units")
 MAX_FILE_BYTES = 1 << 20
 
-IDENTIFYING_KEYS = frozenset(re.sub(r"[^a-z0-9]", "", key) for key in (
-    "name", "first_name", "last_name", "surname", "forename", "given_name", "family_name", "full_name",
-    "middle_name", "maiden_name", "patient_name", "initials",
-    "birth_date", "date_of_birth", "dob", "birthday", "birthdate", "birth_place", "place_of_birth",
-    "address", "street", "street_address", "home_address", "postcode", "post_code", "postal_code", "zip",
-    "zip_code", "phone", "phone_number", "telephone", "telephone_number", "mobile", "mobile_number", "cell_phone",
-    "fax", "email", "email_address", "e_mail",
-    "mrn", "medical_record_number", "record_number", "hospital_number", "patient_id", "patient_number",
-    "insurance_number", "insurance_id", "policy_number", "ssn", "social_security_number", "nhs_number",
-    "national_id", "passport_number",
-))
+IDENTIFYING_KEYS = frozenset(
+    re.sub(r"[^a-z0-9]", "", key)
+    for key in (
+        "name",
+        "first_name",
+        "last_name",
+        "surname",
+        "forename",
+        "given_name",
+        "family_name",
+        "full_name",
+        "middle_name",
+        "maiden_name",
+        "patient_name",
+        "initials",
+        "birth_date",
+        "date_of_birth",
+        "dob",
+        "birthday",
+        "birthdate",
+        "birth_place",
+        "place_of_birth",
+        "address",
+        "street",
+        "street_address",
+        "home_address",
+        "postcode",
+        "post_code",
+        "postal_code",
+        "zip",
+        "zip_code",
+        "phone",
+        "phone_number",
+        "telephone",
+        "telephone_number",
+        "mobile",
+        "mobile_number",
+        "cell_phone",
+        "fax",
+        "email",
+        "email_address",
+        "e_mail",
+        "mrn",
+        "medical_record_number",
+        "record_number",
+        "hospital_number",
+        "patient_id",
+        "patient_number",
+        "insurance_number",
+        "insurance_id",
+        "policy_number",
+        "ssn",
+        "social_security_number",
+        "nhs_number",
+        "national_id",
+        "passport_number",
+    )
+)
 IDENTIFYING_PREFIXES = ("patient", "subject", "client", "person")
 
-PLAIN_TAGS = frozenset(f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "map", "seq",
-                                                          "timestamp", "merge"))  # merge keys: refused apart
+PLAIN_TAGS = frozenset(
+    f"tag:yaml.org,2002:{t}" for t in ("str", "int", "float", "bool", "null", "map", "seq", "timestamp", "merge")
+)  # merge keys: refused apart
 DECIMAL = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][-+]?\d+)?")
 NOT_FINITE = re.compile(r"[-+]?\.(?:nan|inf)", re.IGNORECASE)
 EMAIL_LIKE = re.compile(r"[^@\s]+@[^@\s]+")
@@ -121,8 +181,9 @@ class MeasurementErrors(InputErrors):
 # --- reading ----------------------------------------------------------------------------------------------------------
 
 
-def read_measurements(path, known: dict[str, frozenset[str]] | None = None,
-                      allow_outside_reference: str | None = None) -> MeasurementFile:
+def read_measurements(
+    path, known: dict[str, frozenset[str]] | None = None, allow_outside_reference: str | None = None
+) -> MeasurementFile:
     """Read and check a measurement file.
 
     Args:
@@ -144,8 +205,12 @@ def read_measurements(path, known: dict[str, frozenset[str]] | None = None,
     return _parse(text, path, hashlib.sha256(data).hexdigest(), known, allow_outside_reference)
 
 
-def parse_measurements(text: str, path: str = "<string>", known: dict[str, frozenset[str]] | None = None,
-                       allow_outside_reference: str | None = None) -> MeasurementFile:
+def parse_measurements(
+    text: str,
+    path: str = "<string>",
+    known: dict[str, frozenset[str]] | None = None,
+    allow_outside_reference: str | None = None,
+) -> MeasurementFile:
     """:func:`read_measurements` on a string (``sha256`` is that of its UTF-8 bytes)."""
     return _parse(text, path, hashlib.sha256(text.encode("utf-8")).hexdigest(), known, allow_outside_reference)
 
@@ -174,21 +239,24 @@ def _peek(path, top_level_key: str) -> Node | None:
         return None
     if not isinstance(root, MappingNode):
         return None
-    return next((value for key, value in root.value if isinstance(key, ScalarNode) and key.value == top_level_key),
-                None)
+    return next(
+        (value for key, value in root.value if isinstance(key, ScalarNode) and key.value == top_level_key), None
+    )
 
 
 def _read_bytes(path: str) -> bytes:
     try:
         size = os.path.getsize(path)
         if size > MAX_FILE_BYTES:
-            raise MeasurementErrors([f"{path}: {size} bytes is too large for a measurement file "
-                                     f"(at most {MAX_FILE_BYTES} bytes)"], path)
+            raise MeasurementErrors(
+                [f"{path}: {size} bytes is too large for a measurement file (at most {MAX_FILE_BYTES} bytes)"], path
+            )
         with open(path, "rb") as handle:
             return handle.read()
     except OSError as error:
-        raise MeasurementErrors([f"{path}: cannot read the measurement file: {error.strerror or error}"],
-                                path) from None
+        raise MeasurementErrors(
+            [f"{path}: cannot read the measurement file: {error.strerror or error}"], path
+        ) from None
 
 
 def _decode(data: bytes, path: str) -> str:
@@ -197,9 +265,10 @@ def _decode(data: bytes, path: str) -> str:
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as error:
-        line = data[:error.start].count(b"\n") + 1
-        raise MeasurementErrors([f"{path}:{line}: not UTF-8 text (byte 0x{data[error.start]:02x}); "
-                                 "save the file as UTF-8"], path) from None
+        line = data[: error.start].count(b"\n") + 1
+        raise MeasurementErrors(
+            [f"{path}:{line}: not UTF-8 text (byte 0x{data[error.start]:02x}); save the file as UTF-8"], path
+        ) from None
 
 
 def _parse(text: str, path: str, sha256: str, known, allow_outside_reference) -> MeasurementFile:
@@ -225,7 +294,7 @@ def _compose(text: str, path: str) -> Node:
             what = f"{error.context}, {what}"
         raise MeasurementErrors([f"{where}: not valid YAML: {what}"], path) from None
     except yaml.reader.ReaderError as error:
-        line = text[:error.position].count("\n") + 1
+        line = text[: error.position].count("\n") + 1
         code = error.character if isinstance(error.character, int) else ord(error.character)
         raise MeasurementErrors([f"{path}:{line}: not valid YAML: {error.reason} (U+{code:04X})"], path) from None
     except yaml.YAMLError as error:
@@ -233,8 +302,7 @@ def _compose(text: str, path: str) -> Node:
     except RecursionError:
         raise MeasurementErrors([f"{path}: not a measurement file: nested too deeply"], path) from None
     if root is None or (isinstance(root, ScalarNode) and root.tag.endswith(":null")):
-        raise MeasurementErrors([f"{path}: the file is empty (expected 'schema: {SCHEMA}' and 'measurements:')"],
-                                path)
+        raise MeasurementErrors([f"{path}: the file is empty (expected 'schema: {SCHEMA}' and 'measurements:')"], path)
     return root
 
 
@@ -277,8 +345,11 @@ class _Reader:
     def read(self, root: Node):
         self.check_every_node(root)
         if not isinstance(root, MappingNode):
-            self.problem(root, f"not a measurement file: expected a mapping with 'schema: {SCHEMA}' and "
-                               f"'measurements:', found {_found(root)}")
+            self.problem(
+                root,
+                f"not a measurement file: expected a mapping with 'schema: {SCHEMA}' and "
+                f"'measurements:', found {_found(root)}",
+            )
             return None
         if not self.schema_is_supported(root, self.entries(root, None, "key")):
             return None
@@ -309,8 +380,9 @@ class _Reader:
         if node.tag in PLAIN_TAGS:
             return
         self.refused.add(id(node))
-        self.problem(node, f"YAML tag {_short_tag(node.tag)!r} is refused: a measurement file holds plain "
-                           "numbers and text only")
+        self.problem(
+            node, f"YAML tag {_short_tag(node.tag)!r} is refused: a measurement file holds plain numbers and text only"
+        )
 
     def check_keys(self, mapping: MappingNode) -> None:
         first_line: dict[str, int] = {}
@@ -320,8 +392,11 @@ class _Reader:
             elif key.tag.endswith(":merge"):
                 self.problem(key, "YAML merge keys (<<) are not supported in measurement files")
             elif is_identifying(key.value):
-                self.problem(key, f"{_key(key)}: identifying data is refused: keep it out of measurement files "
-                                  "(use a pseudonymous subject code)")
+                self.problem(
+                    key,
+                    f"{_key(key)}: identifying data is refused: keep it out of measurement files "
+                    "(use a pseudonymous subject code)",
+                )
             elif key.value in first_line:
                 self.problem(key, f"{_key(key)}: duplicate key (first given at line {first_line[key.value]})")
             else:
@@ -381,16 +456,19 @@ class _Reader:
             return None
         if not _is_text(node):
             if isinstance(node, ScalarNode) and DATE_LIKE.fullmatch(node.value.strip()):
-                self.problem(node, "subject: looks like a date: identifying data is refused (use a pseudonymous "
-                                   "code such as P-0042)")
+                self.problem(
+                    node,
+                    "subject: looks like a date: identifying data is refused (use a pseudonymous code such as P-0042)",
+                )
             else:
-                self.problem(node, "subject: must be a text code such as P-0042 (quote a code made of digits: "
-                                   "'0042')")
+                self.problem(node, "subject: must be a text code such as P-0042 (quote a code made of digits: '0042')")
             return None
         reason = subject_looks_identifying(node.value)
         if reason:
-            self.problem(node, f"subject: looks like {reason}: identifying data is refused (use a pseudonymous "
-                               "code such as P-0042)")
+            self.problem(
+                node,
+                f"subject: looks like {reason}: identifying data is refused (use a pseudonymous code such as P-0042)",
+            )
             return None
         if not node.value.strip():
             self.problem(node, "subject: empty (leave it out or give a pseudonymous code such as P-0042)")
@@ -448,8 +526,11 @@ class _Reader:
 
     def report_unknown_name(self, name: str, node: Node) -> None:
         if name in STANDARD_NAMES:
-            self.problem(node, f"{name}: the profile does not define this measurement (it defines: "
-                               f"{', '.join(self.known) or 'nothing'})")
+            self.problem(
+                node,
+                f"{name}: the profile does not define this measurement (it defines: "
+                f"{', '.join(self.known) or 'nothing'})",
+            )
         else:
             self.problem(node, f"{name}: unknown measurement{_did_you_mean(name, tuple(self.known))}")
 
@@ -461,8 +542,9 @@ class _Reader:
         if sides == {"both"}:
             self.problem(line, f"{name}: has no sides in this profile (give one value, not {side})")
         else:
-            self.problem(line, f"{name}: side {side!r} is not defined by the profile (it defines "
-                               f"{', '.join(sorted(sides))})")
+            self.problem(
+                line, f"{name}: side {side!r} is not defined by the profile (it defines {', '.join(sorted(sides))})"
+            )
         return []
 
     def sided_values(self, name: str, node: Node, units: str | None) -> list[tuple[str, _Value]]:
@@ -486,8 +568,11 @@ class _Reader:
             if len(parts) == len(node.value):  # otherwise its unknown keys are reported already
                 self.problem(node, f"{name}: needs a number, {{left: .., right: ..}} or {{value: .., units: ..}}")
             return []
-        found = [(side, self.single_value(f"{name} ({side})", parts[side][1], units))
-                 for side in ("left", "right") if side in parts]
+        found = [
+            (side, self.single_value(f"{name} ({side})", parts[side][1], units))
+            for side in ("left", "right")
+            if side in parts
+        ]
         return [(side, value) for side, value in found if value]
 
     def single_value(self, label: str, node: Node, units: str | None) -> _Value | None:
@@ -526,15 +611,23 @@ class _Reader:
         if not far:
             self.warn(value.line, f"{written}{in_mm} is {where} {range_text}" + (f" ({hint.strip()})" if slip else ""))
         elif self.allow is not None:
-            self.warn(value.line, f"{written}{in_mm} is far {where} {range_text}" +
-                      (f" ({hint.strip()})" if slip else "") + f"; allowed: {self.allow}")
+            self.warn(
+                value.line,
+                f"{written}{in_mm} is far {where} {range_text}"
+                + (f" ({hint.strip()})" if slip else "")
+                + f"; allowed: {self.allow}",
+            )
         elif slip:
-            self.problem(value.line, f"{written}: did you mean {slip}? ({_mm(value_mm)} mm is far {where} "
-                                     f"{range_text})")
+            self.problem(
+                value.line, f"{written}: did you mean {slip}? ({_mm(value_mm)} mm is far {where} {range_text})"
+            )
         else:
             limit = f"below {FAR_BELOW:g}x its low end" if where == "below" else f"above {FAR_ABOVE:g}x its high end"
-            self.problem(value.line, f"{written}{in_mm} is far {where} {range_text} ({limit}); if it is right, "
-                                     "pass --allow-outside-reference REASON")
+            self.problem(
+                value.line,
+                f"{written}{in_mm} is far {where} {range_text} ({limit}); if it is right, "
+                "pass --allow-outside-reference REASON",
+            )
 
 
 def _unit_slip(value: _Value, reference: Range) -> str | None:
@@ -560,8 +653,10 @@ def _not_a_positive_number(node: Node) -> str | None:
     if not DECIMAL.fullmatch(text):
         with_unit = re.fullmatch(r"([-+]?[\d.]+)\s*([A-Za-z]+)", text)
         if with_unit:
-            return (f"{_shown(text)} is not a number (give the unit apart: "
-                    f"{{value: {with_unit[1]}, units: {with_unit[2]}}})")
+            return (
+                f"{_shown(text)} is not a number (give the unit apart: "
+                f"{{value: {with_unit[1]}, units: {with_unit[2]}}})"
+            )
         return f"{_shown(text)} is not a number"
     if float(text) <= 0:
         return f"{text} must be positive"
@@ -578,11 +673,11 @@ def is_identifying(key: str) -> bool:
     folded = re.sub(r"[^a-z0-9]", "", key.lower())
     if folded in IDENTIFYING_KEYS:
         return True
-    return any(folded.startswith(p) and folded[len(p):] in IDENTIFYING_KEYS for p in IDENTIFYING_PREFIXES)
+    return any(folded.startswith(p) and folded[len(p) :] in IDENTIFYING_KEYS for p in IDENTIFYING_PREFIXES)
 
 
 def subject_looks_identifying(subject: str) -> str | None:
-    """"an e-mail address", "a date" or "a phone number" when the subject code looks like one, else None."""
+    """ "an e-mail address", "a date" or "a phone number" when the subject code looks like one, else None."""
     text = subject.strip()
     if EMAIL_LIKE.search(text):
         return "an e-mail address"
@@ -596,8 +691,9 @@ def subject_looks_identifying(subject: str) -> str | None:
 # --- writing ----------------------------------------------------------------------------------------------------------
 
 
-def dump_measurements(values: list[Target], *, units: str = "mm", profile: str | None,
-                      subject: str | None = None) -> str:
+def dump_measurements(
+    values: list[Target], *, units: str = "mm", profile: str | None, subject: str | None = None
+) -> str:
     """A measurement file's YAML text for ``values`` (``dqtool measure -o OUT.yaml``).
 
     A measurement whose left and right values are equal (after rounding) is written as a bare number, an unsided one
@@ -701,7 +797,7 @@ def _shown(text: str) -> str:
 
 
 def _short_tag(tag: str) -> str:
-    return "!!" + tag[len("tag:yaml.org,2002:"):] if tag.startswith("tag:yaml.org,2002:") else tag
+    return "!!" + tag[len("tag:yaml.org,2002:") :] if tag.startswith("tag:yaml.org,2002:") else tag
 
 
 def _did_you_mean(name: str, valid) -> str:

@@ -130,8 +130,10 @@ def load_profile(name_or_path: str | Path, relative_to: str | Path | None = None
         close = difflib.get_close_matches(text_name, builtin_names(), n=1)
         hint = f"; did you mean {close[0]}?" if close else f" (built-in: {', '.join(builtin_names())})"
         shown = text_name if len(text_name) <= 80 else text_name[:77] + "..."
-        raise InputError(f"profile {shown!r} is neither a built-in profile nor a file{hint}",
-                         None if relative_to is None else str(relative_to))
+        raise InputError(
+            f"profile {shown!r} is neither a built-in profile nor a file{hint}",
+            None if relative_to is None else str(relative_to),
+        )
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as error:
@@ -185,8 +187,15 @@ def parse_profile(text: str, path: str, source: str = "built-in") -> Profile:
     if problems:
         raise InputErrors([f"{path}: {p}" for p in problems])
     name = str(document.get("name") or Path(path).stem)
-    return Profile(name=name, description=str(document.get("description", "")), definitions=definitions, up=up,
-                   joint_prefixes=tuple(prefixes), source=source, text=text)
+    return Profile(
+        name=name,
+        description=str(document.get("description", "")),
+        definitions=definitions,
+        up=up,
+        joint_prefixes=tuple(prefixes),
+        source=source,
+        text=text,
+    )
 
 
 def _definition(name: str, spec: Any, problems: list[str]) -> Definition | None:
@@ -201,8 +210,11 @@ def _definition(name: str, spec: Any, problems: list[str]) -> Definition | None:
         if not isinstance(part, dict):
             problems.append(f"measurement {name!r} ({side}): a mapping of 'from', 'to' (and 'at') is needed")
             return None
-    sites = [_site(name, kind, side, {**spec, **part}, problems) for side, part in sided.items()] if sided else [
-        _site(name, kind, "both", spec, problems)]
+    sites = (
+        [_site(name, kind, side, {**spec, **part}, problems) for side, part in sided.items()]
+        if sided
+        else [_site(name, kind, "both", spec, problems)]
+    )
     if any(s is None for s in sites):
         return None
     return Definition(name, kind, tuple(sites))
@@ -236,7 +248,7 @@ def bare_name(node_name: str, prefixes: tuple[str, ...] = ()) -> str:
     name = node_name.rsplit(":", 1)[-1]
     for prefix in prefixes:
         if prefix and name.startswith(prefix) and len(name) > len(prefix):
-            return name[len(prefix):]
+            return name[len(prefix) :]
     return name
 
 
@@ -283,7 +295,9 @@ def detect_profile(asset: Asset) -> tuple[Profile, float]:
         scored.append((share, len(joints), name, profile))
     share, _, _, best = max(scored, key=lambda s: (s[0], s[1], [-ord(c) for c in s[2]]))
     if share < 0.5:
-        raise InputError(f"no built-in profile fits this rig's joint names (best: {best.name}, "
-                         f"{share:.0%} of its joints); pass --profile or 'profile:' with a profile YAML file",
-                         asset.source_path)
+        raise InputError(
+            f"no built-in profile fits this rig's joint names (best: {best.name}, "
+            f"{share:.0%} of its joints); pass --profile or 'profile:' with a profile YAML file",
+            asset.source_path,
+        )
     return best, share

@@ -43,8 +43,10 @@ FAR_BELOW = 0.6  # below this times the low end: far outside the range (an error
 FAR_ABOVE = 1.6  # above this times the high end: far outside the range
 SEXES = ("male", "female")
 PERCENTILES = ("p1", "p5", "p50", "p95", "p99")
-SOURCE = ("ANSUR II, 2012 US Army Anthropometric Survey (Natick Soldier Research, Development and Engineering "
-          "Center), public working databases: 4,082 men, 1,986 women; unweighted percentiles")
+SOURCE = (
+    "ANSUR II, 2012 US Army Anthropometric Survey (Natick Soldier Research, Development and Engineering "
+    "Center), public working databases: 4,082 men, 1,986 women; unweighted percentiles"
+)
 
 # standard measurement -> (ANSUR II variable, variable subtracted from it or None)
 DERIVATIONS: dict[str, tuple[str, str | None]] = {
@@ -109,8 +111,10 @@ def _derive_entry(name: str, ansur: dict[tuple[str, str], dict[str, float]]) -> 
         source += " (difference of percentiles: approximate)"
     if name == "knee_girth":
         high = round((ansur["calfcircumference", "male"]["p99"] + ansur["thighcircumference", "male"]["p99"]) / 2, 1)
-        source = ("no ANSUR II variable: calf girth percentiles; wide range from women's p1 calf girth to halfway "
-                  "between men's p99 calf and thigh girths")
+        source = (
+            "no ANSUR II variable: calf girth percentiles; wide range from women's p1 calf girth to halfway "
+            "between men's p99 calf and thigh girths"
+        )
     return {"ansur": expression, "source": source, "low": low, "high": high, **by_sex}
 
 
@@ -130,8 +134,13 @@ def render_reference_yaml(table: dict[str, dict[str, Any]]) -> str:
         "measurements:",
     ]
     for name, entry in table.items():
-        lines += [f"  {name}:", f"    ansur: {_quoted(entry['ansur'])}", f"    source: {_quoted(entry['source'])}",
-                  f"    low: {entry['low']}", f"    high: {entry['high']}"]
+        lines += [
+            f"  {name}:",
+            f"    ansur: {_quoted(entry['ansur'])}",
+            f"    source: {_quoted(entry['source'])}",
+            f"    low: {entry['low']}",
+            f"    high: {entry['high']}",
+        ]
         lines += [f"    {sex}: {{{', '.join(f'{p}: {entry[sex][p]}' for p in PERCENTILES)}}}" for sex in SEXES]
     return "\n".join(lines) + "\n"
 
@@ -150,8 +159,12 @@ def load_reference_table() -> dict[str, dict[str, Any]]:
 
 
 def _ranges(table: dict[str, dict[str, Any]]) -> dict[str, Range]:
-    return {name: Range(float(e["low"]), float(e["high"]), float(e["male"]["p50"]), float(e["female"]["p50"]),
-                        str(e["source"])) for name, e in table.items()}
+    return {
+        name: Range(
+            float(e["low"]), float(e["high"]), float(e["male"]["p50"]), float(e["female"]["p50"]), str(e["source"])
+        )
+        for name, e in table.items()
+    }
 
 
 def percentile_targets(sex: str, percentile: str) -> dict[str, float]:

@@ -44,18 +44,31 @@ def _row(goal: Goal, achieved: float) -> dict[str, Any]:
     residual = achieved - goal.target_mm
     tolerance = tolerance_mm(goal.kind, goal.target_mm)
     return {
-        "name": goal.name, "side": goal.side, "kind": goal.kind,
-        "target": round(goal.target_mm, 3), "template": round(goal.template_mm, 3),
-        "achieved": round(achieved, 3), "residual": round(residual, 3),
+        "name": goal.name,
+        "side": goal.side,
+        "kind": goal.kind,
+        "target": round(goal.target_mm, 3),
+        "template": round(goal.template_mm, 3),
+        "achieved": round(achieved, 3),
+        "residual": round(residual, 3),
         "residual_percent": round(100.0 * residual / goal.target_mm, 4),
-        "tolerance": round(tolerance, 3), "within_tolerance": abs(residual) <= tolerance,
+        "tolerance": round(tolerance, 3),
+        "within_tolerance": abs(residual) <= tolerance,
         "joints": list(goal.joints),
     }
 
 
-def build_report(*, template: str, measurements_file: str, subject: str | None, profile: Profile,
-                 result: FitResult, output: str | None, allow_outside_reference: str | None,
-                 warnings: list[str]) -> dict[str, Any]:
+def build_report(
+    *,
+    template: str,
+    measurements_file: str,
+    subject: str | None,
+    profile: Profile,
+    result: FitResult,
+    output: str | None,
+    allow_outside_reference: str | None,
+    warnings: list[str],
+) -> dict[str, Any]:
     """The report as a JSON-ready dict (no timestamps: identical inputs give an identical report)."""
     return {
         "tool": "dqtool",

@@ -151,8 +151,10 @@ def plan_segments(asset: Asset, lengths: list[Goal], profile_nodes: set[int]) ->
         chain, straight = chain_between(parents, *goal.nodes)
         for node in chain:
             if node in owner and owner[node] != goal.label:
-                raise InputError(f"{owner[node]} and {goal.label} both set the length of the bone to "
-                                 f"{asset.nodes.names[node]!r}: give one of them")
+                raise InputError(
+                    f"{owner[node]} and {goal.label} both set the length of the bone to "
+                    f"{asset.nodes.names[node]!r}: give one of them"
+                )
             if not in_skeleton[node] or node in top:
                 raise InputError(f"{goal.label}: the bone to {asset.nodes.names[node]!r} is not inside the skeleton")
             owner[node] = goal.label
@@ -164,12 +166,18 @@ def plan_segments(asset: Asset, lengths: list[Goal], profile_nodes: set[int]) ->
     owned = {label: [n for n, o in owner.items() if o == label] for label in set(owner.values())}
     for goal, path in straight_chains:
         owned[goal.label] += _inherit_branches(children, path, goal.ratio, factor, profile_nodes)
-    return SegmentPlan(factor, axis_child, in_skeleton, top,
-                       {label: np.array(sorted(nodes), dtype=np.int64) for label, nodes in owned.items()})
+    return SegmentPlan(
+        factor,
+        axis_child,
+        in_skeleton,
+        top,
+        {label: np.array(sorted(nodes), dtype=np.int64) for label, nodes in owned.items()},
+    )
 
 
-def _inherit_branches(children: list[list[int]], path: list[int], ratio: float, factor: np.ndarray,
-                      profile_nodes: set[int]) -> list[int]:
+def _inherit_branches(
+    children: list[list[int]], path: list[int], ratio: float, factor: np.ndarray, profile_nodes: set[int]
+) -> list[int]:
     on_path, inherited = set(path), []
     for node in path[:-1]:
         for child in children[node]:

@@ -14,8 +14,8 @@ Points are ``(N, 3)`` float64 and fields ``(N,)`` float64 throughout.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -69,8 +69,12 @@ def smooth_profile(y: np.ndarray, levels: np.ndarray, values: np.ndarray) -> np.
     h = levels[i + 1] - levels[i]
     t = np.clip((y - levels[i]) / h, 0.0, 1.0)
     t2, t3 = t * t, t * t * t
-    return ((2 * t3 - 3 * t2 + 1) * values[i] + (t3 - 2 * t2 + t) * h * slopes[i]
-            + (-2 * t3 + 3 * t2) * values[i + 1] + (t3 - t2) * h * slopes[i + 1])  # fmt: skip
+    return (
+        (2 * t3 - 3 * t2 + 1) * values[i]
+        + (t3 - 2 * t2 + t) * h * slopes[i]
+        + (-2 * t3 + 3 * t2) * values[i + 1]
+        + (t3 - t2) * h * slopes[i + 1]
+    )
 
 
 TRUNK_TABLE_STEP = 5e-4  # m: the trunk's profiles are tabulated this finely (linear in between)
@@ -154,8 +158,10 @@ class Ellipsoid:
 
 def cone_chain(points: np.ndarray, radii: Sequence[float], **flattening) -> list[Cone]:
     """Round cones through consecutive ``points`` ``(P, 3)`` with ``radii`` ``(P,)`` (a limb's girth profile)."""
-    return [Cone(points[i], points[i + 1], float(radii[i]), float(radii[i + 1]), **flattening)
-            for i in range(len(points) - 1)]  # fmt: skip
+    return [
+        Cone(points[i], points[i + 1], float(radii[i]), float(radii[i + 1]), **flattening)
+        for i in range(len(points) - 1)
+    ]
 
 
 # --- combining -----------------------------------------------------------------------------------------------------
@@ -200,7 +206,7 @@ class PointIndex:
     dims: np.ndarray
 
     @classmethod
-    def build(cls, points: np.ndarray) -> "PointIndex":
+    def build(cls, points: np.ndarray) -> PointIndex:
         cells = np.floor(points / INDEX_CELL).astype(np.int64)
         base = cells.min(axis=0)
         dims = cells.max(axis=0) - base + 1
@@ -262,6 +268,7 @@ def shape_bounds(parts: Sequence[Part]) -> tuple[np.ndarray, np.ndarray]:
 
 # --- the grid ------------------------------------------------------------------------------
 
+
 def sample_grid(parts: Sequence[Part], spacing: float, padding: float) -> tuple[np.ndarray, np.ndarray]:
     """The field on a regular grid covering the shape: ``(origin (3,), values (nx, ny, nz))``.
 
@@ -300,8 +307,9 @@ def _grid_block(shape, origin, spacing, grid_shape, padding) -> tuple[tuple[slic
 # --- from field to finished mesh -----------------------------------------------------------------------------------
 
 
-def polygonise(parts: Sequence[Part], spacing: float,
-               relax_steps: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def polygonise(
+    parts: Sequence[Part], spacing: float, relax_steps: int = 2
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A closed, outward, evenly triangulated mesh of the shape's surface.
 
     Args:
@@ -330,8 +338,9 @@ def mesh_edges(triangles: np.ndarray) -> np.ndarray:
     return np.stack([keys // span, keys % span], axis=1)
 
 
-def relax(field: Field, positions: np.ndarray, triangles: np.ndarray, steps: int, spacing: float,
-          rate: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+def relax(
+    field: Field, positions: np.ndarray, triangles: np.ndarray, steps: int, spacing: float, rate: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
     """Move each vertex ``rate`` of the way to the mean of its neighbours, then back onto the surface by a Newton
     step along the field gradient; ``steps`` times, then one more Newton step.  Marching tetrahedra leaves slivers
     where the surface passes near grid points; this spreads them out without changing the shape.
@@ -344,8 +353,13 @@ def relax(field: Field, positions: np.ndarray, triangles: np.ndarray, steps: int
     ends = np.concatenate([edges, edges[:, ::-1]])
     degree = np.bincount(ends[:, 0], minlength=len(positions)).astype(np.float64)
     for _ in range(steps):
-        mean = np.stack([np.bincount(ends[:, 0], weights=positions[ends[:, 1], d], minlength=len(positions))
-                         for d in range(3)], axis=1) / degree[:, None]  # fmt: skip
+        mean = (
+            np.stack(
+                [np.bincount(ends[:, 0], weights=positions[ends[:, 1], d], minlength=len(positions)) for d in range(3)],
+                axis=1,
+            )
+            / degree[:, None]
+        )
         positions, _ = project(field, positions + rate * (mean - positions), spacing)
     positions, gradient = project(field, positions, spacing)
     return positions, gradient / np.maximum(np.linalg.norm(gradient, axis=1, keepdims=True), 1e-300)

@@ -9,8 +9,8 @@ that allows (world +Y for bones that run along z, such as the foot).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -38,7 +38,7 @@ class Skeleton:
     heads: np.ndarray
 
     @classmethod
-    def from_tree(cls, parent_of: dict[str, str | None], heads: dict[str, np.ndarray]) -> "Skeleton":
+    def from_tree(cls, parent_of: dict[str, str | None], heads: dict[str, np.ndarray]) -> Skeleton:
         """From ``{joint: parent or None}`` and ``{joint: (3,) position}``; joints sorted by depth (stable)."""
         names = list(parent_of)
         parents = np.array([names.index(p) if p is not None else -1 for p in parent_of.values()], dtype=np.int64)
@@ -93,10 +93,14 @@ def skeleton_nodes(skeleton: Skeleton, rotations: np.ndarray, extra: Sequence[st
     translation, rotation = np.zeros((total, 3)), np.tile([0.0, 0.0, 0.0, 1.0], (total, 1))
     translation[:count] = quat.rotate(inverse, skeleton.heads - parent_head)
     rotation[:count] = quat.normalize(quat.multiply(inverse, rotations))
-    return Nodes(names=list(skeleton.names) + list(extra),
-                 parents=np.concatenate([parents, -np.ones(len(extra), np.int64)]),
-                 translation=translation, rotation=rotation, scale=np.ones((total, 3)),
-                 extras=[{} for _ in range(total)])  # fmt: skip
+    return Nodes(
+        names=list(skeleton.names) + list(extra),
+        parents=np.concatenate([parents, -np.ones(len(extra), np.int64)]),
+        translation=translation,
+        rotation=rotation,
+        scale=np.ones((total, 3)),
+        extras=[{} for _ in range(total)],
+    )
 
 
 def rigid_inverse(matrices: np.ndarray) -> np.ndarray:
@@ -111,21 +115,46 @@ def rigid_inverse(matrices: np.ndarray) -> np.ndarray:
     return out
 
 
-def skinned_primitive(positions: np.ndarray, normals: np.ndarray, triangles: np.ndarray, joints: np.ndarray,
-                      weights: np.ndarray, texcoords: np.ndarray) -> Primitive:
+def skinned_primitive(
+    positions: np.ndarray,
+    normals: np.ndarray,
+    triangles: np.ndarray,
+    joints: np.ndarray,
+    weights: np.ndarray,
+    texcoords: np.ndarray,
+) -> Primitive:
     """A triangle primitive: positions, normals ``(N, 3)``, texcoords ``(N, 2)``, joints/weights ``(N, 4)``."""
-    return Primitive(positions=positions.astype(np.float32), normals=normals.astype(np.float32),
-                     texcoords=[texcoords.astype(np.float32)], joints=joints, weights=weights,
-                     indices=triangles.reshape(-1).astype(np.int64))  # fmt: skip
+    return Primitive(
+        positions=positions.astype(np.float32),
+        normals=normals.astype(np.float32),
+        texcoords=[texcoords.astype(np.float32)],
+        joints=joints,
+        weights=weights,
+        indices=triangles.reshape(-1).astype(np.int64),
+    )
 
 
-def skinned_asset(name: str, nodes: Nodes, joint_nodes: np.ndarray, inverse_bind: np.ndarray,
-                  primitive: Primitive, mesh_node: int, roots: list[int], animations: list[Animation]) -> Asset:
+def skinned_asset(
+    name: str,
+    nodes: Nodes,
+    joint_nodes: np.ndarray,
+    inverse_bind: np.ndarray,
+    primitive: Primitive,
+    mesh_node: int,
+    roots: list[int],
+    animations: list[Animation],
+) -> Asset:
     """One skin, one skinned mesh on node ``mesh_node``."""
     skin = Skin(name, np.asarray(joint_nodes, dtype=np.int64), inverse_bind, skeleton=int(joint_nodes[0]))
-    return Asset(nodes=nodes, skins=[skin], meshes=[Mesh(name, [primitive])],
-                 instances=[Instance(node=mesh_node, mesh=0, skin=0)], animations=animations, scene_roots=roots,
-                 source_format="procedural")  # fmt: skip
+    return Asset(
+        nodes=nodes,
+        skins=[skin],
+        meshes=[Mesh(name, [primitive])],
+        instances=[Instance(node=mesh_node, mesh=0, skin=0)],
+        animations=animations,
+        scene_roots=roots,
+        source_format="procedural",
+    )
 
 
 def rest_world(nodes: Nodes) -> np.ndarray:
@@ -146,8 +175,9 @@ def swing_axis(world: np.ndarray, node: int, child: int) -> np.ndarray:
     return axis / np.linalg.norm(axis)
 
 
-def rotation_keys(nodes: Nodes, world: np.ndarray, node: int,
-                  turns: Sequence[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+def rotation_keys(
+    nodes: Nodes, world: np.ndarray, node: int, turns: Sequence[tuple[np.ndarray, np.ndarray]]
+) -> np.ndarray:
     """``(T, 4)`` local rotation keys of ``node``: its rest rotation followed by each ``(world axis (3,), degrees
     (T,))`` turn in order, the axes taken in the node's rest world frame (so they mean the same whatever the
     frame)."""
@@ -159,8 +189,9 @@ def rotation_keys(nodes: Nodes, world: np.ndarray, node: int,
     return quat.normalize(keys)
 
 
-def animation(name: str, times: np.ndarray, rotations: dict[int, np.ndarray],
-              translations: dict[int, np.ndarray]) -> Animation:
+def animation(
+    name: str, times: np.ndarray, rotations: dict[int, np.ndarray], translations: dict[int, np.ndarray]
+) -> Animation:
     """LINEAR channels: rotation keys ``(T, 4)`` and translation keys ``(T, 3)`` by node."""
     channels = [Channel(n, "translation", times.copy(), v, "LINEAR") for n, v in translations.items()]
     channels += [Channel(n, "rotation", times.copy(), v, "LINEAR") for n, v in rotations.items()]
@@ -240,8 +271,9 @@ def bone_distances(points: np.ndarray, heads: np.ndarray, parents: np.ndarray) -
     return distance
 
 
-def bone_weights(points: np.ndarray, heads: np.ndarray, parents: np.ndarray, influences: int = 4,
-                 min_falloff: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def bone_weights(
+    points: np.ndarray, heads: np.ndarray, parents: np.ndarray, influences: int = 4, min_falloff: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Smooth skin weights from the distances to the bone segments.
 
     Args:

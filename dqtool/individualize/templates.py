@@ -22,7 +22,15 @@ import numpy as np
 from ..model import Asset
 from .template_mesh import Cone, Ellipsoid, Part, Trunk, cone_chain, front_projection, polygonise
 from .template_rig import (
-    Skeleton, bone_weights, flex, rest_world, rigid_inverse, skeleton_nodes, skinned_asset, skinned_primitive, walk,
+    Skeleton,
+    bone_weights,
+    flex,
+    rest_world,
+    rigid_inverse,
+    skeleton_nodes,
+    skinned_asset,
+    skinned_primitive,
+    walk,
     world_rotations,
 )
 
@@ -81,14 +89,19 @@ class Proportions:
     headcircumference: float
 
     @classmethod
-    def from_medians(cls, medians_mm: dict[str, tuple[float, float]]) -> "Proportions":
+    def from_medians(cls, medians_mm: dict[str, tuple[float, float]]) -> Proportions:
         """The mean of the male and female medians, in metres."""
         return cls(**{f.name: sum(medians_mm[f.name]) / 2000.0 for f in fields(cls)})
 
-    def scaled(self, length: float = 1.0, girth: float = 1.0) -> "Proportions":
+    def scaled(self, length: float = 1.0, girth: float = 1.0) -> Proportions:
         """Heights, lengths and breadths times ``length``, circumferences times ``girth``."""
-        return replace(self, **{f.name: getattr(self, f.name) * (girth if f.name.endswith("circumference") else length)
-                                for f in fields(self)})  # fmt: skip
+        return replace(
+            self,
+            **{
+                f.name: getattr(self, f.name) * (girth if f.name.endswith("circumference") else length)
+                for f in fields(self)
+            },
+        )
 
 
 ADULT = Proportions.from_medians(ANSUR_II_MEDIANS_MM)
@@ -171,14 +184,16 @@ def skeleton_positions(p: Proportions, arm_drop_deg: float = ARM_DROP_DEG) -> di
 
 def left_arm_positions(p: Proportions, arm_drop_deg: float) -> dict[str, np.ndarray]:
     s = p.stature
-    shoulder = np.array([p.biacromialbreadth / 2 - SHOULDER_INSIDE_ACROMION * s,
-                         p.acromialheight - SHOULDER_BELOW_ACROMION * s, 0.0])  # fmt: skip
+    shoulder = np.array(
+        [p.biacromialbreadth / 2 - SHOULDER_INSIDE_ACROMION * s, p.acromialheight - SHOULDER_BELOW_ACROMION * s, 0.0]
+    )
     drop = np.radians(arm_drop_deg)
     arm = np.array([np.cos(drop), -np.sin(drop), 0.0])
     upper, forearm, hand = np.cumsum([p.acromionradialelength, p.radialestylionlength, p.handlength])
     return {
-        "clavicle": np.array([CLAVICLE_INSIDE * s, p.acromialheight - CLAVICLE_BELOW_ACROMION * s,
-                              CLAVICLE_FORWARD * s]),
+        "clavicle": np.array(
+            [CLAVICLE_INSIDE * s, p.acromialheight - CLAVICLE_BELOW_ACROMION * s, CLAVICLE_FORWARD * s]
+        ),
         "shoulder": shoulder,
         "elbow": shoulder + upper * arm,
         "wrist": shoulder + forearm * arm,
@@ -201,13 +216,29 @@ def left_leg_positions(p: Proportions, hip_y: float) -> dict[str, np.ndarray]:
 
 
 HUMAN_PARENTS: dict[str, str | None] = {
-    "pelvis": None, "spine": "pelvis", "chest": "spine", "neck": "chest", "head": "neck", "head_end": "head",
-    **{name: parent for side in "lr" for name, parent in (
-        (f"clavicle_{side}", "chest"), (f"shoulder_{side}", f"clavicle_{side}"), (f"elbow_{side}", f"shoulder_{side}"),
-        (f"wrist_{side}", f"elbow_{side}"), (f"hand_end_{side}", f"wrist_{side}"),
-        (f"hip_{side}", "pelvis"), (f"knee_{side}", f"hip_{side}"), (f"ankle_{side}", f"knee_{side}"),
-        (f"foot_{side}", f"ankle_{side}"), (f"toe_end_{side}", f"foot_{side}"))},
-}  # fmt: skip
+    "pelvis": None,
+    "spine": "pelvis",
+    "chest": "spine",
+    "neck": "chest",
+    "head": "neck",
+    "head_end": "head",
+    **{
+        name: parent
+        for side in "lr"
+        for name, parent in (
+            (f"clavicle_{side}", "chest"),
+            (f"shoulder_{side}", f"clavicle_{side}"),
+            (f"elbow_{side}", f"shoulder_{side}"),
+            (f"wrist_{side}", f"elbow_{side}"),
+            (f"hand_end_{side}", f"wrist_{side}"),
+            (f"hip_{side}", "pelvis"),
+            (f"knee_{side}", f"hip_{side}"),
+            (f"ankle_{side}", f"knee_{side}"),
+            (f"foot_{side}", f"ankle_{side}"),
+            (f"toe_end_{side}", f"foot_{side}"),
+        )
+    },
+}
 """The human template's hierarchy: joint -> parent (None at the root)."""
 
 
@@ -271,8 +302,11 @@ def arm_shapes(p: Proportions, at: dict[str, np.ndarray], side: str, with_clavic
     """Shoulder cap, upper arm and forearm (girths at the GIRTH_SITES fractions); a mitten hand whose palm faces the
     body in the A-pose (down in a T-pose)."""
     shoulder, elbow, wrist, tip = (at[f"{j}_{side}"] for j in ("shoulder", "elbow", "wrist", "hand_end"))
-    biceps, forearm, wrist_r = (radius(p.bicepscircumferenceflexed), radius(p.forearmcircumferenceflexed),
-                                radius(p.wristcircumference))  # fmt: skip
+    biceps, forearm, wrist_r = (
+        radius(p.bicepscircumferenceflexed),
+        radius(p.forearmcircumferenceflexed),
+        radius(p.wristcircumference),
+    )
     elbow_r = 0.8 * biceps
     points = np.concatenate([along(shoulder, elbow, [0.0, 0.5, 0.88]), along(elbow, wrist, [0.0, 0.25, 0.95, 1.0])])
     radii = [0.92 * biceps, biceps, 1.02 * elbow_r, elbow_r, forearm, wrist_r, 0.98 * wrist_r]
@@ -329,8 +363,9 @@ def leg_parts(p: Proportions, at: dict[str, np.ndarray]) -> list[Part]:
 # --- the templates -------------------------------------------------------------------------------------------------
 
 
-def build(name: str, parent_of: dict[str, str | None], at: dict[str, np.ndarray], parts: list[Part],
-          spacing: float) -> tuple[Asset, Skeleton]:
+def build(
+    name: str, parent_of: dict[str, str | None], at: dict[str, np.ndarray], parts: list[Part], spacing: float
+) -> tuple[Asset, Skeleton]:
     """A skinned asset bound in its rest pose: joint nodes 0..J-1 (depth order), then the mesh node ``name``."""
     skeleton = Skeleton.from_tree(parent_of, {joint: at[joint] for joint in parent_of})
     positions, normals, triangles = polygonise(parts, spacing)

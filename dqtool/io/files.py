@@ -13,14 +13,14 @@ import inspect
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
 from .. import plugins
-from ..interrupts import held
 from ..errors import DqtoolError, InputError, UsageError
+from ..interrupts import held
 from ..model import Asset
 
 
@@ -103,8 +103,9 @@ def check_finite(asset: Asset) -> None:
     """
     where = _first_unusable_row(asset)
     if where is not None:
-        raise InputError(f"{where} holds NaN or infinity (computed from this input); nothing written",
-                         asset.source_path)
+        raise InputError(
+            f"{where} holds NaN or infinity (computed from this input); nothing written", asset.source_path
+        )
 
 
 def _first_unusable_row(asset: Asset) -> str | None:
@@ -119,14 +120,23 @@ def _first_unusable_row(asset: Asset) -> str | None:
             return f"skin {s} {skin.name!r} inverse bind matrices"
     for m, mesh in enumerate(asset.meshes):
         for p, primitive in enumerate(mesh.primitives):
-            arrays = {"POSITION": primitive.positions, "NORMAL": primitive.normals, "TANGENT": primitive.tangents,
-                      "WEIGHTS": primitive.weights, **primitive.attributes}
+            arrays = {
+                "POSITION": primitive.positions,
+                "NORMAL": primitive.normals,
+                "TANGENT": primitive.tangents,
+                "WEIGHTS": primitive.weights,
+                **primitive.attributes,
+            }
             arrays.update({f"TEXCOORD_{i}": t for i, t in enumerate(primitive.texcoords)})
-            arrays.update({f"target {t} {key}": v for t, target in enumerate(primitive.targets)
-                           for key, v in target.items()})
+            arrays.update(
+                {f"target {t} {key}": v for t, target in enumerate(primitive.targets) for key, v in target.items()}
+            )
             for name, values in arrays.items():
-                if values is not None and np.issubdtype(np.asarray(values).dtype, np.floating) \
-                        and not np.isfinite(values).all():
+                if (
+                    values is not None
+                    and np.issubdtype(np.asarray(values).dtype, np.floating)
+                    and not np.isfinite(values).all()
+                ):
                     return f"mesh {m} {mesh.name!r} primitive {p} {name}"
     for a, animation in enumerate(asset.animations):
         for c, channel in enumerate(animation.channels):

@@ -36,8 +36,9 @@ import base64
 import binascii
 import copy
 import re
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 from urllib.parse import unquote, unquote_to_bytes
 
 import numpy as np
@@ -60,8 +61,18 @@ from dqtool.io.gltf_values import (
 )
 from dqtool.io.gltf_write import QUANTIZATION, is_relative_file, write_gltf
 from dqtool.mathx import quat
-from dqtool.model import ANIMATION_PATHS, Animation, Asset, Channel, Instance, Mesh, Nodes, Primitive, Skin, \
-    hierarchy_depth  # fmt: skip
+from dqtool.model import (
+    ANIMATION_PATHS,
+    Animation,
+    Asset,
+    Channel,
+    Instance,
+    Mesh,
+    Nodes,
+    Primitive,
+    Skin,
+    hierarchy_depth,
+)
 
 __all__ = ["read_gltf", "read_json", "write_gltf", "encode_sparse_if_smaller", "SparseEncoding"]
 
@@ -75,9 +86,19 @@ PASSIVE_EXTENSIONS = {
     "KHR_lights_punctual",
 }
 PASSTHROUGH_KEYS = (
-    "asset", "extensionsUsed", "extensionsRequired", "extensions", "extras", "scene", "scenes",
-    "materials", "textures", "images", "samplers", "cameras",
-)  # fmt: skip
+    "asset",
+    "extensionsUsed",
+    "extensionsRequired",
+    "extensions",
+    "extras",
+    "scene",
+    "scenes",
+    "materials",
+    "textures",
+    "images",
+    "samplers",
+    "cameras",
+)
 NODE_KEYS = {"name", "children", "translation", "rotation", "scale", "matrix", "mesh", "skin"}
 SKIN_KEYS = {"name", "joints", "inverseBindMatrices", "skeleton"}
 MESH_KEYS = {"name", "primitives", "weights"}
@@ -132,8 +153,10 @@ def _read(path: Path) -> Asset:
     meshes = [_read_mesh(mesh, i, read, path) for i, mesh in enumerate(doc.get("meshes", []))]
     instances = _read_instances(doc)
     _check_joint_indices(doc, instances, skins, read, path)
-    animations = [_read_animation(animation, i, read, doc, meshes, checks, path)
-                  for i, animation in enumerate(doc.get("animations", []))]  # fmt: skip
+    animations = [
+        _read_animation(animation, i, read, doc, meshes, checks, path)
+        for i, animation in enumerate(doc.get("animations", []))
+    ]
     checks.run()
     parts, image_bytes = _passthrough(doc, buffers, path)
     return Asset(
@@ -145,8 +168,13 @@ def _read(path: Path) -> Asset:
         scene_roots=_scene_roots(doc, nodes),
         source_format="gltf",
         source_path=str(path),
-        passthrough={"gltf": parts, "gltf_image_bytes": image_bytes, "gltf_folder": str(path.parent.absolute()),
-                     "referenced_files": _referenced_files(doc, path), "warnings": repairs.lines()},
+        passthrough={
+            "gltf": parts,
+            "gltf_image_bytes": image_bytes,
+            "gltf_folder": str(path.parent.absolute()),
+            "referenced_files": _referenced_files(doc, path),
+            "warnings": repairs.lines(),
+        },
     )
 
 
@@ -254,8 +282,9 @@ def _check_image_uris(doc: dict[str, Any], path: Path) -> None:
             paths.inside_folder(Path(unquote(uri)), f"image {i} uri", path, uri)
 
 
-def _accessor_reader(doc: dict[str, Any], buffers: list[bytes], budget: memory.Budget,
-                     path: Path) -> Callable[[int], np.ndarray]:  # fmt: skip
+def _accessor_reader(
+    doc: dict[str, Any], buffers: list[bytes], budget: memory.Budget, path: Path
+) -> Callable[[int], np.ndarray]:
     """``read(index) -> (count, C)`` decoded accessor (a fresh copy each call; decoding is cached)."""
     cache: dict[int, np.ndarray] = {}
 
@@ -277,8 +306,9 @@ def _read_nodes(doc: dict[str, Any], repairs: Repairs, path: Path) -> Nodes:
     def vectors(key: str, default: tuple[float, ...]) -> np.ndarray:
         return np.array([n.get(key, default) for n in raw], dtype=np.float64).reshape(count, len(default))
 
-    rotation = unit_rotations(vectors("rotation", (0.0, 0.0, 0.0, 1.0)), lambda i: label("node", i, raw[i]),
-                              repairs, path)  # fmt: skip
+    rotation = unit_rotations(
+        vectors("rotation", (0.0, 0.0, 0.0, 1.0)), lambda i: label("node", i, raw[i]), repairs, path
+    )
     translation, scale = vectors("translation", (0.0,) * 3), vectors("scale", (1.0,) * 3)
     _bounded_translations(translation, raw, path)  # an overflowing scale is refused where transforms are composed
     nodes = Nodes(
@@ -300,8 +330,11 @@ def _bounded_translations(values: np.ndarray, raw: list[dict[str, Any]], path: P
     huge = np.abs(values) > MAX_MAGNITUDE
     if huge.any():
         node = first_bad_row(huge)[0]
-        raise _fail(f"{label('node', node, raw[node])}: translation {values[node].tolist()} is beyond the "
-                    f"{MAX_MAGNITUDE:g} dqtool computes with", path)
+        raise _fail(
+            f"{label('node', node, raw[node])}: translation {values[node].tolist()} is beyond the "
+            f"{MAX_MAGNITUDE:g} dqtool computes with",
+            path,
+        )
 
 
 def _parents(raw: list[dict[str, Any]], path: Path) -> np.ndarray:
@@ -310,8 +343,9 @@ def _parents(raw: list[dict[str, Any]], path: Path) -> np.ndarray:
     for i, node in enumerate(raw):
         for child in node.get("children", []):
             if parents[child] >= 0:
-                raise _fail(f"{label('node', child, raw[child])} has two parents (nodes {parents[child]} and {i})",
-                            path)
+                raise _fail(
+                    f"{label('node', child, raw[child])} has two parents (nodes {parents[child]} and {i})", path
+                )
             parents[child] = i
     try:
         hierarchy_depth(parents)
@@ -343,22 +377,28 @@ def _set_matrices(nodes: Nodes, raw: list[dict[str, Any]], path: Path) -> None:
     huge = np.abs(columns) > MAX_MAGNITUDE
     if huge.any():
         node = int(which[first_bad_row(huge)[0]])
-        raise _fail(f"{label('node', node, raw[node])}: matrix holds a value beyond the {MAX_MAGNITUDE:g} dqtool "
-                    "computes with", path)
+        raise _fail(
+            f"{label('node', node, raw[node])}: matrix holds a value beyond the {MAX_MAGNITUDE:g} dqtool computes with",
+            path,
+        )
     matrices = columns.reshape(-1, 4, 4).transpose(0, 2, 1)  # glTF is column-major
     projective = np.abs(matrices[:, 3] - (0.0, 0.0, 0.0, 1.0)).max(axis=1) > AFFINE_TOLERANCE
     if projective.any():
         node = int(which[np.argmax(projective)])
-        raise _fail(f"{label('node', node, raw[node])}: matrix is not a transform glTF allows: its last row is "
-                    f"{matrices[np.argmax(projective), 3].tolist()}, not 0 0 0 1", path)
+        raise _fail(
+            f"{label('node', node, raw[node])}: matrix is not a transform glTF allows: its last row is "
+            f"{matrices[np.argmax(projective), 3].tolist()}, not 0 0 0 1",
+            path,
+        )
     nodes.matrix = quat.compose(nodes.translation, nodes.rotation, nodes.scale)
     nodes.matrix[which] = matrices
     t, r, s = quat.decompose(matrices)
     nodes.translation[which], nodes.rotation[which], nodes.scale[which] = t, r, s
 
 
-def _read_skin(skin: dict[str, Any], index: int, read: Callable, nodes: Nodes, checks: BatchedChecks,
-               path: Path) -> Skin:  # fmt: skip
+def _read_skin(
+    skin: dict[str, Any], index: int, read: Callable, nodes: Nodes, checks: BatchedChecks, path: Path
+) -> Skin:
     joints = _skin_joints(skin, index, len(nodes), path)
     where = label("skin", index, skin)
     if "inverseBindMatrices" in skin:
@@ -397,8 +437,11 @@ def _skin_joints(skin: dict[str, Any], index: int, node_count: int, path: Path) 
     if not isinstance(raw, list) or not all(isinstance(j, int) and not isinstance(j, bool) for j in raw):
         raise _fail(f"{where}: joints must be a list of node indices", path)
     if len(raw) > min(node_count, MAX_SKIN_JOINTS):
-        raise _fail(f"{where}: {len(raw)} joints, more than the file's {node_count} nodes or the "
-                    f"{MAX_SKIN_JOINTS} a skin can index", path)
+        raise _fail(
+            f"{where}: {len(raw)} joints, more than the file's {node_count} nodes or the "
+            f"{MAX_SKIN_JOINTS} a skin can index",
+            path,
+        )
     outside = next((j for j in raw if not 0 <= j < node_count), None)  # before numpy: any int may be there
     if outside is not None:
         raise _fail(f"{where}: joint node {shown(outside)} does not exist (the file has {node_count} nodes)", path)
@@ -430,8 +473,11 @@ def _morph_weights(mesh: dict[str, Any], index: int, primitives: list[Primitive]
     """``(T,)`` float64 default morph weights; every primitive must have the T targets they weigh."""
     counts = sorted({len(p.targets) for p in primitives})
     if len(counts) > 1:
-        raise _fail(f"{label('mesh', index, mesh)}: its primitives have different numbers of morph targets "
-                    f"({', '.join(map(str, counts))}); glTF needs the same on every primitive", path)
+        raise _fail(
+            f"{label('mesh', index, mesh)}: its primitives have different numbers of morph targets "
+            f"({', '.join(map(str, counts))}); glTF needs the same on every primitive",
+            path,
+        )
     target_count = counts[0] if counts else 0
     weights = np.asarray(mesh.get("weights", [0.0] * target_count), dtype=np.float64).reshape(-1)
     if len(weights) != target_count:
@@ -530,8 +576,11 @@ def _read_indices(
 
 def _read_instances(doc: dict[str, Any]) -> list[Instance]:
     """The nodes that place a mesh (their mesh and skin indices were checked with the document)."""
-    return [Instance(node=i, mesh=node["mesh"], skin=node.get("skin"))
-            for i, node in enumerate(doc.get("nodes", [])) if node.get("mesh") is not None]  # fmt: skip
+    return [
+        Instance(node=i, mesh=node["mesh"], skin=node.get("skin"))
+        for i, node in enumerate(doc.get("nodes", []))
+        if node.get("mesh") is not None
+    ]
 
 
 def _check_joint_indices(
@@ -545,12 +594,24 @@ def _check_joint_indices(
         for p, primitive in enumerate(doc["meshes"][instance.mesh].get("primitives", [])):
             for name, accessor in primitive["attributes"].items():
                 if name.startswith("JOINTS_"):
-                    check_joint_range(read(accessor), joint_count, f"mesh {instance.mesh} primitive {p}: {name} "
-                                      f"accessor {accessor}", f"skin {instance.skin} (node {instance.node})", path)
+                    check_joint_range(
+                        read(accessor),
+                        joint_count,
+                        f"mesh {instance.mesh} primitive {p}: {name} accessor {accessor}",
+                        f"skin {instance.skin} (node {instance.node})",
+                        path,
+                    )
 
 
-def _read_animation(animation: dict[str, Any], index: int, read: Callable, doc: dict[str, Any], meshes: list[Mesh],
-                    checks: BatchedChecks, path: Path) -> Animation:  # fmt: skip
+def _read_animation(
+    animation: dict[str, Any],
+    index: int,
+    read: Callable,
+    doc: dict[str, Any],
+    meshes: list[Mesh],
+    checks: BatchedChecks,
+    path: Path,
+) -> Animation:
     samplers = animation.get("samplers", [])
     name = label("animation", index, animation)
     decoded: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # a sampler two channels share is read once
@@ -564,23 +625,28 @@ def _read_animation(animation: dict[str, Any], index: int, read: Callable, doc: 
         if s in decoded:
             times, values = (array.copy() for array in decoded[s])
         else:
-            times, values = decoded[s] = _read_sampler(samplers[s], f"{name} sampler {s}", target_path, read,
-                                                       checks, path)
+            times, values = decoded[s] = _read_sampler(
+                samplers[s], f"{name} sampler {s}", target_path, read, checks, path
+            )
         _check_weight_count(values, target_path, node, doc, meshes, f"{name} channel {c}", path)
         channels.append(Channel(node, target_path, times, values, samplers[s].get("interpolation", "LINEAR")))
     extras = {k: copy.deepcopy(v) for k, v in animation.items() if k not in ANIMATION_KEYS}
     return Animation(name=str(animation.get("name", "")), channels=channels, extras=extras)
 
 
-def _read_sampler(sampler: dict[str, Any], where: str, target_path: str, read: Callable, checks: BatchedChecks,
-                  path: Path) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def _read_sampler(
+    sampler: dict[str, Any], where: str, target_path: str, read: Callable, checks: BatchedChecks, path: Path
+) -> tuple[np.ndarray, np.ndarray]:
     """Key times ``(T,)`` float64 and values ``(T, C)`` (``(T, 3, C)`` CUBICSPLINE) of a sampler, given to
     ``checks``: increasing finite times, finite values, unit-able rotations (normalised when they are not unit)."""
     interpolation = sampler.get("interpolation", "LINEAR")
     times = read(sampler["input"])
     if times.shape[1] != 1:
-        raise _fail(f"{where}: input accessor {sampler['input']} has {times.shape[1]} components; key times are "
-                    "one number each (SCALAR)", path)
+        raise _fail(
+            f"{where}: input accessor {sampler['input']} has {times.shape[1]} components; key times are "
+            "one number each (SCALAR)",
+            path,
+        )
     times = times[:, 0].astype(np.float64)
     checks.add_key_times(times, f"{where}: input accessor {sampler['input']}")
     output = sampler["output"]
@@ -644,8 +710,12 @@ def _passthrough(doc: dict[str, Any], buffers: list[bytes], path: Path) -> tuple
         start, length = view.get("byteOffset", 0), view.get("byteLength", 0)
         buffer_index = view.get("buffer", 0)
         data = buffers[buffer_index] if isinstance(buffer_index, int) and 0 <= buffer_index < len(buffers) else b""
-        if not isinstance(start, int) or not isinstance(length, int) or min(start, length) < 0 \
-                or start + length > len(data):
+        if (
+            not isinstance(start, int)
+            or not isinstance(length, int)
+            or min(start, length) < 0
+            or start + length > len(data)
+        ):
             raise _fail(f"image {i}: bufferView {view_index} lies outside its buffer", path)
         image_bytes[i] = data[start : start + length]
     return parts, image_bytes

@@ -45,8 +45,9 @@ NORMALIZED_DIVISOR = {BYTE: 127.0, UNSIGNED_BYTE: 255.0, SHORT: 32767.0, UNSIGNE
 # ---------------------------------------------------------------------------------------------------- reading
 
 
-def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: str | Path | None,
-                  budget: memory.Budget | None = None) -> np.ndarray:  # fmt: skip
+def read_accessor(
+    doc: dict[str, Any], buffers: list[bytes], index: int, path: str | Path | None, budget: memory.Budget | None = None
+) -> np.ndarray:
     """Decode one accessor.
 
     Args:
@@ -79,8 +80,10 @@ def read_accessor(doc: dict[str, Any], buffers: list[bytes], index: int, path: s
     budget = budget or memory.Budget(_str(path))
 
     def charge() -> None:
-        budget.charge(float(count) * components * DECODED_BYTES_PER_COMPONENT,
-                      lambda: f"{where}: decoding {count} {accessor['type']} elements")
+        budget.charge(
+            float(count) * components * DECODED_BYTES_PER_COMPONENT,
+            lambda: f"{where}: decoding {count} {accessor['type']} elements",
+        )
 
     if accessor.get("bufferView") is None:
         charge()  # nothing in the file backs it: the estimate is the only gate
@@ -148,8 +151,10 @@ def _view_bytes(
     length = _natural(view, "byteLength", None, f"{where}: bufferView {view_index}", path)
     stride = view.get("byteStride")
     if stride is not None and (not _is_int(stride) or not 4 <= stride <= MAX_STRIDE):
-        raise InputError(f"{where}: bufferView {view_index} has an invalid byteStride {stride!r} "
-                         f"(must be 4..{MAX_STRIDE})", _str(path))
+        raise InputError(
+            f"{where}: bufferView {view_index} has an invalid byteStride {stride!r} (must be 4..{MAX_STRIDE})",
+            _str(path),
+        )
     data = buffers[buffer_index]
     if start + length > len(data):
         raise InputError(
@@ -226,10 +231,19 @@ def _apply_sparse(
     index_type = indices_info.get("componentType")
     if index_type not in SPARSE_INDEX_TYPES:
         raise InputError(f"{where}: sparse indices have invalid componentType {index_type!r}", _str(path))
-    indices = _sparse_part(doc, buffers, indices_info, count, "SCALAR", COMPONENT_DTYPES[index_type],
-                           f"{where} sparse indices", path)[:, 0].astype(np.int64)
-    substitutes = _sparse_part(doc, buffers, values_info, count, accessor["type"],
-                               COMPONENT_DTYPES[accessor["componentType"]], f"{where} sparse values", path)
+    indices = _sparse_part(
+        doc, buffers, indices_info, count, "SCALAR", COMPONENT_DTYPES[index_type], f"{where} sparse indices", path
+    )[:, 0].astype(np.int64)
+    substitutes = _sparse_part(
+        doc,
+        buffers,
+        values_info,
+        count,
+        accessor["type"],
+        COMPONENT_DTYPES[accessor["componentType"]],
+        f"{where} sparse values",
+        path,
+    )
     if count and (indices.min() < 0 or indices.max() >= len(values)):
         raise InputError(
             f"{where}: sparse index {int(indices.max())} out of range for {len(values)} elements", _str(path)
@@ -237,8 +251,16 @@ def _apply_sparse(
     values[indices] = substitutes
 
 
-def _sparse_part(doc: dict[str, Any], buffers: list[bytes], info: dict[str, Any], count: int, accessor_type: str,
-                 dtype: np.dtype, where: str, path: str | Path | None) -> np.ndarray:
+def _sparse_part(
+    doc: dict[str, Any],
+    buffers: list[bytes],
+    info: dict[str, Any],
+    count: int,
+    accessor_type: str,
+    dtype: np.dtype,
+    where: str,
+    path: str | Path | None,
+) -> np.ndarray:
     """The ``count`` tightly packed elements of a sparse section's ``indices`` or ``values``."""
     view, _ = _view_bytes(doc, buffers, info.get("bufferView"), where, path)
     offset = _natural(info, "byteOffset", 0, where, path)
@@ -291,8 +313,10 @@ def encode_sparse_if_smaller(array: np.ndarray, value_itemsize: int | None = Non
     nonzero = np.flatnonzero(nonzero_rows(rows))
     index_dtype = np.uint8 if len(rows) <= 256 else np.uint16 if len(rows) <= 65536 else np.uint32
     json_bytes = SPARSE_JSON_BYTES if len(nonzero) else 0  # all zero: an accessor with no data at all
-    sparse_bytes = json_bytes + _padded(len(nonzero) * np.dtype(index_dtype).itemsize) + _padded(
-        len(nonzero) * rows.shape[1] * itemsize
+    sparse_bytes = (
+        json_bytes
+        + _padded(len(nonzero) * np.dtype(index_dtype).itemsize)
+        + _padded(len(nonzero) * rows.shape[1] * itemsize)
     )
     dense_bytes = _padded(rows.size * itemsize)
     if sparse_bytes >= dense_bytes:
@@ -446,4 +470,3 @@ class BufferBuilder:
             "indices": {"bufferView": index_view, "componentType": component_type_of(indices.dtype)},
             "values": {"bufferView": self.add_view(values.tobytes())},
         }
-

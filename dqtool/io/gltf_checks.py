@@ -20,10 +20,20 @@ from dqtool.errors import InputError
 from dqtool.model import INTERPOLATIONS
 
 OBJECT_LISTS = {
-    "accessors": "accessor", "animations": "animation", "buffers": "buffer", "bufferViews": "bufferView",
-    "cameras": "camera", "images": "image", "materials": "material", "meshes": "mesh", "nodes": "node",
-    "samplers": "sampler", "scenes": "scene", "skins": "skin", "textures": "texture",
-}  # fmt: skip
+    "accessors": "accessor",
+    "animations": "animation",
+    "buffers": "buffer",
+    "bufferViews": "bufferView",
+    "cameras": "camera",
+    "images": "image",
+    "materials": "material",
+    "meshes": "mesh",
+    "nodes": "node",
+    "samplers": "sampler",
+    "scenes": "scene",
+    "skins": "skin",
+    "textures": "texture",
+}
 PLURALS = {"mesh": "meshes"}
 STRING_LISTS = ("extensionsUsed", "extensionsRequired")
 OBJECT_KEYS = ("asset", "extensions")
@@ -139,8 +149,10 @@ class _Checker:
         count = self.counts[target]
         if not 0 <= value < count:
             kind = OBJECT_LISTS[target]
-            raise self.fail(f"{where}: {shown_as} does not exist (the file has {count} "
-                            f"{PLURALS.get(kind, kind + 's') if count != 1 else kind})")
+            raise self.fail(
+                f"{where}: {shown_as} does not exist (the file has {count} "
+                f"{PLURALS.get(kind, kind + 's') if count != 1 else kind})"
+            )
 
     def index_list(self, obj: dict[str, Any], key: str, target: str, where: str) -> None:
         values = obj.get(key, [])
@@ -166,8 +178,11 @@ class _Checker:
         values = obj.get(key)
         if values is None:
             return
-        if not isinstance(values, list) or not all(is_number(v) for v in values) \
-                or (length is not None and len(values) != length):
+        if (
+            not isinstance(values, list)
+            or not all(is_number(v) for v in values)
+            or (length is not None and len(values) != length)
+        ):
             count = f"{length} numbers" if length is not None else "a list of numbers"
             raise self.fail(f"{where}: {key} must be {count}, got {shown(values)}")
 
@@ -199,13 +214,19 @@ class _Checker:
             return False
         for key, length in NODE_VECTORS.items():
             values = node.get(key)
-            if values is not None and (type(values) is not list or len(values) != length
-                                       or not _NUMBER.issuperset(map(type, values))
-                                       or max(map(abs, values)) > MAX_FLOAT):  # fmt: skip
+            if values is not None and (
+                type(values) is not list
+                or len(values) != length
+                or not _NUMBER.issuperset(map(type, values))
+                or max(map(abs, values)) > MAX_FLOAT
+            ):
                 return False
         children = node.get("children")
-        if children is not None and (type(children) is not list or not _INT.issuperset(map(type, children))
-                                     or (children and not (min(children) >= 0 and max(children) < self.counts["nodes"]))):  # fmt: skip
+        if children is not None and (
+            type(children) is not list
+            or not _INT.issuperset(map(type, children))
+            or (children and not (min(children) >= 0 and max(children) < self.counts["nodes"]))
+        ):
             return False
         for key, target in (("mesh", "meshes"), ("skin", "skins"), ("camera", "cameras")):
             value = node.get(key)
@@ -236,8 +257,10 @@ class _Checker:
         meshes = [mesh for mesh in self.objects("meshes") if isinstance(mesh, dict)]
         count = sum(len(m["primitives"]) for m in meshes if isinstance(m.get("primitives"), list))
         if count > MAX_PRIMITIVES:
-            raise self.fail(f"{len(meshes)} meshes hold {count} primitives, above the {MAX_PRIMITIVES} dqtool reads "
-                            "(a skinned character holds tens; split the file)")
+            raise self.fail(
+                f"{len(meshes)} meshes hold {count} primitives, above the {MAX_PRIMITIVES} dqtool reads "
+                "(a skinned character holds tens; split the file)"
+            )
 
     def primitive(self, primitive: Any, where: str) -> None:
         if not isinstance(primitive, dict):
@@ -250,8 +273,10 @@ class _Checker:
         mode = primitive.get("mode", 4)
         if not is_index(mode) or not 0 <= mode < len(PRIMITIVE_MODES):
             modes = ", ".join(f"{i} {name}" for i, name in enumerate(PRIMITIVE_MODES))
-            raise self.fail(f"{where}: mode {shown(mode)} is not a glTF primitive mode ({modes}); dqtool skins the "
-                            "vertices of any of them and needs triangles (4, 5 or 6) for surface checks")
+            raise self.fail(
+                f"{where}: mode {shown(mode)} is not a glTF primitive mode ({modes}); dqtool skins the "
+                "vertices of any of them and needs triangles (4, 5 or 6) for surface checks"
+            )
         targets = primitive.get("targets", [])
         if not isinstance(targets, list):
             raise self.fail(f"{where}: targets must be a list of objects, got {_type_name(targets)}")
@@ -268,8 +293,10 @@ class _Checker:
 
     def animations(self) -> None:
         if len(self.objects("animations")) > MAX_ANIMATIONS:
-            raise self.fail(f"{len(self.objects('animations'))} animations, above the {MAX_ANIMATIONS} dqtool reads "
-                            "(split the file)")
+            raise self.fail(
+                f"{len(self.objects('animations'))} animations, above the {MAX_ANIMATIONS} dqtool reads "
+                "(split the file)"
+            )
         for a, animation in enumerate(self.objects("animations")):
             where = label("animation", a, animation)
             self.name(animation, where)
@@ -290,21 +317,30 @@ class _Checker:
     def sampler(self, sampler: dict[str, Any], at: tuple[str, str, int]) -> None:
         accessors = self.counts["accessors"]
         interpolation = sampler.get("interpolation", "LINEAR")
-        if is_index(sampler.get("input")) and is_index(sampler.get("output")) and interpolation in INTERPOLATIONS \
-                and 0 <= sampler["input"] < accessors and 0 <= sampler["output"] < accessors:
+        if (
+            is_index(sampler.get("input"))
+            and is_index(sampler.get("output"))
+            and interpolation in INTERPOLATIONS
+            and 0 <= sampler["input"] < accessors
+            and 0 <= sampler["output"] < accessors
+        ):
             return  # the common case, in a quarter of the time of the checks below
         where = " ".join(map(str, at))
         self.index(sampler, "input", "accessors", where, required=True)
         self.index(sampler, "output", "accessors", where, required=True)
         if interpolation not in INTERPOLATIONS:
-            raise self.fail(f"{where}: interpolation {shown(interpolation)} is not one of "
-                            f"{', '.join(INTERPOLATIONS)}")
+            raise self.fail(f"{where}: interpolation {shown(interpolation)} is not one of {', '.join(INTERPOLATIONS)}")
 
     def channel(self, channel: dict[str, Any], sampler_count: int, at: tuple[str, str, int]) -> None:
         sampler, target = channel.get("sampler"), channel.get("target")
-        if is_index(sampler) and 0 <= sampler < sampler_count and isinstance(target, dict) \
-                and isinstance(target.get("path"), str) and is_index(target.get("node")) \
-                and 0 <= target["node"] < self.counts["nodes"]:
+        if (
+            is_index(sampler)
+            and 0 <= sampler < sampler_count
+            and isinstance(target, dict)
+            and isinstance(target.get("path"), str)
+            and is_index(target.get("node"))
+            and 0 <= target["node"] < self.counts["nodes"]
+        ):
             return  # the common case, as in sampler()
         where = " ".join(map(str, at))
         if not is_index(sampler) or not 0 <= sampler < sampler_count:

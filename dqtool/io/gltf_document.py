@@ -27,8 +27,10 @@ FILE_COPIES = 3
 parsed from the JSON (a rough count: JSON objects take several times their text)."""
 MAX_FLOAT_DIGITS = 308
 """Digits in a row a float literal can have without an exponent and stay below the largest float (1.8e308)."""
-_NUMBER_SHAPE = bytes(ord("0") if chr(c).isdigit() and c < 128 else ord("e") if chr(c) in "eE" else
-                      c if chr(c) == "+" else ord(" ") for c in range(256))  # fmt: skip
+_NUMBER_SHAPE = bytes(
+    ord("0") if chr(c).isdigit() and c < 128 else ord("e") if chr(c) in "eE" else c if chr(c) == "+" else ord(" ")
+    for c in range(256)
+)
 TOO_DEEP = "invalid glTF: the JSON nests lists or objects too deeply to be read"
 
 
@@ -100,12 +102,16 @@ def _glb_chunks(data: bytes, length: int, path: Path) -> list[tuple[bytes, bytes
     offset = 12
     while offset < length:
         if offset + 8 > length:
-            raise InputError(f"truncated GLB: chunk {len(chunks)} has {length - offset} bytes of its 8-byte header",
-                             str(path))
+            raise InputError(
+                f"truncated GLB: chunk {len(chunks)} has {length - offset} bytes of its 8-byte header", str(path)
+            )
         size, kind = struct.unpack_from("<I4s", data, offset)
         if offset + 8 + size > length:
-            raise InputError(f"truncated GLB: chunk {len(chunks)} ({kind!r}) says {size} bytes, "
-                             f"{length - offset - 8} are left in the file", str(path))
+            raise InputError(
+                f"truncated GLB: chunk {len(chunks)} ({kind!r}) says {size} bytes, "
+                f"{length - offset - 8} are left in the file",
+                str(path),
+            )
         chunks.append((kind, data[offset + 8 : offset + 8 + size]))
         offset += 8 + size
     return chunks
@@ -116,16 +122,20 @@ def parse_json(json_bytes: bytes, path: Path) -> Any:
     try:
         text = json_bytes.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise InputError(f"not a glTF file: the JSON is not UTF-8 ({exc.reason} at byte {exc.start})",
-                         str(path)) from exc
+        raise InputError(
+            f"not a glTF file: the JSON is not UTF-8 ({exc.reason} at byte {exc.start})", str(path)
+        ) from exc
     checked = {"parse_float": _finite_float} if _may_overflow(json_bytes) else {}
     try:
         return json.loads(text, parse_constant=_refuse_constant, **checked)
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", str(path)) from exc
     except _NotFinite as exc:
-        raise InputError(f"invalid JSON: {exc.args[0]} {_position(text, exc.args[0])}is not a finite number "
-                         "(glTF numbers must be finite)", str(path)) from None
+        raise InputError(
+            f"invalid JSON: {exc.args[0]} {_position(text, exc.args[0])}is not a finite number "
+            "(glTF numbers must be finite)",
+            str(path),
+        ) from None
     except RecursionError:
         raise InputError(TOO_DEEP, str(path)) from None
 

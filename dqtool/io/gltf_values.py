@@ -9,8 +9,8 @@ not of unit length, is said once per kind of object in :class:`Repairs`, which t
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -48,8 +48,9 @@ def first_bad_row(bad: np.ndarray) -> tuple[int, int]:
     return int(np.argmax(rows)), int(np.count_nonzero(rows))
 
 
-def require_finite(values: np.ndarray, what: str, row_name: str, path: Path, limit: float | None = MAX_MAGNITUDE
-                   ) -> None:  # fmt: skip
+def require_finite(
+    values: np.ndarray, what: str, row_name: str, path: Path, limit: float | None = MAX_MAGNITUDE
+) -> None:
     """Refuse ``values`` ``(R, ...)`` float with a NaN or infinity, or (unless ``limit`` is None) a magnitude above
     ``limit``, naming the first bad row (``vertex 12``).
 
@@ -67,8 +68,11 @@ def require_finite(values: np.ndarray, what: str, row_name: str, path: Path, lim
     first, count = first_bad_row(np.abs(values) > limit)
     more = f" and {count - 1} more" if count > 1 else ""
     largest = values[first].reshape(-1)[np.argmax(np.abs(values[first]).reshape(-1))]
-    raise InputError(f"{what} has the value {largest:g} at {row_name} {first}{more}, beyond the {limit:g} "
-                     "dqtool computes with (its squares and products would overflow)", str(path))
+    raise InputError(
+        f"{what} has the value {largest:g} at {row_name} {first}{more}, beyond the {limit:g} "
+        "dqtool computes with (its squares and products would overflow)",
+        str(path),
+    )
 
 
 def _within(values: np.ndarray, limit: float | None) -> bool:
@@ -83,8 +87,9 @@ def _rows(count: int, row_name: str) -> str:
     return f"1 {row_name}" if count == 1 else f"{count} {plural}"
 
 
-def unit_rotations(q: np.ndarray, row_label: Callable[[int], str], repairs: Repairs, path: Path,
-                   tolerance: float = NODE_UNIT_TOLERANCE) -> np.ndarray:  # fmt: skip
+def unit_rotations(
+    q: np.ndarray, row_label: Callable[[int], str], repairs: Repairs, path: Path, tolerance: float = NODE_UNIT_TOLERANCE
+) -> np.ndarray:
     """Quaternions ``(R, 4)`` float64 made unit length; a zero or non-finite one is refused.
 
     Args:
@@ -104,14 +109,17 @@ def unit_rotations(q: np.ndarray, row_label: Callable[[int], str], repairs: Repa
     if unusable.any():
         first, count = first_bad_row(unusable)
         more = f" ({count} rotations so)" if count > 1 else ""
-        raise InputError(f"{row_label(first)}: rotation {q[first].tolist()} is zero or not finite, so it is no "
-                         f"rotation{more}", str(path))
+        raise InputError(
+            f"{row_label(first)}: rotation {q[first].tolist()} is zero or not finite, so it is no rotation{more}",
+            str(path),
+        )
     off = np.abs(length - 1.0) > tolerance
     if not off.any():
         return q
     first, count = first_bad_row(off)
-    repairs.note("rotations that were not unit quaternions normalised",
-                 f"{row_label(first)}, length {length[first]:.6g}", count)
+    repairs.note(
+        "rotations that were not unit quaternions normalised", f"{row_label(first)}, length {length[first]:.6g}", count
+    )
     return scaled / (length / largest)[:, None]
 
 
@@ -131,8 +139,11 @@ def check_key_times(times: np.ndarray, what: str, path: Path) -> None:
         raise InputError(f"{what}: key 0 is at {times[0]:g} s; key times must be >= 0", str(path))
     if not (steps > 0).all():
         first, count = first_bad_row(~(steps > 0))
-        raise InputError(f"{what}: key {first + 1} ({times[first + 1]:g} s) is not after key {first} "
-                         f"({times[first]:g} s); key times must increase strictly ({count} such keys)", str(path))
+        raise InputError(
+            f"{what}: key {first + 1} ({times[first + 1]:g} s) is not after key {first} "
+            f"({times[first]:g} s); key times must increase strictly ({count} such keys)",
+            str(path),
+        )
 
 
 def check_inverse_binds(matrices: np.ndarray, where: str, joint_label: Callable[[int], str], path: Path) -> None:
@@ -145,20 +156,29 @@ def check_inverse_binds(matrices: np.ndarray, where: str, joint_label: Callable[
     finite = np.isfinite(matrices).all(axis=(1, 2))
     if not finite.all():
         first, count = first_bad_row(~finite)
-        raise InputError(f"{where}: the inverse bind matrix of {joint_label(first)} holds NaN or infinity "
-                         f"({_rows(count, 'joint')} so)", str(path))
+        raise InputError(
+            f"{where}: the inverse bind matrix of {joint_label(first)} holds NaN or infinity "
+            f"({_rows(count, 'joint')} so)",
+            str(path),
+        )
     huge = (np.abs(matrices) > MAX_MAGNITUDE).any(axis=(1, 2))
     if huge.any():
         first, count = first_bad_row(huge)
-        raise InputError(f"{where}: the inverse bind matrix of {joint_label(first)} holds a value beyond the "
-                         f"{MAX_MAGNITUDE:g} dqtool computes with ({_rows(count, 'joint')} so)", str(path))
+        raise InputError(
+            f"{where}: the inverse bind matrix of {joint_label(first)} holds a value beyond the "
+            f"{MAX_MAGNITUDE:g} dqtool computes with ({_rows(count, 'joint')} so)",
+            str(path),
+        )
     upper = matrices[:, :3, :3]
     largest = np.abs(upper).max(axis=(1, 2), initial=0.0)
     singular = ~(np.abs(np.linalg.det(upper)) > SINGULAR_DETERMINANT * largest**3) | (largest == 0)
     if singular.any():
         first, count = first_bad_row(singular)
-        raise InputError(f"{where}: the inverse bind matrix of {joint_label(first)} is singular (zero or flat "
-                         f"scale), so it gives no bind pose ({_rows(count, 'joint')} so)", str(path))
+        raise InputError(
+            f"{where}: the inverse bind matrix of {joint_label(first)} is singular (zero or flat "
+            f"scale), so it gives no bind pose ({_rows(count, 'joint')} so)",
+            str(path),
+        )
 
 
 def check_weights(weights: np.ndarray, accessors: list[int], where: str, path: Path) -> None:
@@ -172,15 +192,21 @@ def check_weights(weights: np.ndarray, accessors: list[int], where: str, path: P
     if bad.any():
         first, count = first_bad_row(bad)
         column = int(np.argmax(bad[first]))
-        raise InputError(f"{where}: WEIGHTS_{column // 4} accessor {accessors[column // 4]}: "
-                         f"{_rows(count, 'vertex')} have a negative or non-finite weight "
-                         f"(first: vertex {first}, {weights[first, column]:g})", str(path))
+        raise InputError(
+            f"{where}: WEIGHTS_{column // 4} accessor {accessors[column // 4]}: "
+            f"{_rows(count, 'vertex')} have a negative or non-finite weight "
+            f"(first: vertex {first}, {weights[first, column]:g})",
+            str(path),
+        )
     empty = ~(weights > 0).any(axis=1)
     if empty.any():
         first, count = first_bad_row(empty)
         names = ", ".join(f"WEIGHTS_{n} accessor {a}" for n, a in enumerate(accessors))
-        raise InputError(f"{where}: {names}: {_rows(count, 'vertex')} have no weight above 0, so no joint moves "
-                         f"them (first: vertex {first})", str(path))
+        raise InputError(
+            f"{where}: {names}: {_rows(count, 'vertex')} have no weight above 0, so no joint moves "
+            f"them (first: vertex {first})",
+            str(path),
+        )
 
 
 def check_joint_range(joints: np.ndarray, joint_count: int, what: str, skin: str, path: Path) -> None:
@@ -195,8 +221,11 @@ def check_joint_range(joints: np.ndarray, joint_count: int, what: str, skin: str
     if largest < joint_count:
         return
     first, count = first_bad_row(joints >= joint_count)
-    raise InputError(f"{what} holds joint index {largest} but {skin} has {joint_count} joints "
-                     f"({_rows(count, 'vertex')} so, first: vertex {first})", str(path))
+    raise InputError(
+        f"{what} holds joint index {largest} but {skin} has {joint_count} joints "
+        f"({_rows(count, 'vertex')} so, first: vertex {first})",
+        str(path),
+    )
 
 
 class BatchedChecks:

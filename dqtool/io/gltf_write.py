@@ -56,7 +56,11 @@ def is_relative_file(uri: str) -> bool:
 
 
 def write_gltf(
-    asset: Asset, path: str | Path, *, quantize_targets: bool = False, sparse: bool = True,
+    asset: Asset,
+    path: str | Path,
+    *,
+    quantize_targets: bool = False,
+    sparse: bool = True,
     destination: str | Path | None = None,
 ) -> None:
     """Write ``asset`` as ``.glb`` (one binary file) or ``.gltf`` (JSON plus ``<stem>.bin`` beside it).
@@ -101,7 +105,8 @@ def write_gltf(
     dropped = sorted(REBUILT_DATA_EXTENSIONS.intersection(parts.get("extensionsUsed", [])))
     if dropped:
         asset.passthrough.setdefault("warnings", []).append(
-            f"{', '.join(dropped)} not written: its data refers to accessors that the rewrite renumbers")
+            f"{', '.join(dropped)} not written: its data refers to accessors that the rewrite renumbers"
+        )
     blob = builder.blob()
     doc["accessors"], doc["bufferViews"] = builder.accessors, builder.buffer_views
     if blob:
@@ -110,8 +115,10 @@ def write_gltf(
             bin_name = path.stem + ".bin"
             doc["buffers"][0]["uri"] = quote(bin_name)
             path.with_name(bin_name).write_bytes(blob)
-    text = _serialize({key: value for key, value in doc.items() if value not in (None, [], {})},
-                      indent=1 if suffix == ".gltf" else None)  # fmt: skip
+    text = _serialize(
+        {key: value for key, value in doc.items() if value not in (None, [], {})},
+        indent=1 if suffix == ".gltf" else None,
+    )
     if suffix == ".gltf":
         path.write_text(text, encoding="utf-8")
     else:
@@ -366,8 +373,9 @@ def _scenes(asset: Asset, parts: dict[str, Any]) -> tuple[list[dict[str, Any]], 
     parents = np.asarray(asset.nodes.parents)
 
     def roots_among(candidates) -> list[int]:
-        return [int(n) for n in candidates if isinstance(n, (int, np.integer)) and 0 <= n < len(parents)
-                and parents[n] < 0]  # fmt: skip
+        return [
+            int(n) for n in candidates if isinstance(n, (int, np.integer)) and 0 <= n < len(parents) and parents[n] < 0
+        ]
 
     scenes = parts.get("scenes") or [{}]
     default = parts.get("scene", 0) if parts.get("scenes") else 0

@@ -15,7 +15,7 @@ from __future__ import annotations
 import functools
 import os
 import re
-from typing import Callable
+from collections.abc import Callable
 
 from ..errors import InputError
 
@@ -23,8 +23,19 @@ FALLBACK_PHYSICAL_MEMORY = 8 << 30
 """What the machine is assumed to have when the system does not say (not Linux or macOS)."""
 DEFAULT_SHARE = 0.5
 """Share of the physical memory a command may use by default."""
-UNITS = {"": 1, "b": 1, "k": 1000, "kb": 1000, "mb": 1000**2, "gb": 1000**3, "tb": 1000**4,
-         "kib": 1 << 10, "mib": 1 << 20, "gib": 1 << 30, "tib": 1 << 40}  # fmt: skip
+UNITS = {
+    "": 1,
+    "b": 1,
+    "k": 1000,
+    "kb": 1000,
+    "mb": 1000**2,
+    "gb": 1000**3,
+    "tb": 1000**4,
+    "kib": 1 << 10,
+    "mib": 1 << 20,
+    "gib": 1 << 30,
+    "tib": 1 << 40,
+}
 _SIZE = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*([A-Za-z]*)\s*$")
 _settings: dict[str, int | None] = {"ceiling": None}
 
@@ -51,8 +62,10 @@ def parse_size(text: str) -> int:
     match = _SIZE.match(str(text))
     unit = match.group(2).lower() if match else None
     if unit not in UNITS:
-        raise ValueError(f"{text!r} is not a size: write a number of bytes, or one with a unit such as 500MB or "
-                         "4GiB (kB, MB, GB, TB, KiB, MiB, GiB, TiB)")
+        raise ValueError(
+            f"{text!r} is not a size: write a number of bytes, or one with a unit such as 500MB or "
+            "4GiB (kB, MB, GB, TB, KiB, MiB, GiB, TiB)"
+        )
     size = int(float(match.group(1)) * UNITS[unit])
     if size <= 0:
         raise ValueError(f"{text!r}: the memory ceiling must be above zero")
@@ -96,8 +109,11 @@ def check(estimate: float, what: str, path: str | None) -> None:
     """
     limit = ceiling()
     if not estimate <= limit:
-        raise InputError(f"{what} needs about {format_size(estimate)} of memory, above the ceiling of "
-                         f"{format_size(limit)} (raise it with dqtool --max-memory SIZE)", path)
+        raise InputError(
+            f"{what} needs about {format_size(estimate)} of memory, above the ceiling of "
+            f"{format_size(limit)} (raise it with dqtool --max-memory SIZE)",
+            path,
+        )
 
 
 class Budget:

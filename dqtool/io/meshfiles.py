@@ -49,8 +49,12 @@ def write_ply(path: str | Path, positions: np.ndarray, triangles: np.ndarray, no
     faces = np.empty(len(triangles), dtype=[("n", "u1"), ("v", "<u4", 3)])
     faces["n"] = 3
     faces["v"] = triangles
-    header = ["ply", "format binary_little_endian 1.0", "comment written by dqtool pose",
-              f"element vertex {len(vertices)}"]
+    header = [
+        "ply",
+        "format binary_little_endian 1.0",
+        "comment written by dqtool pose",
+        f"element vertex {len(vertices)}",
+    ]
     header += [f"property float {name}" for name, _ in fields]
     header += [f"element face {len(faces)}", "property list uchar uint vertex_indices", "end_header"]
     with open(path, "wb") as handle:

@@ -35,8 +35,11 @@ def refuse_scheme(uri: str, where: str, asset: Path) -> None:
     """Refuse a URI with a scheme other than ``data:`` (never fetched); ``where`` names it (``buffer 0 uri``)."""
     match = _SCHEME.match(uri)
     if match and match.group(1).lower() != "data":
-        raise InputError(f"{where} {uri!r}: {match.group(1).lower()}: URIs are never fetched; "
-                         "put the file next to the asset and name it by a relative path", str(asset))
+        raise InputError(
+            f"{where} {uri!r}: {match.group(1).lower()}: URIs are never fetched; "
+            "put the file next to the asset and name it by a relative path",
+            str(asset),
+        )
 
 
 def inside_folder(file: Path, where: str, asset: Path, shown: str) -> Path:
@@ -54,8 +57,10 @@ def inside_folder(file: Path, where: str, asset: Path, shown: str) -> Path:
     except (OSError, ValueError) as error:  # a NUL byte, a symlink loop
         raise InputError(f"{where} {shown!r}: not a usable path ({error})", str(asset)) from None
     if not external_paths_allowed() and not resolved.is_relative_to(folder):
-        raise InputError(f"{where} {shown!r}: resolves outside the asset's folder; "
-                         "pass --allow-external-paths to read it", str(asset))
+        raise InputError(
+            f"{where} {shown!r}: resolves outside the asset's folder; pass --allow-external-paths to read it",
+            str(asset),
+        )
     return resolved
 
 
@@ -78,8 +83,9 @@ def read_regular(file: Path, length: int, where: str, asset: Path, shown: str) -
     with os.fdopen(handle, "rb") as opened:
         data = opened.read(length)
     if len(data) < length:
-        raise InputError(f"{where} {shown!r}: truncated: the file holds {len(data)} bytes, byteLength says {length}",
-                         str(asset))
+        raise InputError(
+            f"{where} {shown!r}: truncated: the file holds {len(data)} bytes, byteLength says {length}", str(asset)
+        )
     return data
 
 
@@ -98,6 +104,11 @@ def regular_file_or_missing(file: Path, where: str, asset: Path, shown: str) -> 
 
 
 def _kind_name(mode: int) -> str:
-    kinds = {stat.S_ISDIR: "a folder", stat.S_ISFIFO: "a FIFO", stat.S_ISCHR: "a character device",
-             stat.S_ISBLK: "a block device", stat.S_ISSOCK: "a socket"}
+    kinds = {
+        stat.S_ISDIR: "a folder",
+        stat.S_ISFIFO: "a FIFO",
+        stat.S_ISCHR: "a character device",
+        stat.S_ISBLK: "a block device",
+        stat.S_ISSOCK: "a socket",
+    }
     return next((name for test, name in kinds.items() if test(mode)), "not a file")

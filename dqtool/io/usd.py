@@ -16,5 +16,12 @@ from .usd_cache import CacheMesh, PointCacheWriter, cache_meshes, write_point_ca
 from .usd_read import read_usd
 from .usd_write import StageSettings, write_usd
 
-__all__ = ["CacheMesh", "PointCacheWriter", "StageSettings", "cache_meshes", "read_usd", "write_point_cache",
-           "write_usd"]
+__all__ = [
+    "CacheMesh",
+    "PointCacheWriter",
+    "StageSettings",
+    "cache_meshes",
+    "read_usd",
+    "write_point_cache",
+    "write_usd",
+]

@@ -10,12 +10,17 @@ normalised with one warning line.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..animation import MAX_FRAMES
 from ..mathx import quat
 from ..model import Animation, Channel
 from .usd_values import MAX_MAGNITUDE, display_name, first_unusable_row, matrix_from_gf, unusable
+
+if TYPE_CHECKING:
+    from .usd_read import SkeletonRecord
 
 QUATERNION_TOLERANCE = 1e-6
 EXACT_TRS = 1e-9
@@ -53,7 +58,7 @@ class AnimationReader:
             timeline.append(Animation(name, channels, extras={"usd:animationSources": sources}))
         return timeline + [clip for clip in extra.values() if clip.channels]
 
-    def _skel_animation_channels(self, anim_path: str, record: "SkeletonRecord") -> list[Channel]:
+    def _skel_animation_channels(self, anim_path: str, record: SkeletonRecord) -> list[Channel]:
         from pxr import UsdSkel
 
         anim = UsdSkel.Animation(self.stage.GetPrimAtPath(anim_path))
@@ -63,7 +68,7 @@ class AnimationReader:
         channels = self._joint_channels(anim, record) if record.joint_nodes else []
         return channels + self._blend_shape_channels(anim, record)
 
-    def _joint_channels(self, anim, record: "SkeletonRecord") -> list[Channel]:
+    def _joint_channels(self, anim, record: SkeletonRecord) -> list[Channel]:
         where = anim.GetPath()
         joints = [str(j) for j in (anim.GetJointsAttr().Get() or [])]
         if not joints:
@@ -72,16 +77,22 @@ class AnimationReader:
         position = {joint: j for j, joint in enumerate(record.joint_paths)}
         unknown = [j for j in joints if j not in position]
         if unknown:
-            self.warn(f"{where}: {len(unknown)} animated joints are not in {record.path} (e.g. {unknown[0]!r}): "
-                      "ignored")
-        attributes = {"translation": anim.GetTranslationsAttr(), "rotation": anim.GetRotationsAttr(),
-                      "scale": anim.GetScalesAttr()}
+            self.warn(
+                f"{where}: {len(unknown)} animated joints are not in {record.path} (e.g. {unknown[0]!r}): ignored"
+            )
+        attributes = {
+            "translation": anim.GetTranslationsAttr(),
+            "rotation": anim.GetRotationsAttr(),
+            "scale": anim.GetScalesAttr(),
+        }
         sampled = {}
         for path, attr in attributes.items():
             keys, values = self._samples(attr, joints, "joint", 4 if path == "rotation" else 3)
             if keys is None:
-                self.warn(f"{where}: {attr.GetName()} missing or not one value per joint: UsdSkel ignores the "
-                          "joint transforms of this animation, and so does dqtool")
+                self.warn(
+                    f"{where}: {attr.GetName()} missing or not one value per joint: UsdSkel ignores the "
+                    "joint transforms of this animation, and so does dqtool"
+                )
                 return []
             sampled[path] = (keys, values)
         sampled["rotation"] = (sampled["rotation"][0], self._unit_rotations(*sampled["rotation"], joints, where))
@@ -104,8 +115,11 @@ class AnimationReader:
         if not attr or not attr.HasAuthoredValue():
             return None, None
         if attr.GetNumTimeSamples() > MAX_FRAMES:
-            raise self.fail(attr.GetPrim().GetPath(), f"{attr.GetName()} has {attr.GetNumTimeSamples()} time "
-                                                      f"samples, above the ceiling of {MAX_FRAMES} dqtool reads")
+            raise self.fail(
+                attr.GetPrim().GetPath(),
+                f"{attr.GetName()} has {attr.GetNumTimeSamples()} time "
+                f"samples, above the ceiling of {MAX_FRAMES} dqtool reads",
+            )
         codes = [float(t) for t in attr.GetTimeSamples()]
         values = [attr.Get(t) for t in codes] if codes else [attr.Get()]
         if any(v is None or len(v) != len(labels) for v in values):
@@ -116,8 +130,11 @@ class AnimationReader:
         bad = np.argwhere(~(np.abs(values) <= MAX_MAGNITUDE).all(axis=-1))
         if len(bad):
             frame, k = bad[0]
-            raise self.fail(attr.GetPrim().GetPath(), f"{attr.GetName()} (time code {keys[frame]:g}, {kind} {int(k)} "
-                                                      f"{labels[k]!r}): {unusable(values[frame, k])}")
+            raise self.fail(
+                attr.GetPrim().GetPath(),
+                f"{attr.GetName()} (time code {keys[frame]:g}, {kind} {int(k)} "
+                f"{labels[k]!r}): {unusable(values[frame, k])}",
+            )
         return keys, values
 
     def check_time_codes(self, codes: np.ndarray, prim_path, name: str) -> None:
@@ -126,15 +143,19 @@ class AnimationReader:
         seconds = np.abs(codes) / self.tcps
         bad = np.flatnonzero(~(seconds <= _FLOAT32_MAX))  # NaN too
         if len(bad):
-            raise self.fail(prim_path, f"{name}: time code {codes[bad[0]]:g} at {self.tcps:g} time codes per second "
-                                       "is not a time dqtool can hold (not finite, or beyond 3.4e38 s)")
+            raise self.fail(
+                prim_path,
+                f"{name}: time code {codes[bad[0]]:g} at {self.tcps:g} time codes per second "
+                "is not a time dqtool can hold (not finite, or beyond 3.4e38 s)",
+            )
 
     def _refuse_duplicate_joints(self, joints: list[str], where) -> None:
         first: dict[str, int] = {}
         for k, joint in enumerate(joints):
             if joint in first:
-                raise self.fail(where, f"joints {k} and {first[joint]} are both {joint!r}: each joint may be animated "
-                                       "once")
+                raise self.fail(
+                    where, f"joints {k} and {first[joint]} are both {joint!r}: each joint may be animated once"
+                )
             first[joint] = k
 
     def _unit_rotations(self, codes: np.ndarray, rotations: np.ndarray, joints: list[str], where) -> np.ndarray:
@@ -143,15 +164,20 @@ class AnimationReader:
         zero = np.argwhere(norms == 0)
         if len(zero):
             frame, k = zero[0]
-            raise self.fail(where, f"rotations (time code {codes[frame]:g}, joint {int(k)} {joints[k]!r}): a zero "
-                                   "quaternion, which is no rotation")
+            raise self.fail(
+                where,
+                f"rotations (time code {codes[frame]:g}, joint {int(k)} {joints[k]!r}): a zero "
+                "quaternion, which is no rotation",
+            )
         off = np.abs(norms - 1.0) > QUATERNION_TOLERANCE
         if off.any():
-            self.warn(f"{where}: {int(off.sum())} joint rotations were not unit quaternions (normalised; UsdSkel "
-                      "would have scaled the joints)")
+            self.warn(
+                f"{where}: {int(off.sum())} joint rotations were not unit quaternions (normalised; UsdSkel "
+                "would have scaled the joints)"
+            )
         return quat.normalize(rotations)
 
-    def _blend_shape_channels(self, anim, record: "SkeletonRecord") -> list[Channel]:
+    def _blend_shape_channels(self, anim, record: SkeletonRecord) -> list[Channel]:
         names = [str(n) for n in (anim.GetBlendShapesAttr().Get() or [])]
         if not names or not record.meshes:
             return []
@@ -186,8 +212,11 @@ class AnimationReader:
                 cache = UsdGeom.XformCache(code)
                 world = matrix_from_gf(cache.GetLocalToWorldTransform(prim))
                 parent_path = self.nodes.extras[parent].get("usd:path") if parent >= 0 else None
-                parent_world = (matrix_from_gf(cache.GetLocalToWorldTransform(self.stage.GetPrimAtPath(parent_path)))
-                                if parent_path else np.eye(4))
+                parent_world = (
+                    matrix_from_gf(cache.GetLocalToWorldTransform(self.stage.GetPrimAtPath(parent_path)))
+                    if parent_path
+                    else np.eye(4)
+                )
                 both = np.stack([world, parent_world])
                 if first_unusable_row(both) is not None:
                     raise self.fail(path, f"transform at time code {code:g} is {unusable(both)}")
@@ -212,9 +241,12 @@ class AnimationReader:
         self.check_time_codes(np.array(codes), prim.GetPath(), "transform")
         between = np.floor(codes[-1]) - np.ceil(codes[0]) + 1
         if len(codes) + between > MAX_FRAMES:
-            raise self.fail(prim.GetPath(), f"transform sampled from time code {codes[0]:g} to {codes[-1]:g}: "
-                                            f"{len(codes) + between:.0f} time codes to read, above the ceiling of "
-                                            f"{MAX_FRAMES} dqtool samples")
+            raise self.fail(
+                prim.GetPath(),
+                f"transform sampled from time code {codes[0]:g} to {codes[-1]:g}: "
+                f"{len(codes) + between:.0f} time codes to read, above the ceiling of "
+                f"{MAX_FRAMES} dqtool samples",
+            )
         return sorted(set(codes) | set(np.arange(np.ceil(codes[0]), np.floor(codes[-1]) + 1).tolist()))
 
 
@@ -229,4 +261,3 @@ def xform_time_samples(prim) -> set[float]:
             codes.update(float(t) for t in xformable.GetTimeSamples())
         prim = prim.GetParent()
     return codes
-

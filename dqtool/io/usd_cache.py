@@ -74,12 +74,14 @@ def cache_meshes(asset: Asset, posed) -> list[CacheMesh]:
     for item in posed:
         mesh = asset.meshes[item.instance.mesh]
         name = mesh.name or f"mesh{item.instance.mesh}"
-        out.append(CacheMesh(
-            name=name if item.primitive_index == 0 else f"{name}_{item.primitive_index}",
-            primitive=mesh.primitives[item.primitive_index],
-            positions=item.deformed.positions,
-            normals=item.deformed.normals,
-        ))
+        out.append(
+            CacheMesh(
+                name=name if item.primitive_index == 0 else f"{name}_{item.primitive_index}",
+                primitive=mesh.primitives[item.primitive_index],
+                positions=item.deformed.positions,
+                normals=item.deformed.normals,
+            )
+        )
     return out
 
 
@@ -115,8 +117,14 @@ class PointCacheWriter:
     file and returns the warnings.  The samples themselves go into the stage as float32, as USD keeps them.
     """
 
-    def __init__(self, stage_info: StageSettings, meshes: list[CacheMesh], times_seconds: np.ndarray, fps: float,
-                 normals: list[bool] | None = None):
+    def __init__(
+        self,
+        stage_info: StageSettings,
+        meshes: list[CacheMesh],
+        times_seconds: np.ndarray,
+        fps: float,
+        normals: list[bool] | None = None,
+    ):
         times = np.asarray(times_seconds, dtype=np.float64).reshape(-1)
         _check([m for m in meshes if m.positions is not None], times, fps, allow_empty=True)
         if not meshes:
@@ -125,8 +133,14 @@ class PointCacheWriter:
         with usd_core_errors(self.diagnostics):
             self._set_up(stage_info, meshes, times, fps, normals)
 
-    def _set_up(self, stage_info: StageSettings, meshes: list[CacheMesh], times: np.ndarray, fps: float,
-                normals: list[bool] | None) -> None:
+    def _set_up(
+        self,
+        stage_info: StageSettings,
+        meshes: list[CacheMesh],
+        times: np.ndarray,
+        fps: float,
+        normals: list[bool] | None,
+    ) -> None:
         self.stage_info, self.fps = stage_info, float(fps)
         self.stage, self.layer, self.from_source = open_base(stage_info.source)
         self.tcps = stage_info.time_codes_per_second if self.from_source else float(fps)
@@ -154,8 +168,13 @@ class PointCacheWriter:
 
     def finish(self, path: str | Path) -> list[str]:
         root = existing_root(self.stage) if self.from_source else f"/{ROOT_NAME}"
-        settings = StageSettings(self.stage_info.up_axis, self.stage_info.meters_per_unit, self.tcps, self.fps,
-                                 root.strip("/") if root else ROOT_NAME)
+        settings = StageSettings(
+            self.stage_info.up_axis,
+            self.stage_info.meters_per_unit,
+            self.tcps,
+            self.fps,
+            root.strip("/") if root else ROOT_NAME,
+        )
         with usd_core_errors(self.diagnostics):
             settings.apply(self.stage, self.codes[0], self.codes[-1])
         export(self.layer, Path(path))
@@ -172,21 +191,28 @@ def _check(meshes: list[CacheMesh], times: np.ndarray, fps: float, allow_empty: 
     for mesh in meshes:
         shape = np.shape(mesh.positions)
         if len(shape) != 3 or shape[0] != len(times) or shape[1] != mesh.primitive.vertex_count or shape[2] != 3:
-            raise UsageError(f"cache mesh {mesh.name!r}: positions of shape {shape}, expected "
-                             f"({len(times)}, {mesh.primitive.vertex_count}, 3)")
+            raise UsageError(
+                f"cache mesh {mesh.name!r}: positions of shape {shape}, expected "
+                f"({len(times)}, {mesh.primitive.vertex_count}, 3)"
+            )
         corners = mesh.primitive.extras.get("usd:faceVertexIndices")
         corner_count = len(corners) if corners is not None else 3 * len(mesh.primitive.triangles())
         sizes = {mesh.primitive.vertex_count, corner_count}
-        if mesh.normals is not None and (np.ndim(mesh.normals) != 3 or np.shape(mesh.normals)[0] != len(times)
-                                         or np.shape(mesh.normals)[1] not in sizes):
-            raise UsageError(f"cache mesh {mesh.name!r}: normals of shape {np.shape(mesh.normals)} fit neither its "
-                             "points nor its face corners")
+        if mesh.normals is not None and (
+            np.ndim(mesh.normals) != 3
+            or np.shape(mesh.normals)[0] != len(times)
+            or np.shape(mesh.normals)[1] not in sizes
+        ):
+            raise UsageError(
+                f"cache mesh {mesh.name!r}: normals of shape {np.shape(mesh.normals)} fit neither its "
+                "points nor its face corners"
+            )
 
 
 # ---------------------------------------------------------------------------------------------------- new stage
 
 
-def _new_targets(stage, meshes: list[CacheMesh], has_normals: list[bool]) -> list["_Target"]:
+def _new_targets(stage, meshes: list[CacheMesh], has_normals: list[bool]) -> list[_Target]:
     from pxr import UsdGeom
 
     UsdGeom.Xform.Define(stage, f"/{ROOT_NAME}")
@@ -216,8 +242,10 @@ def _source_target(stage, cached: CacheMesh, codes: np.ndarray, warnings: list[s
     mesh = UsdGeom.Mesh(prim)
     authored = mesh.GetPointsAttr().Get()
     if authored is not None and len(authored) != cached.primitive.vertex_count:
-        raise UsageError(f"cache mesh {cached.name!r}: {cached.primitive.vertex_count} vertices, the source mesh "
-                         f"{path} has {len(authored)} points")
+        raise UsageError(
+            f"cache mesh {cached.name!r}: {cached.primitive.vertex_count} vertices, the source mesh "
+            f"{path} has {len(authored)} points"
+        )
     worlds = np.array([matrix_from_gf(UsdGeom.XformCache(float(c)).GetLocalToWorldTransform(prim)) for c in codes])
     return _Target(mesh, cached, with_normals, worlds=worlds)
 
@@ -285,15 +313,17 @@ class _Target:
             local = positions.astype(np.float32)  # one conversion for the whole batch
         else:
             inverse = np.linalg.inv(worlds)
-            local = (np.einsum("fnb,fab->fna", positions, inverse[:, :3, :3])
-                     + inverse[:, None, :3, 3]).astype(np.float32)
+            local = (np.einsum("fnb,fab->fna", positions, inverse[:, :3, :3]) + inverse[:, None, :3, 3]).astype(
+                np.float32
+            )
         extents = _extents(local)
         if self.normals_attr is not None and normals is not None:
             normals = np.asarray(normals, dtype=np.float64)
             if self.per_point is None:
                 self.per_point = normals.shape[1] == self.cached.primitive.vertex_count
-                self.mesh.SetNormalsInterpolation(UsdGeom.Tokens.vertex if self.per_point
-                                                  else UsdGeom.Tokens.faceVarying)
+                self.mesh.SetNormalsInterpolation(
+                    UsdGeom.Tokens.vertex if self.per_point else UsdGeom.Tokens.faceVarying
+                )
             if worlds is not None:
                 normals = np.einsum("fna,fab->fnb", normals, worlds[:, :3, :3])
             length = np.sqrt(np.einsum("fna,fna->fn", normals, normals))[..., None]

@@ -104,8 +104,11 @@ def _checked_dependency(layer, spelled: str, asset: Path, in_root: bool, kind: s
     """
     try:
         if spelled.startswith("`"):
-            raise InputError(f" {spelled!r}: asset path expressions are not followed (what they name cannot be "
-                             "checked before usd-core opens it)", str(asset))
+            raise InputError(
+                f" {spelled!r}: asset path expressions are not followed (what they name cannot be "
+                "checked before usd-core opens it)",
+                str(asset),
+            )
         paths.refuse_scheme(spelled, "", asset)
         identifier = layer.ComputeAbsolutePath(spelled)
         file = paths.inside_folder(Path(identifier.split("[", 1)[0]), "", asset, spelled)  # "pkg.usdz[inner.usdc]"
@@ -139,8 +142,10 @@ def _arc_naming(layer, spelled: str) -> str:
         if found or not spec_path.IsPrimPath() and not spec_path.IsPrimVariantSelectionPath():
             return
         spec = layer.GetPrimAtPath(spec_path)
-        for kind, items in (("reference", spec.referenceList.GetAddedOrExplicitItems()),
-                            ("payload", spec.payloadList.GetAddedOrExplicitItems())):
+        for kind, items in (
+            ("reference", spec.referenceList.GetAddedOrExplicitItems()),
+            ("payload", spec.payloadList.GetAddedOrExplicitItems()),
+        ):
             if any(item.assetPath == spelled for item in items):
                 found.append(f"{kind} of {spec_path.StripAllVariantSelections()}")
                 return
@@ -162,8 +167,9 @@ def _clip_asset_paths(layer) -> list[tuple[str, str]]:
                 where = f"clip set {name!r} of {spec.path.StripAllVariantSelections()}"
                 found += [(str(asset_path.path), where) for asset_path in clip.get("assetPaths", [])]
         pending += list(spec.nameChildren)
-        pending += [variant.primSpec for variant_set in spec.variantSets.values() for variant in variant_set.variants
-                    .values()]
+        pending += [
+            variant.primSpec for variant_set in spec.variantSets.values() for variant in variant_set.variants.values()
+        ]
     return found
 
 

@@ -61,15 +61,15 @@ from .usd_values import (
     descendants,
     display_name,
     fan_triangulate,
+    first_unusable_row,
     local_from_skel_space,
     matrices_from_gf,
-    first_unusable_row,
-    unusable,
     matrix_from_gf,
     per_point_values,
     remembered,
     transform_normals,
     transform_points,
+    unusable,
 )
 
 # A joint path of ASCII identifiers ("root/elbow"), valid without asking Sdf; others are checked by Sdf.
@@ -280,8 +280,12 @@ class _StageReader(AnimationReader):
     def add_prim_node(self, prim, parent: int, parent_world: np.ndarray, kind: str) -> tuple[int, np.ndarray]:
         """A node for ``prim`` under ``parent`` (whose world transform is ``parent_world``); returns (node, world)."""
         world = self.world(prim)
-        node = self.nodes.add(display_name(prim), parent, np.linalg.inv(parent_world) @ world,
-                              {"usd:path": str(prim.GetPath()), "usd:kind": kind})
+        node = self.nodes.add(
+            display_name(prim),
+            parent,
+            np.linalg.inv(parent_world) @ world,
+            {"usd:path": str(prim.GetPath()), "usd:kind": kind},
+        )
         if self._transform_varies(prim):
             self.node_prims[node] = (str(prim.GetPath()), parent)
         return node, world
@@ -346,8 +350,10 @@ class _StageReader(AnimationReader):
         rest = self._joint_matrices(skeleton.GetRestTransformsAttr(), len(joints), path, "restTransforms")
         if rest is None:
             rest = local_from_skel_space(bind, parents)
-            self.warn(f"{path}: no restTransforms: the rest pose is the bind pose (UsdSkel itself cannot apply an "
-                      "animation that leaves joints out to such a skeleton)")
+            self.warn(
+                f"{path}: no restTransforms: the rest pose is the bind pose (UsdSkel itself cannot apply an "
+                "animation that leaves joints out to such a skeleton)"
+            )
         singular = np.flatnonzero(np.abs(np.linalg.det(bind)) < 1e-12)
         if len(singular):
             raise self.fail(path, f"bindTransforms of joint {int(singular[0])} ({joints[singular[0]]}) is singular")
@@ -357,13 +363,15 @@ class _StageReader(AnimationReader):
         self.nodes.extend(names, joint_parents, rest, [{"usd:joint": joint, "usd:skeleton": path} for joint in joints])
         record.joint_nodes = list(range(first, first + len(joints)))
         record.skin = len(self.skins)
-        self.skins.append(Skin(
-            name=display_name(skeleton.GetPrim()),
-            joints=np.array(record.joint_nodes, dtype=np.int64),
-            inverse_bind=np.linalg.inv(record.rest_world @ bind),
-            skeleton=record.node,
-            extras={"usd:path": path, "usd:animationSource": record.animation_path},
-        ))
+        self.skins.append(
+            Skin(
+                name=display_name(skeleton.GetPrim()),
+                joints=np.array(record.joint_nodes, dtype=np.int64),
+                inverse_bind=np.linalg.inv(record.rest_world @ bind),
+                skeleton=record.node,
+                extras={"usd:path": path, "usd:animationSource": record.animation_path},
+            )
+        )
 
     def _check_joint_paths(self, joints: list[str], path: str) -> None:
         """Every joint a relative prim path (``root/elbow``), none twice: UsdSkel would warn about an ill-formed one
@@ -376,8 +384,11 @@ class _StageReader(AnimationReader):
             valid, reason = Sdf.Path.IsValidPathString(joint)
             if not valid or joint.startswith("/") or ".." in joint.split("/") or not Sdf.Path(joint).IsPrimPath():
                 why = re.sub(r"^Ill-formed SdfPath <.*?> ", "", reason) if reason else "not a relative prim path"
-                raise self.fail(path, f"joint {j} {joint!r}: not a valid joint path ({why}); joints are relative prim "
-                                      "paths such as 'root/elbow'")
+                raise self.fail(
+                    path,
+                    f"joint {j} {joint!r}: not a valid joint path ({why}); joints are relative prim "
+                    "paths such as 'root/elbow'",
+                )
         if len(set(joints)) != len(joints):
             first: dict[str, int] = {}
             for j, joint in enumerate(joints):
@@ -450,15 +461,20 @@ class _StageReader(AnimationReader):
             raise self.fail(where, "has only one of primvars:skel:jointIndices and primvars:skel:jointWeights")
         interpolations = (str(indices.GetInterpolation()), str(weights.GetInterpolation()))
         if interpolations[0] != interpolations[1]:
-            raise self.fail(where, f"jointIndices interpolation {interpolations[0]!r} differs from jointWeights "
-                                   f"interpolation {interpolations[1]!r}")
+            raise self.fail(
+                where,
+                f"jointIndices interpolation {interpolations[0]!r} differs from jointWeights "
+                f"interpolation {interpolations[1]!r}",
+            )
         if interpolations[0] not in ("constant", "vertex"):
-            raise self.fail(where, f"joint influence interpolation {interpolations[0]!r} is neither 'constant' "
-                                   "nor 'vertex'")
+            raise self.fail(
+                where, f"joint influence interpolation {interpolations[0]!r} is neither 'constant' nor 'vertex'"
+            )
         sizes = (int(indices.GetElementSize()), int(weights.GetElementSize()))
         if sizes[0] != sizes[1]:
-            raise self.fail(where, f"jointIndices elementSize {sizes[0]} differs from jointWeights elementSize "
-                                   f"{sizes[1]}")
+            raise self.fail(
+                where, f"jointIndices elementSize {sizes[0]} differs from jointWeights elementSize {sizes[1]}"
+            )
         if sizes[0] < 1:
             raise self.fail(where, f"joint influence elementSize {sizes[0]} is not positive")
         index_values = self._numbers(indices, where, np.int64)
@@ -475,16 +491,22 @@ class _StageReader(AnimationReader):
         try:
             return np.array(value, dtype=dtype).reshape(-1)
         except (TypeError, ValueError):
-            raise self.fail(where, f"{primvar.GetAttr().GetName()} holds no numbers (type "
-                                   f"{primvar.GetTypeName() or 'unknown'}: {value!r})") from None
+            raise self.fail(
+                where,
+                f"{primvar.GetAttr().GetName()} holds no numbers (type "
+                f"{primvar.GetTypeName() or 'unknown'}: {value!r})",
+            ) from None
 
     def _influences(self, influences, query, record: SkeletonRecord, where: str, count: int):
         """``(joints (N, K) int64 into the skeleton's joints, weights (N, K) float32)``, checked and normalised."""
         indices, weights, interpolation, k = influences
         expected = k if interpolation == "constant" else count * k
         if len(indices) != expected:
-            raise self.fail(where, f"{len(indices)} joint influences for {count} points with elementSize {k} "
-                                   f"({interpolation}): expected {expected}")
+            raise self.fail(
+                where,
+                f"{len(indices)} joint influences for {count} points with elementSize {k} "
+                f"({interpolation}): expected {expected}",
+            )
         indices, weights = indices.reshape(-1, k), weights.reshape(-1, k)
         if interpolation == "constant":
             indices, weights = np.repeat(indices, count, axis=0), np.repeat(weights, count, axis=0)
@@ -492,8 +514,9 @@ class _StageReader(AnimationReader):
         bad = np.argwhere((indices < 0) | (indices >= len(order)))
         if len(bad):
             vertex, slot = bad[0]
-            raise self.fail(where, f"joint index {int(indices[vertex, slot])} at point {int(vertex)} is outside "
-                                   f"0..{len(order) - 1}")
+            raise self.fail(
+                where, f"joint index {int(indices[vertex, slot])} at point {int(vertex)} is outside 0..{len(order) - 1}"
+            )
         bad_weight = first_unusable_row(weights)
         if bad_weight is not None:
             raise self.fail(where, f"jointWeights of point {bad_weight} is {unusable(weights[bad_weight])}")
@@ -532,14 +555,18 @@ class _StageReader(AnimationReader):
         maybe = np.flatnonzero(weights @ np.ones(weights.shape[1]) == 0)
         unweighted = maybe[~(weights[maybe] != 0).any(axis=1)]
         if len(unweighted):
-            raise self.fail(where, f"point {int(unweighted[0])} has no joint weight: all its jointWeights are 0 "
-                                   f"({len(unweighted)} of {len(weights)} points have none); weight them in the DCC "
-                                   "tool")
+            raise self.fail(
+                where,
+                f"point {int(unweighted[0])} has no joint weight: all its jointWeights are 0 "
+                f"({len(unweighted)} of {len(weights)} points have none); weight them in the DCC "
+                "tool",
+            )
 
     # ----------------------------------------------------------------------------------------- blend shapes
 
-    def _blend_shapes(self, query, primitive: Primitive, to_model: np.ndarray, normal_scale: np.ndarray | None,
-                      where: str) -> list[str]:
+    def _blend_shapes(
+        self, query, primitive: Primitive, to_model: np.ndarray, normal_scale: np.ndarray | None, where: str
+    ) -> list[str]:
         """Fill ``primitive.targets`` from the mesh's BlendShapes; returns their names (skel:blendShapes order)."""
         from pxr import UsdSkel
 
@@ -549,11 +576,13 @@ class _StageReader(AnimationReader):
         if not order and not targets:
             return []
         if len(order) != len(targets):
-            self.warn(f"{where}: {len(order)} skel:blendShapes for {len(targets)} skel:blendShapeTargets: "
-                      "blend shapes left out")
+            self.warn(
+                f"{where}: {len(order)} skel:blendShapes for {len(targets)} skel:blendShapeTargets: "
+                "blend shapes left out"
+            )
             return []
         count = primitive.vertex_count
-        for name, target in zip(order, targets):
+        for _name, target in zip(order, targets):
             shape = UsdSkel.BlendShape(self.stage.GetPrimAtPath(target))
             if not shape:
                 raise self.fail(where, f"blend shape target {target} is not a BlendShape")
@@ -631,9 +660,13 @@ class _StageReader(AnimationReader):
         primitive = Primitive(
             positions=transform_points(to_model, points).astype(np.float32),
             indices=fan_triangulate(counts, corners, flip),
-            extras={"usd:path": str(where), "usd:faceVertexCounts": counts, "usd:faceVertexIndices": corners,
-                    "usd:orientation": orientation,
-                    "usd:subdivisionScheme": str(mesh.GetSubdivisionSchemeAttr().Get() or "catmullClark")},
+            extras={
+                "usd:path": str(where),
+                "usd:faceVertexCounts": counts,
+                "usd:faceVertexIndices": corners,
+                "usd:orientation": orientation,
+                "usd:subdivisionScheme": str(mesh.GetSubdivisionSchemeAttr().Get() or "catmullClark"),
+            },
         )
         if np.any(counts < 3):
             self.warn(f"{where}: {int((counts < 3).sum())} faces with fewer than 3 corners are left out")
@@ -649,12 +682,14 @@ class _StageReader(AnimationReader):
         counts = np.array(mesh.GetFaceVertexCountsAttr().Get() or [], dtype=np.int64)
         corners = np.array(mesh.GetFaceVertexIndicesAttr().Get() or [], dtype=np.int64)
         if np.any(counts < 0) or counts.sum() != len(corners):
-            raise self.fail(where, f"faceVertexCounts add up to {int(counts.sum())} but there are {len(corners)} "
-                                   "faceVertexIndices")
+            raise self.fail(
+                where, f"faceVertexCounts add up to {int(counts.sum())} but there are {len(corners)} faceVertexIndices"
+            )
         bad = np.flatnonzero((corners < 0) | (corners >= count))
         if len(bad):
-            raise self.fail(where, f"faceVertexIndices[{int(bad[0])}] = {int(corners[bad[0]])} is outside "
-                                   f"0..{count - 1}")
+            raise self.fail(
+                where, f"faceVertexIndices[{int(bad[0])}] = {int(corners[bad[0]])} is outside 0..{count - 1}"
+            )
         return counts, corners
 
     def _read_normals(self, mesh, primitive: Primitive, counts, corners, to_model: np.ndarray) -> np.ndarray | None:
@@ -676,8 +711,10 @@ class _StageReader(AnimationReader):
             self.warn(f"{where}: {len(values)} normals do not fit {interpolation} interpolation: left out")
             return None
         if not agree:
-            self.warn(f"{where}: {interpolation} normals differ between the corners of a point: each point gets "
-                      "their normalised mean (the authored normals stay in the file)")
+            self.warn(
+                f"{where}: {interpolation} normals differ between the corners of a point: each point gets "
+                "their normalised mean (the authored normals stay in the file)"
+            )
         normals, scale = transform_normals(to_model, per_point)
         primitive.normals = normals.astype(np.float32)
         primitive.extras["usd:normalsInterpolation"] = interpolation
@@ -716,20 +753,23 @@ class _StageReader(AnimationReader):
                 if interpolation != "constant":
                     primitive.colors.append(per_point.astype(np.float32))
             else:
-                key = name[len(DQTOOL_PRIMVAR_NAMESPACE):]
-                key = RADIUS_ATTRIBUTE if key == RADIUS_PRIMVAR[len(DQTOOL_PRIMVAR_NAMESPACE):] else key
+                key = name[len(DQTOOL_PRIMVAR_NAMESPACE) :]
+                key = RADIUS_ATTRIBUTE if key == RADIUS_PRIMVAR[len(DQTOOL_PRIMVAR_NAMESPACE) :] else key
                 primitive.attributes[key] = (per_point[:, 0] if per_point.shape[1] == 1 else per_point).astype(
-                    np.float32)
+                    np.float32
+                )
         primitive.extras["usd:uvNames"] = uv_names
 
     def _add_mesh(self, prim, primitive: Primitive, node: int, skin: int | None, shapes: list[str]) -> None:
-        self.meshes.append(Mesh(
-            name=display_name(prim),
-            primitives=[primitive],
-            weights=np.zeros(len(primitive.targets)),
-            target_names=remembered(prim, "dqtool:targetNames", shapes),
-            extras={"usd:path": str(prim.GetPath())},
-        ))
+        self.meshes.append(
+            Mesh(
+                name=display_name(prim),
+                primitives=[primitive],
+                weights=np.zeros(len(primitive.targets)),
+                target_names=remembered(prim, "dqtool:targetNames", shapes),
+                extras={"usd:path": str(prim.GetPath())},
+            )
+        )
         self.instances.append(Instance(node=node, mesh=len(self.meshes) - 1, skin=skin))
 
     def _read_rigid_meshes(self) -> None:
@@ -748,8 +788,8 @@ class _StageReader(AnimationReader):
             node, _ = self.add_prim_node(prim, -1, np.eye(4), "Mesh")
             self._add_mesh(prim, primitive, node, None, [])
 
-# ------------------------------------------------------------------------------------------------- pure helpers
 
+# ------------------------------------------------------------------------------------------------- pure helpers
 
 
 _TWO_COMPONENT_ARRAYS = ("VtArray<GfVec2f>", "VtArray<GfVec2d>", "VtArray<GfVec2h>")
@@ -768,5 +808,3 @@ def _geom_bind(query) -> np.ndarray:
     if first_unusable_row(matrix) is not None:
         raise InputError(f"{query.GetPrim().GetPath()}: primvars:skel:geomBindTransform is {unusable(matrix)}")
     return matrix
-
-

@@ -47,7 +47,6 @@ def transform_normals(matrix: np.ndarray, normals: np.ndarray) -> tuple[np.ndarr
     return mapped * scale[:, None], scale
 
 
-
 # ---------------------------------------------------------------------------------------------------- prim names
 
 
@@ -111,8 +110,9 @@ def fan_triangulate(counts: np.ndarray, corners: np.ndarray, flip: bool = False)
     return np.asarray(corners, np.int64)[np.stack([first, second, third], axis=1)].reshape(-1)
 
 
-def per_point_values(values: np.ndarray, interpolation: str, counts: np.ndarray, corners: np.ndarray,
-                     count: int) -> tuple[np.ndarray | None, bool]:
+def per_point_values(
+    values: np.ndarray, interpolation: str, counts: np.ndarray, corners: np.ndarray, count: int
+) -> tuple[np.ndarray | None, bool]:
     """A primvar as one value per point.
 
     Args:

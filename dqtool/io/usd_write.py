@@ -128,8 +128,9 @@ class StageSettings:
     custom_layer_data: dict[str, str] = field(default_factory=dict)
 
     @classmethod
-    def for_asset(cls, asset: Asset, time_codes_per_second=None, up_axis=None, meters_per_unit=None,
-                  frames_per_second=None) -> StageSettings:
+    def for_asset(
+        cls, asset: Asset, time_codes_per_second=None, up_axis=None, meters_per_unit=None, frames_per_second=None
+    ) -> StageSettings:
         """The USD input's metadata (``passthrough["usd"]``) or glTF's conventions, overridden where given.
 
         Raises:
@@ -148,9 +149,11 @@ class StageSettings:
         )
         if settings.up_axis not in ("Y", "Z"):
             raise UsageError(f"up axis must be Y or Z, not {settings.up_axis!r}")
-        for name, value in (("timeCodesPerSecond", settings.time_codes_per_second),
-                            ("framesPerSecond", settings.frames_per_second),
-                            ("metersPerUnit", settings.meters_per_unit)):
+        for name, value in (
+            ("timeCodesPerSecond", settings.time_codes_per_second),
+            ("framesPerSecond", settings.frames_per_second),
+            ("metersPerUnit", settings.meters_per_unit),
+        ):
             if not np.isfinite(value) or value <= 0:
                 raise UsageError(f"{name} must be a positive number, got {value!r}")
         return settings
@@ -324,8 +327,7 @@ def author_texcoords(mesh, primitive: Primitive) -> None:
     for name, uv in zip(names, primitive.texcoords):
         st = np.asarray(uv, np.float64).copy()
         st[:, 1] = 1.0 - st[:, 1]
-        api.CreatePrimvar(name, Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex).Set(
-            vt_array("Vec2f", st))
+        api.CreatePrimvar(name, Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex).Set(vt_array("Vec2f", st))
 
 
 def author_extent(mesh, points: np.ndarray, time=None) -> None:
@@ -355,7 +357,8 @@ class SkeletonPlan:
     def needs_joint_order(self) -> bool:
         """Whether meshes need ``skel:joints`` because the USD order is not the skin's."""
         return len(self.nodes) != len(self.skin_to_usd) or bool(
-            np.any(self.skin_to_usd != np.arange(len(self.skin_to_usd))))
+            np.any(self.skin_to_usd != np.arange(len(self.skin_to_usd)))
+        )
 
 
 def plan_skeleton(asset: Asset, skin_index: int) -> SkeletonPlan:
@@ -522,8 +525,12 @@ class _RigWriter:
         if plan.skin is None:
             return
         remember_name(skeleton.GetPrim(), self.asset.skins[plan.skin].name)
-        remember_names(skeleton.GetPrim(), "dqtool:jointNames", [self.asset.nodes.names[n] for n in plan.nodes],
-                       [p.rsplit("/", 1)[-1] for p in plan.paths])
+        remember_names(
+            skeleton.GetPrim(),
+            "dqtool:jointNames",
+            [self.asset.nodes.names[n] for n in plan.nodes],
+            [p.rsplit("/", 1)[-1] for p in plan.paths],
+        )
         frame_world = self._frame_world(plan)
         factors, parent_factors = self._factors(plan)
         rest = anim.local_matrices(self.asset, None, np.zeros(1))[0][plan.nodes]
@@ -568,8 +575,9 @@ class _RigWriter:
                         plan.factors[k] = wanted / float(np.float16(wanted))
         parents = np.asarray(self.asset.nodes.parents)
         position = {node: k for k, node in enumerate(plan.nodes)}
-        parent_factors = np.array([plan.factors[position[int(parents[n])]] if int(parents[n]) in position else 1.0
-                                   for n in plan.nodes])
+        parent_factors = np.array(
+            [plan.factors[position[int(parents[n])]] if int(parents[n]) in position else 1.0 for n in plan.nodes]
+        )
         return plan.factors, parent_factors
 
     def _frame_world(self, plan: SkeletonPlan) -> np.ndarray:
@@ -594,8 +602,9 @@ class _RigWriter:
         op = UsdGeom.Xformable(prim).MakeMatrixXform()
         op.GetAttr().Clear()
         op.Set(gf_matrix(np.linalg.inv(parent_world) @ frame_world))
-        self.warnings.append(f"{prim.GetPath()}: the skeleton's transform differed from the model's and is replaced "
-                             "by one static matrix")
+        self.warnings.append(
+            f"{prim.GetPath()}: the skeleton's transform differed from the model's and is replaced by one static matrix"
+        )
 
     def _author_transform(self, prim, node: int) -> None:
         """``xformOp:transform`` of a new prim so that its world is ``node``'s, time-sampled if the bound animation
@@ -617,8 +626,10 @@ class _RigWriter:
             op.Set(gf_matrix(local(self.rest_world[node], Usd.TimeCode.Default())))
         for a in range(len(self.asset.animations)):
             if a != self.bound and self._moves(node, a):
-                self.warnings.append(f"{prim.GetPath()}: animation {self.asset.animations[a].name!r} moves this "
-                                     "prim's transform, which only the bound animation can: that motion is dropped")
+                self.warnings.append(
+                    f"{prim.GetPath()}: animation {self.asset.animations[a].name!r} moves this "
+                    "prim's transform, which only the bound animation can: that motion is dropped"
+                )
 
     def _moves(self, node: int, animation_index: int) -> bool:
         """Whether the animation has a TRS channel on ``node`` or one of its ancestors."""
@@ -635,8 +646,10 @@ class _RigWriter:
             codes = self._time_codes(animation.channels)
             curved = [c for c in animation.channels if c.interpolation != "LINEAR" and len(c.times) > 1]
             if curved:
-                self.warnings.append(f"animation {animation.name!r}: {len(curved)} STEP/CUBICSPLINE channels "
-                                     "resampled at every time code (USD interpolates linearly between them)")
+                self.warnings.append(
+                    f"animation {animation.name!r}: {len(curved)} STEP/CUBICSPLINE channels "
+                    "resampled at every time code (USD interpolates linearly between them)"
+                )
             times = codes / self.settings.time_codes_per_second
             t, r, s = anim.local_trs(self.asset, animation_index, times)
             worlds = anim.global_matrices(self.asset, animation_index, times)
@@ -680,8 +693,11 @@ class _RigWriter:
         """
         count = np.floor(end) - np.ceil(start) + 1
         if not count <= MAX_FRAMES:
-            raise InputError(f"{what}: sampling every time code from {start:g} to {end:g} makes {count:.0f} USD "
-                             f"samples, above the ceiling of {MAX_FRAMES} dqtool writes", self.asset.source_path)
+            raise InputError(
+                f"{what}: sampling every time code from {start:g} to {end:g} makes {count:.0f} USD "
+                f"samples, above the ceiling of {MAX_FRAMES} dqtool writes",
+                self.asset.source_path,
+            )
         return np.arange(np.ceil(start), np.floor(end) + 1)
 
     def _path_samples(self, a: int, nodes: list[int], paths: tuple[str, ...]) -> np.ndarray:
@@ -746,8 +762,12 @@ class _RigWriter:
         return self._new_child(plan.prim_path, animation.name or f"Animation{a}")
 
     def _author_animation(self, skel_anim, plan: SkeletonPlan, a: int, joints: list[int], shapes: bool) -> None:
-        for attr in (skel_anim.CreateTranslationsAttr(), skel_anim.CreateRotationsAttr(),
-                     skel_anim.CreateScalesAttr(), skel_anim.CreateBlendShapeWeightsAttr()):
+        for attr in (
+            skel_anim.CreateTranslationsAttr(),
+            skel_anim.CreateRotationsAttr(),
+            skel_anim.CreateScalesAttr(),
+            skel_anim.CreateBlendShapeWeightsAttr(),
+        ):
             attr.Clear()
         codes, (t, r, s, _) = self._sampled(a)
         nodes = [plan.nodes[k] for k in joints]
@@ -757,25 +777,29 @@ class _RigWriter:
             translations = t[:, nodes] * parent_factors[joints][None, :, None]
             scales = s[:, nodes] * (parent_factors[joints] / factors[joints])[None, :, None]
             self._check_half_scales(scales, skel_anim.GetPath())
-            for attr, kind, values, path in ((skel_anim.GetTranslationsAttr(), "Vec3f", translations, "translation"),
-                                             (skel_anim.GetRotationsAttr(), "Quatf", r[:, nodes], "rotation"),
-                                             (skel_anim.GetScalesAttr(), "Vec3h", scales, "scale")):
+            for attr, kind, values, path in (
+                (skel_anim.GetTranslationsAttr(), "Vec3f", translations, "translation"),
+                (skel_anim.GetRotationsAttr(), "Quatf", r[:, nodes], "rotation"),
+                (skel_anim.GetScalesAttr(), "Vec3h", scales, "scale"),
+            ):
                 for f in self._path_samples(a, nodes, (path,)):
                     attr.Set(vt_array(kind, values[f]), float(codes[f]))
         if shapes:
             skel_anim.CreateBlendShapesAttr().Set([token for _, _, tokens in plan.meshes for token in tokens])
             frames = self._path_samples(a, [node for node, _, _ in plan.meshes], ("weights",))
             times = codes[frames] / self.settings.time_codes_per_second
-            weights = np.concatenate([anim.morph_weights(self.asset, node, a, times)
-                                      for node, _, _ in plan.meshes], axis=1)
+            weights = np.concatenate(
+                [anim.morph_weights(self.asset, node, a, times) for node, _, _ in plan.meshes], axis=1
+            )
             for row, f in enumerate(frames):
                 skel_anim.GetBlendShapeWeightsAttr().Set(vt_array("Float", weights[row]), float(codes[f]))
 
     def _check_half_scales(self, scales: np.ndarray, where) -> None:
         error = np.abs(scales.astype(np.float16).astype(np.float64) - scales) / np.maximum(np.abs(scales), 1e-12)
         if error.size and error.max() > HALF_SCALE_TOLERANCE:
-            self.warnings.append(f"{where}: joint scales rounded to half precision (relative error up to "
-                                 f"{error.max():.2g})")
+            self.warnings.append(
+                f"{where}: joint scales rounded to half precision (relative error up to {error.max():.2g})"
+            )
 
     # ------------------------------------------------------------------------------------------------ meshes
 
@@ -822,7 +846,9 @@ class _RigWriter:
         author_topology(mesh, primitive, np.linalg.det(to_usd[:3, :3]) < 0)
         unit_scale = None
         keeps_normals = self.from_source and primitive.extras.get("usd:normalsInterpolation") in (
-            "faceVarying", "uniform")
+            "faceVarying",
+            "uniform",
+        )
         if primitive.normals is not None and not keeps_normals:
             mapped = np.asarray(primitive.normals, np.float64) @ np.linalg.inv(to_usd[:3, :3])
             unit_scale = np.linalg.norm(mapped, axis=1)
@@ -836,7 +862,8 @@ class _RigWriter:
             author_texcoords(mesh, primitive)
             if primitive.colors:
                 mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(
-                    vt_array("Vec3f", np.asarray(primitive.colors[0])[:, :3]))
+                    vt_array("Vec3f", np.asarray(primitive.colors[0])[:, :3])
+                )
         for name, values in primitive.attributes.items():
             self._dqtool_primvar(mesh, name, np.asarray(values))
         return unit_scale
@@ -844,8 +871,12 @@ class _RigWriter:
     def _dqtool_primvar(self, mesh, name: str, values: np.ndarray) -> None:
         from pxr import Sdf, UsdGeom
 
-        types = {1: Sdf.ValueTypeNames.FloatArray, 2: Sdf.ValueTypeNames.Float2Array,
-                 3: Sdf.ValueTypeNames.Float3Array, 4: Sdf.ValueTypeNames.Float4Array}
+        types = {
+            1: Sdf.ValueTypeNames.FloatArray,
+            2: Sdf.ValueTypeNames.Float2Array,
+            3: Sdf.ValueTypeNames.Float3Array,
+            4: Sdf.ValueTypeNames.Float4Array,
+        }
         width = 1 if values.ndim == 1 else values.shape[1]
         if width not in types:
             self.warnings.append(f"{mesh.GetPath()}: attribute {name} has {width} components: not written")
@@ -853,7 +884,8 @@ class _RigWriter:
         primvar_name = RADIUS_PRIMVAR if name == RADIUS_ATTRIBUTE else DQTOOL_PRIMVAR_NAMESPACE + identifier(name)
         kind = {1: "Float", 2: "Vec2f", 3: "Vec3f", 4: "Vec4f"}[width]
         UsdGeom.PrimvarsAPI(mesh).CreatePrimvar(primvar_name, types[width], UsdGeom.Tokens.vertex).Set(
-            vt_array(kind, values))
+            vt_array(kind, values)
+        )
 
     def _influences(self, binding, primitive: Primitive, plan: SkeletonPlan) -> None:
         joints = np.asarray(primitive.joints, dtype=np.int64)
@@ -873,8 +905,10 @@ class _RigWriter:
                 binding.GetBlendShapesAttr().Block()
                 binding.GetBlendShapeTargetsRel().ClearTargets(True)
             return []
-        names = [mesh_model.target_names[k] if k < len(mesh_model.target_names) else f"target{k}"
-                 for k in range(len(primitive.targets))]
+        names = [
+            mesh_model.target_names[k] if k < len(mesh_model.target_names) else f"target{k}"
+            for k in range(len(primitive.targets))
+        ]
         prim_names = unique_names([identifier(n, f"target{k}") for k, n in enumerate(names)])
         linear = np.linalg.inv(to_usd[:3, :3])  # model normal -> USD normal (row vectors)
         targets = []
@@ -885,8 +919,10 @@ class _RigWriter:
             if "NORMAL" in target and unit_scale is not None:
                 safe = np.where(unit_scale > 0, unit_scale, 1.0)
                 normal_offsets = (np.asarray(target["NORMAL"], np.float64) / safe[:, None]) @ linear
-            moved = np.flatnonzero(np.any(offsets != 0, axis=1) | (
-                np.any(normal_offsets != 0, axis=1) if normal_offsets is not None else False))
+            moved = np.flatnonzero(
+                np.any(offsets != 0, axis=1)
+                | (np.any(normal_offsets != 0, axis=1) if normal_offsets is not None else False)
+            )
             moved = moved if len(moved) else np.zeros(1, dtype=np.int64)
             shape.CreatePointIndicesAttr().Set(vt_array("Int", moved))
             shape.CreateOffsetsAttr().Set(vt_array("Vec3f", offsets[moved]))
@@ -943,8 +979,11 @@ class _RigWriter:
             for binding in cache.ComputeSkelBindings(UsdSkel.Root(prim), predicate):
                 skeleton = binding.GetSkeleton()
                 joints = [str(j) for j in (skeleton.GetJointsAttr().Get() or [])]
-                targets = [str(q.GetPrim().GetPath()) for q in binding.GetSkinningTargets()
-                           if q.GetJointOrder() is None and not q.GetPrim().IsInstanceProxy()]
+                targets = [
+                    str(q.GetPrim().GetPath())
+                    for q in binding.GetSkinningTargets()
+                    if q.GetJointOrder() is None and not q.GetPrim().IsInstanceProxy()
+                ]
                 out[str(skeleton.GetPrim().GetPath())] = (joints, targets)
         return out
 
@@ -962,7 +1001,9 @@ class _RigWriter:
                     continue
                 missing = set(joints) - {str(j) for j in new}
                 if missing:
-                    self.warnings.append(f"{target}: its joints {sorted(missing)[:3]} are gone from "
-                                         f"{skeleton_path}: its binding is left as it was")
+                    self.warnings.append(
+                        f"{target}: its joints {sorted(missing)[:3]} are gone from "
+                        f"{skeleton_path}: its binding is left as it was"
+                    )
                     continue
                 UsdSkel.BindingAPI.Apply(binding.GetPrim()).CreateJointsAttr().Set(joints)

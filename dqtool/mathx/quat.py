@@ -56,6 +56,7 @@ def to_matrix3(q: np.ndarray) -> np.ndarray:
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y, x * z, y * z
     wx, wy, wz = w * x, w * y, w * z
+    # fmt: off
     m = np.stack(
         [
             1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
@@ -63,7 +64,8 @@ def to_matrix3(q: np.ndarray) -> np.ndarray:
             2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
         ],
         axis=-1,
-    )  # fmt: skip
+    )
+    # fmt: on
     return m.reshape(q.shape[:-1] + (3, 3))
 
 

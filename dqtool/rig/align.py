@@ -269,14 +269,18 @@ def _refuse_attachments(asset: Asset, turning: np.ndarray) -> None:
     """A turning node must not carry what would turn with it in the world: a rigid mesh, a camera, a light."""
     for instance in asset.instances:
         if instance.skin is None and turning[instance.node]:
-            raise UsageError(f"{_label(asset, instance.node, '')} carries rigid mesh {instance.mesh}, which would "
-                             f"turn with the joint's frame; move the mesh to a child node first")  # fmt: skip
+            raise UsageError(
+                f"{_label(asset, instance.node, '')} carries rigid mesh {instance.mesh}, which would "
+                f"turn with the joint's frame; move the mesh to a child node first"
+            )
     for node in np.flatnonzero(turning):
         extras = asset.nodes.extras[node] if node < len(asset.nodes.extras) else {}
         lights = isinstance(extras.get("extensions"), dict) and "KHR_lights_punctual" in extras["extensions"]
         if "camera" in extras or lights:
-            raise UsageError(f"{_label(asset, int(node), '')} carries a {'camera' if 'camera' in extras else 'light'}, "
-                             f"which would turn with the joint's frame; move it to a child node first")  # fmt: skip
+            raise UsageError(
+                f"{_label(asset, int(node), '')} carries a {'camera' if 'camera' in extras else 'light'}, "
+                f"which would turn with the joint's frame; move it to a child node first"
+            )
 
 
 def _label(asset: Asset, node: int, where: str) -> str:

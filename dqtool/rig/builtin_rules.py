@@ -7,8 +7,8 @@ constants, named where they are used.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 
@@ -16,7 +16,13 @@ from ..model import nearest_ancestor_in
 from ..skinning.lbs import top_joint
 from ..skinning.radii import bone_segments
 from .rules import (
-    Finding, Limbs, Rule, Severity, SkinnedPrimitive, ValidationContext, singular_matrices,
+    Finding,
+    Limbs,
+    Rule,
+    Severity,
+    SkinnedPrimitive,
+    ValidationContext,
+    singular_matrices,
 )
 
 # DQ004: a vertex's weights may miss 1 by this much (float and 8/16-bit normalised storage stay well inside it).
@@ -79,9 +85,12 @@ def check_depth_order(context: ValidationContext) -> Iterator[Finding]:
             f"skin {s}: {late.size} of {len(depth)} joints come after a deeper joint, first "
             f"{context.joint_label(s, j)} (depth {depth[j]}) after {context.joint_label(s, deeper)} "
             f"(depth {depth[deeper]}){note}",
-            skin=s, joint=j, node=int(skin.joints[j]), name=context.node_name(int(skin.joints[j])),
+            skin=s,
+            joint=j,
+            node=int(skin.joints[j]),
+            name=context.node_name(int(skin.joints[j])),
             data={"count": int(late.size), "joints": len(depth), "parents_first": parents_first},
-        )  # fmt: skip
+        )
 
 
 def check_parents_first(context: ValidationContext) -> Iterator[Finding]:
@@ -96,9 +105,12 @@ def check_parents_first(context: ValidationContext) -> Iterator[Finding]:
         yield Finding(
             f"skin {s}: {early.size} of {len(parents)} joints come before their parent, first "
             f"{context.joint_label(s, j)} before its parent {context.joint_label(s, int(parents[j]))}",
-            skin=s, joint=j, node=node, name=context.node_name(node),
+            skin=s,
+            joint=j,
+            node=node,
+            name=context.node_name(node),
             data={"count": int(early.size), "joints": [int(k) for k in early], "parent_joint": int(parents[j])},
-        )  # fmt: skip
+        )
 
 
 # --- limb axis -----------------------------------------------------------------------------------------------------
@@ -120,9 +132,12 @@ def check_limb_axis(context: ValidationContext) -> Iterator[Finding]:
                 f"{context.joint_label(s, int(j))}: local {context.axis} is {angles[j]:.1f} degrees off "
                 f"{_limb_target(context, s, int(j), limbs)} (tolerance {context.tolerance_deg:g})",
                 fix=f"dqtool align ASSET -o OUT --axis {context.axis}",
-                skin=s, joint=int(j), node=node, name=context.node_name(node),
+                skin=s,
+                joint=int(j),
+                node=node,
+                name=context.node_name(node),
                 data={"angle_deg": round(float(angles[j]), 3), "children": int(limbs.child_count[j])},
-            )  # fmt: skip
+            )
 
 
 def _limb_target(context: ValidationContext, skin: int, joint: int, limbs: Limbs) -> str:
@@ -159,16 +174,20 @@ def check_weight_sum(context: ValidationContext) -> Iterator[Finding]:
             yield Finding(
                 f"{label}: {int(empty.sum())} of {len(total)} vertices have no weight (first: vertex {first}); "
                 f"linear skinning collapses them to the origin (DQS leaves them at rest)",
-                severity=Severity.ERROR, vertex=first, data={"count": int(empty.sum())}, **_where(item),
-            )  # fmt: skip
+                severity=Severity.ERROR,
+                vertex=first,
+                data={"count": int(empty.sum())},
+                **_where(item),
+            )
         if off.any():
             worst = int(np.argmax(np.where(off, np.abs(total - 1.0), -1.0)))
             yield Finding(
                 f"{label}: {int(off.sum())} of {len(total)} vertices have weights not summing to 1 "
                 f"(worst: vertex {worst}, sum {total[worst]:.4f})",
-                vertex=worst, data={"count": int(off.sum()), "worst_sum": float(total[worst])},
+                vertex=worst,
+                data={"count": int(off.sum()), "worst_sum": float(total[worst])},
                 **_where(item),
-            )  # fmt: skip
+            )
 
 
 def check_negative_weights(context: ValidationContext) -> Iterator[Finding]:
@@ -181,9 +200,10 @@ def check_negative_weights(context: ValidationContext) -> Iterator[Finding]:
             yield Finding(
                 f"{context.primitive_label(item)}: {int(negative.sum())} vertices have negative weights "
                 f"(first: vertex {first}, weight {weights[first].min():.4g})",
-                vertex=first, data={"count": int(negative.sum()), "min_weight": float(weights.min())},
+                vertex=first,
+                data={"count": int(negative.sum()), "min_weight": float(weights.min())},
                 **_where(item),
-            )  # fmt: skip
+            )
 
 
 def check_joint_range(context: ValidationContext) -> Iterator[Finding]:
@@ -199,17 +219,24 @@ def check_joint_range(context: ValidationContext) -> Iterator[Finding]:
         first = int(np.argmax(rows))
         slot = int(np.argmax(weighted[first] if weighted.any() else outside[first]))
         if weighted.any():
-            message = (f"{int(rows.sum())} vertices put weight on joints outside skin {item.skin}'s {count} joints "
-                       f"(first: vertex {first}, joint index {joints[first, slot]}, weight {weights[first, slot]:.4g})")
+            message = (
+                f"{int(rows.sum())} vertices put weight on joints outside skin {item.skin}'s {count} joints "
+                f"(first: vertex {first}, joint index {joints[first, slot]}, weight {weights[first, slot]:.4g})"
+            )
             severity = Severity.ERROR
         else:
-            message = (f"{int(rows.sum())} vertices carry joint indices outside skin {item.skin}'s {count} joints "
-                       f"with zero weight (first: vertex {first}, index {joints[first, slot]})")
+            message = (
+                f"{int(rows.sum())} vertices carry joint indices outside skin {item.skin}'s {count} joints "
+                f"with zero weight (first: vertex {first}, index {joints[first, slot]})"
+            )
             severity = Severity.WARNING
         yield Finding(
-            f"{context.primitive_label(item)}: {message}", severity=severity, vertex=first,
-            data={"count": int(rows.sum()), "joints": count}, **_where(item),
-        )  # fmt: skip
+            f"{context.primitive_label(item)}: {message}",
+            severity=severity,
+            vertex=first,
+            data={"count": int(rows.sum()), "joints": count},
+            **_where(item),
+        )
 
 
 def check_influence_count(context: ValidationContext) -> Iterator[Finding]:
@@ -228,10 +255,14 @@ def check_influence_count(context: ValidationContext) -> Iterator[Finding]:
             f"more than {COMPENSATED_INFLUENCES} influences (up to {int(used.max())}); the compensation reads the top "
             f"{COMPENSATED_INFLUENCES} only (largest weight left out: {ignored[first]:.3f} at vertex {first})",
             vertex=first,
-            data={"count": int(many.sum()), "share": float(many.mean()), "max_influences": int(used.max()),
-                  "max_ignored_weight": float(ignored[first])},
+            data={
+                "count": int(many.sum()),
+                "share": float(many.mean()),
+                "max_influences": int(used.max()),
+                "max_ignored_weight": float(ignored[first]),
+            },
             **_where(item),
-        )  # fmt: skip
+        )
 
 
 def check_weight_smoothness(context: ValidationContext) -> Iterator[Finding]:
@@ -266,10 +297,15 @@ def check_weight_smoothness(context: ValidationContext) -> Iterator[Finding]:
             f"than {SHARP_EDGE_CHANGE:.0%} of the weight to other joints, over {SEAM_STEEPNESS:g}x steeper than the "
             f"paper's weight profile (worst: vertices {a}-{b}, {change[worst]:.0%})",
             vertex=a,
-            data={"count": int(seam.sum()), "edges": len(edges), "share": float(seam.mean()),
-                  "worst_edge": [a, b], "worst_change": float(change[worst])},
+            data={
+                "count": int(seam.sum()),
+                "edges": len(edges),
+                "share": float(seam.mean()),
+                "worst_edge": [a, b],
+                "worst_change": float(change[worst]),
+            },
             **_where(item),
-        )  # fmt: skip
+        )
 
 
 def mesh_edges(triangles: np.ndarray) -> np.ndarray:
@@ -337,9 +373,10 @@ def check_nearest_bone(context: ValidationContext) -> Iterator[Finding]:
             f"{context.primitive_label(item)}: for {int(breaks.sum())} of {int(blended.sum())} blended vertices "
             f"({share:.0%}) the top-weighted joint is not the nearest bone (most often top {names[common_top]!r}, "
             f"nearest {names[common_nearest]!r}; first: vertex {first})",
-            vertex=first, data={"count": int(breaks.sum()), "blended": int(blended.sum()), "share": float(share)},
+            vertex=first,
+            data={"count": int(breaks.sum()), "blended": int(blended.sum()), "share": float(share)},
             **_where(item),
-        )  # fmt: skip
+        )
 
 
 def check_rigid_binding(context: ValidationContext) -> Iterator[Finding]:
@@ -351,8 +388,9 @@ def check_rigid_binding(context: ValidationContext) -> Iterator[Finding]:
             yield Finding(
                 f"{context.primitive_label(item)}: {single.mean():.0%} of its {len(single)} vertices follow a single "
                 f"joint; DQS and its compensation equal linear skinning there",
-                data={"share": float(single.mean())}, **_where(item),
-            )  # fmt: skip
+                data={"share": float(single.mean())},
+                **_where(item),
+            )
 
 
 def _top_joints(joints: np.ndarray, weights: np.ndarray, count: int) -> np.ndarray:
@@ -386,9 +424,14 @@ def _segments(context: ValidationContext, item: SkinnedPrimitive) -> tuple[np.nd
     count = len(context.asset.skins[item.skin].joints)
     positions = np.asarray(item.primitive.positions, dtype=np.float64)
     usable = np.where((joints >= 0) & (joints < count), joints, 0)
-    starts, ends, owners = bone_segments(positions, usable, np.where(usable == joints, weights, 0.0),
-                                         context.bind_globals(item.skin), context.joint_parents(item.skin),
-                                         context.axis)
+    starts, ends, owners = bone_segments(
+        positions,
+        usable,
+        np.where(usable == joints, weights, 0.0),
+        context.bind_globals(item.skin),
+        context.joint_parents(item.skin),
+        context.axis,
+    )
     order = np.argsort(owners, kind="stable")  # ties between joints go to the lower joint index
     return starts[order], ends[order], owners[order]
 
@@ -409,8 +452,10 @@ def _pairs_beyond_ceiling(context: ValidationContext, item: SkinnedPrimitive, co
         f"{context.primitive_label(item)}: not checked: its {item.primitive.vertex_count:,} vertices and "
         f"{pairs // max(item.primitive.vertex_count, 1):,} bone segments make {pairs:,} distances, more than the "
         f"{MAX_BONE_PAIRS:,} {code} measures",
-        severity=Severity.WARNING, data={"pairs": pairs, "ceiling": MAX_BONE_PAIRS, "skipped": True}, **_where(item),
-    )  # fmt: skip
+        severity=Severity.WARNING,
+        data={"pairs": pairs, "ceiling": MAX_BONE_PAIRS, "skipped": True},
+        **_where(item),
+    )
 
 
 def nearest_bones(context: ValidationContext, item: SkinnedPrimitive) -> NearestBones:
@@ -530,9 +575,13 @@ def check_animated_scale(context: ValidationContext) -> Iterator[Finding]:
             yield Finding(
                 f"animation {a}{title} scales {relevant[channel.node]} non-uniformly at {int(uneven.sum())} of "
                 f"{len(keys)} keys (first at {float(channel.times[k]):.3f} s: ({value}))",
-                animation=a, channel=c, node=channel.node, name=context.node_name(channel.node),
-                time=float(channel.times[k]), data={"keys": int(uneven.sum())},
-            )  # fmt: skip
+                animation=a,
+                channel=c,
+                node=channel.node,
+                name=context.node_name(channel.node),
+                time=float(channel.times[k]),
+                data={"keys": int(uneven.sum())},
+            )
 
 
 def _joints_and_ancestors(context: ValidationContext) -> dict[int, str]:
@@ -570,8 +619,12 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
             node = int(skin.joints[j])
             yield Finding(
                 f"{context.joint_label(s, int(j))}: the inverse bind matrix is singular",
-                severity=Severity.ERROR, skin=s, joint=int(j), node=node, name=context.node_name(node),
-            )  # fmt: skip
+                severity=Severity.ERROR,
+                skin=s,
+                joint=int(j),
+                node=node,
+                name=context.node_name(node),
+            )
         if len(skin.joints) == 0:
             continue
         rest = context.joint_rest_globals(s) @ inverse_bind
@@ -594,10 +647,17 @@ def _bind_pose_findings(context: ValidationContext, s: int, deviation: np.ndarra
             f"{context.joint_label(s, int(j))}: the inverse bind matrix does not match the rest pose (at rest the "
             f"joint moves {moved} by up to {deviation[j] * metres:.3g} m, {share:.1%} of the model size, "
             f"{size * metres:.3g} m; world space, rest pose)",
-            skin=s, joint=int(j), node=node, name=context.node_name(node),
-            data={"deviation_share": share, "deviation_m": float(deviation[j] * metres),
-                  "model_size_m": float(size * metres), "space": "world, rest pose"},
-        )  # fmt: skip
+            skin=s,
+            joint=int(j),
+            node=node,
+            name=context.node_name(node),
+            data={
+                "deviation_share": share,
+                "deviation_m": float(deviation[j] * metres),
+                "model_size_m": float(size * metres),
+                "space": "world, rest pose",
+            },
+        )
 
 
 def _bound_joints(context: ValidationContext, skin: int) -> np.ndarray:
@@ -666,7 +726,7 @@ def check_common_root(context: ValidationContext) -> Iterator[Finding]:
     """DQ012: a skin's joints share one root, and the skin's ``skeleton`` node is an ancestor of all of them."""
     nodes = context.asset.nodes
     parents = np.asarray(nodes.parents, dtype=np.int64)
-    context.node_depth  # raises InputError on a cycle
+    _ = context.node_depth  # raises InputError on a cycle
     top = nearest_ancestor_in(parents, parents < 0)  # the root each node hangs under (itself for a root)
     top = np.where(parents < 0, np.arange(len(parents)), top)
     for s, skin in enumerate(context.asset.skins):
@@ -679,8 +739,11 @@ def check_common_root(context: ValidationContext) -> Iterator[Finding]:
             yield Finding(
                 f"skin {s}: its joints have no common root: {context.joint_label(s, int(j))} hangs under root "
                 f"{context.node_name(int(top[joints[j]]))!r}, the others under {context.node_name(main)!r}",
-                skin=s, joint=int(j), node=int(joints[j]), name=context.node_name(int(joints[j])),
-            )  # fmt: skip
+                skin=s,
+                joint=int(j),
+                node=int(joints[j]),
+                name=context.node_name(int(joints[j])),
+            )
         if skin.skeleton is not None:
             yield from _skeleton_root_findings(context, s, joints, parents)
 
@@ -697,8 +760,11 @@ def _skeleton_root_findings(context: ValidationContext, s: int, joints: np.ndarr
         yield Finding(
             f"skin {s}: its skeleton root {context.node_name(skeleton)!r} (node {skeleton}) is not an ancestor of "
             f"{context.joint_label(s, int(j))}",
-            skin=s, joint=int(j), node=int(joints[j]), name=context.node_name(int(joints[j])),
-        )  # fmt: skip
+            skin=s,
+            joint=int(j),
+            node=int(joints[j]),
+            name=context.node_name(int(joints[j])),
+        )
 
 
 def check_duplicate_joints(context: ValidationContext) -> Iterator[Finding]:
@@ -709,60 +775,142 @@ def check_duplicate_joints(context: ValidationContext) -> Iterator[Finding]:
         for node, j, n in zip(unique[counts > 1], first[counts > 1], counts[counts > 1]):
             yield Finding(
                 f"skin {s}: node {int(node)} {context.node_name(int(node))!r} is listed {int(n)} times as a joint",
-                skin=s, joint=int(j), node=int(node), name=context.node_name(int(node)),
-            )  # fmt: skip
+                skin=s,
+                joint=int(j),
+                node=int(node),
+                name=context.node_name(int(node)),
+            )
 
 
 BUILTIN_RULES: tuple[Rule, ...] = (
-    Rule("DQ001", "joint-depth-order", Severity.ERROR,
-         "joints are not in depth order (a joint farther from the root must have the larger index)",
-         REORDER_FIX, check_depth_order,
-         "The paper's compensation picks its sign from the joint indices: the joint farther from the root must have "
-         "the larger index. dqtool's own dqs-bc derives that order from the hierarchy, but runtimes that implement "
-         "the paper on the GPU read the indices as stored. Checked as depth order within each skin (ties in any "
-         "order). Not checked with --order parents-first."),
-    Rule("DQ002", "parent-before-child", Severity.ERROR, "a joint comes before its parent joint",
-         "dqtool reorder ASSET -o OUT (--order parents-first is enough for this rule)", check_parents_first,
-         "Parents before children is the weaker order the compensation strictly needs for parent/child pairs."),
-    Rule("DQ003", "limb-axis", Severity.ERROR, "a joint's limb axis does not run toward its child",
-         "dqtool align ASSET -o OUT --axis AXIS", check_limb_axis,
-         "The compensation needs one signed local axis that runs from every joint toward its child. A joint with "
-         "several children passes when the axis is within the tolerance of their mean direction or of one child; "
-         "joints without children (leaves) have no limb and are not checked."),
-    Rule("DQ004", "weight-sum", Severity.WARNING, "a vertex's weights do not sum to 1",
-         "renormalise the weights in the DCC tool (Blender: Weights > Normalize All) and re-export; dqtool does not "
-         "change weights", check_weight_sum),
-    Rule("DQ005", "nearest-bone", Severity.WARNING,
-         f"the top-weighted joint is not the nearest bone for over {NEAREST_BONE_MAX_SHARE:.0%} of blended vertices",
-         "repaint the weights so that each vertex's strongest joint is the bone it sits on (or accept a weaker "
-         "compensation there); dqtool does not change weights", check_nearest_bone,
-         "The compensation measures the joint radius to the nearest bone and assumes it belongs to the "
-         "top-weighted joint. Only vertices with two or more influences count: the others are not compensated."),
-    Rule("DQ006", "animated-scale", Severity.WARNING, "an animation scales a joint non-uniformly",
-         "remove the scale keys or bake them into the mesh in the DCC tool; DQS and its compensation are rigid",
-         check_animated_scale),
-    Rule("DQ007", "negative-weight", Severity.ERROR, "a weight is negative",
-         "clean the weights in the DCC tool (Blender: Weights > Clean) and re-export", check_negative_weights),
-    Rule("DQ008", "joint-index-range", Severity.ERROR, "a JOINTS_n index is outside the skin's joints",
-         "re-export the skin so that every JOINTS_n index is a joint of the skin", check_joint_range),
-    Rule("DQ009", "influence-count", Severity.INFO,
-         f"vertices have more influences than the compensation reads (the top {COMPENSATED_INFLUENCES})",
-         f"limit influences to {COMPENSATED_INFLUENCES} in the DCC tool (Blender: Weights > Limit Total) where the "
-         "compensation matters", check_influence_count),
-    Rule("DQ010", "weight-smoothness", Severity.WARNING, "weights jump across mesh edges",
-         "smooth the weights across the seam in the DCC tool (Blender: Weights > Smooth)", check_weight_smoothness,
-         "The paper assumes weights vary smoothly over the surface. An edge is a seam when it hands more than half "
-         "the weight to other joints, more than twice as steeply as the paper's weight profile at that distance "
-         "from the bone."),
-    Rule("DQ011", "bind-pose", Severity.WARNING, "an inverse bind matrix does not match the rest pose",
-         "apply the bind pose as rest pose in the DCC tool and re-export (skinning itself uses the inverse bind "
-         "matrices either way)", check_bind_pose),
-    Rule("DQ012", "common-root", Severity.ERROR, "a skin's joints have no common root, or its skeleton root is not one",
-         "parent every joint under one root (and name it as the skin's skeleton) in the DCC tool and re-export",
-         check_common_root),
-    Rule("DQ013", "duplicate-joint", Severity.ERROR, "a node is listed twice as a joint of one skin",
-         "re-export the skin with each joint once", check_duplicate_joints),
-    Rule("DQ014", "rigid-binding", Severity.INFO, "nearly every vertex follows a single joint",
-         "nothing to repair for skinning; blend the weights over the joints in the DCC tool if the mesh should "
-         "bend smoothly", check_rigid_binding),
-)  # fmt: skip
+    Rule(
+        "DQ001",
+        "joint-depth-order",
+        Severity.ERROR,
+        "joints are not in depth order (a joint farther from the root must have the larger index)",
+        REORDER_FIX,
+        check_depth_order,
+        "The paper's compensation picks its sign from the joint indices: the joint farther from the root must have "
+        "the larger index. dqtool's own dqs-bc derives that order from the hierarchy, but runtimes that implement "
+        "the paper on the GPU read the indices as stored. Checked as depth order within each skin (ties in any "
+        "order). Not checked with --order parents-first.",
+    ),
+    Rule(
+        "DQ002",
+        "parent-before-child",
+        Severity.ERROR,
+        "a joint comes before its parent joint",
+        "dqtool reorder ASSET -o OUT (--order parents-first is enough for this rule)",
+        check_parents_first,
+        "Parents before children is the weaker order the compensation strictly needs for parent/child pairs.",
+    ),
+    Rule(
+        "DQ003",
+        "limb-axis",
+        Severity.ERROR,
+        "a joint's limb axis does not run toward its child",
+        "dqtool align ASSET -o OUT --axis AXIS",
+        check_limb_axis,
+        "The compensation needs one signed local axis that runs from every joint toward its child. A joint with "
+        "several children passes when the axis is within the tolerance of their mean direction or of one child; "
+        "joints without children (leaves) have no limb and are not checked.",
+    ),
+    Rule(
+        "DQ004",
+        "weight-sum",
+        Severity.WARNING,
+        "a vertex's weights do not sum to 1",
+        "renormalise the weights in the DCC tool (Blender: Weights > Normalize All) and re-export; dqtool does not "
+        "change weights",
+        check_weight_sum,
+    ),
+    Rule(
+        "DQ005",
+        "nearest-bone",
+        Severity.WARNING,
+        f"the top-weighted joint is not the nearest bone for over {NEAREST_BONE_MAX_SHARE:.0%} of blended vertices",
+        "repaint the weights so that each vertex's strongest joint is the bone it sits on (or accept a weaker "
+        "compensation there); dqtool does not change weights",
+        check_nearest_bone,
+        "The compensation measures the joint radius to the nearest bone and assumes it belongs to the "
+        "top-weighted joint. Only vertices with two or more influences count: the others are not compensated.",
+    ),
+    Rule(
+        "DQ006",
+        "animated-scale",
+        Severity.WARNING,
+        "an animation scales a joint non-uniformly",
+        "remove the scale keys or bake them into the mesh in the DCC tool; DQS and its compensation are rigid",
+        check_animated_scale,
+    ),
+    Rule(
+        "DQ007",
+        "negative-weight",
+        Severity.ERROR,
+        "a weight is negative",
+        "clean the weights in the DCC tool (Blender: Weights > Clean) and re-export",
+        check_negative_weights,
+    ),
+    Rule(
+        "DQ008",
+        "joint-index-range",
+        Severity.ERROR,
+        "a JOINTS_n index is outside the skin's joints",
+        "re-export the skin so that every JOINTS_n index is a joint of the skin",
+        check_joint_range,
+    ),
+    Rule(
+        "DQ009",
+        "influence-count",
+        Severity.INFO,
+        f"vertices have more influences than the compensation reads (the top {COMPENSATED_INFLUENCES})",
+        f"limit influences to {COMPENSATED_INFLUENCES} in the DCC tool (Blender: Weights > Limit Total) where the "
+        "compensation matters",
+        check_influence_count,
+    ),
+    Rule(
+        "DQ010",
+        "weight-smoothness",
+        Severity.WARNING,
+        "weights jump across mesh edges",
+        "smooth the weights across the seam in the DCC tool (Blender: Weights > Smooth)",
+        check_weight_smoothness,
+        "The paper assumes weights vary smoothly over the surface. An edge is a seam when it hands more than half "
+        "the weight to other joints, more than twice as steeply as the paper's weight profile at that distance "
+        "from the bone.",
+    ),
+    Rule(
+        "DQ011",
+        "bind-pose",
+        Severity.WARNING,
+        "an inverse bind matrix does not match the rest pose",
+        "apply the bind pose as rest pose in the DCC tool and re-export (skinning itself uses the inverse bind "
+        "matrices either way)",
+        check_bind_pose,
+    ),
+    Rule(
+        "DQ012",
+        "common-root",
+        Severity.ERROR,
+        "a skin's joints have no common root, or its skeleton root is not one",
+        "parent every joint under one root (and name it as the skin's skeleton) in the DCC tool and re-export",
+        check_common_root,
+    ),
+    Rule(
+        "DQ013",
+        "duplicate-joint",
+        Severity.ERROR,
+        "a node is listed twice as a joint of one skin",
+        "re-export the skin with each joint once",
+        check_duplicate_joints,
+    ),
+    Rule(
+        "DQ014",
+        "rigid-binding",
+        Severity.INFO,
+        "nearly every vertex follows a single joint",
+        "nothing to repair for skinning; blend the weights over the joints in the DCC tool if the mesh should "
+        "bend smoothly",
+        check_rigid_binding,
+    ),
+)

@@ -38,8 +38,13 @@ def finding_dict(finding: Finding) -> dict[str, Any]:
 
 
 def rule_dict(rule: Rule) -> dict[str, Any]:
-    return {"code": rule.code, "name": rule.name, "severity": str(rule.severity), "summary": rule.summary,
-            "fix": rule.fix}  # fmt: skip
+    return {
+        "code": rule.code,
+        "name": rule.name,
+        "severity": str(rule.severity),
+        "summary": rule.summary,
+        "fix": rule.fix,
+    }
 
 
 def to_json(report: Report) -> dict[str, Any]:
@@ -84,9 +89,13 @@ def to_sarif(report: Report) -> dict[str, Any]:
     run: dict[str, Any] = {
         "tool": {"driver": {"name": "dqtool", "version": report.tool_version, "rules": rules}},
         "results": [_sarif_result(f, index, report.source) for f in report.findings],
-        "properties": {"axis": report.axis, "axisDetected": report.axis_detected, "order": report.order,
-                       "toleranceDeg": report.tolerance_deg},
-    }  # fmt: skip
+        "properties": {
+            "axis": report.axis,
+            "axisDetected": report.axis_detected,
+            "order": report.order,
+            "toleranceDeg": report.tolerance_deg,
+        },
+    }
     if report.source:
         run["artifacts"] = [{"location": {"uri": _uri(report.source)}}]
     return {"$schema": SARIF_SCHEMA, "version": "2.1.0", "runs": [run]}
@@ -131,10 +140,23 @@ def to_junit(report: Report) -> str:
     name = Path(report.source).name if report.source else "asset"
     failed = {f.code for f in report.findings if f.severity == Severity.ERROR}
     total = len(report.rules) + len(report.skipped)
-    suites = ET.Element("testsuites", name="dqtool validate", tests=str(total), failures=str(len(failed)),
-                        errors="0", skipped=str(len(report.skipped)))  # fmt: skip
-    suite = ET.SubElement(suites, "testsuite", name=name, tests=str(total), failures=str(len(failed)), errors="0",
-                          skipped=str(len(report.skipped)))  # fmt: skip
+    suites = ET.Element(
+        "testsuites",
+        name="dqtool validate",
+        tests=str(total),
+        failures=str(len(failed)),
+        errors="0",
+        skipped=str(len(report.skipped)),
+    )
+    suite = ET.SubElement(
+        suites,
+        "testsuite",
+        name=name,
+        tests=str(total),
+        failures=str(len(failed)),
+        errors="0",
+        skipped=str(len(report.skipped)),
+    )
     if report.source:
         suite.set("file", report.source)
     for rule in report.rules:
@@ -142,8 +164,9 @@ def to_junit(report: Report) -> str:
         findings = [f for f in report.findings if f.code == rule.code]
         errors = [f for f in findings if f.severity == Severity.ERROR]
         if errors:
-            failure = ET.SubElement(case, "failure", message=f"{len(errors)} error(s): {errors[0].message}",
-                                    type=rule.code)  # fmt: skip
+            failure = ET.SubElement(
+                case, "failure", message=f"{len(errors)} error(s): {errors[0].message}", type=rule.code
+            )
             failure.text = "\n".join(_line(f) for f in errors)
         others = [f for f in findings if f.severity != Severity.ERROR]
         if others:
@@ -155,8 +178,9 @@ def to_junit(report: Report) -> str:
 
 
 def _testcase(suite: ET.Element, rule: Rule, asset_name: str) -> ET.Element:
-    return ET.SubElement(suite, "testcase", classname=f"dqtool.validate.{asset_name}",
-                         name=f"{rule.code} {rule.name}: {rule.summary}")  # fmt: skip
+    return ET.SubElement(
+        suite, "testcase", classname=f"dqtool.validate.{asset_name}", name=f"{rule.code} {rule.name}: {rule.summary}"
+    )
 
 
 def _line(finding: Finding) -> str:
@@ -175,16 +199,19 @@ def render_text(report: Report, console: Console) -> None:
 
 
 def _summary(report: Report) -> str:
-    counts = ", ".join(f"{report.count(s)} {s}{'s' if report.count(s) != 1 and s != Severity.INFO else ''}"
-                       for s in Severity)  # fmt: skip
+    counts = ", ".join(
+        f"{report.count(s)} {s}{'s' if report.count(s) != 1 and s != Severity.INFO else ''}" for s in Severity
+    )
     axis = report.axis
     if report.axis_detected:
         fit = report.axis_fit.get(report.axis)
         share = f", fits {fit:.0%} of the limbs" if fit is not None else ", no limb to fit"
         axis = f"{report.axis} (detected{share})"
     verdict = "[bold red]FAIL[/]" if report.has_errors else "[bold green]OK[/]"
-    return (f"{verdict} {counts}; {len(report.rules)} rules, limb axis {axis}, order {report.order}, "
-            f"tolerance {report.tolerance_deg:g} deg")  # fmt: skip
+    return (
+        f"{verdict} {counts}; {len(report.rules)} rules, limb axis {axis}, order {report.order}, "
+        f"tolerance {report.tolerance_deg:g} deg"
+    )
 
 
 def render(report: Report, output_format: str) -> str | None:

@@ -12,17 +12,17 @@ limb geometry (which child each joint points at).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from functools import cached_property
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import numpy as np
 
 from ..errors import InputError, UsageError
 from ..model import AXES, Asset, Primitive, hierarchy_depth, model_size
-from ..skinning.limbs import (DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, limb_geometry,  # noqa: F401
-                              normalized)
+from ..skinning.limbs import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, limb_geometry, normalized  # noqa: F401
 
 ORDERS = ("depth", "parents-first")
 # A bone shorter than this share of the model size has no direction (a child sitting on its joint).
@@ -110,7 +110,7 @@ class Rule:
     severity: Severity
     summary: str
     fix: str
-    check: Callable[["ValidationContext"], Iterable[Finding]]
+    check: Callable[[ValidationContext], Iterable[Finding]]
     help: str = ""
 
     def __post_init__(self) -> None:
@@ -195,13 +195,13 @@ class ValidationContext:
         """``(Nn, 4, 4)`` float64 world transforms of every node in the rest pose (node TRS or matrix)."""
         from ..animation import rest_global_matrices
 
-        self.node_depth  # raises InputError on a cycle before composing
+        _ = self.node_depth  # raises InputError on a cycle before composing
         return rest_global_matrices(self.asset)
 
     def joint_parents(self, skin: int) -> np.ndarray:
         """``(J,)`` int64 parent joint index (within the skin) of each joint of skin ``skin``, -1 for its roots."""
         if skin not in self._parents:
-            self.node_depth  # raises InputError on a cycle (joint_parents would loop)
+            _ = self.node_depth  # raises InputError on a cycle (joint_parents would loop)
             self._parents[skin] = self.asset.skins[skin].joint_parents(self.asset.nodes)
         return self._parents[skin]
 

@@ -8,8 +8,8 @@ detected first (:func:`detect_axis`) and the axis rule checks against it.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
-from typing import Iterable
 
 import numpy as np
 
@@ -18,7 +18,6 @@ from ..errors import UsageError
 from ..model import Asset
 from ..skinning.limbs import AUTO_AXIS_ORDER, choose_axis
 from .rules import AXES, DEFAULT_TOLERANCE_DEG, Finding, Rule, Severity, ValidationContext
-
 
 
 @dataclass
@@ -154,8 +153,9 @@ def detect_axis(context: ValidationContext) -> tuple[str, dict[str, float]]:
         ``(axis, fit)``: the axis (``"+y"`` when no joint has a child) and, per candidate, the share of joints
         within the tolerance.
     """
-    return choose_axis({name: _limb_angles(context, np.array(AXES[name])) for name in AUTO_AXIS_ORDER},
-                       context.tolerance_deg)
+    return choose_axis(
+        {name: _limb_angles(context, np.array(AXES[name])) for name in AUTO_AXIS_ORDER}, context.tolerance_deg
+    )
 
 
 def _limb_angles(context: ValidationContext, axis: np.ndarray) -> np.ndarray:

@@ -31,6 +31,7 @@ inverse per vertex-frame, through several (F, N, 3, 4) temporaries)."""
 DECISION_KEY = ("pipeline", "kernels")
 """Key of ``SkinningJob.cache`` holding a task's decision (True: the kernels) for all its jobs."""
 
+
 def choice() -> str:
     value = os.environ.get(ENV, "auto").strip().lower() or "auto"
     return value if value in CHOICES else "auto"
@@ -51,8 +52,7 @@ def kernels():
     return module
 
 
-def use_kernels(vertex_frames: int, cache: dict[Any, Any] | None = None,
-                threshold: int = AUTO_VERTEX_FRAMES) -> bool:
+def use_kernels(vertex_frames: int, cache: dict[Any, Any] | None = None, threshold: int = AUTO_VERTEX_FRAMES) -> bool:
     """Whether a job of ``vertex_frames`` (with its ``SkinningJob.cache``, which may hold its task's decision)
     runs on the compiled kernels."""
     mode = choice()
@@ -76,8 +76,11 @@ def loadable() -> bool:
     except Exception as error:  # any failure of a third-party import: fall back, never stop the command
         import sys
 
-        print(f"dqtool: warning: the compiled kernels are unavailable ({error.__class__.__name__}: {error}); "
-              "skinning on numpy", file=sys.stderr)
+        print(
+            f"dqtool: warning: the compiled kernels are unavailable ({error.__class__.__name__}: {error}); "
+            "skinning on numpy",
+            file=sys.stderr,
+        )
         return False
     return True
 
@@ -102,8 +105,11 @@ def influence_cached(cache: dict[Any, Any], key: Any, inputs: tuple, compute):
     import numpy as np
 
     entry = cache.get(key)
-    if entry is not None and len(entry[0]) == len(inputs) and all(
-            np.array_equal(a, b) for a, b in zip(entry[0], inputs)):
+    if (
+        entry is not None
+        and len(entry[0]) == len(inputs)
+        and all(np.array_equal(a, b) for a, b in zip(entry[0], inputs))
+    ):
         return entry[1]
     value = compute()
     cache[key] = (tuple(inputs), value)

@@ -5,8 +5,9 @@ A method receives a :class:`SkinningJob` for one primitive and a batch of F fram
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 

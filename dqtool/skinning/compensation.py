@@ -114,8 +114,12 @@ def ranked_influences(joints: np.ndarray, weights: np.ndarray) -> tuple[np.ndarr
 
 
 def vertex_factors(
-    w1: np.ndarray, w2: np.ndarray, w3: np.ndarray, radii: np.ndarray,
-    coefficients: tuple[float, float, float], strength: float,
+    w1: np.ndarray,
+    w2: np.ndarray,
+    w3: np.ndarray,
+    radii: np.ndarray,
+    coefficients: tuple[float, float, float],
+    strength: float,
 ) -> np.ndarray:
     """``f(x) · r · (w1 + w2) · (1 - w3 / w2) · s`` per vertex, 0 where ``w2 <= 0``; all ``(N,)`` float64."""
     active = w2 > 0
@@ -143,7 +147,11 @@ def depth_order_rank(joint_parents: np.ndarray) -> np.ndarray:
 
 
 def pair_offsets(
-    rotations: np.ndarray, directions: np.ndarray, first: np.ndarray, second: np.ndarray, rank: np.ndarray,
+    rotations: np.ndarray,
+    directions: np.ndarray,
+    first: np.ndarray,
+    second: np.ndarray,
+    rank: np.ndarray,
 ) -> np.ndarray:
     """Offset direction times ``min(1, 2 sqrt(1 - RQ.w))`` for each joint pair and frame (0 where nothing to do).
 
@@ -162,8 +170,9 @@ def pair_offsets(
     return np.where(active, offset, 0.0)
 
 
-def bend_offsets(relative: np.ndarray, directions: np.ndarray, first: np.ndarray, second: np.ndarray,
-                 rank: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def bend_offsets(
+    relative: np.ndarray, directions: np.ndarray, first: np.ndarray, second: np.ndarray, rank: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Steps 3-6 of method.md section 2 for relative rotations already in the ``w >= 0`` hemisphere.
 
     Args:
@@ -196,8 +205,9 @@ def check_rig(job: SkinningJob) -> None:
             raise InputError(f"{name} must be {shape} to match the skin matrices, got {np.shape(getattr(job, name))}")
 
 
-def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str,
-              compiled: bool | None = None) -> np.ndarray:
+def job_radii(
+    job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str, compiled: bool | None = None
+) -> np.ndarray:
     """``(N,)`` float64: the job's stored radii, or radii computed from its rest pose (``job.rest_positions``; for a
     job without them, its positions, the first frame's when they carry a frame axis), kept in ``job.cache`` for the
     primitive's next frame batch."""
@@ -212,8 +222,9 @@ def job_radii(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: s
         positions = np.asarray(job.positions if job.rest_positions is None else job.rest_positions, np.float64)
         if positions.ndim == 3:
             positions = positions[0]
-        job.cache[key] = joint_radii(positions, joints, weights, job.rest_globals, job.joint_parents, axis=axis,
-                                     compiled=compiled)
+        job.cache[key] = joint_radii(
+            positions, joints, weights, job.rest_globals, job.joint_parents, axis=axis, compiled=compiled
+        )
     return job.cache[key]
 
 
@@ -233,9 +244,15 @@ class Compensation:
         directions: ``(3, F, P)`` float64 per pair and frame: ``v_off · min(1, 2 sqrt(1 - RQ.w))``.
     """
 
-    def __init__(self, job: SkinningJob, strength: float = 1.0,
-                 polynomial: str | tuple[float, float] = "paper", axis: str = "+y",
-                 rotations: np.ndarray | None = None, influences: tuple[np.ndarray, np.ndarray] | None = None):
+    def __init__(
+        self,
+        job: SkinningJob,
+        strength: float = 1.0,
+        polynomial: str | tuple[float, float] = "paper",
+        axis: str = "+y",
+        rotations: np.ndarray | None = None,
+        influences: tuple[np.ndarray, np.ndarray] | None = None,
+    ):
         coefficients = polynomial_coefficients(polynomial)
         joints, weights = influences or job_influences(job)
         check_rig(job)
@@ -244,8 +261,11 @@ class Compensation:
         radii = job_radii(job, joints, weights, axis, compiled)
         key = ("compensation set-up", coefficients, float(strength), joint_count)
         self.factors, pairs, self.pair_of_vertex = accel.influence_cached(  # once per bake
-            job.cache, key, (joints, weights, radii),
-            lambda: _vertex_setup(joints, weights, radii, coefficients, float(strength), joint_count, compiled))
+            job.cache,
+            key,
+            (joints, weights, radii),
+            lambda: _vertex_setup(joints, weights, radii, coefficients, float(strength), joint_count, compiled),
+        )
         first, second = np.divmod(pairs, joint_count)
         if rotations is None:
             rotations = dualquat.from_matrices(np.asarray(job.skin_matrices, dtype=np.float64))[0][..., :4]
@@ -254,9 +274,17 @@ class Compensation:
         if compiled:  # (F, P, 3) as the kernel reads it; the numpy path's (3, F, P) on demand
             kernels = accel.kernels()
             self._kernel_directions = np.empty((len(rotations), len(pairs), 3))
-            kernels.run(kernels.pair_offsets_kernel, len(pairs), np.ascontiguousarray(rotations, np.float64),
-                        np.ascontiguousarray(directions), np.ascontiguousarray(first), np.ascontiguousarray(second),
-                        np.ascontiguousarray(rank), AXIS_EPSILON, self._kernel_directions)
+            kernels.run(
+                kernels.pair_offsets_kernel,
+                len(pairs),
+                np.ascontiguousarray(rotations, np.float64),
+                np.ascontiguousarray(directions),
+                np.ascontiguousarray(first),
+                np.ascontiguousarray(second),
+                np.ascontiguousarray(rank),
+                AXIS_EPSILON,
+                self._kernel_directions,
+            )
             self._directions = None
         else:
             offsets = pair_offsets(rotations, directions, first, second, rank)
@@ -280,8 +308,11 @@ class Compensation:
         """``(pair_of_vertex (N,) int64, directions (F, P, 3), factors (N,))`` contiguous, for the compiled dqs."""
         if self._kernel_directions is None:
             self._kernel_directions = np.ascontiguousarray(self._directions.transpose(1, 2, 0))
-        return (np.ascontiguousarray(self.pair_of_vertex, dtype=np.int64), self._kernel_directions,
-                np.ascontiguousarray(self.factors, dtype=np.float64))
+        return (
+            np.ascontiguousarray(self.pair_of_vertex, dtype=np.int64),
+            self._kernel_directions,
+            np.ascontiguousarray(self.factors, dtype=np.float64),
+        )
 
     def stats(self) -> dict[str, Any]:
         """``compensated_vertices`` (non-zero factor) and ``max_offset`` (largest offset length, world units)."""
@@ -301,9 +332,19 @@ def _vertex_setup(joints, weights, radii, coefficients, strength, joint_count, c
         kernels, n = accel.kernels(), len(joints)
         used = np.zeros(joint_count * joint_count, np.int8)
         factors, codes = np.empty(n), np.empty(n, np.int64)
-        kernels.run(kernels.ranked_kernel, n, np.ascontiguousarray(joints), np.ascontiguousarray(weights),
-                    np.ascontiguousarray(radii, np.float64), *coefficients, strength, joint_count, factors, codes,
-                    used)
+        kernels.run(
+            kernels.ranked_kernel,
+            n,
+            np.ascontiguousarray(joints),
+            np.ascontiguousarray(weights),
+            np.ascontiguousarray(radii, np.float64),
+            *coefficients,
+            strength,
+            joint_count,
+            factors,
+            codes,
+            used,
+        )
         present = used.astype(bool)
         pairs = np.flatnonzero(present)
         return factors, pairs, (np.cumsum(present, dtype=np.int64) - 1)[codes]
@@ -327,8 +368,9 @@ def uncompensated(job: SkinningJob, axis_stats: dict[str, Any]) -> Deformed:
     return deformed
 
 
-def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[float, float] = "paper",
-           axis: str = "+y") -> Deformed:
+def dqs_bc(
+    job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[float, float] = "paper", axis: str = "+y"
+) -> Deformed:
     """DQS plus the bulge compensation; ``strength == 0`` returns plain :func:`dqs` untouched.
 
     Args:
@@ -353,8 +395,12 @@ def dqs_bc(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[floa
 COMPENSATION_PARAMS = (
     Param("strength", 1.0, "compensation strength s (0 gives plain dqs)", float),
     Param("polynomial", "paper", "bulge polynomial: paper, fit, errata or custom 'c1,c2'", parse_polynomial),
-    Param("axis", "auto", "signed local limb axis (joint toward child): +x -x +y -y +z -z, or auto (detected "
-          "per skin)", check_axis),
+    Param(
+        "axis",
+        "auto",
+        "signed local limb axis (joint toward child): +x -x +y -y +z -z, or auto (detected per skin)",
+        check_axis,
+    ),
 )
 """The options every method built on this compensation takes (``dqs-bc``, ``dqs-bcx``)."""
 

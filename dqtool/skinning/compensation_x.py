@@ -42,8 +42,6 @@ from .compensation import (
     AXIS_EPSILON,
     COMPENSATION_PARAMS,
     bend_offsets,
-    resolved_axis,
-    uncompensated,
     check_rig,
     checked_strength,
     depth_order_rank,
@@ -51,6 +49,8 @@ from .compensation import (
     limb_directions,
     polynomial_coefficients,
     ranked_influences,
+    resolved_axis,
+    uncompensated,
     vertex_factors,
 )
 from .dqs import dqs, joint_dual_quaternions
@@ -150,8 +150,17 @@ class PairFrames:
         linear: ``(F, P, 3, 3)`` the parent's skinning 3x3; joint_bind: ``(F, P, 3)`` child joint in bind space.
     """
 
-    def __init__(self, job: SkinningJob, split, first: np.ndarray, second: np.ndarray, rank: np.ndarray,
-                 ancestors: np.ndarray, axis: np.ndarray, twist: bool):
+    def __init__(
+        self,
+        job: SkinningJob,
+        split,
+        first: np.ndarray,
+        second: np.ndarray,
+        rank: np.ndarray,
+        ancestors: np.ndarray,
+        axis: np.ndarray,
+        twist: bool,
+    ):
         rotations = split[0][..., :4]
         directions = limb_directions(job.joint_globals, axis)
         deeper = rank[first] > rank[second]
@@ -190,9 +199,17 @@ class GroupedCompensation:
         split: ``joint_dual_quaternions(job.skin_matrices)`` when the caller has it.
     """
 
-    def __init__(self, job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[float, float] = "paper",
-                 axis: str = "+y", group_low: float = GROUP_LOW, group_high: float = GROUP_HIGH,
-                 twist: bool = True, split=None):
+    def __init__(
+        self,
+        job: SkinningJob,
+        strength: float = 1.0,
+        polynomial: str | tuple[float, float] = "paper",
+        axis: str = "+y",
+        group_low: float = GROUP_LOW,
+        group_high: float = GROUP_HIGH,
+        twist: bool = True,
+        split=None,
+    ):
         coefficients = polynomial_coefficients(polynomial)
         joints, weights = job_influences(job)
         check_rig(job)
@@ -216,8 +233,12 @@ class GroupedCompensation:
         for a in range(k):
             for b in range(k):
                 if a != b:
-                    ok = ((sw[:, a] > 0) & (sw[:, b] > 0) & ancestors[sj[:, a], sj[:, b]]
-                          & (depth[sj[:, b]] > link_depth[:, a]))
+                    ok = (
+                        (sw[:, a] > 0)
+                        & (sw[:, b] > 0)
+                        & ancestors[sj[:, a], sj[:, b]]
+                        & (depth[sj[:, b]] > link_depth[:, a])
+                    )
                     link[ok, a] = b
                     link_depth[ok, a] = depth[sj[ok, b]]
         has_link = link >= 0
@@ -246,7 +267,7 @@ class GroupedCompensation:
                 root = np.where(merged[root] & (up >= 0), up, root)
             group_weights = np.zeros((len(candidates), k))
             for s in range(k):
-                group_weights += np.where(root[:, s:s + 1] == slots[None, :], cw[:, s:s + 1], 0.0)
+                group_weights += np.where(root[:, s : s + 1] == slots[None, :], cw[:, s : s + 1], 0.0)
             group_weights = np.where(root == slots[None, :], group_weights, 0.0)
             g1, g2, w1, w2, w3 = ranked_influences(cj, group_weights)
             factor = vertex_factors(w1, w2, w3, radii[candidates], coefficients, strength)
@@ -259,10 +280,17 @@ class GroupedCompensation:
                 continue
             where = np.full(n, -1, dtype=np.int64)
             where[candidates[keep]] = np.arange(len(keep))
-            self.groupings.append({
-                "merged": merged, "where": where, "vertices": candidates[keep], "factor": factor[keep],
-                "confidence": confidence[keep], "share": share[keep], "pair": g1[keep] * joint_count + g2[keep],
-            })
+            self.groupings.append(
+                {
+                    "merged": merged,
+                    "where": where,
+                    "vertices": candidates[keep],
+                    "factor": factor[keep],
+                    "confidence": confidence[keep],
+                    "share": share[keep],
+                    "pair": g1[keep] * joint_count + g2[keep],
+                }
+            )
             all_pairs.append(g1[keep] * joint_count + g2[keep])
         pairs = np.unique(np.concatenate(all_pairs)) if all_pairs else np.zeros(0, dtype=np.int64)
         for grouping in self.groupings:
@@ -302,14 +330,20 @@ class GroupedCompensation:
             if self.twist:
                 corrected = pairs.corrected[frames][:, pair]
                 if corrected.any():
-                    p = positions[vertex_ids[inside]] if positions.ndim == 2 else \
-                        positions[frames][:, vertex_ids[inside]]
-                    arm = np.einsum("fnab,fnb->fna", pairs.linear[frames][:, pair],
-                                    p - pairs.joint_bind[frames][:, pair])
+                    p = (
+                        positions[vertex_ids[inside]]
+                        if positions.ndim == 2
+                        else positions[frames][:, vertex_ids[inside]]
+                    )
+                    arm = np.einsum(
+                        "fnab,fnb->fna", pairs.linear[frames][:, pair], p - pairs.joint_bind[frames][:, pair]
+                    )
                     t = np.broadcast_to(grouping["share"][entry], probability.shape)
                     dqs_blend = blend_from_identity(pairs.relative[frames][:, pair], t)
-                    factored = quat.multiply(blend_from_identity(pairs.swing[frames][:, pair], t),
-                                             blend_from_identity(pairs.twist[frames][:, pair], t))
+                    factored = quat.multiply(
+                        blend_from_identity(pairs.swing[frames][:, pair], t),
+                        blend_from_identity(pairs.twist[frames][:, pair], t),
+                    )
                     delta = quat.rotate(factored, arm) - quat.rotate(dqs_blend, arm)
                     weight = np.where(corrected, probability * grouping["confidence"][entry], 0.0)
                     term += delta * weight[..., None]
@@ -324,9 +358,15 @@ class GroupedCompensation:
         return {"compensated_vertices": int(self.compensated.sum()), "max_offset": self.max_offset}
 
 
-def dqs_bcx(job: SkinningJob, strength: float = 1.0, polynomial: str | tuple[float, float] = "paper",
-            axis: str = "+y", group_low: float = GROUP_LOW, group_high: float = GROUP_HIGH,
-            twist: bool = True) -> Deformed:
+def dqs_bcx(
+    job: SkinningJob,
+    strength: float = 1.0,
+    polynomial: str | tuple[float, float] = "paper",
+    axis: str = "+y",
+    group_low: float = GROUP_LOW,
+    group_high: float = GROUP_HIGH,
+    twist: bool = True,
+) -> Deformed:
     """DQS plus the extended compensation; ``strength == 0`` returns plain :func:`dqs` untouched.
 
     Returns:
@@ -368,16 +408,32 @@ class ExtendedCompensatedDqs:
     """The ``dqs-bcx`` method."""
 
     name = "dqs-bcx"
-    description = ("dqs-bc extended past the paper's limits: soft rigid groups of bones and a swing-twist "
-                   "aware offset (docs/compensation-beyond.md).")
+    description = (
+        "dqs-bc extended past the paper's limits: soft rigid groups of bones and a swing-twist "
+        "aware offset (docs/compensation-beyond.md)."
+    )
     params = (
         *COMPENSATION_PARAMS,
-        Param("group_low", GROUP_LOW, "degrees of relative rotation below which a bone and its nearest weighted "
-              "ancestor move as one rigid group (weights summed)", parse_angle),
-        Param("group_high", GROUP_HIGH, "degrees above which they are separate bones (smooth in between; equal "
-              "to group_low for a hard switch)", parse_angle),
-        Param("twist", "on", "on: swing-twist split of the relative rotation (bend offset from the swing, "
-              "DQS's blend of the twist corrected); off: the paper's RQ", parse_switch),
+        Param(
+            "group_low",
+            GROUP_LOW,
+            "degrees of relative rotation below which a bone and its nearest weighted "
+            "ancestor move as one rigid group (weights summed)",
+            parse_angle,
+        ),
+        Param(
+            "group_high",
+            GROUP_HIGH,
+            "degrees above which they are separate bones (smooth in between; equal to group_low for a hard switch)",
+            parse_angle,
+        ),
+        Param(
+            "twist",
+            "on",
+            "on: swing-twist split of the relative rotation (bend offset from the swing, "
+            "DQS's blend of the twist corrected); off: the paper's RQ",
+            parse_switch,
+        ),
     )
 
     def deform(self, job: SkinningJob, **options: Any) -> Deformed:

@@ -16,7 +16,8 @@ pivot.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -133,8 +134,9 @@ def dqs(
 
     compiled_offsets = offsets is None or hasattr(offsets, "kernel_arrays")
     if compiled_offsets and accel.use_kernels(frames * len(joints), job.cache):
-        pivot = accel.influence_cached(job.cache, ("dqs pivot",), (joints, weights),
-                                       lambda: _compiled_top_joint(joints, weights))
+        pivot = accel.influence_cached(
+            job.cache, ("dqs pivot",), (joints, weights), lambda: _compiled_top_joint(joints, weights)
+        )
         return _dqs_compiled(job, joints, weights, pivot, dq, stretch, frame_has_stretch, offsets)
     pivot = top_joint(joints, weights)
     keys = pivot[:, None] * joint_count + joints
@@ -144,12 +146,14 @@ def dqs(
         scaled = frame_has_stretch[fr]
         any_stretch = bool(scaled.any())
         for block in blocks:
-            table = _block_table(dq_table[:, fr], stretch_table[:, fr] if any_stretch else None, block.columns,
-                                 joint_count)
+            table = _block_table(
+                dq_table[:, fr], stretch_table[:, fr] if any_stretch else None, block.columns, joint_count
+            )
             b = blend(table, block.dense_weights())
             extra = None if offsets is None else offsets(fr, block.vertices)
-            _skin_block(job, fr, block.vertices, b, scaled if any_stretch else None, extra, positions, normals,
-                        tangents)
+            _skin_block(
+                job, fr, block.vertices, b, scaled if any_stretch else None, extra, positions, normals, tangents
+            )
     _keep_unweighted_in_place(job, ~(weights != 0).any(axis=1), positions, normals, tangents)
     return Deformed(positions, normals, tangents)
 
@@ -157,8 +161,9 @@ def dqs(
 def _compiled_top_joint(joints, weights):
     pivot = np.empty(len(joints), np.int64)
     kernels = accel.kernels()
-    kernels.run(kernels.top_joint_kernel, len(joints), np.ascontiguousarray(joints), np.ascontiguousarray(weights),
-                pivot)
+    kernels.run(
+        kernels.top_joint_kernel, len(joints), np.ascontiguousarray(joints), np.ascontiguousarray(weights), pivot
+    )
     return pivot
 
 
@@ -172,11 +177,23 @@ def _dqs_compiled(job, joints, weights, pivot, dq, stretch, frame_has_stretch, o
     else:
         pair_of_vertex, directions, factors = offsets.kernel_arrays()
     kernels.run(
-        kernels.dqs_kernel, len(joints), as_frames(job.positions), as_frames(job.normals), as_frames(job.tangents),
-        np.ascontiguousarray(joints), np.ascontiguousarray(weights), np.ascontiguousarray(pivot),
-        np.ascontiguousarray(dq), np.ascontiguousarray(upper), np.ascontiguousarray(frame_has_stretch),
-        pair_of_vertex, directions, factors,
-        positions, as_frames(normals), as_frames(tangents),
+        kernels.dqs_kernel,
+        len(joints),
+        as_frames(job.positions),
+        as_frames(job.normals),
+        as_frames(job.tangents),
+        np.ascontiguousarray(joints),
+        np.ascontiguousarray(weights),
+        np.ascontiguousarray(pivot),
+        np.ascontiguousarray(dq),
+        np.ascontiguousarray(upper),
+        np.ascontiguousarray(frame_has_stretch),
+        pair_of_vertex,
+        directions,
+        factors,
+        positions,
+        as_frames(normals),
+        as_frames(tangents),
     )
     return Deformed(positions, normals, tangents)
 

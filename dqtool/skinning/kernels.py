@@ -78,8 +78,25 @@ def _normalize_into(out, f, v, x, y, z):
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
-def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivots, dq, stretch, frame_stretch,
-               pair_of_vertex, directions, factors, out_p, out_n, out_t):
+def dqs_kernel(
+    start,
+    stop,
+    positions,
+    normals,
+    tangents,
+    joints,
+    weights,
+    pivots,
+    dq,
+    stretch,
+    frame_stretch,
+    pair_of_vertex,
+    directions,
+    factors,
+    out_p,
+    out_n,
+    out_t,
+):
     """Dual quaternion skinning (+ compensation offsets) of every vertex and frame.
 
     Args:
@@ -221,10 +238,14 @@ def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivot
                         ny = my / length
                         nz = mz / length
                     d = 2.0 * (ux * nx + uy * ny + uz * nz)
-                    _normalize_into(out_n, f, v,
-                                    cq * nx + d * ux + w2 * (uy * nz - uz * ny),
-                                    cq * ny + d * uy + w2 * (uz * nx - ux * nz),
-                                    cq * nz + d * uz + w2 * (ux * ny - uy * nx))
+                    _normalize_into(
+                        out_n,
+                        f,
+                        v,
+                        cq * nx + d * ux + w2 * (uy * nz - uz * ny),
+                        cq * ny + d * uy + w2 * (uz * nx - ux * nz),
+                        cq * nz + d * uz + w2 * (ux * ny - uy * nx),
+                    )
                 if has_t:
                     tx = tangents[ft, v, 0]
                     ty = tangents[ft, v, 1]
@@ -237,10 +258,14 @@ def dqs_kernel(start, stop, positions, normals, tangents, joints, weights, pivot
                         ty = my
                         tz = mz
                     d = 2.0 * (ux * tx + uy * ty + uz * tz)
-                    _normalize_into(out_t, f, v,
-                                    cq * tx + d * ux + w2 * (uy * tz - uz * ty),
-                                    cq * ty + d * uy + w2 * (uz * tx - ux * tz),
-                                    cq * tz + d * uz + w2 * (ux * ty - uy * tx))
+                    _normalize_into(
+                        out_t,
+                        f,
+                        v,
+                        cq * tx + d * ux + w2 * (uy * tz - uz * ty),
+                        cq * ty + d * uy + w2 * (uz * tx - ux * tz),
+                        cq * tz + d * uz + w2 * (ux * ty - uy * tx),
+                    )
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
@@ -295,14 +320,26 @@ def lbs_kernel(start, stop, positions, normals, tangents, joints, weights, rows,
                     nx = normals[fn, v, 0]
                     ny = normals[fn, v, 1]
                     nz = normals[fn, v, 2]
-                    _normalize_into(out_n, f, v, c[0] * nx + c[1] * ny + c[2] * nz,
-                                    c[3] * nx + c[4] * ny + c[5] * nz, c[6] * nx + c[7] * ny + c[8] * nz)
+                    _normalize_into(
+                        out_n,
+                        f,
+                        v,
+                        c[0] * nx + c[1] * ny + c[2] * nz,
+                        c[3] * nx + c[4] * ny + c[5] * nz,
+                        c[6] * nx + c[7] * ny + c[8] * nz,
+                    )
                 if has_t:
                     tx = tangents[ft, v, 0]
                     ty = tangents[ft, v, 1]
                     tz = tangents[ft, v, 2]
-                    _normalize_into(out_t, f, v, a[0] * tx + a[1] * ty + a[2] * tz,
-                                    a[4] * tx + a[5] * ty + a[6] * tz, a[8] * tx + a[9] * ty + a[10] * tz)
+                    _normalize_into(
+                        out_t,
+                        f,
+                        v,
+                        a[0] * tx + a[1] * ty + a[2] * tz,
+                        a[4] * tx + a[5] * ty + a[6] * tz,
+                        a[8] * tx + a[9] * ty + a[10] * tz,
+                    )
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
@@ -322,8 +359,7 @@ def top_joint_kernel(start, stop, joints, weights, out):
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
-def ranked_kernel(start, stop, joints, weights, radii, c1, c2, c3, strength, joint_count, factors, codes,
-                  pair_codes):
+def ranked_kernel(start, stop, joints, weights, radii, c1, c2, c3, strength, joint_count, factors, codes, pair_codes):
     """Per vertex the compensation's set-up, as ``compensation.ranked_influences`` and ``vertex_factors``.
 
     Fills ``factors`` ``(N,)`` float64 and ``codes`` ``(N,)`` int64 (pair code i1·J + i2); ``pair_codes`` is an
@@ -375,9 +411,11 @@ def leaf_reach_kernel(positions, dominant, slot, heads, directions, length):
     for v in range(positions.shape[0]):
         leaf = slot[dominant[v]]
         if leaf >= 0:
-            reach = ((positions[v, 0] - heads[leaf, 0]) * directions[leaf, 0]
-                     + (positions[v, 1] - heads[leaf, 1]) * directions[leaf, 1]
-                     + (positions[v, 2] - heads[leaf, 2]) * directions[leaf, 2])
+            reach = (
+                (positions[v, 0] - heads[leaf, 0]) * directions[leaf, 0]
+                + (positions[v, 1] - heads[leaf, 1]) * directions[leaf, 1]
+                + (positions[v, 2] - heads[leaf, 2]) * directions[leaf, 2]
+            )
             if reach > length[leaf]:
                 length[leaf] = reach
 
@@ -431,8 +469,23 @@ def segment_distance_kernel(start, stop, points, segments, out):
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
-def corrective_kernel(start, stop, joints, weights, rows, normal_rows, base, base_normals, posed, posed_normals,
-                      position_floor, ill_conditioned, out_p, out_n, bad):
+def corrective_kernel(
+    start,
+    stop,
+    joints,
+    weights,
+    rows,
+    normal_rows,
+    base,
+    base_normals,
+    posed,
+    posed_normals,
+    position_floor,
+    ill_conditioned,
+    out_p,
+    out_n,
+    bad,
+):
     """Corrective morph deltas (``dqtool.bake.morph.corrective_deltas``): the bind-space offsets that make linear
     skinning of ``base + delta`` land on ``posed``.
 
@@ -543,8 +596,9 @@ def _inverse3(m00, m01, m02, m10, m11, m12, m20, m21, m22, ill_conditioned, inv)
     c2y = m02 * m10 - m00 * m12
     c2z = m00 * m11 - m01 * m10
     det = m00 * c0x + m01 * c0y + m02 * c0z
-    frobenius = np.sqrt(m00 * m00 + m01 * m01 + m02 * m02 + m10 * m10 + m11 * m11 + m12 * m12
-                        + m20 * m20 + m21 * m21 + m22 * m22) / np.sqrt(3.0)
+    frobenius = np.sqrt(
+        m00 * m00 + m01 * m01 + m02 * m02 + m10 * m10 + m11 * m11 + m12 * m12 + m20 * m20 + m21 * m21 + m22 * m22
+    ) / np.sqrt(3.0)
     if abs(det) < ill_conditioned * frobenius * frobenius * frobenius:
         return False
     inv[0] = c0x / det

@@ -12,8 +12,9 @@ from __future__ import annotations
 import functools
 import sys
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -159,7 +160,6 @@ def plan_blocks(keys: np.ndarray, weights: np.ndarray, groups: np.ndarray, frame
     if in_order.cost <= grouped.cost + SCATTER_COST * len(keys):
         return in_order.blocks(weights)
     return grouped.blocks(weights)
-
 
 
 class BlockPlan:
@@ -411,12 +411,26 @@ def lbs(job: SkinningJob) -> Deformed:
     positions, normals, tangents = empty_outputs(job)
     if accel.use_kernels(frames * len(joints), job.cache):
         rows = np.ascontiguousarray(mats[:, :, :3, :].reshape(frames, -1, 12))
-        normal_rows = (np.zeros((0, 0, 9)) if job.normals is None
-                       else np.ascontiguousarray(joint_normal_matrices(mats).transpose(1, 2, 0)))
+        normal_rows = (
+            np.zeros((0, 0, 9))
+            if job.normals is None
+            else np.ascontiguousarray(joint_normal_matrices(mats).transpose(1, 2, 0))
+        )
         kernels = accel.kernels()
-        kernels.run(kernels.lbs_kernel, len(joints), as_frames(job.positions), as_frames(job.normals),
-                    as_frames(job.tangents), np.ascontiguousarray(joints), np.ascontiguousarray(weights), rows,
-                    normal_rows, positions, as_frames(normals), as_frames(tangents))
+        kernels.run(
+            kernels.lbs_kernel,
+            len(joints),
+            as_frames(job.positions),
+            as_frames(job.normals),
+            as_frames(job.tangents),
+            np.ascontiguousarray(joints),
+            np.ascontiguousarray(weights),
+            rows,
+            normal_rows,
+            positions,
+            as_frames(normals),
+            as_frames(tangents),
+        )
         return Deformed(positions, normals, tangents)
     blocks = plan_blocks(joints, weights, top_joint(joints, weights), frames)
     # rows 0..2 of every matrix, component-major: (12, F, J) with component index 4*row + column

@@ -105,8 +105,9 @@ def angle_degrees(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1)))
 
 
-def choose_axis(angles: dict[str, np.ndarray], tolerance_deg: float = DEFAULT_TOLERANCE_DEG
-                ) -> tuple[str, dict[str, float]]:
+def choose_axis(
+    angles: dict[str, np.ndarray], tolerance_deg: float = DEFAULT_TOLERANCE_DEG
+) -> tuple[str, dict[str, float]]:
     """The signed axis that runs along the most limbs, from each candidate's off-axis angles (NaN ignored).
 
     The winner has the largest share of angles within the tolerance; ties go to the smaller mean angle, then to
@@ -124,8 +125,9 @@ def choose_axis(angles: dict[str, np.ndarray], tolerance_deg: float = DEFAULT_TO
     return best, fit
 
 
-def detect_skin_axis(joint_parents: np.ndarray, rest_globals: np.ndarray,
-                     tolerance_deg: float = DEFAULT_TOLERANCE_DEG) -> tuple[str, float]:
+def detect_skin_axis(
+    joint_parents: np.ndarray, rest_globals: np.ndarray, tolerance_deg: float = DEFAULT_TOLERANCE_DEG
+) -> tuple[str, float]:
     """The limb axis of one skin, by :func:`choose_axis` over its joints with a child, and its share.
 
     Args:
@@ -137,8 +139,9 @@ def detect_skin_axis(joint_parents: np.ndarray, rest_globals: np.ndarray,
     origins = np.asarray(rest_globals, dtype=np.float64)[:, :3, 3]
     extent = float(np.linalg.norm(np.ptp(origins, axis=0))) if len(origins) else 0.0
     limbs = limb_geometry(joint_parents, np.asarray(rest_globals, dtype=np.float64), 1e-6 * extent)
-    axis, fit = choose_axis({name: limbs.off_axis_degrees(np.array(AXES[name])) for name in AUTO_AXIS_ORDER},
-                            tolerance_deg)
+    axis, fit = choose_axis(
+        {name: limbs.off_axis_degrees(np.array(AXES[name])) for name in AUTO_AXIS_ORDER}, tolerance_deg
+    )
     return axis, fit.get(axis, 1.0)
 
 

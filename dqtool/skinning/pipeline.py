@@ -10,8 +10,9 @@ instance (node order) and each of its primitives:
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -20,7 +21,6 @@ from .. import plugins
 from ..errors import InputError, UsageError
 from ..model import RADIUS_ATTRIBUTE, Asset, Instance, Primitive
 from .base import Deformed, SkinningJob
-
 
 
 @dataclass
@@ -82,8 +82,11 @@ def joint_transforms(
         skin_matrices = joint_globals @ np.asarray(skin.inverse_bind, np.float64)
     if not np.isfinite(skin_matrices).all():
         frame, joint = (int(i[0]) for i in np.nonzero(~np.isfinite(skin_matrices).all(axis=(2, 3))))
-        raise InputError(f"skin {skin_index} joint {joint}: world transform times inverse bind matrix overflows "
-                         "(NaN or infinity); nothing written", asset.source_path)
+        raise InputError(
+            f"skin {skin_index} joint {joint}: world transform times inverse bind matrix overflows "
+            "(NaN or infinity); nothing written",
+            asset.source_path,
+        )
     return skin_matrices, joint_globals
 
 
@@ -135,8 +138,13 @@ def morphed_attributes(
 
 
 def build_job(
-    asset: Asset, instance: Instance, primitive: Primitive, animation_index: int | None, times: np.ndarray,
-    transforms: tuple[np.ndarray, np.ndarray] | None = None, cache: dict | None = None,
+    asset: Asset,
+    instance: Instance,
+    primitive: Primitive,
+    animation_index: int | None,
+    times: np.ndarray,
+    transforms: tuple[np.ndarray, np.ndarray] | None = None,
+    cache: dict | None = None,
     rest: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> SkinningJob:
     """The SkinningJob for one skinned primitive over ``times`` (F,) seconds.
@@ -187,7 +195,11 @@ def skinned_primitives(asset: Asset) -> Iterator[tuple[Instance, int, Primitive]
 
 
 def pose_asset(
-    asset: Asset, method_name: str, animation_index: int | None, times, options: dict[str, Any] | None = None,
+    asset: Asset,
+    method_name: str,
+    animation_index: int | None,
+    times,
+    options: dict[str, Any] | None = None,
     caches: dict | None = None,
 ) -> list[PosedPrimitive]:
     """Skin every skinned primitive of ``asset`` at ``times`` (seconds, (F,) or scalar) with one method.
@@ -212,8 +224,9 @@ def pose_asset(
             transforms[instance.skin] = joint_transforms(asset, instance.skin, world, joints)
             rest[instance.skin] = tuple(m[0] for m in joint_transforms(asset, instance.skin, rest_world, joints))
         cache = caches.setdefault((instance.node, p), {}) if caches is not None else None
-        job = build_job(asset, instance, primitive, animation_index, times, transforms[instance.skin], cache,
-                        rest[instance.skin])
+        job = build_job(
+            asset, instance, primitive, animation_index, times, transforms[instance.skin], cache, rest[instance.skin]
+        )
         posed.append(PosedPrimitive(instance, p, method.deform(job, **options), transforms[instance.skin][0]))
     if not posed:
         raise UsageError("the asset has no skinned mesh", asset.source_path)
@@ -297,7 +310,9 @@ def limb_axis_notes(posed: list[PosedPrimitive]) -> tuple[str, list[str]]:
     axes = sorted({axis for axis, _, _ in by_skin.values()})
     detected = any(d for _, _, d in by_skin.values())
     note = f"limb axis {', '.join(axes)}" + (" (detected)" if detected else "")
-    warnings = [f"skin {skin}: no clear limb axis (the best, {axis}, runs along {share:.0%} of its limbs); "
-                f"pass --axis" for skin, (axis, share, found) in sorted(by_skin.items())
-                if found and share < CLEAR_AXIS_SHARE]
+    warnings = [
+        f"skin {skin}: no clear limb axis (the best, {axis}, runs along {share:.0%} of its limbs); pass --axis"
+        for skin, (axis, share, found) in sorted(by_skin.items())
+        if found and share < CLEAR_AXIS_SHARE
+    ]
     return note, warnings

@@ -43,8 +43,14 @@ def check_axis(text: str) -> str:
 
 
 def bone_segments(
-    positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, rest_globals: np.ndarray,
-    joint_parents: np.ndarray, axis: str = "+y", dominant: np.ndarray | None = None, compiled: bool = False,
+    positions: np.ndarray,
+    joints: np.ndarray,
+    weights: np.ndarray,
+    rest_globals: np.ndarray,
+    joint_parents: np.ndarray,
+    axis: str = "+y",
+    dominant: np.ndarray | None = None,
+    compiled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The rest-pose bone segments of a skin (``dqtool validate``'s nearest-bone rule uses them too).
 
@@ -79,7 +85,11 @@ def bone_segments(
 
 
 def _leaf_reach(
-    positions: np.ndarray, dominant: np.ndarray, slot: np.ndarray, heads: np.ndarray, directions: np.ndarray,
+    positions: np.ndarray,
+    dominant: np.ndarray,
+    slot: np.ndarray,
+    heads: np.ndarray,
+    directions: np.ndarray,
     compiled: bool,
 ) -> np.ndarray:
     """``(L,)`` float64: per leaf joint the farthest projection on its axis of the vertices it dominates (0 if none).
@@ -136,8 +146,13 @@ def distance_to_segments(points: np.ndarray, starts: np.ndarray, ends: np.ndarra
 
 
 def joint_radii(
-    positions: np.ndarray, joints: np.ndarray, weights: np.ndarray, rest_globals: np.ndarray,
-    joint_parents: np.ndarray, axis: str = "+y", compiled: bool | None = None,
+    positions: np.ndarray,
+    joints: np.ndarray,
+    weights: np.ndarray,
+    rest_globals: np.ndarray,
+    joint_parents: np.ndarray,
+    axis: str = "+y",
+    compiled: bool | None = None,
 ) -> np.ndarray:
     """Rest-pose world distance from each vertex to the nearest bone segment of the skin.
 

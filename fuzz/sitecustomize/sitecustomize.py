@@ -13,8 +13,9 @@ if _root and _log:
 
     sys.path.pop(0)
     _guard.RECORDER.case_root = os.path.realpath(_root).rstrip("/") + "/"
-    _guard.RECORDER.extra = tuple(os.path.realpath(p).rstrip("/") + "/"
-                                  for p in os.environ.get("DQTOOL_FUZZ_ALLOW", "").split(os.pathsep) if p)
+    _guard.RECORDER.extra = tuple(
+        os.path.realpath(p).rstrip("/") + "/" for p in os.environ.get("DQTOOL_FUZZ_ALLOW", "").split(os.pathsep) if p
+    )
     _log_file = open(_log, "a", encoding="utf-8")  # opened before the hook, so it is not recorded
 
     def _record(event, args):

@@ -121,8 +121,9 @@ class RestBones:
 
     def __init__(self, job: SkinningJob, joints: np.ndarray, weights: np.ndarray, axis: str):
         rest = rest_positions(job, weights)
-        self.starts, self.ends, self.owners = bone_segments(rest, joints, weights, job.rest_globals,
-                                                            job.joint_parents, axis)
+        self.starts, self.ends, self.owners = bone_segments(
+            rest, joints, weights, job.rest_globals, job.joint_parents, axis
+        )
         top = top_joint(joints, weights)
         joint_count = len(job.rest_globals)
         # table (J, M): the segments each joint owns, padded with -1 (M = most segments of one joint)
@@ -146,13 +147,18 @@ class RestBones:
         others = (weights != 0) & (joints != top[:, None])
         self.blended = others.any(axis=1) & (self.segment >= 0)
         self.segment[self.segment < 0] = 0
-        self.child, self.leaf_end = segment_ends(self.starts, self.ends, self.owners, job.rest_globals,
-                                                 job.joint_parents, axis)
+        self.child, self.leaf_end = segment_ends(
+            self.starts, self.ends, self.owners, job.rest_globals, job.joint_parents, axis
+        )
         blended = np.flatnonzero(self.blended)
         by_segment = blended[np.argsort(self.segment[blended], kind="stable")]
         cuts = np.flatnonzero(np.diff(self.segment[by_segment])) + 1
-        self._groups = [(int(self.segment[group[0]]), part)
-                        for group in np.split(by_segment, cuts) if len(group) for part in _runs(group)]
+        self._groups = [
+            (int(self.segment[group[0]]), part)
+            for group in np.split(by_segment, cuts)
+            if len(group)
+            for part in _runs(group)
+        ]
         extent = float(np.linalg.norm(np.ptp(rest, axis=0))) if len(rest) else 0.0
         self.tolerance = RELATIVE_TOLERANCE * extent
 
@@ -163,8 +169,14 @@ class RestBones:
         return self._groups
 
 
-def segment_ends(starts: np.ndarray, ends: np.ndarray, owners: np.ndarray, rest_globals: np.ndarray,
-                 joint_parents: np.ndarray, axis: str) -> tuple[np.ndarray, np.ndarray]:
+def segment_ends(
+    starts: np.ndarray,
+    ends: np.ndarray,
+    owners: np.ndarray,
+    rest_globals: np.ndarray,
+    joint_parents: np.ndarray,
+    axis: str,
+) -> tuple[np.ndarray, np.ndarray]:
     """Where each segment of :func:`dqtool.skinning.radii.bone_segments` ends, so that it can be posed.
 
     A joint with children owns one segment per child (matched here by the child's rest position); a leaf owns
@@ -211,8 +223,9 @@ def _runs(indices: np.ndarray) -> list[np.ndarray | slice]:
     bounds = np.concatenate([[0], np.flatnonzero(np.diff(indices) != 1) + 1, [len(indices)]])
     lengths = np.diff(bounds)
     long = lengths >= MIN_RUN
-    parts: list[np.ndarray | slice] = [slice(int(indices[lo]), int(indices[lo]) + int(size))
-                                       for lo, size in zip(bounds[:-1][long], lengths[long])]
+    parts: list[np.ndarray | slice] = [
+        slice(int(indices[lo]), int(indices[lo]) + int(size)) for lo, size in zip(bounds[:-1][long], lengths[long])
+    ]
     loose = indices[np.repeat(~long, lengths)]
     if len(loose):
         parts.append(loose)
@@ -231,8 +244,11 @@ def check_rig(job: SkinningJob) -> None:
     """Raise InputError unless joint globals ``(F, J, 4, 4)``, rest globals ``(J, 4, 4)`` and parents ``(J,)``
     match the skin matrices."""
     frames, joint_count = np.shape(job.skin_matrices)[:2]
-    expected = {"joint_globals": (frames, joint_count, 4, 4), "rest_globals": (joint_count, 4, 4),
-                "joint_parents": (joint_count,)}
+    expected = {
+        "joint_globals": (frames, joint_count, 4, 4),
+        "rest_globals": (joint_count, 4, 4),
+        "joint_parents": (joint_count,),
+    }
     for name, shape in expected.items():
         if np.shape(getattr(job, name)) != shape:
             raise InputError(f"{name} must be {shape} to match the skin matrices, got {np.shape(getattr(job, name))}")
@@ -306,8 +322,7 @@ def pull_back(positions: np.ndarray, job: SkinningJob, bones: RestBones, strengt
             ever[moved] = True
             pulled_frames += int(np.count_nonzero(pull))
             max_pull = max(max_pull, float(np.max(np.abs(factor) * np.sqrt(distance_sq))))
-    return {"pulled_vertices": int(np.count_nonzero(ever)), "pulled_vertex_frames": pulled_frames,
-            "max_pull": max_pull}
+    return {"pulled_vertices": int(np.count_nonzero(ever)), "pulled_vertex_frames": pulled_frames, "max_pull": max_pull}
 
 
 def bulgefree(job: SkinningJob, strength: float = 1.0, axis: str = "+y") -> Deformed:
@@ -340,12 +355,19 @@ class BulgingFreeDqs:
     """The ``bulgefree`` method."""
 
     name = "bulgefree"
-    description = ("Bulging-free DQS (Kim & Han 2014): after DQS, vertices farther from their top-weighted bone "
-                   "than undeformed are pulled back to that distance.")
+    description = (
+        "Bulging-free DQS (Kim & Han 2014): after DQS, vertices farther from their top-weighted bone "
+        "than undeformed are pulled back to that distance."
+    )
     params = (
         Param("strength", 1.0, "0..1: blend from plain dqs (0) to the fully pulled-back result (1)", parse_strength),
-        Param("axis", "auto", "signed local limb axis of leaf joints (their bone segment): +x -x +y -y +z -z, "
-              "or auto (detected per skin)", check_axis),
+        Param(
+            "axis",
+            "auto",
+            "signed local limb axis of leaf joints (their bone segment): +x -x +y -y +z -z, "
+            "or auto (detected per skin)",
+            check_axis,
+        ),
     )
 
     def deform(self, job: SkinningJob, **options: Any) -> Deformed:

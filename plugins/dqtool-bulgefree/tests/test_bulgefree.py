@@ -14,6 +14,8 @@ import pytest
 
 pytest.importorskip("dqtool_bulgefree")
 
+import dqtool_bulgefree  # noqa: E402
+
 from benchmarks.scene import bone_segments as posed_skeleton  # noqa: E402
 from benchmarks.scene import distance_to_segments, scene_figures  # noqa: E402
 from dqtool import plugins  # noqa: E402
@@ -21,8 +23,6 @@ from dqtool.errors import UsageError  # noqa: E402
 from dqtool.skinning.base import SkinningJob  # noqa: E402
 from dqtool.skinning.pipeline import build_job  # noqa: E402
 from fixtures.rigs import bent_cylinder  # noqa: E402
-
-import dqtool_bulgefree  # noqa: E402
 
 RADIUS = 1.0
 ELBOW = 1
@@ -54,8 +54,15 @@ def test_no_outward_bulge_at_90_degrees_and_never_worse_than_dqs():
     free = method("bulgefree").deform(job)
     rest = np.asarray(primitive.positions, dtype=np.float64)
     figures = {
-        name: scene_figures(rest, result.positions[-1], primitive.triangles(), job.joint_globals[-1, :, :3, 3],
-                            job.joint_parents, job.rest_globals[ELBOW, :3, 3], RADIUS)
+        name: scene_figures(
+            rest,
+            result.positions[-1],
+            primitive.triangles(),
+            job.joint_globals[-1, :, :3, 3],
+            job.joint_parents,
+            job.rest_globals[ELBOW, :3, 3],
+            RADIUS,
+        )
         for name, result in (("dqs", dqs), ("bulgefree", free))
     }
     assert figures["dqs"].bulge_max > 0.1  # the scene bulges: DQS is 0.118 r out at 90°
@@ -99,8 +106,11 @@ def test_only_vertices_beyond_their_rest_distance_move_and_they_land_on_it():
     root_side = weights[:, 0] >= weights[:, 1]
 
     def own_distance(points, heads):
-        return np.where(root_side, distance_to_segments(points, heads[None, [0, 1]]),
-                        distance_to_segments(points, heads[None, [1, 2]]))
+        return np.where(
+            root_side,
+            distance_to_segments(points, heads[None, [0, 1]]),
+            distance_to_segments(points, heads[None, [1, 2]]),
+        )
 
     rest_distance = own_distance(rest, job.rest_globals[:, :3, 3])
     posed = job.joint_globals[0, :, :3, 3]
@@ -117,8 +127,9 @@ def test_the_reference_is_the_bind_pose_when_the_rest_pose_differs():
     (and its linearly skinned rest positions) is the bent one."""
     straight, _ = cylinder_job(times=[0.0])
     bent, _ = cylinder_job(times=[1.0])
-    job = dataclasses.replace(straight, rest_globals=bent.joint_globals[0],
-                              rest_positions=method("lbs").deform(bent).positions[0], cache={})
+    job = dataclasses.replace(
+        straight, rest_globals=bent.joint_globals[0], rest_positions=method("lbs").deform(bent).positions[0], cache={}
+    )
     dqs = method("dqs").deform(job)
     free = method("bulgefree").deform(job)
     np.testing.assert_array_equal(free.positions, dqs.positions)
@@ -180,9 +191,14 @@ def hand_job(positions, joints, weights, motions, parents, rest_heads, frames=1)
     rest[:, :3, 3] = rest_heads
     motions = np.asarray(motions, dtype=np.float64)
     return SkinningJob(
-        positions=np.asarray(positions, dtype=np.float64), normals=None, tangents=None,
-        joints=np.asarray(joints), weights=np.asarray(weights, dtype=np.float64),
-        skin_matrices=motions, joint_globals=motions @ rest, joint_parents=np.asarray(parents),
+        positions=np.asarray(positions, dtype=np.float64),
+        normals=None,
+        tangents=None,
+        joints=np.asarray(joints),
+        weights=np.asarray(weights, dtype=np.float64),
+        skin_matrices=motions,
+        joint_globals=motions @ rest,
+        joint_parents=np.asarray(parents),
         rest_globals=rest,
     )
 
@@ -222,8 +238,14 @@ def test_animated_morph_targets_are_kept():
     morphed = np.stack([bind, bind + [[0.0, 0.0, 0.0], [-0.3, 0.0, 0.0]]])  # (F, N, 3)
     still = np.stack([np.eye(4)] * 3)
     moved = np.stack([np.eye(4), np.eye(4), translation(-0.5, 0.0, 0.0)])
-    job = hand_job(morphed, [[0, 2], [0, 2]], [[0.6, 0.4], [0.6, 0.4]], np.stack([still, moved]), [-1, 0, -1],
-                   [[0, 0, 0], [0, 2, 0], [0, 0, 0]])
+    job = hand_job(
+        morphed,
+        [[0, 2], [0, 2]],
+        [[0.6, 0.4], [0.6, 0.4]],
+        np.stack([still, moved]),
+        [-1, 0, -1],
+        [[0, 0, 0], [0, 2, 0], [0, 0, 0]],
+    )
     job.rest_positions = bind
     free = method("bulgefree").deform(job).positions
     np.testing.assert_allclose(free[0], bind, atol=1e-12)  # frame 0: no morph, no motion
@@ -235,8 +257,14 @@ def test_a_vertex_without_weight_stays_at_its_bind_position():
     place as DQS leaves it, is farther from that segment than at rest but is not pulled."""
     turn = np.eye(4)
     turn[:2, :2] = [[0.0, -1.0], [1.0, 0.0]]
-    job = hand_job([[1.0, 1.0, 0.0], [1.0, 1.0, 0.0]], [[0, 1], [0, 1]], [[0.0, 0.0], [1.0, 0.0]],
-                   np.stack([turn, turn])[None], [-1, 0], [[0, 0, 0], [0, 2, 0]])
+    job = hand_job(
+        [[1.0, 1.0, 0.0], [1.0, 1.0, 0.0]],
+        [[0, 1], [0, 1]],
+        [[0.0, 0.0], [1.0, 0.0]],
+        np.stack([turn, turn])[None],
+        [-1, 0],
+        [[0, 0, 0], [0, 2, 0]],
+    )
     free = method("bulgefree").deform(job).positions[0]
     np.testing.assert_array_equal(free[0], [1.0, 1.0, 0.0])
     np.testing.assert_allclose(free[1], [-1.0, 1.0, 0.0], atol=1e-12)  # the weighted one turns rigidly
@@ -278,8 +306,14 @@ def test_a_leaf_joint_gets_a_segment_along_its_limb_axis():
 def test_a_joint_with_two_children_gives_each_vertex_its_nearest_segment():
     """A pelvis at the origin with legs to (±1, -2, 0): a vertex beside the right leg belongs to that segment."""
     rest = np.array([[1.5, -1.0, 0.2], [-1.5, -1.0, 0.2]])
-    job = hand_job(rest, [[0, 1]] * 2, [[1.0, 0.0]] * 2, np.eye(4)[None, None].repeat(3, 1), [-1, 0, 0],
-                   [[0, 0, 0], [1, -2, 0], [-1, -2, 0]])
+    job = hand_job(
+        rest,
+        [[0, 1]] * 2,
+        [[1.0, 0.0]] * 2,
+        np.eye(4)[None, None].repeat(3, 1),
+        [-1, 0, 0],
+        [[0, 0, 0], [1, -2, 0], [-1, -2, 0]],
+    )
     joints, weights = np.asarray(job.joints), np.asarray(job.weights)
     bones = dqtool_bulgefree.RestBones(job, joints, weights, "+y")
     for vertex, (child, leg_end) in enumerate(((1, [1.0, -2.0, 0.0]), (2, [-1.0, -2.0, 0.0]))):
@@ -327,8 +361,7 @@ def test_pose_with_bulgefree_from_the_command_line(run_cli, tmp_path):
     asset_path = tmp_path / "cylinder.glb"
     write_gltf(bent_cylinder(radius=RADIUS), asset_path)
     out = tmp_path / "posed.npy"
-    code, _, err = run_cli("pose", asset_path, "--time", "1", "--method", "bulgefree", "--strength", "0.5",
-                           "-o", out)
+    code, _, err = run_cli("pose", asset_path, "--time", "1", "--method", "bulgefree", "--strength", "0.5", "-o", out)
     assert code == 0, err
     job, _ = cylinder_job(times=[1.0])
     expected = method("bulgefree").deform(job, strength=0.5).positions[0]

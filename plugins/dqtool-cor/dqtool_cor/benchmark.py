@@ -34,8 +34,9 @@ def main(argv: list[str] | None = None) -> int:
 
     from .centres import canonical_influences, optimized_centres, plan_pairs, subdivision_levels
 
-    assets = args.assets or sorted(p for p in Path("../shared/assets/gltf").glob("*/*")
-                                   if p.suffix in (".glb", ".gltf"))
+    assets = args.assets or sorted(
+        p for p in Path("../shared/assets/gltf").glob("*/*") if p.suffix in (".glb", ".gltf")
+    )
     print("| asset | vertices | triangles | joints | joint pairs | samples | centred | precompute (s) |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for path in assets:
@@ -58,9 +59,11 @@ def main(argv: list[str] | None = None) -> int:
             centres = optimized_centres(bind, triangles, joints, weights)
             best = min(best, time.perf_counter() - started)
         centred = int(np.isfinite(centres).all(axis=1).sum())
-        print(f"| {path.parent.name}/{path.name} | {len(bind)} | {len(triangles)} | "
-              f"{len(asset.skins[instance.skin].joints)} | {len(pairs)} | {int((levels ** 2).sum())} | {centred} | "
-              f"{best:.3f} |")
+        print(
+            f"| {path.parent.name}/{path.name} | {len(bind)} | {len(triangles)} | "
+            f"{len(asset.skins[instance.skin].joints)} | {len(pairs)} | {int((levels**2).sum())} | {centred} | "
+            f"{best:.3f} |"
+        )
     return 0
 
 

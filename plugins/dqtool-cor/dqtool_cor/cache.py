@@ -89,8 +89,10 @@ def save(key: str, centres: np.ndarray) -> Path | None:
     except OSError as error:
         if str(folder) not in _warned:
             _warned.add(str(folder))
-            print(f"dqtool-cor: warning: cannot cache centres of rotation in {folder}: {error.strerror or error}",
-                  file=sys.stderr)
+            print(
+                f"dqtool-cor: warning: cannot cache centres of rotation in {folder}: {error.strerror or error}",
+                file=sys.stderr,
+            )
         return None
     finally:  # a failed write and an interruption (SIGINT, SIGTERM: dqtool.interrupts) leave no temporary file
         if temporary is not None:

@@ -34,9 +34,9 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Callable, Iterator
 
 import numpy as np
 
@@ -172,8 +172,14 @@ def plan_pairs(influences: Influences, triangles: np.ndarray, levels: np.ndarray
 
 
 def pair_samples(
-    pair_work: PairWork, wj: np.ndarray, wk: np.ndarray, positions: np.ndarray, triangles: np.ndarray,
-    areas: np.ndarray, levels: np.ndarray, sample_chunk: int,
+    pair_work: PairWork,
+    wj: np.ndarray,
+    wk: np.ndarray,
+    positions: np.ndarray,
+    triangles: np.ndarray,
+    areas: np.ndarray,
+    levels: np.ndarray,
+    sample_chunk: int,
 ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, int]]:
     """The pair's samples in chunks of at most ``sample_chunk`` (or one triangle's n² when that is more).
 
@@ -189,7 +195,7 @@ def pair_samples(
         group = tris[tri_levels == n]
         per_batch = max(1, sample_chunk // (n * n))
         for start in range(0, len(group), per_batch):
-            batch = group[start:start + per_batch]
+            batch = group[start : start + per_batch]
             corners = triangles[batch]  # (b, 3)
             sample_wj = (wj[corners] @ template.T).ravel()  # (b·n²,)
             sample_wk = (wk[corners] @ template.T).ravel()
@@ -205,8 +211,9 @@ def merge_equal(a: np.ndarray, b: np.ndarray, mass: np.ndarray) -> tuple[np.ndar
     if len(keys) == len(a):
         return a, b, mass
     inverse = inverse.ravel()
-    merged = np.stack([np.bincount(inverse, weights=mass[:, c], minlength=len(keys)) for c in range(mass.shape[1])],
-                      axis=1)
+    merged = np.stack(
+        [np.bincount(inverse, weights=mass[:, c], minlength=len(keys)) for c in range(mass.shape[1])], axis=1
+    )
     return keys.real.copy(), keys.imag.copy(), merged
 
 
@@ -309,10 +316,10 @@ def optimized_centres(
             acc = np.zeros((len(keys), 4))
             chunks = pair_samples(pair_work, wj, wk, positions, triangles, areas, levels, sample_chunk)
             for group in _groups(chunks, GROUP_SAMPLES):
-                args = [(pj[a:a + vertex_chunk], pk[a:a + vertex_chunk], group) for a in starts]
+                args = [(pj[a : a + vertex_chunk], pk[a : a + vertex_chunk], group) for a in starts]
                 results = (pool.map if pool is not None else map)(lambda task: rows_task(*task), args)
                 for a, result in zip(starts, results):
-                    acc[a:a + vertex_chunk] += result
+                    acc[a : a + vertex_chunk] += result
                 done += sum(chunk[3] for chunk in group)
                 if progress is not None:
                     progress(done, total)

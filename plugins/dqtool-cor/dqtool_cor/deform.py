@@ -101,9 +101,7 @@ def _rotation_rows(q: np.ndarray) -> tuple:
     xx, yy, zz = x * xs, y * ys, z * zs
     xy, xz, yz = x * ys, x * zs, y * zs
     wx, wy, wz = w * xs, w * ys, w * zs
-    return ((1 - (yy + zz), xy - wz, xz + wy),
-            (xy + wz, 1 - (xx + zz), yz - wx),
-            (xz - wy, yz + wx, 1 - (xx + yy)))
+    return ((1 - (yy + zz), xy - wz, xz + wy), (xy + wz, 1 - (xx + zz), yz - wx), (xz - wy, yz + wx, 1 - (xx + yy)))
 
 
 def _times(rows, v):
@@ -118,6 +116,7 @@ def _symmetric_rows(c):
 
 def _adjugate_rows(rows):
     """Rows of ``det · A⁻ᵀ`` (cofactors) and ``det`` of 3x3 matrices given by rows."""
+
     def cross(a, b):
         return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 

@@ -16,6 +16,7 @@ from dqtool_cor.centres import (
     subdivision_levels,
     weight_distances,
 )
+
 from fixtures.rigs import bent_cylinder, cylinder_mesh, random_rig
 
 
@@ -51,8 +52,13 @@ def direct_centres(positions, triangles, joints, weights, sigma=0.1, epsilon=0.1
             for k in range(joint_count):
                 if j != k:
                     wp, wv = dense[i], sample_w
-                    s += wp[j] * wp[k] * wv[:, j] * wv[:, k] * np.exp(-((wp[j] * wv[:, k] - wp[k] * wv[:, j]) ** 2)
-                                                                       / sigma**2)
+                    s += (
+                        wp[j]
+                        * wp[k]
+                        * wv[:, j]
+                        * wv[:, k]
+                        * np.exp(-((wp[j] * wv[:, k] - wp[k] * wv[:, j]) ** 2) / sigma**2)
+                    )
         if (s * sample_a).sum() > 0:
             out[i] = (s * sample_a) @ sample_c / (s * sample_a).sum()
     return out
@@ -60,13 +66,19 @@ def direct_centres(positions, triangles, joints, weights, sigma=0.1, epsilon=0.1
 
 def mesh_of(asset):
     primitive = asset.meshes[0].primitives[0]
-    return (np.asarray(primitive.positions, np.float64), primitive.triangles(),
-            np.asarray(primitive.joints, np.int64), np.asarray(primitive.weights, np.float64))
+    return (
+        np.asarray(primitive.positions, np.float64),
+        primitive.triangles(),
+        np.asarray(primitive.joints, np.int64),
+        np.asarray(primitive.weights, np.float64),
+    )
 
 
-@pytest.mark.parametrize("asset", [bent_cylinder(rings=8, segments=6), random_rig(seed=3, joints=5, vertices=90,
-                                                                                  influences=3)],
-                         ids=["cylinder", "random"])
+@pytest.mark.parametrize(
+    "asset",
+    [bent_cylinder(rings=8, segments=6), random_rig(seed=3, joints=5, vertices=90, influences=3)],
+    ids=["cylinder", "random"],
+)
 def test_centres_are_the_papers_integral(asset):
     positions, triangles, joints, weights = mesh_of(asset)
     expected = direct_centres(positions, triangles, joints, weights)
@@ -82,7 +94,7 @@ def tube_with_painted_weights(rings=60, segments=24, joint_count=8, seed=0):
     rng = np.random.default_rng(seed)
     distance = np.abs(positions[:, 1:2] - np.linspace(0.0, 20.0, joint_count)[None])
     joints = np.argsort(distance, axis=1)[:, :4]
-    weights = np.exp(-(np.take_along_axis(distance, joints, 1) / 2.0) ** 2) * (1 + 0.05 * rng.random(joints.shape))
+    weights = np.exp(-((np.take_along_axis(distance, joints, 1) / 2.0) ** 2)) * (1 + 0.05 * rng.random(joints.shape))
     return positions, triangles, joints, weights / weights.sum(axis=1, keepdims=True)
 
 
@@ -113,8 +125,9 @@ def test_subdivision_brings_neighbouring_weights_within_epsilon():
     joints = np.array([[0, 1], [0, 1], [0, 1]])
     weights = np.array([[1.0, 0.0], [0.0, 1.0], [0.5, 0.5]])
     influences = canonical_influences(joints, weights)
-    np.testing.assert_allclose(weight_distances(influences, np.array([0, 0]), np.array([1, 2])),
-                               [np.sqrt(2), np.sqrt(0.5)])
+    np.testing.assert_allclose(
+        weight_distances(influences, np.array([0, 0]), np.array([1, 2])), [np.sqrt(2), np.sqrt(0.5)]
+    )
     (n,) = subdivision_levels(influences, np.array([[0, 1, 2]]), 0.1)
     assert n == 15  # ceil(sqrt(2) / 0.1)
     bary = subdivision_barycentrics(n)

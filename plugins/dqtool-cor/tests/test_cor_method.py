@@ -12,6 +12,8 @@ import pytest
 pytest.importorskip("dqtool_cor")
 
 import dqtool_cor
+from dqtool_cor import cache
+
 from benchmarks.scene import distance_to_segments, scene_figures
 from dqtool import plugins
 from dqtool.errors import UsageError
@@ -19,7 +21,6 @@ from dqtool.model import Nodes
 from dqtool.skinning.base import SkinningJob
 from dqtool.skinning.lbs import lbs
 from dqtool.skinning.pipeline import build_job
-from dqtool_cor import cache
 from fixtures.rigs import bent_cylinder, random_rig
 
 
@@ -88,8 +89,9 @@ def test_the_rest_pose_reproduces_the_rest_mesh():
     job = job_at(asset, [0.0], animation=None)
     result = cor().deform(job)
     assert result.stats["centred_vertices"] > 100
-    np.testing.assert_allclose(result.positions[0], job.rest_positions, rtol=0,
-                               atol=1e-9 * np.abs(job.rest_positions).max())
+    np.testing.assert_allclose(
+        result.positions[0], job.rest_positions, rtol=0, atol=1e-9 * np.abs(job.rest_positions).max()
+    )
     cylinder = bent_cylinder()
     result = cor().deform(job_at(cylinder, [0.0]))
     np.testing.assert_allclose(result.positions[0], cylinder.meshes[0].primitives[0].positions, rtol=0, atol=1e-6)
@@ -104,10 +106,14 @@ def in_centimetres_under_a_scaled_root(asset):
     parents[[j for j in skin.joints if parents[j] < 0]] = root
     translation = np.vstack([nodes.translation, np.zeros((1, 3))])
     translation[skin.joints] *= 100.0
-    out.nodes = Nodes(names=nodes.names + ["centimetres"], parents=parents, translation=translation,
-                      rotation=np.vstack([nodes.rotation, [[0.0, 0.0, 0.0, 1.0]]]),
-                      scale=np.vstack([nodes.scale, [[0.01, 0.01, 0.01]]]),
-                      extras=(nodes.extras or [{} for _ in range(root)]) + [{}])
+    out.nodes = Nodes(
+        names=nodes.names + ["centimetres"],
+        parents=parents,
+        translation=translation,
+        rotation=np.vstack([nodes.rotation, [[0.0, 0.0, 0.0, 1.0]]]),
+        scale=np.vstack([nodes.scale, [[0.01, 0.01, 0.01]]]),
+        extras=(nodes.extras or [{} for _ in range(root)]) + [{}],
+    )
     skin.inverse_bind = np.diag([100.0, 100.0, 100.0, 1.0]) @ skin.inverse_bind @ np.diag([0.01, 0.01, 0.01, 1.0])
     primitive = out.meshes[0].primitives[0]
     primitive.positions = (np.asarray(primitive.positions, np.float64) * 100.0).astype(np.float32)
@@ -152,8 +158,9 @@ def bend_figures():
     figures = {}
     for name in ("lbs", "dqs", "cor"):
         posed = plugins.skinning_methods()[name].deform(job).positions[0]
-        figures[name] = scene_figures(rest, posed, triangles, job.joint_globals[0, :, :3, 3], job.joint_parents,
-                                      job.rest_globals[1, :3, 3], 1.0)
+        figures[name] = scene_figures(
+            rest, posed, triangles, job.joint_globals[0, :, :3, 3], job.joint_parents, job.rest_globals[1, :3, 3], 1.0
+        )
     return figures
 
 
@@ -171,14 +178,22 @@ def test_a_90_degree_twist_does_not_candy_wrap():
     rest = np.asarray(asset.meshes[0].primitives[0].positions, np.float64)
     near_elbow = (np.abs(rest[:, 1] - 4.0) < 2.0) & (np.linalg.norm(rest[:, [0, 2]], axis=1) > 0.5)
     segments = np.stack([job.joint_globals[0, :-1, :3, 3], job.joint_globals[0, 1:, :3, 3]], axis=1)
-    radius = {name: distance_to_segments(plugins.skinning_methods()[name].deform(job).positions[0][near_elbow],
-                                         segments)
-              for name in ("lbs", "cor")}
+    radius = {
+        name: distance_to_segments(plugins.skinning_methods()[name].deform(job).positions[0][near_elbow], segments)
+        for name in ("lbs", "cor")
+    }
     assert radius["lbs"].min() < 0.75  # LBS pinches to cos(45°) r at the middle of the twist
     assert radius["cor"].min() > 0.99
     triangles = asset.meshes[0].primitives[0].triangles()
-    figures = scene_figures(rest, cor().deform(job).positions[0], triangles, job.joint_globals[0, :, :3, 3],
-                            job.joint_parents, job.rest_globals[1, :3, 3], 1.0)
+    figures = scene_figures(
+        rest,
+        cor().deform(job).positions[0],
+        triangles,
+        job.joint_globals[0, :, :3, 3],
+        job.joint_parents,
+        job.rest_globals[1, :3, 3],
+        1.0,
+    )
     assert abs(figures.volume_ratio - 1.0) < 0.005
 
 
@@ -281,8 +296,9 @@ def test_pose_command_with_cor(run_cli, tmp_path):
     path = tmp_path / "cylinder.glb"
     write_gltf(bent_cylinder(rings=20, segments=12), path)
     out = tmp_path / "posed.npy"
-    code, _, err = run_cli("pose", str(path), "--frame", "10", "--method", "cor", "--option", "sigma=0.1",
-                           "-o", str(out))
+    code, _, err = run_cli(
+        "pose", str(path), "--frame", "10", "--method", "cor", "--option", "sigma=0.1", "-o", str(out)
+    )
     assert code == 0, err
     posed = np.load(out)
     assert posed.shape[-1] == 3 and np.isfinite(posed).all()
@@ -302,17 +318,25 @@ def test_rotations_are_blended_in_one_hemisphere():
     triangles = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
     mats = np.stack([rotation_z(179.0, [0.1, 0.0, 0.0]), rotation_z(181.0, [0.0, 0.2, 0.0])])[None]
     job = SkinningJob(
-        positions=positions, normals=None, tangents=None, joints=np.tile([0, 1], (4, 1)),
-        weights=np.full((4, 2), 0.5), skin_matrices=mats, joint_globals=mats, joint_parents=np.array([-1, 0]),
-        rest_globals=np.tile(np.eye(4), (2, 1, 1)), triangles=triangles,
+        positions=positions,
+        normals=None,
+        tangents=None,
+        joints=np.tile([0, 1], (4, 1)),
+        weights=np.full((4, 2), 0.5),
+        skin_matrices=mats,
+        joint_globals=mats,
+        joint_parents=np.array([-1, 0]),
+        rest_globals=np.tile(np.eye(4), (2, 1, 1)),
+        triangles=triangles,
     )
     result = cor().deform(job)
     a, b, c = (positions[triangles[:, k]] for k in range(3))
     areas = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
     centre = (areas[:, None] * positions[triangles].mean(axis=1)).sum(axis=0) / areas.sum()  # equal similarities
     half_turn = rotation_z(180.0, [0.0, 0.0, 0.0])[:3, :3]
-    moved_centre = 0.5 * (mats[0, 0, :3, :3] @ centre + mats[0, 0, :3, 3] + mats[0, 1, :3, :3] @ centre
-                          + mats[0, 1, :3, 3])
+    moved_centre = 0.5 * (
+        mats[0, 0, :3, :3] @ centre + mats[0, 0, :3, 3] + mats[0, 1, :3, :3] @ centre + mats[0, 1, :3, 3]
+    )
     expected = (positions - centre) @ half_turn.T + moved_centre
     np.testing.assert_allclose(result.positions[0], expected, rtol=0, atol=1e-12)
 
@@ -333,8 +357,9 @@ def test_animated_morph_targets_keep_the_centres_of_the_unmorphed_bind_mesh(cach
     first = morphed([0.5, 1.0])
     result = cor().deform(first)
     assert result.stats["centres"] == "computed"
-    np.testing.assert_allclose(dqtool_cor.job_centres(first)[0].centres, dqtool_cor.job_centres(plain)[0].centres,
-                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        dqtool_cor.job_centres(first)[0].centres, dqtool_cor.job_centres(plain)[0].centres, rtol=0, atol=1e-9
+    )
     np.testing.assert_allclose(result.positions[0], reference.positions[0], rtol=0, atol=1e-9)
     assert not np.allclose(result.positions[1], reference.positions[1])
     assert cor().deform(morphed([0.2, 0.7, 0.9])).stats["centres"] == "disk"  # other frames, same key

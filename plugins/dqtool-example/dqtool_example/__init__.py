@@ -26,8 +26,7 @@ class RigidSkinning:
         moved = np.einsum("fnij,fnj->fni", matrices[..., :3, :3], positions) + matrices[..., :3, 3]
         normals = None
         if job.normals is not None:
-            normals = np.einsum("fnij,fnj->fni", matrices[..., :3, :3],
-                                np.broadcast_to(job.normals, positions.shape))
+            normals = np.einsum("fnij,fnj->fni", matrices[..., :3, :3], np.broadcast_to(job.normals, positions.shape))
             normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
         return Deformed(positions=moved, normals=normals)
 

@@ -17,9 +17,13 @@ def rigid_job(frames: int = 2) -> SkinningJob:
     turn[:, 1, :3, 3] = [0.0, 0.0, 5.0]  # joint 1 moves by +5 z
     return SkinningJob(
         positions=np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]),
-        normals=None, tangents=None,
-        joints=np.array([[0, 1], [1, 0]]), weights=np.array([[0.7, 0.3], [0.6, 0.4]]),
-        skin_matrices=turn, joint_globals=turn, joint_parents=np.array([-1, 0]),
+        normals=None,
+        tangents=None,
+        joints=np.array([[0, 1], [1, 0]]),
+        weights=np.array([[0.7, 0.3], [0.6, 0.4]]),
+        skin_matrices=turn,
+        joint_globals=turn,
+        joint_parents=np.array([-1, 0]),
         rest_globals=np.eye(4)[None].repeat(2, 0),
     )
 
