@@ -17,7 +17,7 @@ from gltf_validator import ValidatorFailed, errors, validate, validate_many, val
 
 from dqtool.errors import InputError
 from dqtool.io.gltf import encode_sparse_if_smaller, read_gltf, write_gltf
-from dqtool.io.gltf_accessors import read_accessor
+from dqtool.io.gltf.accessors import read_accessor
 from dqtool.mathx import quat
 
 needs_validator = pytest.mark.skipif(not validator_available(), reason="node or gltf-validator not installed")

@@ -731,7 +731,7 @@ def test_a_huge_but_usable_node_rotation_is_normalised(run_cli, rig):
 
 
 def test_more_primitives_than_the_ceiling_are_refused_before_any_is_read(run_cli, rig):
-    from dqtool.io.gltf_checks import MAX_PRIMITIVES
+    from dqtool.io.gltf.gate import MAX_PRIMITIVES
 
     def many(doc):
         doc["meshes"] = [doc["meshes"][0]] * (MAX_PRIMITIVES + 1)
@@ -741,7 +741,7 @@ def test_more_primitives_than_the_ceiling_are_refused_before_any_is_read(run_cli
 
 
 def test_more_animations_than_the_ceiling_are_refused(run_cli, rig):
-    from dqtool.io.gltf_checks import MAX_ANIMATIONS
+    from dqtool.io.gltf.gate import MAX_ANIMATIONS
 
     def many(doc):
         doc["animations"] = [doc["animations"][0]] * (MAX_ANIMATIONS + 1)

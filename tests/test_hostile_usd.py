@@ -198,7 +198,7 @@ def test_validate_refuses_invalid_joint_paths_instead_of_ok(run_cli, make_usd):
 
 
 def test_more_time_samples_than_the_ceiling_are_refused(run_cli, make_usd, monkeypatch):
-    from dqtool.io import usd_animation
+    from dqtool.io.usd import animation as usd_animation
 
     monkeypatch.setattr(usd_animation, "MAX_FRAMES", 2)  # the rig's rotations have 3 samples
     assert refused_line(run_cli, make_usd()) == (

@@ -10,8 +10,8 @@ import pytest
 from conftest import SHARED_ASSETS
 
 from dqtool.io import files
-from dqtool.io.gltf_accessors import column_extremes, nonzero_rows
-from dqtool.io.usd_cache import _extents
+from dqtool.io.gltf.accessors import column_extremes, nonzero_rows
+from dqtool.io.usd.pointcache import _extents
 
 pxr = pytest.importorskip("pxr")
 from pxr import Usd, UsdGeom  # noqa: E402

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..io.gltf_accessors import COMPONENT_DTYPES, TYPE_COMPONENTS
+from ..io.gltf.accessors import COMPONENT_DTYPES, TYPE_COMPONENTS
 
 
 def accessor_bytes(accessor: dict[str, Any]) -> int:

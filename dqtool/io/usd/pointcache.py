@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UsageError
-from ..model import Asset, Primitive
-from .usd_layers import usd_core_errors
-from .usd_read import matrix_from_gf
-from .usd_write import (
+from ...errors import UsageError
+from ...model import Asset, Primitive
+from .layers import usd_core_errors
+from .reader import matrix_from_gf
+from .writer import (
     ROOT_NAME,
     StageSettings,
     author_texcoords,

@@ -5,8 +5,8 @@ read or array allocated.
 :class:`~dqtool.errors.InputError` line naming the object (``node 4 'leg_L': mesh 7 does not exist (the file has 2
 meshes)``).  After it, the reader may index every list it follows and call ``.get`` on every object it finds.
 What needs the decoded arrays (finite values, key times, quaternions, weights) is checked in
-:mod:`dqtool.io.gltf_values`; accessors and bufferViews are checked as they are decoded
-(:mod:`dqtool.io.gltf_accessors`).
+:mod:`dqtool.io.gltf.values`; accessors and bufferViews are checked as they are decoded
+(:mod:`dqtool.io.gltf.accessors`).
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ import time
 import warnings
 from pathlib import Path
 
-from ..errors import InputError
+from ...errors import InputError
 
 CRATE_MAGIC = b"PXR-USDC"
 _PAGE = 4096

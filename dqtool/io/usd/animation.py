@@ -1,4 +1,4 @@
-"""The stage's timeline, for :mod:`dqtool.io.usd_read`: SkelAnimations, blend shape weights, animated prim transforms.
+"""The stage's timeline, for :mod:`dqtool.io.usd.reader`: SkelAnimations, blend shape weights, animated prim transforms.
 
 What the input gate refuses here, one line each naming the prim, the attribute, the time code and the joint:
 a time code that is not finite (or that, in seconds, no file can hold), an attribute with more time samples than
@@ -14,13 +14,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..animation import MAX_FRAMES
-from ..mathx import quat
-from ..model import Animation, Channel
-from .usd_values import MAX_MAGNITUDE, display_name, first_unusable_row, matrix_from_gf, unusable
+from ...animation import MAX_FRAMES
+from ...mathx import quat
+from ...model import Animation, Channel
+from .values import MAX_MAGNITUDE, display_name, first_unusable_row, matrix_from_gf, unusable
 
 if TYPE_CHECKING:
-    from .usd_read import SkeletonRecord
+    from .reader import SkeletonRecord
 
 QUATERNION_TOLERANCE = 1e-6
 EXACT_TRS = 1e-9

@@ -1,7 +1,7 @@
 """How USD values become model arrays: pxr <-> numpy conversions, prim names, polygons and per-point primvars.
 
 Everything here is a pure function of its arguments (pxr objects or numpy arrays); the stage reader
-(:mod:`dqtool.io.usd_read`) and the writers share it.  The input gate's checks on what usd-core hands over (finite
+(:mod:`dqtool.io.usd.reader`) and the writers share it.  The input gate's checks on what usd-core hands over (finite
 numbers, unit-able quaternions) are here too, so each reader part states its check in one call.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model import MAX_MAGNITUDE
+from ...model import MAX_MAGNITUDE
 
 _CORNERS_AGREE = 1e-6
 

@@ -1,33 +1,6 @@
-"""glTF 2.0 reader: ``.gltf`` (external, data-URI buffers) and ``.glb``; the writer is :mod:`dqtool.io.gltf_write`.
+"""glTF 2.0 reader: ``.gltf`` (external, data-URI buffers) and ``.glb`` into an :class:`~dqtool.model.Asset`.
 
-:func:`read_gltf` turns a file into an :class:`~dqtool.model.Asset`; :func:`write_gltf` builds a fresh document
-from an Asset: nodes, meshes, skins and animations come from the model, accessors and bufferViews are rebuilt into
-one buffer, and everything the model does not interpret is copied back from what the reader kept:
-
-- ``asset.passthrough["gltf"]``: the top-level document parts (``asset``, ``materials``, ``textures``, ``images``,
-  ``samplers``, ``cameras``, ``extensions``, ``extras``, ``extensionsUsed``, ``extensionsRequired``, ``scenes``,
-  ``scene``) as plain JSON values.  Images stored in bufferViews lose their ``bufferView`` key here and their
-  bytes go to ``asset.passthrough["gltf_image_bytes"]`` (``{image index: bytes}``); the writer stores them again.
-- ``Nodes.extras[i]``, ``Skin.extras``, ``Mesh.extras``, ``Primitive.extras``, ``Animation.extras``: the glTF object
-  minus the keys the model owns (so ``{"extras": ..., "extensions": ..., "camera": ..., "weights": ...}``).  A
-  node's default morph weights are therefore ``Nodes.extras[i].get("weights")``; ``extras.targetNames`` of a mesh
-  moves to ``Mesh.target_names``.
-
-Decoding covers every component type, normalized integers, byteStride, sparse accessors, accessors without a
-bufferView and KHR_mesh_quantization (values are dequantized; a node scale that compensates stays on the node).
-Files that need an extension dqtool cannot decode (Draco, meshopt, ...) are refused with :class:`InputError`.
-
-The reader gates its input before it allocates: the container and JSON (:mod:`dqtool.io.gltf_document`), every
-type, index and enum (:mod:`dqtool.io.gltf_checks`), each buffer and decoded accessor against the memory ceiling
-(:mod:`dqtool.io.memory`), then the decoded values (:mod:`dqtool.io.gltf_values`: finite numbers, increasing key
-times, unit-able rotations, invertible inverse binds, usable weights).  A refusal is one line naming the file and
-the object; a rotation that is not unit length is normalised, said in one warning line
-(``asset.passthrough["warnings"]``).
-
-The JSON is parsed and written with :mod:`json` and the GLB container framed here rather than through pygltflib's
-document classes: their dataclasses-json decoding takes seconds for a file of a few thousand objects (4 s for the
-924-node RecursiveSkeletons sample), a hundred times the rest of the read.  The tests use pygltflib as the
-independent reader and to build their hand-made documents.
+What is kept where for the writer, what is decoded and how the input is gated: :mod:`dqtool.io.gltf`.
 """
 
 from __future__ import annotations
@@ -45,10 +18,10 @@ import numpy as np
 
 from dqtool.errors import InputError
 from dqtool.io import memory, paths
-from dqtool.io.gltf_accessors import SparseEncoding, encode_sparse_if_smaller, read_accessor
-from dqtool.io.gltf_checks import check_document, label, shown
-from dqtool.io.gltf_document import TOO_DEEP, load_document
-from dqtool.io.gltf_values import (
+from dqtool.io.gltf.accessors import read_accessor
+from dqtool.io.gltf.document import TOO_DEEP, load_document
+from dqtool.io.gltf.gate import check_document, label, shown
+from dqtool.io.gltf.values import (
     KEY_UNIT_TOLERANCE,
     MAX_MAGNITUDE,
     BatchedChecks,
@@ -59,7 +32,7 @@ from dqtool.io.gltf_values import (
     require_finite,
     unit_rotations,
 )
-from dqtool.io.gltf_write import QUANTIZATION, is_relative_file, write_gltf
+from dqtool.io.gltf.writer import QUANTIZATION, is_relative_file
 from dqtool.mathx import quat
 from dqtool.model import (
     ANIMATION_PATHS,
@@ -74,7 +47,7 @@ from dqtool.model import (
     hierarchy_depth,
 )
 
-__all__ = ["read_gltf", "read_json", "write_gltf", "encode_sparse_if_smaller", "SparseEncoding"]
+__all__ = ["read_gltf", "read_json"]
 
 # Extensions that only concern materials, textures or lights: a file requiring them still has plain geometry.
 PASSIVE_EXTENSIONS = {

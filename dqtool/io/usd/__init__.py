@@ -1,10 +1,10 @@
 """USD as a first-class format: UsdSkel rigs in and out, and point caches for ``dqtool bake``.
 
-- :func:`read_usd` (:mod:`dqtool.io.usd_read`): a stage's SkelRoots, Skeletons, SkelAnimations, skinned and rigid
+- :func:`read_usd` (:mod:`dqtool.io.usd.reader`): a stage's SkelRoots, Skeletons, SkelAnimations, skinned and rigid
   meshes and blend shapes into the rig model.  How USD's spaces map onto the model's glTF conventions, and what
   is repaired or left out, is documented there.
-- :func:`write_usd` (:mod:`dqtool.io.usd_write`): the rig model as a UsdSkel stage.
-- :func:`write_point_cache` (:mod:`dqtool.io.usd_cache`): posed meshes as time-sampled UsdGeom meshes
+- :func:`write_usd` (:mod:`dqtool.io.usd.writer`): the rig model as a UsdSkel stage.
+- :func:`write_point_cache` (:mod:`dqtool.io.usd.pointcache`): posed meshes as time-sampled UsdGeom meshes
   (:class:`PointCacheWriter` takes them a batch of frames at a time).
 
 usd-core is imported only by these modules, and only when one of these functions runs.
@@ -12,9 +12,9 @@ usd-core is imported only by these modules, and only when one of these functions
 
 from __future__ import annotations
 
-from .usd_cache import CacheMesh, PointCacheWriter, cache_meshes, write_point_cache
-from .usd_read import read_usd
-from .usd_write import StageSettings, write_usd
+from .pointcache import CacheMesh, PointCacheWriter, cache_meshes, write_point_cache
+from .reader import read_usd
+from .writer import StageSettings, write_usd
 
 __all__ = [
     "CacheMesh",

@@ -35,13 +35,13 @@ quaternions are normalised, joint weights that do not sum to 1 are normalised.  
 reported there too (blend shape inbetweens, non-mesh skinned prims, time-sampled points).
 
 The input gate, each refusal one :class:`InputError` line naming the prim and, where known, the joint, point or
-time code: the stage is opened by :func:`dqtool.io.usd_layers.open_stage` (every layer checked before usd-core
+time code: the stage is opened by :func:`dqtool.io.usd.layers.open_stage` (every layer checked before usd-core
 opens it); joint paths must be valid relative prim paths, none twice; joint indices in range, influence counts
 and elementSizes that fit, no point without a joint weight (UsdSkel's LBS collapses it onto the origin, glTF
 forbids it); points, normals, primvars, weights, blend shape offsets, bind, rest, geomBind and prim transforms
-finite; the timeline's checks are in :mod:`dqtool.io.usd_animation`.  The layout of this package: opening and
-diagnostics in :mod:`dqtool.io.usd_layers`, pxr <-> numpy and mesh helpers in :mod:`dqtool.io.usd_values`, the
-timeline in :mod:`dqtool.io.usd_animation`, SkelRoots, skeletons and meshes here.
+finite; the timeline's checks are in :mod:`dqtool.io.usd.animation`.  The layout of this package: opening and
+diagnostics in :mod:`dqtool.io.usd.layers`, pxr <-> numpy and mesh helpers in :mod:`dqtool.io.usd.values`, the
+timeline in :mod:`dqtool.io.usd.animation`, SkelRoots, skeletons and meshes here.
 """
 
 from __future__ import annotations
@@ -52,12 +52,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from ..mathx import quat
-from ..model import RADIUS_ATTRIBUTE, Asset, Instance, Mesh, Nodes, Primitive, Skin
-from .usd_animation import EXACT_TRS, AnimationReader
-from .usd_layers import open_stage, tf_message, usd_diagnostics
-from .usd_values import (
+from ...errors import InputError
+from ...mathx import quat
+from ...model import RADIUS_ATTRIBUTE, Asset, Instance, Mesh, Nodes, Primitive, Skin
+from .animation import EXACT_TRS, AnimationReader
+from .layers import open_stage, tf_message, usd_diagnostics
+from .values import (
     descendants,
     display_name,
     fan_triangulate,
@@ -94,7 +94,7 @@ def read_usd(path: str | Path) -> Asset:
         ``endTimeCode``, ``source``), ``passthrough["warnings"]`` what was repaired or left out.
 
     Raises:
-        InputError: the file cannot be opened, a layer it names may not be read (:mod:`dqtool.io.usd_layers`), or a
+        InputError: the file cannot be opened, a layer it names may not be read (:mod:`dqtool.io.usd.layers`), or a
             rig in it is invalid (one line naming the prim).
     """
     from pxr import Tf

@@ -19,7 +19,7 @@ import numpy as np
 
 from dqtool import __version__
 from dqtool.errors import UsageError
-from dqtool.io.gltf_accessors import (
+from dqtool.io.gltf.accessors import (
     ARRAY_BUFFER,
     ELEMENT_ARRAY_BUFFER,
     SHORT,
@@ -27,7 +27,7 @@ from dqtool.io.gltf_accessors import (
     encode_sparse_if_smaller,
     quantize_normalized,
 )
-from dqtool.io.gltf_document import GLB_MAGIC
+from dqtool.io.gltf.document import GLB_MAGIC
 from dqtool.mathx import quat
 from dqtool.model import TRS_PATHS, Animation, Asset, Channel, Mesh, Nodes, Primitive, Skin, hierarchy_depth
 

@@ -11,7 +11,7 @@ Two starting points:
 - Anything else (glTF input) gets a new stage: one ``SkelRoot`` ``/Root`` (the default prim), one ``Skeleton``
   per skin, one ``Mesh`` per skinned or rigid instance and primitive.
 
-The mapping back from the model (the reader's, inverted; see :mod:`dqtool.io.usd_read`):
+The mapping back from the model (the reader's, inverted; see :mod:`dqtool.io.usd.reader`):
 
 - The skeleton's frame is the nearest node above all of a skin's joints that is not itself a joint (or the stage
   when there is none).  Its world transform is the Skeleton prim's transform; in a new stage, when the bound
@@ -50,12 +50,12 @@ from typing import Any
 
 import numpy as np
 
-from .. import animation as anim
-from ..animation import MAX_FRAMES
-from ..errors import InputError, UsageError
-from ..model import RADIUS_ATTRIBUTE, Asset, Primitive
-from .usd_layers import open_stage, usd_core_errors, usd_diagnostics
-from .usd_read import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, matrix_from_gf, transform_points
+from ... import animation as anim
+from ...animation import MAX_FRAMES
+from ...errors import InputError, UsageError
+from ...model import RADIUS_ATTRIBUTE, Asset, Primitive
+from .layers import open_stage, usd_core_errors, usd_diagnostics
+from .reader import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, matrix_from_gf, transform_points
 
 DEFAULT_TIME_CODES_PER_SECOND = 30.0
 ROOT_NAME = "Root"
@@ -261,7 +261,7 @@ def unique_names(names: list[str], taken: set[str] | None = None) -> list[str]:
 def open_base(source: str | None):
     """``(stage, layer, from_source)``: a flattened copy of the USD file ``source`` if given, else a new stage.
 
-    The source is opened with the reader's checks (:func:`dqtool.io.usd_layers.open_stage`); what usd-core says
+    The source is opened with the reader's checks (:func:`dqtool.io.usd.layers.open_stage`); what usd-core says
     about it was reported when it was read, so it is not said again.
     """
     from pxr import Sdf, Usd

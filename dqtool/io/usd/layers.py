@@ -9,7 +9,7 @@ says, and one outside the asset's folder is refused unless that flag is given.  
 the stage is composed, so usd-core uses them rather than opening the files again.  After composing,
 :func:`check_layer_paths` checks every layer the stage used (a resolver may find one the walk did not spell the
 same way; clips named by a ``templateAssetPath`` pattern are only checked there, after usd-core opened them).
-Every crate layer is read first in a forked child (:mod:`dqtool.io.usd_probe`) as soon as it is opened, before
+Every crate layer is read first in a forked child (:mod:`dqtool.io.usd.probe`) as soon as it is opened, before
 anything reads its fields (a layer only composing found, after composing): a corrupt crate file that crashes
 usd-core is refused in one line.
 
@@ -29,9 +29,9 @@ import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
-from ..errors import InputError
-from . import paths
-from .usd_probe import refuse_crashing_layers
+from ...errors import InputError
+from .. import paths
+from .probe import refuse_crashing_layers
 
 # "Warning: in _Init at line 109 of /opt/USD/pxr/usd/usdSkel/x.cpp -- " before usd-core's message
 _DIAGNOSTIC = re.compile(r"^[A-Za-z ]+: in \S+ at line \d+ of \S+ -- ")
@@ -66,7 +66,7 @@ def open_stage(path: Path):
 def checked_layers(path: Path) -> list:
     """The root layer of ``path`` and every layer it composes, each dependency checked before it is opened.
 
-    Every crate layer is probed (:mod:`dqtool.io.usd_probe`) as soon as it is opened, before its fields are read.
+    Every crate layer is probed (:mod:`dqtool.io.usd.probe`) as soon as it is opened, before its fields are read.
 
     Returns:
         the opened ``Sdf.Layer`` objects, root first (keep them while composing: usd-core then reuses them).
