@@ -1,4 +1,4 @@
-"""Big-structure inputs (issue 13, bounded work): every command on every generator of ``fixtures.big``, each run a
+"""Big-structure inputs (bounded work): every command on every generator of ``fixtures.big``, each run a
 new ``dqtool`` process, with its wall time, peak memory (the child's maximum resident set) and exit code.
 
 Inputs: a 60,000-joint chain skin, a 60,000-joint star skin, 200,000 unused nodes, 2**24 keys on one channel,

@@ -76,7 +76,7 @@ METHODS = {  # row -> (method, accelerator, UsdSkel method it is compared with)
 }
 USD_METHODS = {"lbs": "classicLinear", "dqs": "dualQuaternion"}
 TARGETS = {"lbs": ("lbs", 1.0), "dqs": ("dqs", 2.0), "dqs-bc": ("dqs", 1.5)}
-"""Issue 10's floors: row -> (UsdSkel method, least ratio to its parallel figure)."""
+"""The floors the kernels are held to: row -> (UsdSkel method, least ratio to its parallel figure)."""
 
 
 # ------------------------------------------------------------------------------------------------------ rigs
@@ -297,7 +297,7 @@ def table(title: str, rows: dict[str, dict[str, float]], floors: bool = True) ->
     lines.append("")
     if not floors:
         return lines + [
-            "Issue 10's floors are set for the 200k x 4 x 60 rigs; at this size the commands skin on "
+            "The floors are set for the 200k x 4 x 60 rigs; at this size the commands skin on "
             "numpy (below the kernels' 4M vertex-frame threshold), so the first rows equal the numpy "
             "ones.",
             "",
@@ -332,7 +332,7 @@ def section(args: argparse.Namespace, tables: list[str]) -> str:
         "serially and in parallel. Positions only. Ratios: against UsdSkel's figure for the method in brackets, "
         "same run. An output of 8 MB or more reuses the memory of an earlier output nothing refers to any more "
         "(dqtool.skinning.lbs.output_array), as a bake's batches do. Peak memory: tracemalloc peak of one deform "
-        "call over its output size, the output's allocation included. Issue 10's floors: "
+        "call over its output size, the output's allocation included. The floors the kernels are held to: "
         "dqs-bc >= 1.5x and dqs >= 2x UsdSkel dqs parallel, lbs >= 1x UsdSkel lbs parallel.",
         "",
     ]

@@ -1,4 +1,4 @@
-"""The hostile-input corpus of issue 13: one generator per case family of the issue, each case a folder to build,
+"""The hostile-input corpus: one generator per case family, each case a folder to build,
 the dqtool command(s) to run on it and the outcome the contract promises.
 
 Every case is built in a scratch folder ``ROOT`` laid out as ``ROOT/asset`` (the input and what it references),

@@ -1,4 +1,4 @@
-"""What one dqtool run did, and whether that keeps the contract of issue 13.
+"""What one dqtool run did, and whether that keeps the hostile-input contract (one line, exit 2, no hang, no crash, no outside read).
 
 Good outcomes: ``ok`` (exit 0 or 1, every stderr line dqtool's own) and ``refused`` (exit 2, one stderr line
 ``dqtool: FILE: ...`` naming a file of the case). Everything else is a finding, in this order of precedence (a run

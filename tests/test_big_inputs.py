@@ -1,4 +1,4 @@
-"""Big-structure inputs (issue 13, bounded work): every command finishes, with the right answer, on a skin of 60,000
+"""Big-structure inputs (bounded work): every command finishes, with the right answer, on a skin of 60,000
 joints as a chain and as a star, 200,000 unused nodes, 2**24 keys on one channel and 1,000 animations of 200
 channels (``fixtures/big.py``), or refuses in one line.
 

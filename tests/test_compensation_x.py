@@ -1,5 +1,5 @@
 """dqs-bcx (docs/compensation-beyond.md): its limiting cases, continuity through a grouping switch, batch
-independence, and the targets of issue 11 item 1 on the benchmark scenes."""
+independence, and dqs-bcx's targets on the benchmark scenes."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The hostile-input corpus of issue 13 (``fuzz/corpus.py``): one test per case, each command of the case run as a
+"""The hostile-input corpus (``fuzz/corpus.py``): one test per case, each command of the case run as a
 ``python -m dqtool`` subprocess with a timeout (hang guard) and a 4 GiB address-space limit (kill guard), its
 outcome held to the case's expectation: a one-line refusal naming the file and the object, a documented repair
 with a valid output, or a run that finishes. Every run must also print no traceback, write nothing on refusal,
@@ -17,7 +17,7 @@ from fuzz.corpus import CASES, FAILS_ON_MAIN, run_case
 
 def _param(case):
     marks = (
-        [pytest.mark.xfail(strict=True, reason=f"issue 13: {FAILS_ON_MAIN[case.name]}")]
+        [pytest.mark.xfail(strict=True, reason=f"known failure: {FAILS_ON_MAIN[case.name]}")]
         if case.name in FAILS_ON_MAIN
         else []
     )

@@ -1,5 +1,5 @@
-"""DQ011 (bind pose vs rest pose) measures the move and the model size in one space: world, rest pose, metres
-(issue 13 item 6).  Every expected figure is computed here from the file's own numbers, not by the rule's code:
+"""DQ011 (bind pose vs rest pose) measures the move and the model size in one space: world, rest pose, metres.
+Every expected figure is computed here from the file's own numbers, not by the rule's code:
 a vertex's move is ``|(G_j · IBM_j - R) · v|`` over the bind positions ``v`` joint ``j`` weights, with ``R`` the rest
 skin matrix of a joint known to sit in its bind pose; the model size is the diagonal of the box of the vertices
 skinned linearly with the rest pose.

@@ -1,4 +1,4 @@
-"""Hostile and broken glTF (issue 13, the reader's gate): wrong types, indices out of range, unknown enums,
+"""Hostile and broken glTF (the reader's gate): wrong types, indices out of range, unknown enums,
 non-finite numbers, decreasing key times, zero rotations, singular inverse binds, unusable weights, broken GLB
 containers, deep nesting, oversized data URIs and the ``--max-memory`` ceiling.
 

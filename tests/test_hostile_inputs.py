@@ -1,4 +1,4 @@
-"""Hostile and broken inputs (issue 13): each is refused in one line naming the file and the object, exit code 2,
+"""Hostile and broken inputs: each is refused in one line naming the file and the object, exit code 2,
 no traceback, nothing written, and nothing read from outside the asset's folder.
 
 Every hostile file is made here, in ``tmp_path``, by editing a small glTF that dqtool's own writer produced from

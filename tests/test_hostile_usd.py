@@ -1,4 +1,4 @@
-"""Hostile and broken USD input (issue 13): refused in one line naming the file and the prim (and the joint, point
+"""Hostile and broken USD input: refused in one line naming the file and the prim (and the joint, point
 or time code), exit code 2, nothing written; USD -> glTF outputs pass the Khronos validator; layers that name a FIFO
 or a device are refused without blocking; usd-core's diagnostics become one line.
 

@@ -1,4 +1,4 @@
-"""SIGTERM and SIGINT at any moment leave no partial or temporary file (issue 13 item 5).
+"""SIGTERM and SIGINT at any moment leave no partial or temporary file.
 
 Each test starts a bake in a subprocess, waits until the writer's temporary file exists beside the output (the
 issue saw SIGTERM leave a 245-376 MB one while a USD file was written), sends the signal, and checks the exit code

@@ -1,4 +1,4 @@
-"""Start-up: what each short command imports (issue 10: --version needs none of the libraries; inspect and
+"""Start-up: what each short command imports (--version needs none of the libraries; inspect and
 validate on a small glTF import neither usd-core nor the skinning accelerator)."""
 
 from __future__ import annotations
