@@ -56,10 +56,10 @@ import numpy as np  # noqa: E402
 
 from benchmarks.results import RESULTS, write_section  # noqa: E402
 from dqtool.mathx import quat  # noqa: E402
-from dqtool.skinning.base import SkinningJob  # noqa: E402
+from dqtool.skinning.base import SkinningJob, release_buffers  # noqa: E402
 from dqtool.skinning.compensation import BulgeCompensatedDqs  # noqa: E402
 from dqtool.skinning.dqs import DualQuaternionSkinning  # noqa: E402
-from dqtool.skinning.lbs import LinearBlendSkinning, release_buffers  # noqa: E402
+from dqtool.skinning.lbs import LinearBlendSkinning  # noqa: E402
 from dqtool.skinning.radii import joint_radii  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -214,7 +214,8 @@ def measure(job: SkinningJob, repeat: int) -> dict[str, dict[str, float]]:
         def run():
             os.environ["DQTOOL_ACCELERATOR"] = accelerator
             try:  # a fresh cache each call: dqs-bc without stored radii computes them, as one `pose` call does
-                method.deform(dataclasses.replace(job_used, cache={}))
+                with method.deform(dataclasses.replace(job_used, cache={})):
+                    pass  # the output goes back to the pool for the next call, as a bake's batches do
             finally:
                 os.environ.pop("DQTOOL_ACCELERATOR", None)
 
@@ -330,8 +331,8 @@ def section(args: argparse.Namespace, tables: list[str]) -> str:
         "dqtool computes in float64 and returns (F, N, 3) float64 on a thread per core (the compiled kernels; "
         "rows marked numpy: the pure-numpy path); UsdSkel skins float32 points in place, one call per frame, "
         "serially and in parallel. Positions only. Ratios: against UsdSkel's figure for the method in brackets, "
-        "same run. An output of 8 MB or more reuses the memory of an earlier output nothing refers to any more "
-        "(dqtool.skinning.lbs.output_array), as a bake's batches do. Peak memory: tracemalloc peak of one deform "
+        "same run. An output of 8 MB or more reuses the memory of an earlier output given back to the pool "
+        "(dqtool.skinning.base.OutputPool), as a bake's batches do. Peak memory: tracemalloc peak of one deform "
         "call over its output size, the output's allocation included. Issue 10's floors: "
         "dqs-bc >= 1.5x and dqs >= 2x UsdSkel dqs parallel, lbs >= 1x UsdSkel lbs parallel.",
         "",

@@ -1,5 +1,7 @@
-"""The whole plugin contract of dqtool: every hook a plugin can implement, one docstring each.
+"""The hooks of dqtool's plugin contract: every hook a plugin can implement, one docstring each.
 
+The other half of the contract is :mod:`dqtool.extension`, everything of dqtool an implementation may use (the
+classes named below, the job and option helpers, output memory, axis parsing); a plugin imports nothing else.
 Registry hooks receive a ``register`` callback; the host names, validates and de-duplicates what is registered.
 Built-in features are registered through these same hooks (``dqtool.plugins.DEFAULT_PLUGINS``).
 """
@@ -15,10 +17,10 @@ hookspec = pluggy.HookspecMarker("dqtool")
 def register_skinning_methods(register):
     """Register skinning methods.
 
-    Call ``register(method)`` once per method, where ``method`` is a :class:`dqtool.skinning.base.SkinningMethod`:
+    Call ``register(method)`` once per method, where ``method`` is a :class:`dqtool.extension.SkinningMethod`:
     it has a unique ``name`` (what ``--method`` takes), a one-line ``description``, a tuple of
-    :class:`dqtool.skinning.base.Param` describing its options, and ``deform(job, **options)`` returning
-    :class:`dqtool.skinning.base.Deformed`.
+    :class:`dqtool.extension.Param` describing its options, and ``deform(job, **options)`` returning
+    :class:`dqtool.extension.Deformed`.
     """
 
 
@@ -27,7 +29,7 @@ def register_readers(register):
     """Register file readers.
 
     Call ``register(suffixes, read, name=...)``: ``suffixes`` a tuple like ``(".gltf", ".glb")``, ``read(path)``
-    returning a :class:`dqtool.model.Asset` or raising :class:`dqtool.errors.InputError`.
+    returning a :class:`dqtool.extension.Asset` or raising :class:`dqtool.extension.InputError`.
     """
 
 
@@ -47,9 +49,9 @@ def register_writers(register):
 def register_rules(register):
     """Register validation rules for ``dqtool validate``.
 
-    Call ``register(rule)`` with a :class:`dqtool.rig.rules.Rule`: a stable ``code`` (``DQ001``... for built-ins;
+    Call ``register(rule)`` with a :class:`dqtool.extension.Rule`: a stable ``code`` (``DQ001``... for built-ins;
     use your own prefix), a ``name``, a default ``severity``, a ``summary``, a ``fix`` hint, and
-    ``check(context)`` yielding :class:`dqtool.rig.rules.Finding` objects.
+    ``check(context)`` yielding :class:`dqtool.extension.Finding` objects.
     """
 
 

@@ -176,23 +176,41 @@ def test_corrective_fallback_for_a_degenerate_matrix(monkeypatch):
     assert np.abs(a[1] - b[1]).max() <= 1e-5
 
 
-def test_output_buffers_are_reused_only_when_nothing_refers_to_them():
-    from dqtool.skinning.lbs import REUSE_BYTES, output_array, release_buffers
+def test_output_memory_is_reused_only_once_given_back():
+    from dqtool.skinning.base import REUSE_BYTES, OutputPool
 
-    release_buffers()
+    pool = OutputPool()
     shape = (4, REUSE_BYTES // 96 + 1, 3)
-    first = output_array(shape)
+    first = pool.array(shape)
     first[:] = 1.0
     view = first[2]
     del first
-    second = output_array(shape)  # the first one's memory is still seen through `view`
+    second = pool.array(shape)  # the first one was never given back: its memory is still the caller's
     assert not np.shares_memory(second, view)
     assert np.all(view == 1.0)
     address = second.__array_interface__["data"][0]
-    del second
-    third = output_array(shape)  # nothing refers to the second one any more: its memory comes back
+    pool.give_back(second[1:], second)  # twice, through a view and itself: kept once
+    third, fourth = pool.array(shape), pool.array(shape)
     assert third.__array_interface__["data"][0] == address
+    assert not np.shares_memory(third, fourth)
+    pool.give_back(np.empty(shape), None)  # not the pool's: ignored
+    assert not any(np.shares_memory(pool.array(shape), a) for a in (third, fourth, view))
+    small = pool.array((2, 3))
+    pool.give_back(small)
+    assert not np.shares_memory(pool.array((2, 3)), small)  # small outputs are never pooled
+
+
+def test_a_result_left_in_a_with_block_goes_back_to_the_pool():
+    from dqtool.skinning.base import OUTPUTS, REUSE_BYTES, Deformed, output_array, release_buffers
+
     release_buffers()
+    shape = (4, REUSE_BYTES // 96 + 1, 3)
+    with Deformed(output_array(shape), output_array(shape)) as result:
+        addresses = {a.__array_interface__["data"][0] for a in (result.positions, result.normals)}
+    again = {output_array(shape).__array_interface__["data"][0] for _ in range(2)}
+    assert again == addresses
+    release_buffers()
+    assert not OUTPUTS._free
 
 
 def test_pair_offsets_kernel_matches_numpy(monkeypatch):

@@ -25,3 +25,11 @@ def test_every_hook_has_a_section_in_the_plugin_docs():
 
 def test_every_hook_has_a_docstring():
     assert all(getattr(hookspecs, name).__doc__ for name in hook_names())
+
+
+def test_every_name_of_the_extension_api_is_documented():
+    import dqtool.extension
+
+    text = (REPO / "docs" / "plugins.md").read_text(encoding="utf-8")
+    missing = [name for name in dqtool.extension.__all__ if f"`{name}" not in text]
+    assert not missing, f"extension API names missing from docs/plugins.md: {missing}"

@@ -204,8 +204,9 @@ def test_select_and_ignore_take_codes_and_prefixes():
 
 
 def test_bad_options_are_usage_errors():
-    with pytest.raises(UsageError):
-        validate(clean("arm"), axis="y")
+    with pytest.raises(UsageError, match="unknown axis"):
+        validate(clean("arm"), axis="+w")
+    assert validate(clean("arm"), axis="Y").axis == "+y"  # axis names as every command parses them
     with pytest.raises(UsageError):
         validate(clean("arm"), order="breadth")
     with pytest.raises(UsageError):

@@ -14,6 +14,7 @@ from ..animation import MAX_FPS, MAX_FRAMES  # the ceilings live with the sampli
 from ..errors import InputError
 from ..model import Asset
 from ..skinning import accel
+from ..skinning.base import give_back
 from ..skinning.pipeline import PosedPrimitive, pose_asset, skinned_primitives
 
 
@@ -125,6 +126,9 @@ def posed_batches(
 ) -> Iterator[tuple[slice, list[PosedPrimitive]]]:
     """Pose one clip a batch of frames at a time (:func:`frames_per_batch`); yields ``(frames of the clip, posed)``.
 
+    A batch's results are the caller's until it asks for the next batch: then their arrays go back to the output
+    pool (:func:`dqtool.skinning.base.give_back`) for the next batch to write into, so keep copies, not views.
+
     Args:
         progress: optional ``progress(description, total)`` context manager yielding ``advance(n)``
             (``dqtool.cli.common.progress`` draws a rich bar on a terminal).
@@ -137,8 +141,8 @@ def posed_batches(
     with (progress or no_progress)(f"baking {clip_name(asset, animation_index)}", len(times)) as advance:
         for start in range(0, len(times), size):
             batch = times[start : start + size]
-            yield (
-                slice(start, start + len(batch)),
-                pose_asset(asset, options.method, animation_index, batch, options.method_options, caches),
-            )
+            posed = pose_asset(asset, options.method, animation_index, batch, options.method_options, caches)
+            yield slice(start, start + len(batch)), posed
+            give_back(*(item.deformed for item in posed))
+            del posed
             advance(len(batch))

@@ -19,8 +19,7 @@ from .. import plugins
 from ..errors import UsageError
 from ..model import Asset
 from ..skinning import pipeline
-from ..skinning.base import SkinningJob
-from ..skinning.lbs import top_joint
+from ..skinning.base import SkinningJob, top_joint
 from . import figures as fig
 
 TIMING_FRAMES = 8
@@ -224,12 +223,14 @@ def time_method(pose: SkinPose, method) -> float:
     batch of ``TIMING_FRAMES`` copies of the frame, each primitive's method cache warmed by a first call."""
     batches = [batch_job(job, TIMING_FRAMES) for job in pose.jobs]
     for job in batches:
-        method.deform(job)
+        with method.deform(job):
+            pass  # each result goes back to the output pool, so the timed calls reuse memory as a bake does
     best = np.inf
     for _ in range(TIMING_REPEATS):
         start = clock.perf_counter()
         for job in batches:
-            method.deform(job)
+            with method.deform(job):
+                pass
         best = min(best, clock.perf_counter() - start)
     return 1000.0 * best / TIMING_FRAMES
 

@@ -29,6 +29,7 @@ import numpy as np
 from .. import animation as anim
 from ..errors import InputErrors
 from ..model import Asset
+from ..skinning.limbs import detect_asset_axis
 from ..skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii
 from .deform import SkinModel, fit_primitive, joint_factors, new_bind_positions, skin_model
 from .measure import RestGeometry, check_joints, measure_site, rest_geometry
@@ -215,10 +216,7 @@ def _attribute_names(asset: Asset) -> set[str]:
 
 
 def _stored_axis(asset: Asset) -> str:
-    from ..rig.rules import ValidationContext
-    from ..rig.validate import detect_axis
-
-    return detect_axis(ValidationContext(asset))[0]
+    return detect_asset_axis(asset)[0]
 
 
 # --- applying one set of parameters ---------------------------------------------------------------------------------

@@ -34,7 +34,8 @@ import numpy as np
 from ..errors import UsageError
 from ..mathx import quat
 from ..model import Asset, Channel, levels, nearest_ancestor_in
-from .rules import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, ValidationContext, angle_degrees, axis_vector
+from ..skinning.limbs import parse_axis
+from .rules import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, ValidationContext, angle_degrees
 
 IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 # Corrections below this angle (degrees) are left out: the joint already runs along its limb.
@@ -65,7 +66,7 @@ def joint_corrections(asset: Asset, axis: str = "+y", tolerance_deg: float = DEF
         ``(Nn, 4)`` float64 unit quaternions ``xyzw``, each in its node's own frame.
     """
     context = ValidationContext(asset, axis, tolerance_deg=tolerance_deg)
-    local_axis = axis_vector(axis)
+    local_axis = parse_axis(axis)
     corrections = np.tile(IDENTITY, (len(asset.nodes), 1))
     decided = np.zeros(len(asset.nodes), dtype=bool)
     for s, skin in enumerate(asset.skins):

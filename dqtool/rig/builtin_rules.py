@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import nearest_ancestor_in
-from ..skinning.lbs import top_joint
+from ..skinning.base import top_joint
 from ..skinning.radii import bone_segments
 from .rules import (
     Finding,

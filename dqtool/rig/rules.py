@@ -21,12 +21,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, UsageError
-from ..model import AXES, Asset, Primitive, hierarchy_depth, model_size
-from ..skinning.limbs import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, limb_geometry, normalized  # noqa: F401
+from ..model import AXES, Asset, Primitive, hierarchy_depth, model_size  # noqa: F401  (AXES: re-exported)
+from ..skinning.limbs import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, parse_axis, skin_limbs  # noqa: F401
 
 ORDERS = ("depth", "parents-first")
-# A bone shorter than this share of the model size has no direction (a child sitting on its joint).
-MIN_BONE_SHARE = 1e-6
 
 
 class Severity(StrEnum):
@@ -135,17 +133,6 @@ def singular_matrices(matrices: np.ndarray) -> np.ndarray:
     return ~(np.linalg.cond(matrices) < 1e12)
 
 
-def axis_vector(axis: str) -> np.ndarray:
-    """``"+y"`` -> ``(3,)`` float64 unit vector.
-
-    Raises:
-        UsageError: not one of ``+x -x +y -y +z -z``.
-    """
-    if axis not in AXES:
-        raise UsageError(f"unknown axis {axis!r} (use one of {', '.join(AXES)})")
-    return np.array(AXES[axis])
-
-
 @dataclass
 class ValidationContext:
     """What a rule's ``check`` receives: the asset, the run's options and derived data computed once.
@@ -176,7 +163,7 @@ class ValidationContext:
     @property
     def axis_vector(self) -> np.ndarray:
         """``(3,)`` float64 unit vector of ``axis``."""
-        return axis_vector(self.axis)
+        return parse_axis(self.axis)
 
     @cached_property
     def node_depth(self) -> np.ndarray:
@@ -231,8 +218,7 @@ class ValidationContext:
     def limbs(self, skin: int) -> Limbs:
         """Rest-pose :class:`Limbs` of skin ``skin``."""
         if skin not in self._limbs:
-            min_length = MIN_BONE_SHARE * self.model_size
-            self._limbs[skin] = limb_geometry(self.joint_parents(skin), self.joint_rest_globals(skin), min_length)
+            self._limbs[skin] = skin_limbs(self.joint_parents(skin), self.joint_rest_globals(skin), self.model_size)
         return self._limbs[skin]
 
     @cached_property

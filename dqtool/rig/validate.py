@@ -3,7 +3,7 @@
 Rules come from the plugin registry (``dqtool.plugins.rules()``: the built-ins of
 :mod:`dqtool.rig.builtin_rules` plus any plugin's), filtered by ``select`` and ``ignore`` (codes or code prefixes,
 as in ruff: ``DQ00`` selects DQ001-DQ009).  With ``axis="auto"`` the signed local axis that fits the most limbs is
-detected first (:func:`detect_axis`) and the axis rule checks against it.
+detected first (:func:`dqtool.skinning.limbs.detect_axis`) and the axis rule checks against it.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import numpy as np
 from .. import __version__, plugins
 from ..errors import UsageError
 from ..model import Asset
-from ..skinning.limbs import AUTO_AXIS_ORDER, choose_axis
-from .rules import AXES, DEFAULT_TOLERANCE_DEG, Finding, Rule, Severity, ValidationContext
+from ..skinning.limbs import AUTO, axis_name, detect_axis
+from .rules import DEFAULT_TOLERANCE_DEG, Finding, Rule, Severity, ValidationContext
 
 
 @dataclass
@@ -91,12 +91,11 @@ def validate(
     """
     available = dict(sorted((rules if rules is not None else plugins.rules()).items()))
     chosen = _filter(available, select, ignore)
-    if axis != "auto" and axis not in AXES:
-        raise UsageError(f"unknown axis {axis!r} (use one of {', '.join(AXES)} or auto)")
-    context = ValidationContext(asset, "+y" if axis == "auto" else axis, order, float(tolerance_deg))
+    context = ValidationContext(asset, "+y" if axis == AUTO else axis_name(axis), order, float(tolerance_deg))
     fit: dict[str, float] = {}
-    if axis == "auto":
-        context.axis, fit = detect_axis(context)
+    if axis == AUTO:
+        skins = [(context.limbs(s), np.asarray(skin.joints, np.int64)) for s, skin in enumerate(asset.skins)]
+        context.axis, fit = detect_axis(skins, context.tolerance_deg)
     findings = [f for rule in chosen.values() for f in _run(rule, context)]
     return Report(
         findings=findings,
@@ -141,29 +140,3 @@ def _filter(available: dict[str, Rule], select, ignore) -> dict[str, Rule]:
             raise UsageError(f"no rule matches {entry!r} (rules: {', '.join(available)})")
     chosen = {c: r for c, r in available.items() if not selected or any(c.upper().startswith(s) for s in selected)}
     return {c: r for c, r in chosen.items() if not any(c.upper().startswith(i) for i in ignored)}
-
-
-def detect_axis(context: ValidationContext) -> tuple[str, dict[str, float]]:
-    """The signed local axis that runs along the most limbs of the asset's skins.
-
-    Every joint with a child counts once (per node, whatever skin lists it); the choice is
-    :func:`dqtool.skinning.limbs.choose_axis`'s.
-
-    Returns:
-        ``(axis, fit)``: the axis (``"+y"`` when no joint has a child) and, per candidate, the share of joints
-        within the tolerance.
-    """
-    return choose_axis(
-        {name: _limb_angles(context, np.array(AXES[name])) for name in AUTO_AXIS_ORDER}, context.tolerance_deg
-    )
-
-
-def _limb_angles(context: ValidationContext, axis: np.ndarray) -> np.ndarray:
-    """``(M,)`` float64 off-axis angle of every node that is a joint with a child (first skin listing it wins)."""
-    seen: dict[int, float] = {}
-    for s, skin in enumerate(context.asset.skins):
-        angles = context.limbs(s).off_axis_degrees(axis)
-        for node, angle in zip(np.asarray(skin.joints, dtype=np.int64), angles):
-            if not np.isnan(angle):
-                seen.setdefault(int(node), float(angle))
-    return np.array(list(seen.values()))

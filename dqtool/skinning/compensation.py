@@ -30,11 +30,10 @@ from ..errors import InputError, UsageError
 from ..mathx import dualquat, quat
 from ..model import hierarchy_depth
 from . import accel
-from .base import Deformed, Param, SkinningJob
+from .base import Deformed, Param, SkinningJob, check_options, job_influences
 from .dqs import dqs, joint_dual_quaternions
-from .lbs import check_options, job_influences
-from .limbs import resolve_axis
-from .radii import check_axis, joint_radii, parse_axis
+from .limbs import check_axis, parse_axis, resolve_axis
+from .radii import joint_radii
 
 POLYNOMIALS: dict[str, tuple[float, float]] = {
     "paper": (2.2, -8.1),

@@ -37,7 +37,7 @@ import numpy as np
 from ..errors import UsageError
 from ..mathx import quat
 from ..model import hierarchy_depth
-from .base import Deformed, Param, SkinningJob
+from .base import Deformed, Param, SkinningJob, check_job, check_options, job_influences
 from .compensation import (
     AXIS_EPSILON,
     COMPENSATION_PARAMS,
@@ -54,8 +54,7 @@ from .compensation import (
     vertex_factors,
 )
 from .dqs import dqs, joint_dual_quaternions
-from .lbs import check_job, check_options, job_influences
-from .radii import parse_axis
+from .limbs import parse_axis
 
 GROUP_LOW = 2.0
 """Degrees of relative rotation below which two linked influences count as one rigid group."""

@@ -23,20 +23,16 @@ import numpy as np
 
 from ..mathx import dualquat
 from . import accel
-from .base import Deformed, Param, SkinningJob
+from .base import Deformed, Param, SkinningJob, check_options, empty_outputs, job_influences, top_joint
 from .lbs import (
     as_frames,
     blend,
-    check_options,
-    empty_outputs,
     frame_ranges,
-    job_influences,
     matrix_times,
     normal_transform,
     normalized,
     plan_blocks,
     store,
-    top_joint,
     vertex_components,
 )
 

@@ -344,7 +344,7 @@ def lbs_kernel(start, stop, positions, normals, tangents, joints, weights, rows,
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def top_joint_kernel(start, stop, joints, weights, out):
-    """``out[v]``: the joint of the largest weight, ties to the lowest joint (as ``lbs.top_joint``)."""
+    """``out[v]``: the joint of the largest weight, ties to the lowest joint (as ``base.top_joint``)."""
     k_count = joints.shape[1]
     for v in range(start, stop):
         best_w = weights[v, 0]

@@ -10,17 +10,14 @@ component, sized to stay in cache.
 from __future__ import annotations
 
 import functools
-import sys
-import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, UsageError
 from . import accel
-from .base import Deformed, Param, SkinningJob
+from .base import Deformed, Param, SkinningJob, check_options, empty_outputs, job_influences, top_joint
 
 FRAME_CHUNK = 32
 """Frames blended together (the matrix product's C·F rows)."""
@@ -40,64 +37,6 @@ DENSE_CODES = 1 << 22
 """Up to this many (block, key) codes, distinct columns are found with a lookup table instead of a sort."""
 
 TINY = 1e-300
-
-
-# --------------------------------------------------------------------------------------------------- the job
-def check_job(job: SkinningJob) -> None:
-    """Raise InputError unless the job's arrays have consistent shapes and valid joint indices."""
-    joints, weights = np.asarray(job.joints), np.asarray(job.weights)
-    if joints.ndim != 2 or joints.shape != weights.shape:
-        raise InputError(f"joints {joints.shape} and weights {weights.shape} must both be (N, K)")
-    n, _ = joints.shape
-    mats = np.asarray(job.skin_matrices)
-    if mats.ndim != 4 or mats.shape[-2:] != (4, 4):
-        raise InputError(f"skin matrices must be (F, J, 4, 4), got {mats.shape}")
-    frames, joint_count = mats.shape[:2]
-    for name in ("positions", "normals", "tangents"):
-        array = getattr(job, name)
-        if array is None:
-            if name == "positions":
-                raise InputError("the job has no positions")
-            continue
-        shape = np.shape(array)
-        if shape not in ((n, 3), (frames, n, 3)):
-            raise InputError(f"{name} must be ({n}, 3) or ({frames}, {n}, 3) to match the weights, got {shape}")
-    bad = (weights != 0) & ((joints < 0) | (joints >= joint_count))
-    if bad.any():
-        vertex, influence = (int(i) for i in np.argwhere(bad)[0])
-        raise InputError(
-            f"vertex {vertex} influence {influence}: joint index {int(joints[vertex, influence])} is out of range "
-            f"(the skin has {joint_count} joints)"
-        )
-
-
-def job_influences(job: SkinningJob) -> tuple[np.ndarray, np.ndarray]:
-    """Check the job, then its ``(N, K)`` int64 joints (zero-weight slots with a bad index set to 0) and weights."""
-    check_job(job)
-    joints = np.asarray(job.joints, dtype=np.int64)
-    weights = np.asarray(job.weights, dtype=np.float64)
-    joint_count = np.shape(job.skin_matrices)[1]
-    return np.where((joints >= 0) & (joints < joint_count), joints, 0), weights
-
-
-def check_options(method: Any, options: dict[str, Any]) -> dict[str, Any]:
-    """The method's options with defaults filled in; UsageError for a name the method does not take."""
-    params = {p.name: p for p in method.params}
-    unknown = sorted(set(options) - set(params))
-    if unknown:
-        takes = ", ".join(params) or "no options"
-        raise UsageError(f"method {method.name!r} does not take {', '.join(unknown)} (it takes: {takes})")
-    return {name: options.get(name, p.default) for name, p in params.items()}
-
-
-def top_joint(joints: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """``(N, K)`` int64, ``(N, K)`` float64 -> ``(N,)`` int64 joint of the largest weight (ties: lowest joint).
-
-    The tie rule makes the choice independent of influence order.
-    """
-    largest = weights.max(axis=1, keepdims=True)
-    candidates = np.where(weights == largest, joints, np.iinfo(np.int64).max)
-    return candidates.min(axis=1)
 
 
 # ---------------------------------------------------------------------------------------------- the blocks
@@ -302,54 +241,6 @@ def as_frames(array: np.ndarray | None) -> np.ndarray:
         return np.zeros((0, 0, 3))
     array = np.asarray(array, dtype=np.float64)
     return np.ascontiguousarray(array[None] if array.ndim == 2 else array)
-
-
-REUSE_BYTES = 1 << 23
-"""Outputs from this size on reuse the memory of an earlier output that nothing refers to any more."""
-
-POOL_BUFFERS = 6
-_pool: list[np.ndarray] = []
-_pool_lock = threading.Lock()
-
-
-def output_array(shape: tuple[int, ...]) -> np.ndarray:
-    """``np.empty(shape)`` float64.  A large one reuses the memory of an earlier result once no array refers to it
-    (a frame batch of a bake, a repeated call): a fresh 100 MB array costs tens of milliseconds of page faults
-    before the first value is written, more than skinning a few frames.
-
-    Safe by construction: a buffer is handed out again only when its reference count shows that the pool alone
-    holds it (every numpy view of an output keeps the buffer referenced).  At most POOL_BUFFERS buffers are kept;
-    :func:`release_buffers` drops them.
-    """
-    nbytes = int(np.prod(shape)) * 8
-    if nbytes < REUSE_BYTES:
-        return np.empty(shape)
-    with _pool_lock:
-        for buffer in _pool:
-            # referenced by the list, this loop's name and getrefcount's argument only: no array uses it
-            if buffer.nbytes == nbytes and sys.getrefcount(buffer) == 3:
-                return buffer.view(np.float64).reshape(shape)
-        buffer = np.empty(nbytes, np.uint8)
-        _pool.append(buffer)
-        if len(_pool) > POOL_BUFFERS:
-            _pool.pop(0)
-        return buffer.view(np.float64).reshape(shape)
-
-
-def release_buffers() -> None:
-    """Forget the pooled output buffers (their memory goes back once no result uses it)."""
-    with _pool_lock:
-        _pool.clear()
-
-
-def empty_outputs(job: SkinningJob) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """Uninitialised ``(F, N, 3)`` float64 positions and, where the job has them, normals and tangents."""
-    shape = (job.frame_count, len(job.joints), 3)
-    return (
-        output_array(shape),
-        None if job.normals is None else output_array(shape),
-        None if job.tangents is None else output_array(shape),
-    )
 
 
 # ------------------------------------------------------------------------------------------------------ lbs

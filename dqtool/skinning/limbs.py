@@ -1,17 +1,21 @@
-"""Which way a skin's limbs run: the rest-pose bone directions and the signed local axis that follows them.
+"""Limb axes: their names, the rest-pose bone directions, and the signed local axis that follows them.
 
-``dqtool validate`` checks the limb axis with this geometry (DQ003) and ``--axis auto`` detects one for a whole
-asset; the compensating methods (``dqs-bc`` and its relatives) detect one per skin from the same rule when their
-``axis`` is ``auto``.
+The one place an axis name is parsed (:func:`parse_axis`, :func:`check_axis`) and an axis detected
+(:func:`detect_axis`): ``dqtool validate`` checks the limb axis with this geometry (DQ003) and ``--axis auto``
+detects one for a whole asset (:func:`detect_asset_axis`); the compensating methods (``dqs-bc`` and its relatives)
+detect one per skin (:func:`detect_skin_axis`) when their ``axis`` is ``auto``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..model import AXES
+from ..animation import rest_global_matrices
+from ..errors import UsageError
+from ..model import AXES, Asset, model_size
 
 DEFAULT_TOLERANCE_DEG = 10.0
 """How far (degrees) a joint's local axis may be off its limb and still run along it."""
@@ -21,6 +25,40 @@ AUTO_AXIS_ORDER = ("+y", "+x", "+z", "-y", "-x", "-z")
 """Candidate order for ``auto``: on a tie the earlier axis wins (+y is what Blender and most glTF exports use)."""
 CLEAR_AXIS_SHARE = 0.75
 """An axis detected for fewer than this share of a skin's limbs is not a clear one (a warning says so)."""
+MIN_BONE_SHARE = 1e-6
+"""A bone shorter than this share of the model size has no direction (a child sitting on its joint)."""
+AUTO = "auto"
+
+
+class UnknownAxis(UsageError, ValueError):
+    """Not an axis name: a usage error for the CLI, and a ValueError for a :class:`dqtool.skinning.base.Param`
+    parser."""
+
+
+def axis_name(text: str) -> str:
+    """``"+y"``, ``"y"`` or ``" Y "`` -> the key of :data:`dqtool.model.AXES` (``"+y"``).
+
+    Raises:
+        UnknownAxis: not one of ``+x -x +y -y +z -z`` (the sign may be left out for +).
+    """
+    key = str(text).strip().lower()
+    key = key if key[:1] in "+-" else "+" + key
+    if key not in AXES:
+        raise UnknownAxis(f"unknown axis {text!r} (use one of {', '.join(AXES)})")
+    return key
+
+
+def parse_axis(text: str) -> np.ndarray:
+    """An axis name (see :func:`axis_name`) -> ``(3,)`` float64 unit vector."""
+    return np.array(AXES[axis_name(text)], dtype=np.float64)
+
+
+def check_axis(text: str) -> str:
+    """Param parser: check an axis name (or ``auto``: detect it per skin) and keep the text."""
+    if str(text).strip().lower() == AUTO:
+        return AUTO
+    axis_name(text)
+    return str(text).strip()
 
 
 @dataclass(frozen=True)
@@ -48,7 +86,7 @@ class Limbs:
 
     def axis_directions(self, axis: np.ndarray) -> np.ndarray:
         """``(J, 3)`` float64 unit world direction of the local ``axis`` (3,) of every joint."""
-        return normalized(self.frames @ np.asarray(axis, dtype=np.float64))
+        return unit_vectors(self.frames @ np.asarray(axis, dtype=np.float64))
 
     def off_axis_degrees(self, axis: np.ndarray) -> np.ndarray:
         """How far the local ``axis`` (3,) of each joint is from running along its limb.
@@ -93,7 +131,13 @@ def limb_geometry(parents: np.ndarray, globals_: np.ndarray, min_length: float) 
     return Limbs(origins, globals_[:, :3, :3].copy(), parent, child, direction, count, mean)
 
 
-def normalized(vectors: np.ndarray) -> np.ndarray:
+def skin_limbs(parents: np.ndarray, rest_globals: np.ndarray, size: float) -> Limbs:
+    """:func:`limb_geometry` of one skin of a model of size ``size`` (:func:`dqtool.model.model_size`, or the
+    extent of the skin's joints): bones shorter than :data:`MIN_BONE_SHARE` of it are left out."""
+    return limb_geometry(parents, rest_globals, MIN_BONE_SHARE * size)
+
+
+def unit_vectors(vectors: np.ndarray) -> np.ndarray:
     """``(..., 3)`` -> unit vectors (zero vectors stay zero)."""
     length = np.linalg.norm(vectors, axis=-1, keepdims=True)
     return np.divide(vectors, length, out=np.zeros_like(vectors, dtype=np.float64), where=length > 0)
@@ -101,7 +145,7 @@ def normalized(vectors: np.ndarray) -> np.ndarray:
 
 def angle_degrees(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``(..., 3)`` x ``(..., 3)`` -> ``(...)`` float64 angle in degrees between the vectors (robust near 0 and 180)."""
-    a, b = normalized(np.asarray(a, dtype=np.float64)), normalized(np.asarray(b, dtype=np.float64))
+    a, b = unit_vectors(np.asarray(a, dtype=np.float64)), unit_vectors(np.asarray(b, dtype=np.float64))
     return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1)))
 
 
@@ -125,10 +169,35 @@ def choose_axis(
     return best, fit
 
 
+def detect_axis(
+    skins: Sequence[tuple[Limbs, np.ndarray]], tolerance_deg: float = DEFAULT_TOLERANCE_DEG
+) -> tuple[str, dict[str, float]]:
+    """The signed local axis that runs along the most limbs of some skins, by :func:`choose_axis`.
+
+    Every joint with a child counts once, however many skins list its node (with the first such skin's angle).
+
+    Args:
+        skins: per skin, its :class:`Limbs` and ``(J,)`` int64 the node of each joint.
+
+    Returns:
+        ``(axis, fit)``: the axis (``"+y"`` when no joint has a child) and, per candidate, the share of joints
+        within the tolerance.
+    """
+    nodes = np.concatenate([np.asarray(n, dtype=np.int64) for _, n in skins] or [np.zeros(0, np.int64)])
+    angles = {}
+    for name in AUTO_AXIS_ORDER:
+        per_joint = [limbs.off_axis_degrees(np.array(AXES[name])) for limbs, _ in skins]
+        stacked = np.concatenate(per_joint or [np.zeros(0)])
+        checkable = ~np.isnan(stacked)
+        _, first = np.unique(nodes[checkable], return_index=True)
+        angles[name] = stacked[checkable][first]
+    return choose_axis(angles, tolerance_deg)
+
+
 def detect_skin_axis(
     joint_parents: np.ndarray, rest_globals: np.ndarray, tolerance_deg: float = DEFAULT_TOLERANCE_DEG
 ) -> tuple[str, float]:
-    """The limb axis of one skin, by :func:`choose_axis` over its joints with a child, and its share.
+    """The limb axis of one skin (:func:`detect_axis`) and its share.
 
     Args:
         joint_parents: ``(J,)`` int64; rest_globals: ``(J, 4, 4)`` float64 rest-pose joint world transforms.
@@ -138,14 +207,23 @@ def detect_skin_axis(
     """
     origins = np.asarray(rest_globals, dtype=np.float64)[:, :3, 3]
     extent = float(np.linalg.norm(np.ptp(origins, axis=0))) if len(origins) else 0.0
-    limbs = limb_geometry(joint_parents, np.asarray(rest_globals, dtype=np.float64), 1e-6 * extent)
-    axis, fit = choose_axis(
-        {name: limbs.off_axis_degrees(np.array(AXES[name])) for name in AUTO_AXIS_ORDER}, tolerance_deg
-    )
+    limbs = skin_limbs(joint_parents, np.asarray(rest_globals, dtype=np.float64), extent)
+    axis, fit = detect_axis([(limbs, np.arange(len(origins)))], tolerance_deg)
     return axis, fit.get(axis, 1.0)
 
 
-AUTO = "auto"
+def detect_asset_axis(asset: Asset, tolerance_deg: float = DEFAULT_TOLERANCE_DEG) -> tuple[str, dict[str, float]]:
+    """The limb axis of all of an asset's skins at rest (what ``dqtool validate --axis auto`` checks against).
+
+    Returns:
+        as :func:`detect_axis`.
+    """
+    rest, size = rest_global_matrices(asset), model_size(asset)
+    skins = []
+    for skin in asset.skins:
+        joints = np.asarray(skin.joints, dtype=np.int64)
+        skins.append((skin_limbs(skin.joint_parents(asset.nodes), rest[joints], size), joints))
+    return detect_axis(skins, tolerance_deg)
 
 
 def resolve_axis(job, axis: str) -> tuple[str, float, bool]:

@@ -20,7 +20,7 @@ from .. import animation as anim
 from .. import plugins
 from ..errors import InputError, UsageError
 from ..model import RADIUS_ATTRIBUTE, Asset, Instance, Primitive
-from .base import Deformed, SkinningJob
+from .base import Deformed, SkinningJob, parse_options
 
 
 @dataclass
@@ -43,27 +43,6 @@ def get_method(name: str):
     if name not in methods:
         raise UsageError(f"unknown skinning method {name!r} (available: {', '.join(sorted(methods))})")
     return methods[name]
-
-
-def parse_options(method, raw: dict[str, Any]) -> dict[str, Any]:
-    """Check and convert options for ``method``: strings are parsed by each Param, None means the default.
-
-    Raises:
-        UsageError: an option the method does not take, or a value its parser rejects.
-    """
-    params = {p.name: p for p in method.params}
-    options = {}
-    for key, value in raw.items():
-        if value is None:
-            continue
-        if key not in params:
-            takes = ", ".join(params) or "no options"
-            raise UsageError(f"method {method.name!r} does not take {key!r} (it takes: {takes})")
-        try:
-            options[key] = params[key].parse(value) if isinstance(value, str) else value
-        except (ValueError, TypeError) as error:
-            raise UsageError(f"bad value {value!r} for {key}: {error}") from None
-    return options
 
 
 def joint_transforms(

@@ -13,33 +13,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import InputError
-from ..model import AXES
 from . import accel
-from .lbs import top_joint
+from .base import top_joint
+from .limbs import parse_axis
 
 PAIRS_PER_CHUNK = 1 << 16
 """Vertex-segment distances held in memory at once."""
-
-
-def parse_axis(text: str) -> np.ndarray:
-    """``"+y"`` (or ``"y"``) -> ``(3,)`` float64 unit vector.
-
-    Raises:
-        ValueError: not one of ``+x -x +y -y +z -z``.
-    """
-    key = str(text).strip().lower()
-    key = key if key[:1] in "+-" else "+" + key
-    if key not in AXES:
-        raise ValueError(f"axis must be one of {' '.join(AXES)}, got {text!r}")
-    return np.array(AXES[key])
-
-
-def check_axis(text: str) -> str:
-    """Param parser: check an axis name (or ``auto``: detect it per skin) and keep the text."""
-    if str(text).strip().lower() == "auto":
-        return "auto"
-    parse_axis(text)
-    return str(text).strip()
 
 
 def bone_segments(
@@ -59,7 +38,7 @@ def bone_segments(
         rest_globals: ``(J, 4, 4)`` float64 joint world transforms in the rest pose.
         joint_parents: ``(J,)`` int64 parent joint or -1.
         axis: signed local limb axis.
-        dominant: ``(N,)`` each vertex's top joint (:func:`dqtool.skinning.lbs.top_joint`) when the caller has it.
+        dominant: ``(N,)`` each vertex's top joint (:func:`dqtool.skinning.base.top_joint`) when the caller has it.
         compiled: find the leaves' lengths on the compiled kernel.
 
     Returns:

@@ -8,9 +8,9 @@ DQS pull every vertex that ended up farther than that back to that distance.
 What this module computes, per vertex ``i`` (bind position ``p``, morphed when the job's morphs are animated) and
 frame ``f``:
 
-1. ``v = DQS(i, f)`` (:func:`dqtool.skinning.dqs.dqs`: positions, normals, tangents).
-2. Its bone: ``j`` = the top-weighted joint (:func:`dqtool.skinning.lbs.top_joint`, ties: lowest joint).  The
-   bone segments are those of :func:`dqtool.skinning.radii.bone_segments` (one from each joint to each child; a
+1. ``v = DQS(i, f)`` (:func:`dqtool.extension.dqs`: positions, normals, tangents).
+2. Its bone: ``j`` = the top-weighted joint (:func:`dqtool.extension.top_joint`, ties: lowest joint).  The
+   bone segments are those of :func:`dqtool.extension.bone_segments` (one from each joint to each child; a
    leaf joint gets one along its limb axis, option ``axis``, as long as its vertices reach); the vertex's segment
    is the one of ``j``'s segments nearest to it in the rest pose (``j`` owns one unless it has several children).
 3. The posed segment: from joint ``j``'s posed position to its posed child's (``joint_globals``); a leaf's runs
@@ -42,12 +42,21 @@ from typing import Any
 import numpy as np
 
 import dqtool
-from dqtool.errors import InputError, UsageError
-from dqtool.skinning.base import Deformed, Param, SkinningJob
-from dqtool.skinning.dqs import dqs
-from dqtool.skinning.lbs import check_options, job_influences, top_joint
-from dqtool.skinning.limbs import resolve_axis
-from dqtool.skinning.radii import bone_segments, check_axis, parse_axis
+from dqtool.extension import (
+    Deformed,
+    InputError,
+    Param,
+    SkinningJob,
+    UsageError,
+    bone_segments,
+    check_axis,
+    check_options,
+    dqs,
+    job_influences,
+    parse_axis,
+    resolve_axis,
+    top_joint,
+)
 
 RELATIVE_TOLERANCE = 1e-9
 """A vertex is pulled back only when it lies farther than its rest distance ``d0`` by more than this fraction of the
@@ -177,7 +186,7 @@ def segment_ends(
     joint_parents: np.ndarray,
     axis: str,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Where each segment of :func:`dqtool.skinning.radii.bone_segments` ends, so that it can be posed.
+    """Where each segment of :func:`dqtool.extension.bone_segments` ends, so that it can be posed.
 
     A joint with children owns one segment per child (matched here by the child's rest position); a leaf owns
     one along its limb axis, whose end is kept in the joint's local frame: ``axis · length / |R · axis|`` with

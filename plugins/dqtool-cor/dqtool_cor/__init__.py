@@ -15,9 +15,7 @@ from typing import Any
 import numpy as np
 
 import dqtool
-from dqtool.errors import InputError, UsageError
-from dqtool.skinning.base import Deformed, Param, SkinningJob
-from dqtool.skinning.lbs import check_options, job_influences
+from dqtool.extension import Deformed, InputError, Param, SkinningJob, UsageError, check_options, job_influences
 
 from . import cache
 from .centres import EPSILON, MIN_EPSILON, SIGMA, optimized_centres

@@ -29,8 +29,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
 
-    from dqtool.io.files import load
-    from dqtool.skinning.pipeline import skinned_primitives
+    from dqtool.extension import load, skinned_primitives
 
     from .centres import canonical_influences, optimized_centres, plan_pairs, subdivision_levels
 

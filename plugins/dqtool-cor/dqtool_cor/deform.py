@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dqtool.mathx import dualquat
-from dqtool.skinning.base import Deformed, SkinningJob
-from dqtool.skinning.lbs import empty_outputs, top_joint
+from dqtool.extension import Deformed, SkinningJob, empty_outputs, joint_dual_quaternions, top_joint
 
 FRAME_CHUNK = 32
 BLOCK_VERTEX_FRAMES = 1 << 15
@@ -60,7 +58,7 @@ def bind_mesh(job: SkinningJob, joints: np.ndarray, weights: np.ndarray) -> tupl
     rest blend matrix ``A_i = Σ_k w_k Mrest_jk`` (``rest_i = A_i bind_i``), and identified by the rest positions and
     the rest skinning matrices (rounded to float32, tiny entries to 0, so that the rounding noise of recovering them
     from a batch's frames does not change the key); without rest positions the first frame stands in, as
-    :class:`~dqtool.skinning.base.SkinningJob` says.
+    :class:`~dqtool.extension.SkinningJob` says.
 
     Returns:
         (``(N, 3)`` float64 mesh, the arrays to hash for it).
@@ -145,7 +143,7 @@ def cor_skin(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, centres:
 
     Args:
         job: the primitive and its F frames.
-        joints, weights: ``(N, K)`` the job's influences (checked, as ``dqtool.skinning.lbs.job_influences``).
+        joints, weights: ``(N, K)`` the job's influences (checked, as ``dqtool.extension.job_influences``).
         centres: ``(N, 3)`` float64 bind-space centres, finite (a vertex without a centre: its bind position).
 
     Returns:
@@ -153,12 +151,11 @@ def cor_skin(job: SkinningJob, joints: np.ndarray, weights: np.ndarray, centres:
     """
     mats = np.asarray(job.skin_matrices, dtype=np.float64)
     frame_count = mats.shape[0]
-    dq, stretch = dualquat.from_matrices(mats)
+    dq, stretch, stretched = joint_dual_quaternions(mats)  # stretched: (F,) some joint scales or shears
     # per-joint tables, component-major (C, F, J)
     rotations = np.ascontiguousarray(dq[..., :4].transpose(2, 0, 1))
     affine = np.ascontiguousarray(mats[:, :, :3, :].reshape(frame_count, -1, 12).transpose(2, 0, 1))
     stretches = np.ascontiguousarray(stretch[..., [0, 0, 0, 1, 1, 2], [0, 1, 2, 1, 2, 2]].transpose(2, 0, 1))
-    stretched = dualquat.has_stretch(stretch).any(axis=1)  # (F,)
     pivot = top_joint(joints, weights)
     total = weights.sum(axis=1)
     positions, normals, tangents = empty_outputs(job)

@@ -8,8 +8,7 @@ import click
 import numpy as np
 
 import dqtool
-from dqtool.rig.rules import Finding, Rule
-from dqtool.skinning.base import Deformed, SkinningJob
+from dqtool.extension import Deformed, Finding, Rule, SkinningJob, hierarchy_depth, load
 
 
 class RigidSkinning:
@@ -64,9 +63,6 @@ def register_rules(register):
 @click.argument("asset", type=click.Path(dir_okay=False))
 def joints_command(asset):
     """Print one line per joint: index, depth, name."""
-    from dqtool.io.files import load
-    from dqtool.model import hierarchy_depth
-
     loaded = load(asset)
     for s, skin in enumerate(loaded.skins):
         depth = hierarchy_depth(skin.joint_parents(loaded.nodes))
