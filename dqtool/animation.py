@@ -10,7 +10,8 @@ one call.  Interpolation follows glTF 2.0:
 
 Outside its key range a channel holds its first (or last) value.  Nodes an animation does not touch keep their rest
 TRS, and a node given by a matrix keeps that exact matrix unless the animation targets it.
-``animation_index=None`` everywhere means the rest pose.
+``animation_index=None`` everywhere means the rest pose.  :func:`model_size`, the unit of every tolerance relative
+to the model, is here too: without a skinned mesh it measures the joints at rest.
 """
 
 from __future__ import annotations
@@ -456,3 +457,22 @@ def starting_at_zero(asset: Asset) -> Asset:
             f"be negative: shifted by {-start:g} s so that its first key is at 0 s"
         )
     return dataclasses.replace(asset, animations=animations)
+
+
+def model_size(asset: Asset) -> float:
+    """The diagonal of the bounding box of every skinned bind-space vertex (of the rest joints when there is no
+    skinned mesh; 1.0 when there is nothing); the unit of every "to 1e-5 of the model size" tolerance."""
+    points = [
+        np.asarray(p.positions, np.float64)
+        for i in asset.skinned_instances()
+        for p in asset.meshes[i.mesh].primitives
+        if p.weights is not None
+    ]
+    if not points and asset.skins:
+        points = [rest_global_matrices(asset)[np.concatenate([s.joints for s in asset.skins]), :3, 3]]
+    if not points:
+        return 1.0
+    stacked = np.concatenate(points)
+    stacked = stacked[np.all(np.isfinite(stacked), axis=1)]
+    size = float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0))) if len(stacked) else 0.0
+    return size if size > 0 else 1.0

@@ -22,6 +22,7 @@ docs/plugins.md describes each with an example.
 
 from __future__ import annotations
 
+from .animation import model_size
 from .errors import DqtoolError, InputError, InputErrors, PluginError, UsageError
 from .io.files import load, save
 from .model import (
@@ -36,7 +37,6 @@ from .model import (
     Primitive,
     Skin,
     hierarchy_depth,
-    model_size,
 )
 from .rig.rules import Finding, Rule, Severity, ValidationContext
 from .skinning.base import (

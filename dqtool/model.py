@@ -38,6 +38,7 @@ RADIUS_ATTRIBUTE = "_DQ_RADIUS"
 TRS_PATHS = ("translation", "rotation", "scale")
 ANIMATION_PATHS = TRS_PATHS + ("weights",)
 INTERPOLATIONS = ("STEP", "LINEAR", "CUBICSPLINE")
+"""The interpolations a :class:`Channel` may have (glTF's sampler names; the USD reader uses them too)."""
 
 
 @dataclass
@@ -370,24 +371,3 @@ def levels(parents: np.ndarray) -> list[np.ndarray]:
         return []
     order = np.argsort(depth, kind="stable").astype(np.int64)  # one pass, however deep the hierarchy
     return np.split(order, np.searchsorted(depth[order], np.arange(1, int(depth.max()) + 1)))
-
-
-def model_size(asset: Asset) -> float:
-    """The diagonal of the bounding box of every skinned bind-space vertex (of the rest joints when there is no
-    skinned mesh; 1.0 when there is nothing); the unit of every "to 1e-5 of the model size" tolerance."""
-    points = [
-        np.asarray(p.positions, np.float64)
-        for i in asset.skinned_instances()
-        for p in asset.meshes[i.mesh].primitives
-        if p.weights is not None
-    ]
-    if not points and asset.skins:
-        from .animation import rest_global_matrices
-
-        points = [rest_global_matrices(asset)[np.concatenate([s.joints for s in asset.skins]), :3, 3]]
-    if not points:
-        return 1.0
-    stacked = np.concatenate(points)
-    stacked = stacked[np.all(np.isfinite(stacked), axis=1)]
-    size = float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0))) if len(stacked) else 0.0
-    return size if size > 0 else 1.0

@@ -45,16 +45,18 @@ def load_plugins() -> pluggy.PluginManager:
     """Register the default plugins and the allowed entry-point plugins, once.
 
     A plugin that fails to import is skipped with a one-line warning on stderr, so one broken package does not
-    take every command down with it.
+    take every command down with it.  A load cut short (an interrupt, a timeout's signal) is taken up where it
+    stopped by the next call: only a finished load counts.
     """
     global _loaded
     if _loaded:
         return pm
-    _loaded = True
     for name in DEFAULT_PLUGINS:
-        pm.register(importlib.import_module(name), name=name)
+        if pm.get_plugin(name) is None:
+            pm.register(importlib.import_module(name), name=name)
     for entry_point in _allowed_entry_points():
         load_entry_point(entry_point)
+    _loaded = True
     return pm
 
 

@@ -17,7 +17,7 @@ from .model import Asset, Instance, Mesh, Nodes, Primitive
 from .skinning.pipeline import PosedPrimitive
 
 
-def check_finite(asset: Asset, posed: list[PosedPrimitive], when: float) -> None:
+def check_posed_finite(asset: Asset, posed: list[PosedPrimitive], when: float) -> None:
     """Refuse posed points that are NaN or infinite (the input's transforms overflow or are degenerate there).
 
     Raises:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from conftest import GLTF_ASSETS, USD_ASSETS, asset_id
 
+from dqtool.animation import model_size
 from dqtool.io import files
-from dqtool.model import model_size
 from dqtool.skinning import accel
 from dqtool.skinning.base import SkinningJob
 from dqtool.skinning.compensation import dqs_bc
@@ -211,6 +211,28 @@ def test_a_result_left_in_a_with_block_goes_back_to_the_pool():
     assert again == addresses
     release_buffers()
     assert not OUTPUTS._free
+
+
+def test_a_bakes_batches_write_into_the_memory_the_previous_batch_gave_back(monkeypatch):
+    from dqtool.bake.sampling import BakeOptions, clip_times, posed_batches
+    from dqtool.skinning import base
+    from fixtures.rigs import bent_cylinder
+
+    monkeypatch.setattr(base, "REUSE_BYTES", 0)  # every output through the pool, whatever its size
+    base.release_buffers()
+    asset = bent_cylinder(rings=8, segments=8, frames=13)
+    options = BakeOptions(fps=30.0, animations=[0], batch_frames=4)
+    ((animation, times),) = clip_times(asset, options)
+    addresses, copies = [], []
+    for _, posed in posed_batches(asset, options, animation, times):
+        positions = posed[0].deformed.positions
+        if positions.shape[0] == 4:
+            addresses.append(positions.__array_interface__["data"][0])
+        copies.append(positions.copy())
+    assert len(addresses) >= 2 and len(set(addresses)) == 1
+    expected = pose_asset(asset, "dqs-bc", animation, times)[0].deformed.positions
+    np.testing.assert_array_equal(np.concatenate(copies), expected)  # reuse changes no value
+    base.release_buffers()
 
 
 def test_pair_offsets_kernel_matches_numpy(monkeypatch):

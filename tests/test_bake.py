@@ -10,10 +10,11 @@ from conftest import SHARED_ASSETS
 from gltf_validator import errors, validate_many, validator_available
 
 from dqtool import animation as anim
+from dqtool.animation import model_size
 from dqtool.bake.morph import bake
 from dqtool.bake.sampling import BakeOptions
 from dqtool.io.gltf import read_gltf, read_json, write_gltf
-from dqtool.model import Channel, model_size
+from dqtool.model import Channel
 from dqtool.skinning.pipeline import morphed_attributes, pose_asset
 from fixtures.rigs import bent_cylinder
 

@@ -31,11 +31,12 @@ from blender_oracle import importer_vertex_order, run_blender
 from conftest import SHARED_ASSETS
 
 from dqtool import animation as anim
+from dqtool.animation import model_size
 from dqtool.bake.morph import BakeSummary, bake
 from dqtool.bake.sampling import BakeOptions
 from dqtool.io.gltf import read_gltf, write_gltf
 from dqtool.mathx import dualquat
-from dqtool.model import Asset, model_size
+from dqtool.model import Asset
 from dqtool.skinning.pipeline import pose_asset
 from fixtures.rigs import bent_cylinder, random_rig
 

@@ -158,3 +158,72 @@ def test_the_allow_list_decides_which_installed_plugins_load(allow, loaded):
     names = {p["name"] for p in json.loads(done.stdout)}
     assert ("dqtool-example" in names) is loaded
     assert set(plugins.DEFAULT_PLUGINS) <= names
+
+
+class _FailingReader:
+    """Reads ``.fail`` files by raising what the file names: ``ValueError`` (bad data) or ``KeyError`` (a bug)."""
+
+    __name__ = "dqtool-failing-reader"
+
+    @dqtool.hookimpl
+    def register_readers(self, register):
+        def read(path):
+            error = {"ValueError": ValueError, "KeyError": KeyError, "TypeError": TypeError}[path.read_text().strip()]
+            raise error("from the reader")
+
+        register((".fail",), read, name="failing")
+
+
+@pytest.mark.parametrize("raised", ["KeyError", "TypeError"])
+def test_a_readers_programming_error_is_an_internal_error_not_bad_input(raised, run_cli, tmp_path):
+    from dqtool.io.files import load
+
+    path = tmp_path / "asset.fail"
+    path.write_text(raised)
+    with registered_plugin(_FailingReader(), "dqtool-failing-reader"):
+        with pytest.raises({"KeyError": KeyError, "TypeError": TypeError}[raised]):
+            load(path)
+        code, _, stderr = run_cli("inspect", path)
+    assert code == 2
+    assert stderr.startswith(f"dqtool: internal error: {raised}:") and "rerun with --debug" in stderr
+
+
+def test_a_value_error_while_reading_is_bad_input(run_cli, tmp_path):
+    from dqtool.errors import InputError
+    from dqtool.io.files import load
+
+    path = tmp_path / "asset.fail"
+    path.write_text("ValueError")
+    with registered_plugin(_FailingReader(), "dqtool-failing-reader"):
+        with pytest.raises(InputError, match="cannot read: ValueError: from the reader"):
+            load(path)
+        code, _, stderr = run_cli("inspect", path)
+    assert code == 2
+    assert stderr == f"dqtool: {path}: cannot read: ValueError: from the reader\n"
+
+
+def test_a_plugin_load_cut_short_is_taken_up_by_the_next_call(monkeypatch):
+    pytest.importorskip("dqtool_example")
+    plugins.load_plugins()
+    example = plugins.pm.get_plugin("dqtool-example")
+    plugins.pm.unregister(name="dqtool-example")
+    monkeypatch.setattr(plugins, "_loaded", False)
+    real = plugins.load_entry_point
+    calls = []
+
+    def interrupted_once(entry_point):
+        calls.append(entry_point.name)
+        if len(calls) == 1:
+            raise KeyboardInterrupt  # what a signal does in the middle of an import
+        return real(entry_point)
+
+    monkeypatch.setattr(plugins, "load_entry_point", interrupted_once)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            plugins.load_plugins()
+        assert not plugins._loaded
+        assert "rigid" in plugins.skinning_methods()  # the next call finishes the load
+        assert plugins._loaded and calls == ["dqtool-example", "dqtool-example"]
+    finally:
+        if plugins.pm.get_plugin("dqtool-example") is None:
+            plugins.pm.register(example, name="dqtool-example")

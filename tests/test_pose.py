@@ -8,8 +8,8 @@ from conftest import GLTF_ASSETS, asset_id
 from gltf_validator import errors, validate, validator_available
 
 from dqtool import animation as anim
+from dqtool.animation import model_size
 from dqtool.io.gltf import read_gltf, write_gltf
-from dqtool.model import model_size
 from dqtool.skinning.pipeline import build_job, joint_transforms, pose_asset, skinned_primitives
 from fixtures.rigs import bent_cylinder
 

@@ -12,11 +12,10 @@ from broken_rigs import shuffled_joints, unaligned_axis
 from conftest import GLTF_ASSETS, USD_ASSETS
 from gltf_validator import errors, validate_many, validator_available
 
-from dqtool.animation import global_matrices, skin_matrices
+from dqtool.animation import global_matrices, model_size, skin_matrices
 from dqtool.errors import UsageError
 from dqtool.io.files import load
 from dqtool.io.gltf import read_gltf, write_gltf
-from dqtool.model import model_size
 from dqtool.rig.align import align, joint_corrections
 from dqtool.rig.builtin_rules import BUILTIN_RULES
 from dqtool.rig.reorder import joint_permutation, permute_joints, plan_reorder, reorder

@@ -14,11 +14,11 @@ import pytest
 from pxr import Gf, Usd, UsdGeom, UsdSkel, UsdValidation, Vt
 
 from dqtool import animation as anim
+from dqtool.animation import model_size
 from dqtool.errors import InputError, UsageError
 from dqtool.io import files
 from dqtool.io.usd import CacheMesh, StageSettings, read_usd, write_point_cache, write_usd
 from dqtool.io.usd_read import matrix_from_gf
-from dqtool.model import model_size
 
 ASSETS = Path(__file__).resolve().parents[1].parent / "shared" / "assets"
 USD = ASSETS / "usd"

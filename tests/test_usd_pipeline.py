@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from conftest import GLTF_ASSETS, SHARED_ASSETS, asset_id
 
+from dqtool.animation import model_size
 from dqtool.io import files
-from dqtool.model import model_size
 from dqtool.skinning.pipeline import pose_asset
 
 pxr = pytest.importorskip("pxr")

@@ -10,8 +10,9 @@ from conftest import GLTF_ASSETS, USD_ASSETS, asset_id
 from gltf_validator import errors, validate_many, validator_available
 
 from dqtool import uv
+from dqtool.animation import model_size
 from dqtool.io import files
-from dqtool.model import Asset, model_size
+from dqtool.model import Asset
 from dqtool.skinning.pipeline import attach_radii, pose_asset
 
 METHODS = ("lbs", "dqs", "dqs-bc")

@@ -338,3 +338,32 @@ def test_the_default_axis_is_detected_as_pose_and_bake_detect_it(run_cli):
     """RiggedSimple's bones run along +z: pose and bake use +z without a flag, so validate says OK without one."""
     code, out, _ = run_cli("validate", asset_path("RiggedSimple"), "--select", "DQ003")
     assert code == 0 and "limb axis +z (detected" in out, out
+
+
+def test_singular_means_a_flat_linear_part_whatever_the_scale_or_the_translation():
+    import copy
+
+    from dqtool.mathx.matrices import singular_transforms
+
+    def transform(scale, translation=(0.0, 0.0, 0.0)):
+        m = np.diag([*scale, 1.0])
+        m[:3, 3] = translation
+        return m
+
+    cases = {
+        "millimetres": (transform([1e-3] * 3), False),
+        "far from the origin": (transform([1.0] * 3, [1e7, 0.0, 0.0]), False),  # its condition number is 1e14
+        "flat": (transform([1.0, 1.0, 0.0]), True),
+        "nearly flat": (transform([1.0, 1.0, 1e-13]), True),
+        "zero": (np.zeros((4, 4)), True),
+        "NaN": (np.full((4, 4), np.nan), True),
+    }
+    got = singular_transforms(np.stack([m for m, _ in cases.values()]))
+    assert dict(zip(cases, got.tolist())) == {name: expected for name, (_, expected) in cases.items()}
+
+    asset = copy.deepcopy(clean("arm"))  # DQ011 reports what the readers refuse, and nothing else as singular
+    asset.skins[0].inverse_bind = np.asarray(asset.skins[0].inverse_bind, np.float64).copy()
+    asset.skins[0].inverse_bind[1, :3, 3] += 1e7
+    asset.skins[0].inverse_bind[2, :3, :3] = np.diag([1.0, 1.0, 0.0])
+    singular = [f.joint for f in validate(asset, select="DQ011").findings if "singular" in f.message]
+    assert singular == [2]

@@ -22,8 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..animation import model_size
 from ..errors import UsageError
-from ..model import Animation, Asset, Channel, Instance, Primitive, model_size
+from ..model import Animation, Asset, Channel, Instance, Primitive
 from ..posed import with_static_meshes
 from ..skinning import accel
 from ..skinning.lbs import joint_normal_matrices
@@ -31,7 +32,9 @@ from ..skinning.pipeline import PosedPrimitive, limb_axis_notes, skinned_primiti
 from .sampling import BakeOptions, clip_name, clip_times, posed_batches, uses_kernels
 
 MODES = ("full", "corrective")
-INTERPOLATIONS = {"step": "STEP", "linear": "LINEAR"}
+BAKED_INTERPOLATION = {"step": "STEP", "linear": "LINEAR"}
+"""The glTF sampler interpolation of the baked weight keys, per ``--interpolation`` choice (the glTF names are
+:data:`dqtool.model.INTERPOLATIONS`)."""
 _ZERO_DELTA = 1e-7  # of the model size
 _ILL_CONDITIONED = 1e-9
 
@@ -76,7 +79,7 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
     """
     if options.mode not in MODES:
         raise UsageError(f"unknown bake mode {options.mode!r} (use {' or '.join(MODES)})")
-    if options.interpolation not in INTERPOLATIONS:
+    if options.interpolation not in BAKED_INTERPOLATION:
         raise UsageError(f"unknown interpolation {options.interpolation!r} (use step or linear)")
     clips = clip_times(asset, options)
     total = sum(len(t) for _, t in clips)
@@ -290,7 +293,7 @@ def _targets(track: _Track) -> list[dict[str, np.ndarray]]:
 
 def _animations_for(clips, options, node_of_track, total) -> list[tuple[int | None, list[Channel]]]:
     """Per baked clip, the weights channels that select its frames on each baked node."""
-    interpolation = INTERPOLATIONS[options.interpolation]
+    interpolation = BAKED_INTERPOLATION[options.interpolation]
     result, first = [], 0
     for animation_index, times in clips:
         channels = [_weights_animation(node, times, first, total, interpolation) for node in node_of_track]

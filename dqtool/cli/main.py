@@ -33,8 +33,8 @@ class DqtoolGroup(click.Group):
 
     def _add_plugin_commands(self) -> None:
         if not self._plugin_commands_added:
-            self._plugin_commands_added = True
             add_plugin_commands(self)
+            self._plugin_commands_added = True  # only once every plugin's are in: an interrupted run retries
 
     def list_commands(self, ctx):
         self._add_plugin_commands()

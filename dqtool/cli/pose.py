@@ -46,7 +46,7 @@ def command(asset, seconds, frame, fps, animation_key, method, strength, polynom
     when = seconds if seconds is not None else frame_time(source, animation_index, frame, fps)
     options = collect_method_options(strength, polynomial, axis, extra_options)
     result = pose_asset(source, method, animation_index, [when], options)
-    posed_outputs.check_finite(source, result, when)
+    posed_outputs.check_posed_finite(source, result, when)
     write_posed(source, result, Path(output), (asset,), animation_index, when)
     vertices = sum(item.deformed.positions.shape[1] for item in result)
     axis_note, axis_warnings = limb_axis_notes(result)

@@ -32,7 +32,10 @@ def load(path: str | Path) -> Asset:
     """Read ``path`` with the reader registered for its suffix.
 
     Raises:
-        InputError: no such file, no reader for the suffix, or the reader could not make sense of it.
+        InputError: no such file, no reader for the suffix, or the reader could not make sense of it (it said so
+            with an InputError, or a system or value error came out of reading: an OSError, a ValueError such as
+            a decoding error, an IndexError of a short buffer).  Anything else (a KeyError, TypeError or
+            AttributeError) is the reader's own bug and goes on as it is: the CLI reports it as an internal error.
     """
     path = Path(path)
     if not path.is_file():  # a FIFO or a device is never opened: it would block or never end
@@ -46,7 +49,7 @@ def load(path: str | Path) -> Asset:
     except DqtoolError as error:
         error.path = error.path or str(path)
         raise
-    except (OSError, ValueError, KeyError, IndexError, TypeError, AttributeError) as error:
+    except (OSError, ValueError, IndexError) as error:
         raise InputError(f"cannot read: {error.__class__.__name__}: {error}", str(path)) from error
 
 
@@ -88,14 +91,14 @@ def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **
     if handler is None:
         known = ", ".join(sorted(plugins.writers()))
         raise UsageError(f"no writer for {path.suffix or 'files without a suffix'} (writable: {known})", str(path))
-    check_finite(asset)
+    check_asset_finite(asset)
     options = accepted_options(handler.function, {"destination": path, **options})
     with atomic_folder(path, protected=referenced_files(asset)) as staging:
         handler.function(asset, staging.path, **options)
     return staging.written
 
 
-def check_finite(asset: Asset) -> None:
+def check_asset_finite(asset: Asset) -> None:
     """Refuse to write NaN or infinity: a value the input led to that no format can hold meaningfully.
 
     Raises:

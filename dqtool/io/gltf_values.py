@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dqtool.errors import InputError
+from dqtool.mathx.matrices import singular_transforms
 from dqtool.model import MAX_MAGNITUDE
 
 NODE_UNIT_TOLERANCE = 5e-5
@@ -22,8 +23,6 @@ NODE_UNIT_TOLERANCE = 5e-5
 KEY_UNIT_TOLERANCE = 1e-3
 """The same for rotation keys, which the validator does not check: exported keys are often off by a few 1e-4
 (SimpleSkin's by 2.3e-4), and interpolation normalises them anyway."""
-SINGULAR_DETERMINANT = 1e-12
-"""A 3x3 part whose determinant is below this times its largest entry cubed counts as singular (scale-free)."""
 
 
 class Repairs:
@@ -169,9 +168,7 @@ def check_inverse_binds(matrices: np.ndarray, where: str, joint_label: Callable[
             f"{MAX_MAGNITUDE:g} dqtool computes with ({_rows(count, 'joint')} so)",
             str(path),
         )
-    upper = matrices[:, :3, :3]
-    largest = np.abs(upper).max(axis=(1, 2), initial=0.0)
-    singular = ~(np.abs(np.linalg.det(upper)) > SINGULAR_DETERMINANT * largest**3) | (largest == 0)
+    singular = singular_transforms(matrices)
     if singular.any():
         first, count = first_bad_row(singular)
         raise InputError(
@@ -295,6 +292,4 @@ def _all_invertible(matrices: np.ndarray) -> bool:
     :func:`check_inverse_binds`)."""
     if not _within(matrices, MAX_MAGNITUDE):
         return False
-    upper = matrices[:, :3, :3]
-    largest = np.abs(upper).reshape(len(upper), 9).max(axis=1, initial=0.0)
-    return bool((np.abs(np.linalg.det(upper)) > SINGULAR_DETERMINANT * largest**3).all())
+    return not singular_transforms(matrices).any()

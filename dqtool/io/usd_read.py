@@ -54,6 +54,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..mathx import quat
+from ..mathx.matrices import singular_transforms
 from ..model import RADIUS_ATTRIBUTE, Asset, Instance, Mesh, Nodes, Primitive, Skin
 from .usd_animation import EXACT_TRS, AnimationReader
 from .usd_layers import open_stage, tf_message, usd_diagnostics
@@ -75,8 +76,8 @@ from .usd_values import (
 # A joint path of ASCII identifiers ("root/elbow"), valid without asking Sdf; others are checked by Sdf.
 _PLAIN_JOINT_PATH = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
 
-# Tolerance for the weight repair the reader makes (and reports).
-WEIGHT_SUM_TOLERANCE = 1e-5
+# The reader renormalises (and reports) a point's jointWeights when their sum misses 1 by more than this.
+WEIGHT_SUM_RENORMALISED_BEYOND = 1e-5
 
 RADIUS_PRIMVAR = "dqtool:jointRadius"
 DQTOOL_PRIMVAR_NAMESPACE = "dqtool:"
@@ -354,7 +355,7 @@ class _StageReader(AnimationReader):
                 f"{path}: no restTransforms: the rest pose is the bind pose (UsdSkel itself cannot apply an "
                 "animation that leaves joints out to such a skeleton)"
             )
-        singular = np.flatnonzero(np.abs(np.linalg.det(bind)) < 1e-12)
+        singular = np.flatnonzero(singular_transforms(bind))
         if len(singular):
             raise self.fail(path, f"bindTransforms of joint {int(singular[0])} ({joints[singular[0]]}) is singular")
         names = remembered(skeleton.GetPrim(), "dqtool:jointNames", [j.rsplit("/", 1)[-1] for j in joints])
@@ -540,7 +541,7 @@ class _StageReader(AnimationReader):
         if np.any(weights < 0):
             self.warn(f"{where}: {int(np.any(weights < 0, axis=1).sum())} points have negative joint weights")
         sums = weights.sum(axis=1)
-        off = (np.abs(sums - 1.0) > WEIGHT_SUM_TOLERANCE) & (sums != 0)
+        off = (np.abs(sums - 1.0) > WEIGHT_SUM_RENORMALISED_BEYOND) & (sums != 0)
         if off.any():
             self.warn(f"{where}: joint weights of {int(off.sum())} points did not sum to 1 (normalised)")
             weights = weights.copy()

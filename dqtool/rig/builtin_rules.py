@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..mathx.matrices import singular_transforms
 from ..model import nearest_ancestor_in
 from ..skinning.base import top_joint
 from ..skinning.radii import bone_segments
@@ -22,11 +23,11 @@ from .rules import (
     Severity,
     SkinnedPrimitive,
     ValidationContext,
-    singular_matrices,
 )
 
-# DQ004: a vertex's weights may miss 1 by this much (float and 8/16-bit normalised storage stay well inside it).
-WEIGHT_SUM_TOLERANCE = 1e-3
+# DQ004 reports a vertex whose weights miss 1 by more than this (float and 8/16-bit normalised storage stay well
+# inside it; readers renormalise more closely, see dqtool.io.usd_read.WEIGHT_SUM_RENORMALISED_BEYOND).
+WEIGHT_SUM_REPORTED_BEYOND = 1e-3
 # DQ004: below this total a vertex has no weight at all.
 NO_WEIGHT = 1e-6
 # DQ005 warns when more than this share of the blended vertices have a top joint that is not their nearest bone.
@@ -167,7 +168,7 @@ def check_weight_sum(context: ValidationContext) -> Iterator[Finding]:
         _, weights = _weights(item)
         total = weights.sum(axis=1)
         empty = np.abs(total) <= NO_WEIGHT
-        off = (np.abs(total - 1.0) > WEIGHT_SUM_TOLERANCE) & ~empty
+        off = (np.abs(total - 1.0) > WEIGHT_SUM_REPORTED_BEYOND) & ~empty
         label = context.primitive_label(item)
         if empty.any():
             first = int(np.argmax(empty))
@@ -615,7 +616,7 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
     size = context.world_model_size
     for s, skin in enumerate(context.asset.skins):
         inverse_bind = np.asarray(skin.inverse_bind, dtype=np.float64)
-        for j in np.flatnonzero(singular_matrices(inverse_bind)):
+        for j in np.flatnonzero(singular_transforms(inverse_bind)):
             node = int(skin.joints[j])
             yield Finding(
                 f"{context.joint_label(s, int(j))}: the inverse bind matrix is singular",

@@ -20,8 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from ..animation import model_size
 from ..errors import InputError, UsageError
-from ..model import AXES, Asset, Primitive, hierarchy_depth, model_size  # noqa: F401  (AXES: re-exported)
+from ..mathx.matrices import singular_transforms
+from ..model import AXES, Asset, Primitive, hierarchy_depth  # noqa: F401  (AXES: re-exported)
 from ..skinning.limbs import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, parse_axis, skin_limbs  # noqa: F401
 
 ORDERS = ("depth", "parents-first")
@@ -126,13 +128,6 @@ class SkinnedPrimitive:
     primitive: Primitive
 
 
-def singular_matrices(matrices: np.ndarray) -> np.ndarray:
-    """``(J, 4, 4)`` -> ``(J,)`` bool: not invertible in practice (condition number above 1e12, whatever the scale)."""
-    if not len(matrices):
-        return np.zeros(0, dtype=bool)
-    return ~(np.linalg.cond(matrices) < 1e12)
-
-
 @dataclass
 class ValidationContext:
     """What a rule's ``check`` receives: the asset, the run's options and derived data computed once.
@@ -208,9 +203,12 @@ class ValidationContext:
         key = ("bind_globals", skin)
         if key not in self.cache:
             inverse_bind = np.asarray(self.asset.skins[skin].inverse_bind, dtype=np.float64)
-            singular = singular_matrices(inverse_bind)
+            singular = singular_transforms(inverse_bind)
             out = np.empty_like(inverse_bind)
-            out[~singular] = np.linalg.inv(inverse_bind[~singular])
+            try:
+                out[~singular] = np.linalg.inv(inverse_bind[~singular])
+            except np.linalg.LinAlgError:  # a last row other than 0 0 0 1 can make it singular all the same
+                out[~singular] = np.linalg.pinv(inverse_bind[~singular])
             out[singular] = np.linalg.pinv(inverse_bind[singular])
             self.cache[key] = out
         return self.cache[key]
@@ -248,7 +246,7 @@ class ValidationContext:
 
     @cached_property
     def model_size(self) -> float:
-        """:func:`dqtool.model.model_size` of the asset, computed once."""
+        """:func:`dqtool.animation.model_size` of the asset, computed once."""
         return model_size(self.asset)
 
     @cached_property

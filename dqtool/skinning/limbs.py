@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..animation import rest_global_matrices
+from ..animation import model_size, rest_global_matrices
 from ..errors import UsageError
-from ..model import AXES, Asset, model_size
+from ..model import AXES, Asset
 
 DEFAULT_TOLERANCE_DEG = 10.0
 """How far (degrees) a joint's local axis may be off its limb and still run along it."""
@@ -132,7 +132,7 @@ def limb_geometry(parents: np.ndarray, globals_: np.ndarray, min_length: float) 
 
 
 def skin_limbs(parents: np.ndarray, rest_globals: np.ndarray, size: float) -> Limbs:
-    """:func:`limb_geometry` of one skin of a model of size ``size`` (:func:`dqtool.model.model_size`, or the
+    """:func:`limb_geometry` of one skin of a model of size ``size`` (:func:`dqtool.animation.model_size`, or the
     extent of the skin's joints): bones shorter than :data:`MIN_BONE_SHARE` of it are left out."""
     return limb_geometry(parents, rest_globals, MIN_BONE_SHARE * size)
 
