@@ -1,4 +1,4 @@
-"""The built-in skinning methods: ``lbs``, ``dqs``, ``dqs-bc`` and ``dqs-bcx``, registered like any plugin's."""
+"""The built-in skinning methods: ``lbs``, ``dqs``, ``dqs-bc``, ``dqs-bcx`` and ``dqs-tube``, registered like any plugin's."""
 
 from __future__ import annotations
 
@@ -11,8 +11,10 @@ def register_skinning_methods(register):
     from ..skinning.compensation_x import ExtendedCompensatedDqs
     from ..skinning.dqs import DualQuaternionSkinning
     from ..skinning.lbs import LinearBlendSkinning
+    from ..skinning.tube import TubeDqs
 
     register(LinearBlendSkinning())
     register(DualQuaternionSkinning())
     register(BulgeCompensatedDqs())
     register(ExtendedCompensatedDqs())
+    register(TubeDqs())

@@ -1,0 +1,442 @@
+"""DQS pulled onto the tube of each vertex's bones, with the volume restored (method ``dqs-tube``);
+docs/compensation-beyond.md ("dqs-tube") has the derivation and the measurements.
+
+``dqs-bc`` adds an offset fitted to the bulge of two bones; ``dqs-tube`` instead asks where the surface should
+be. Every vertex keeps, in the pose, the distance to its bones that it had at rest, the bones being all of its
+influences (siblings, a parent with two children, three bones at once):
+
+1. **Tube distance.** Each influence slot ``s`` of vertex ``i`` owns one bone segment: of the slot joint's
+   segments (one to each child; a leaf's along its limb axis), the one nearest the vertex at rest.  With ``d_s``
+   the distance to that segment posed, the tube distance is ``φ = min_s (d_s + π_s)``, where the penalty
+   ``π_s = P r_i (1 - w_s / (ω w_max))²`` (clipped at 0; ``ω`` = :data:`WEIGHT_FLOOR`, ``P`` =
+   :data:`FLOOR_PENALTY`, ``r_i`` the vertex's rest distance to its nearest slot segment) lets a bone with a
+   vanishing weight count only where it is far nearer than the others, so the field is continuous as a weight
+   goes to zero.  Zero-weight slots do not count.
+2. **Projection.** The target is the same ``φ`` of the rest mesh on the rest skeleton, ``t_i``.  Starting from
+   DQS, :data:`ITERATIONS` Newton steps along the soft direction ``g = Σ β_s u_s`` (``u_s`` the unit vector from
+   slot ``s``'s nearest point, ``β`` a softmax of ``-(d_s + π_s - φ) / (κ r_i)``, ``κ`` = ``softness``) move
+   ``v`` by ``(t - φ) g |g| / max(g · u_min, ½)``: at a crease, where two bones' directions cancel, ``|g|`` is
+   small and the step with it, so the two sides meet in a rounded crease instead of folding through each other.
+3. **Volume** (closed meshes only).  The signed volume ``V(α)`` of ``v + α b_i |g|² r_i g`` (``b_i =
+   clip(2 (1 - w_max), 0, 1)``, zero on rigidly bound vertices) is solved for ``V(α) = V_rest`` by Newton's method
+   per frame, ``α`` clipped to ``[-VOLUME_INWARD, swell]``: the blended band grows by at most ``swell`` joint radii
+   (the bulge it may give back) or shrinks, where DQS added volume, by at most ``VOLUME_INWARD``.
+4. **Smoothing** (``smooth`` rounds, default 0): the displacement from DQS is averaged over mesh edges before
+   the volume step (``δ ← (δ + mean of the neighbours' δ) / 2``), trading bulge for seam (the table in the doc).
+
+At rest every step is the identity (``φ = t``, ``V = V_rest``); a rigid motion of the whole skeleton changes
+nothing; ``strength = 0`` is plain :func:`dqs`.  Normals and tangents are DQS's.  Everything is vectorised over
+frames and vertices; Python loops run over influence slots, a joint's children and Newton steps only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import UsageError
+from .base import Deformed, Param, SkinningJob
+from .compensation import check_rig, resolved_axis
+from .dqs import dqs
+from .lbs import check_options, job_influences
+from .radii import bone_segments, check_axis, parse_axis
+
+SOFTNESS = 0.1
+"""Width of the soft direction's blend, in joint radii (``κ``)."""
+WEIGHT_FLOOR = 0.05
+"""Below this share of the vertex's top weight, a bone's segment is penalised (``ω``)..."""
+FLOOR_PENALTY = 2.0
+"""... by up to this many joint radii (``P``, reached at weight 0)."""
+ITERATIONS = 3
+"""Newton steps of the projection (the volume solve takes as many)."""
+SWELL = 0.01
+"""Default outward budget of the volume step, in joint radii: the bulge it may give back."""
+VOLUME_INWARD = 0.25
+"""Largest inward move of the volume step, in joint radii."""
+TINY = 1e-300
+VERTEX_FRAMES_PER_CHUNK = 1 << 19
+"""Vertex-frames projected at once (bounds the ``(F, N, K, 3)`` temporaries)."""
+
+
+@dataclass
+class TubeRig:
+    """What ``dqs-tube`` derives from the rest pose of one primitive (kept in ``job.cache``).
+
+    Attributes:
+        weights: ``(N, K)`` float64 weights; segment: ``(N, K)`` int64 each slot's segment.
+        owners: ``(S,)`` int64 joint each segment starts at; child: ``(S,)`` its end joint, -1 for a leaf's;
+            leaf_end: ``(S, 3)`` a leaf segment's end in its joint's frame (0 for the others).
+        penalty: ``(N, K)`` float64 ``π`` (inf for zero-weight slots); radius: ``(N,)`` rest distance ``r``;
+            softness: ``(N,)`` ``κ r``; target: ``(N,)`` the rest tube distance ``t``.
+        band: ``(N,)`` float64 ``b r``, the volume step's profile.
+        rest: ``(N, 3)`` rest world positions.
+        mesh: the volume and smoothing data, or None when the triangles do not close; rest_volume: its rest
+            signed volume.
+    """
+
+    weights: np.ndarray
+    segment: np.ndarray
+    owners: np.ndarray
+    child: np.ndarray
+    leaf_end: np.ndarray
+    penalty: np.ndarray
+    radius: np.ndarray
+    softness: np.ndarray
+    target: np.ndarray
+    band: np.ndarray
+    rest: np.ndarray
+    mesh: MeshSums | None
+    rest_volume: float = 0.0
+
+
+class MeshSums:
+    """Per-vertex sums over a closed mesh's triangle corners and edges (sorted once, summed with reduceat).
+
+    Args:
+        triangles: ``(T, 3)`` int64; vertex_count: N.
+    """
+
+    def __init__(self, triangles: np.ndarray, vertex_count: int):
+        self.triangles = triangles
+        self.vertex_count = vertex_count
+        corner_vertex = triangles.reshape(-1)
+        self.corner_order = np.argsort(corner_vertex, kind="stable")
+        self.corner_vertices, self.corner_starts = np.unique(corner_vertex[self.corner_order], return_index=True)
+        edges = np.unique(
+            np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), 1), axis=0
+        )
+        ends = np.concatenate([edges, edges[:, ::-1]])
+        order = np.argsort(ends[:, 0], kind="stable")
+        self.neighbour = ends[order, 1]
+        self.edge_vertices, self.edge_starts = np.unique(ends[order, 0], return_index=True)
+        self.degree = np.bincount(ends[:, 0], minlength=vertex_count).astype(np.float64)
+
+    def volume_gradient(self, x: np.ndarray) -> np.ndarray:
+        """``(F, N, 3)`` positions -> ``(F, N, 3)`` ``∂V/∂x``: a sixth of the sum, over a vertex's corners, of
+        the cross product of the corner's two other vertices (taken in order)."""
+        t = self.triangles
+        a, b, c = (x[:, t[:, k]] for k in range(3))
+        corners = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=2).reshape(len(x), -1, 3)
+        out = np.zeros_like(x)
+        out[:, self.corner_vertices] = np.add.reduceat(corners[:, self.corner_order], self.corner_starts, axis=1)
+        return out / 6.0
+
+    def volume(self, x: np.ndarray) -> np.ndarray:
+        """``(F, N, 3)`` -> ``(F,)`` signed volume."""
+        t = self.triangles
+        return np.einsum("fti,fti->f", x[:, t[:, 0]], np.cross(x[:, t[:, 1]], x[:, t[:, 2]])) / 6.0
+
+    def neighbour_mean(self, delta: np.ndarray) -> np.ndarray:
+        """``(F, N, 3)`` -> ``(F, N, 3)`` mean over each vertex's edge neighbours (its own value without any)."""
+        out = delta.copy()
+        sums = np.add.reduceat(delta[:, self.neighbour], self.edge_starts, axis=1)
+        out[:, self.edge_vertices] = sums / self.degree[self.edge_vertices][None, :, None]
+        return out
+
+
+def closed(triangles: np.ndarray, vertex_count: int) -> bool:
+    """True when every directed edge occurs once and its reverse once (the signed volume is defined)."""
+    if not len(triangles) or triangles.min() < 0 or triangles.max() >= vertex_count:
+        return False
+    heads, tails = triangles.reshape(-1), triangles[:, [1, 2, 0]].reshape(-1)
+    forward, backward = heads * vertex_count + tails, tails * vertex_count + heads
+    unique = np.unique(forward)
+    return len(unique) == len(forward) and np.array_equal(unique, np.unique(backward))
+
+
+def nearest_on_segments(points: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Nearest point of each point's own segment; all ``(..., 3)`` float64, broadcast together."""
+    span = ends - starts
+    length_sq = np.einsum("...a,...a->...", span, span)
+    along = np.einsum("...a,...a->...", points - starts, span) / np.where(length_sq > 0, length_sq, 1.0)
+    return starts + np.clip(along, 0.0, 1.0)[..., None] * span
+
+
+def segment_children(owners: np.ndarray, ends: np.ndarray, parents: np.ndarray, heads: np.ndarray) -> np.ndarray:
+    """``(S,)`` int64 the child joint each segment of :func:`dqtool.skinning.radii.bone_segments` ends at, -1 for a
+    leaf's segment (matched by the child's rest position; loops over joints)."""
+    child = np.full(len(owners), -1, dtype=np.int64)
+    for s, owner in enumerate(owners):
+        children = np.flatnonzero(parents == owner)
+        if len(children):
+            child[s] = children[np.argmin(np.linalg.norm(heads[children] - ends[s], axis=1))]
+    return child
+
+
+def slot_segments(rest: np.ndarray, joints: np.ndarray, owners: np.ndarray, starts, ends) -> np.ndarray:
+    """``(N, K)`` int64: per influence slot, the slot joint's segment nearest the rest vertex (0 when the joint
+    owns none, a zero-length segment at the joint is then used: see :func:`posed_segments`)."""
+    order = np.argsort(owners, kind="stable")
+    counts = np.bincount(owners, minlength=int(joints.max(initial=0)) + 1)
+    counts = np.pad(counts, (0, max(0, int(joints.max(initial=0)) + 1 - len(counts))))
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    table = np.full((len(counts), max(1, int(counts.max(initial=0)))), -1, dtype=np.int64)
+    table[owners[order], np.arange(len(order)) - first[owners[order]]] = order
+    segment = np.zeros(joints.shape, dtype=np.int64)
+    for s in range(joints.shape[1]):
+        best = np.full(len(rest), np.inf)
+        for m in range(table.shape[1]):
+            candidate = table[np.minimum(joints[:, s], len(table) - 1), m]
+            usable = (candidate >= 0) & (joints[:, s] < len(table))
+            safe = np.where(usable, candidate, 0)
+            distance = np.linalg.norm(rest - nearest_on_segments(rest, starts[safe], ends[safe]), axis=1)
+            better = usable & (distance < best)
+            segment[better, s] = safe[better]
+            best[better] = distance[better]
+    return segment
+
+
+def posed_segments(joint_globals: np.ndarray, rig: TubeRig) -> tuple[np.ndarray, np.ndarray]:
+    """``(F, J, 4, 4)`` joint world transforms -> segment (starts, ends), each ``(F, S, 3)`` float64."""
+    owner = np.asarray(joint_globals, dtype=np.float64)[:, rig.owners]
+    starts = owner[..., :3, 3]
+    leaf = np.einsum("fsab,sb->fsa", owner[..., :3, :3], rig.leaf_end) + starts
+    child_heads = np.asarray(joint_globals, dtype=np.float64)[:, np.maximum(rig.child, 0)][..., :3, 3]
+    return starts, np.where((rig.child >= 0)[None, :, None], child_heads, leaf)
+
+
+def tube_field(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, rows=slice(None)):
+    """The tube distance of points and its directions.
+
+    Args:
+        x: ``(F, n, 3)`` points (the vertices ``rows``); starts, ends: ``(F, S, 3)`` posed segments.
+
+    Returns:
+        (``φ`` ``(F, n)``, soft direction ``g`` ``(F, n, 3)`` (length <= 1), unit direction from the nearest
+        slot's segment ``(F, n, 3)``).
+    """
+    segment, penalty = rig.segment[rows], rig.penalty[rows]
+    distance, units = [], []
+    for s in range(segment.shape[1]):
+        offset = x - nearest_on_segments(x, starts[:, segment[:, s]], ends[:, segment[:, s]])
+        length = np.linalg.norm(offset, axis=-1)
+        distance.append(length + penalty[None, :, s])
+        units.append(offset / np.maximum(length, TINY)[..., None])
+    distance, units = np.stack(distance, -1), np.stack(units, -2)  # (F, n, K), (F, n, K, 3)
+    phi = distance.min(axis=-1)
+    share = np.exp(-(distance - phi[..., None]) / rig.softness[rows][None, :, None])
+    soft = np.einsum("fnk,fnka->fna", share / share.sum(axis=-1, keepdims=True), units)
+    nearest = np.take_along_axis(units, np.argmin(distance, axis=-1)[..., None, None], axis=-2)[..., 0, :]
+    return phi, soft, nearest
+
+
+def tube_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
+    """The job's :class:`TubeRig`, from ``job.cache`` when an earlier frame batch made it."""
+    key = ("dqs-tube rig", axis, softness)
+    if key not in job.cache:
+        job.cache[key] = build_rig(job, axis, softness)
+    return job.cache[key]
+
+
+def rest_world_positions(job: SkinningJob, weights: np.ndarray) -> np.ndarray:
+    """``(N, 3)`` rest-pose world positions (divided by the weight sum, as DQS normalises its blend); without
+    them, the (first frame's) positions."""
+    if job.rest_positions is None:
+        positions = np.asarray(job.positions, dtype=np.float64)
+        return positions[0] if positions.ndim == 3 else positions
+    total = weights.sum(axis=1)
+    return np.asarray(job.rest_positions, dtype=np.float64) / np.where(total > 0, total, 1.0)[:, None]
+
+
+def build_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
+    """:class:`TubeRig` of a job (see the module docstring for each quantity)."""
+    joints, weights = job_influences(job)
+    rest = rest_world_positions(job, weights)
+    rest_globals = np.asarray(job.rest_globals, dtype=np.float64)
+    parents = np.asarray(job.joint_parents, dtype=np.int64)
+    starts, ends, owners = bone_segments(rest, joints, weights, rest_globals, parents, axis)
+    child = segment_children(owners, ends, parents, rest_globals[:, :3, 3])
+    leaf_end = np.zeros((len(owners), 3))
+    leaf = child < 0
+    if leaf.any():
+        stretch = np.linalg.norm(rest_globals[owners[leaf], :3, :3] @ parse_axis(axis), axis=1)
+        length = np.linalg.norm(ends[leaf] - starts[leaf], axis=1)
+        leaf_end[leaf] = (
+            parse_axis(axis) * np.where(stretch > 0, length / np.where(stretch > 0, stretch, 1), 0)[:, None]
+        )
+    segment = slot_segments(rest, joints, owners, starts, ends)
+    top = weights.max(axis=1, keepdims=True)
+    share = weights / np.where(top > 0, top, 1.0)
+    rig = TubeRig(
+        weights=weights,
+        segment=segment,
+        owners=owners,
+        child=child,
+        leaf_end=leaf_end,
+        penalty=np.zeros(weights.shape),
+        radius=np.zeros(len(rest)),
+        softness=np.ones(len(rest)),
+        target=np.zeros(len(rest)),
+        band=np.zeros(len(rest)),
+        rest=rest,
+        mesh=None,
+    )
+    rest_starts, rest_ends = posed_segments(rest_globals[None], rig)
+    distance = np.stack(
+        [
+            np.linalg.norm(
+                rest - nearest_on_segments(rest, rest_starts[0, segment[:, s]], rest_ends[0, segment[:, s]]), axis=1
+            )
+            for s in range(segment.shape[1])
+        ],
+        axis=1,
+    )
+    rig.radius = np.where(weights != 0, distance, np.inf).min(axis=1, initial=np.inf)
+    rig.radius = np.where(np.isfinite(rig.radius), rig.radius, 0.0)
+    scale = np.maximum(rig.radius, TINY)
+    rig.softness = softness * scale
+    floor = np.clip(1.0 - share / WEIGHT_FLOOR, 0.0, 1.0) ** 2
+    rig.penalty = np.where(weights != 0, FLOOR_PENALTY * scale[:, None] * floor, np.inf)
+    rig.target = tube_field(rest[None], rest_starts, rest_ends, rig)[0][0]
+    rig.band = np.clip(2.0 * (1.0 - top[:, 0]), 0.0, 1.0) * rig.radius
+    triangles = np.asarray(job.triangles, dtype=np.int64).reshape(-1, 3)
+    if closed(triangles, len(rest)):
+        rig.mesh = MeshSums(triangles, len(rest))
+        rig.rest_volume = float(rig.mesh.volume(rest[None])[0])
+    return rig
+
+
+def project(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, strength: float) -> np.ndarray:
+    """``(F, N, 3)`` DQS positions moved onto the tube (:data:`ITERATIONS` damped Newton steps), in frame chunks."""
+    out = x.copy()
+    n = x.shape[1]
+    chunk = max(1, VERTEX_FRAMES_PER_CHUNK // max(1, n * rig.segment.shape[1]))
+    moving = np.flatnonzero(rig.band > 0)  # rigidly bound vertices keep their distance under DQS
+    for f in range(0, len(x), chunk):
+        frames = slice(f, f + chunk)
+        p = out[frames][:, moving]
+        for _ in range(ITERATIONS):
+            phi, soft, nearest = tube_field(p, starts[frames], ends[frames], rig, moving)
+            along = np.maximum(np.einsum("fna,fna->fn", soft, nearest), 0.5)
+            step = (rig.target[moving] - phi) * np.linalg.norm(soft, axis=-1) / along
+            p = p + strength * step[..., None] * soft
+        out[frames, moving] = p
+    return out
+
+
+def volume_direction(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig) -> np.ndarray:
+    """``(F, N, 3)``: ``b r |g|² g`` of the volume step (zero on rigidly bound vertices)."""
+    out = np.zeros_like(x)
+    moving = np.flatnonzero(rig.band > 0)
+    _, soft, _ = tube_field(x[:, moving], starts, ends, rig, moving)
+    out[:, moving] = soft * (rig.band[moving][None, :, None] * np.einsum("fna,fna->fn", soft, soft)[..., None])
+    return out
+
+
+def restore_volume(x: np.ndarray, direction: np.ndarray, rig: TubeRig, swell: float) -> tuple[np.ndarray, np.ndarray]:
+    """Solve ``V(x + α direction) = V_rest`` per frame (Newton, ``α`` clipped to ``[-VOLUME_INWARD, swell]``).
+
+    Returns:
+        (``(F, N, 3)`` positions, ``(F,)`` the ``α`` used).
+    """
+    alpha = np.zeros(len(x))
+    for _ in range(ITERATIONS):
+        moved = x + alpha[:, None, None] * direction
+        slope = np.einsum("fna,fna->f", rig.mesh.volume_gradient(moved), direction)
+        excess = rig.mesh.volume(moved) - rig.rest_volume
+        alpha = alpha - np.where(np.abs(slope) > TINY, excess / np.where(np.abs(slope) > TINY, slope, 1.0), 0.0)
+        alpha = np.clip(alpha, -VOLUME_INWARD, swell)
+    return x + alpha[:, None, None] * direction, alpha
+
+
+def dqs_tube(
+    job: SkinningJob,
+    strength: float = 1.0,
+    softness: float = SOFTNESS,
+    smooth: int = 0,
+    swell: float = SWELL,
+    axis: str = "+y",
+) -> Deformed:
+    """DQS, pulled onto each vertex's tube, smoothed (``smooth`` rounds), its volume restored.
+
+    Returns:
+        Deformed with ``(F, N, 3)`` float64 arrays; normals and tangents are the DQS ones; stats:
+        ``tube_vertices`` (vertices with a blended weight, the ones that may move), ``max_offset`` (world units),
+        ``volume_term`` (the mesh is closed), ``volume_scale`` (largest ``|α|``), the limb axis.
+    """
+    axis, axis_stats = resolved_axis(job, axis)
+    deformed = dqs(job)
+    if strength == 0:
+        deformed.stats = {"tube_vertices": 0, "max_offset": 0.0, "volume_term": False, **axis_stats}
+        return deformed
+    check_rig(job)
+    rig = tube_rig(job, axis, softness)
+    starts, ends = posed_segments(job.joint_globals, rig)
+    skinned = deformed.positions
+    x = project(skinned, starts, ends, rig, strength)
+    if smooth and rig.mesh is not None:
+        delta = x - skinned
+        for _ in range(smooth):
+            delta = 0.5 * (delta + rig.mesh.neighbour_mean(delta))
+        x = skinned + delta
+    alpha = np.zeros(len(x))
+    if rig.mesh is not None and strength > 0:
+        x, alpha = restore_volume(x, volume_direction(x, starts, ends, rig), rig, swell * strength)
+    offset = np.linalg.norm(x - skinned, axis=-1)
+    deformed.positions = x
+    deformed.stats = {
+        "tube_vertices": int((rig.band > 0).sum()),
+        "max_offset": float(offset.max(initial=0.0)),
+        "volume_term": rig.mesh is not None,
+        "volume_scale": float(np.abs(alpha).max(initial=0.0)),
+        **axis_stats,
+    }
+    return deformed
+
+
+def parse_fraction(text: str) -> float:
+    """Param parser: a finite number >= 0."""
+    value = float(text)
+    if not np.isfinite(value) or value < 0:
+        raise ValueError(f"expected a finite number >= 0, got {text!r}")
+    return value
+
+
+def parse_rounds(text: str) -> int:
+    """Param parser: a whole number of rounds, 0 to 100."""
+    value = float(text)
+    if not value.is_integer() or not 0 <= value <= 100:
+        raise ValueError(f"smooth must be a whole number from 0 to 100, got {text!r}")
+    return int(value)
+
+
+class TubeDqs:
+    """The ``dqs-tube`` method."""
+
+    name = "dqs-tube"
+    description = (
+        "DQS pulled onto the tube of all of a vertex's bones (siblings included), its volume restored "
+        "(docs/compensation-beyond.md)."
+    )
+    params = (
+        Param("strength", 1.0, "share of the pull onto the tube, 0 to 1 (0 gives plain dqs)", parse_fraction),
+        Param("softness", SOFTNESS, "width of the blend between bones' directions, in joint radii", parse_fraction),
+        Param(
+            "smooth", 0, "rounds of smoothing of the displacement over mesh edges (less seam, more bulge)", parse_rounds
+        ),
+        Param("swell", SWELL, "joint radii the volume step may push the blended band outward", parse_fraction),
+        Param(
+            "axis",
+            "auto",
+            "signed local limb axis (joint toward child): +x -x +y -y +z -z, or auto (detected per skin)",
+            check_axis,
+        ),
+    )
+
+    def deform(self, job: SkinningJob, **options: Any) -> Deformed:
+        values = check_options(self, options)
+        try:
+            strength = parse_fraction(values["strength"])
+            softness = parse_fraction(values["softness"])
+            smooth = parse_rounds(values["smooth"])
+            swell = parse_fraction(values["swell"])
+            check_axis(values["axis"])
+        except (TypeError, ValueError) as error:
+            raise UsageError(f"{self.name}: {error}") from None
+        if strength > 1:
+            raise UsageError(f"{self.name}: strength must be between 0 and 1, got {strength}")
+        if softness == 0:
+            raise UsageError(f"{self.name}: softness must be > 0")
+        return dqs_tube(job, strength, softness, smooth, swell, values["axis"])
