@@ -6,7 +6,9 @@ All functions are plain numpy on world-space arrays so they can be checked on an
   ``r`` its rest distance to the nearest segment of the rest skeleton (its joint radius) or, in the benchmarks'
   cylinder scenes, the cylinder radius;
 - signed volume of a closed, outward-oriented triangle mesh (a volume ratio only when the mesh is closed);
-- seam: the largest difference of edge strain (posed length / rest length - 1) between two edges sharing a vertex.
+- seam: the largest difference of edge strain (posed length / rest length - 1) between two edges sharing a vertex;
+- self-intersection: the share of a closed mesh's surface area that lies inside the mesh
+  (:mod:`dqtool.compare.crossing`).
 
 A skeleton's segments run from each joint to each of its children (:func:`bone_segments`); ``dqtool compare`` adds
 a point for every joint without children (``leaves=True``) so that a skin with a single joint still has one.
@@ -17,6 +19,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from .crossing import crossing_share
 
 REGION = 2.0
 """The figures cover the vertices within this many joint radii of the joint (rest pose)."""
@@ -37,6 +41,8 @@ class SceneFigures:
         seam: largest edge-strain difference at a region vertex (unitless).
         vertices: how many vertices the region holds.
         collapse_mean: mean of ``min((d - r) / r, 0)`` over the region (inward part only, <= 0).
+        self_intersection: share of the whole posed surface's area lying inside the posed mesh
+            (:func:`dqtool.compare.crossing.crossing_share`); None when the mesh is not closed.
     """
 
     bulge_max: float
@@ -47,6 +53,7 @@ class SceneFigures:
     seam: float
     vertices: int
     collapse_mean: float = 0.0
+    self_intersection: float | None = None
 
     def as_dict(self) -> dict[str, float | int | None]:
         return asdict(self)
@@ -173,7 +180,8 @@ def radial_figures(
     error = (distance[inside] - radius) / radius
     edges = unique_edges(triangles)
     spread = vertex_strain_spread(edge_strain(rest, posed, edges), edges, len(rest))
-    volume = float(signed_volume(posed, triangles) / signed_volume(rest, triangles)) if is_closed(triangles) else None
+    closed = is_closed(triangles)
+    volume = float(signed_volume(posed, triangles) / signed_volume(rest, triangles)) if closed else None
     return SceneFigures(
         bulge_max=float(error.max()),
         bulge_mean=float(np.maximum(error, 0.0).mean()),
@@ -183,6 +191,7 @@ def radial_figures(
         seam=float(spread[inside].max()),
         vertices=int(inside.sum()),
         collapse_mean=float(np.minimum(error, 0.0).mean()),
+        self_intersection=crossing_share(posed, triangles) if closed else None,
     )
 
 

@@ -141,6 +141,8 @@ def figure_lines(result: MethodResult) -> list[str]:
         f"collapse min {f.collapse:.4f} r, mean {f.collapse_mean:.4f} r",
         f"seam {f.seam:.4f}",
     ]
+    if f.self_intersection is not None:
+        lines.append(f"self-intersection {100 * f.self_intersection:.2f}% of area")
     if result.ms_per_frame is not None:
         lines.append(f"time {result.ms_per_frame:.3g} ms/frame")
     return lines

@@ -14,6 +14,7 @@ COLUMNS = (
     ("collapse min", "collapse", "{:.4f}"),
     ("collapse mean", "collapse_mean", "{:.4f}"),
     ("seam", "seam", "{:.4f}"),
+    ("self-int", "self_intersection", "{:.4f}"),
     ("ms/frame", "ms_per_frame", "{:.3g}"),
 )
 DEFINITIONS = {
@@ -27,6 +28,8 @@ DEFINITIONS = {
     "mean_error": "mean of |d - r| / r over the region, joint radii",
     "volume_ratio": "posed / rest signed volume of the merged skinned mesh; null when it is not closed",
     "seam": "largest difference of edge strain (posed / rest length - 1) between two edges of a region vertex",
+    "self_intersection": "share of the posed surface's area lying inside the posed mesh (centroid nudged along the "
+    "triangle's normal has winding number > 0.5); 0 when the surface does not cross itself, null when not closed",
     "ms_per_frame": "best of 3 deform calls on 8 copies of the frame, method cache warm, divided by 8; null when "
     "not timed",
 }

@@ -17,16 +17,20 @@ influences (siblings, a parent with two children, three bones at once):
    slot ``s``'s nearest point, ``β`` a softmax of ``-(d_s + π_s - φ) / (κ r_i)``, ``κ`` = ``softness``) move
    ``v`` by ``(t - φ) g |g| / max(g · u_min, ½)``: at a crease, where two bones' directions cancel, ``|g|`` is
    small and the step with it, so the two sides meet in a rounded crease instead of folding through each other.
-3. **Volume** (closed meshes only).  The signed volume ``V(α)`` of ``v + α b_i |g|² r_i g`` (``b_i =
+3. **Relaxation** (closed meshes, ``relax`` rounds): the projection leaves the surface where it should be but
+   its vertices bunched where DQS squeezed them (the seam figure).  Each round moves every blended vertex's
+   displacement from DQS :data:`RELAX_STEP` of the way toward the mean of its edge neighbours' displacements,
+   within the plane across ``g`` (so the distance to the bones is kept to first order); a last projection then
+   puts the vertices back on the tube.
+4. **Volume** (closed meshes only).  The signed volume ``V(α)`` of ``v + α b_i |g|² r_i g`` (``b_i =
    clip(2 (1 - w_max), 0, 1)``, zero on rigidly bound vertices) is solved for ``V(α) = V_rest`` by Newton's method
    per frame, ``α`` clipped to ``[-VOLUME_INWARD, swell]``: the blended band grows by at most ``swell`` joint radii
    (the bulge it may give back) or shrinks, where DQS added volume, by at most ``VOLUME_INWARD``.
-4. **Smoothing** (``smooth`` rounds, default 0): the displacement from DQS is averaged over mesh edges before
-   the volume step (``δ ← (δ + mean of the neighbours' δ) / 2``), trading bulge for seam (the table in the doc).
 
 At rest every step is the identity (``φ = t``, ``V = V_rest``); a rigid motion of the whole skeleton changes
 nothing; ``strength = 0`` is plain :func:`dqs`.  Normals and tangents are DQS's.  Everything is vectorised over
-frames and vertices; Python loops run over influence slots, a joint's children and Newton steps only.
+frames and vertices; Python loops run over influence slots, a joint's children, frame chunks, Newton steps and
+relaxation rounds only.
 """
 
 from __future__ import annotations
@@ -57,7 +61,13 @@ VOLUME_INWARD = 0.25
 """Largest inward move of the volume step, in joint radii."""
 TINY = 1e-300
 VERTEX_FRAMES_PER_CHUNK = 1 << 19
-"""Vertex-frames projected at once (bounds the ``(F, N, K, 3)`` temporaries)."""
+"""Vertex-frames worked on at once (bounds the ``(F, N, K, 3)`` temporaries)."""
+RELAX = 40
+"""Default rounds of tangential relaxation."""
+RELAX_STEP = 0.9
+"""Share of the way toward the neighbours' mean displacement one relaxation round moves."""
+RELAX_REFRESH = 4
+"""Relaxation rounds between two evaluations of the tube direction."""
 
 
 @dataclass
@@ -298,28 +308,39 @@ def build_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
     return rig
 
 
-def project(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, strength: float) -> np.ndarray:
-    """``(F, N, 3)`` DQS positions moved onto the tube (:data:`ITERATIONS` damped Newton steps), in frame chunks."""
+def project(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, moving: np.ndarray) -> np.ndarray:
+    """``(F, N, 3)`` positions with the ``moving`` vertices moved onto the tube (:data:`ITERATIONS` damped Newton
+    steps; ``starts``, ``ends`` ``(F, S, 3)``)."""
     out = x.copy()
-    n = x.shape[1]
-    chunk = max(1, VERTEX_FRAMES_PER_CHUNK // max(1, n * rig.segment.shape[1]))
-    moving = np.flatnonzero(rig.band > 0)  # rigidly bound vertices keep their distance under DQS
-    for f in range(0, len(x), chunk):
-        frames = slice(f, f + chunk)
-        p = out[frames][:, moving]
-        for _ in range(ITERATIONS):
-            phi, soft, nearest = tube_field(p, starts[frames], ends[frames], rig, moving)
-            along = np.maximum(np.einsum("fna,fna->fn", soft, nearest), 0.5)
-            step = (rig.target[moving] - phi) * np.linalg.norm(soft, axis=-1) / along
-            p = p + strength * step[..., None] * soft
-        out[frames, moving] = p
+    p = out[:, moving]
+    for _ in range(ITERATIONS):
+        phi, soft, nearest = tube_field(p, starts, ends, rig, moving)
+        along = np.maximum(np.einsum("fna,fna->fn", soft, nearest), 0.5)
+        step = (rig.target[moving] - phi) * np.linalg.norm(soft, axis=-1) / along
+        p = p + step[..., None] * soft
+    out[:, moving] = p
     return out
 
 
-def volume_direction(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig) -> np.ndarray:
-    """``(F, N, 3)``: ``b r |g|² g`` of the volume step (zero on rigidly bound vertices)."""
+def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: int) -> np.ndarray:
+    """``rounds`` of tangential smoothing: each moving vertex's displacement from DQS moves :data:`RELAX_STEP` of
+    the way toward its edge neighbours' mean, within the plane across the tube direction (taken again every
+    :data:`RELAX_REFRESH` rounds), so that the distance to the bones is kept to first order; ``(F, N, 3)`` in and
+    out."""
+    delta = x - skinned
+    for done in range(rounds):
+        if done % RELAX_REFRESH == 0:
+            _, soft, _ = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
+            normal = soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY)
+        pull = (rig.mesh.neighbour_mean(delta) - delta)[:, moving]
+        pull -= np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
+        delta[:, moving] += RELAX_STEP * pull
+    return skinned + delta
+
+
+def volume_direction(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, moving) -> np.ndarray:
+    """``(F, N, 3)``: ``b r |g|² g`` of the volume step (zero on the vertices that do not move)."""
     out = np.zeros_like(x)
-    moving = np.flatnonzero(rig.band > 0)
     _, soft, _ = tube_field(x[:, moving], starts, ends, rig, moving)
     out[:, moving] = soft * (rig.band[moving][None, :, None] * np.einsum("fna,fna->fn", soft, soft)[..., None])
     return out
@@ -341,15 +362,28 @@ def restore_volume(x: np.ndarray, direction: np.ndarray, rig: TubeRig, swell: fl
     return x + alpha[:, None, None] * direction, alpha
 
 
+def tube_positions(skinned, starts, ends, rig: TubeRig, relax_rounds: int, swell: float):
+    """One frame chunk: DQS ``(F, N, 3)`` -> (positions ``(F, N, 3)``, volume step ``α`` ``(F,)``)."""
+    moving = np.flatnonzero(rig.band > 0)  # rigidly bound vertices keep their distance under DQS
+    x = project(skinned, starts, ends, rig, moving)
+    alpha = np.zeros(len(x))
+    if rig.mesh is None:
+        return x, alpha
+    if relax_rounds:
+        x = project(relax(x, skinned, starts, ends, rig, moving, relax_rounds), starts, ends, rig, moving)
+    return restore_volume(x, volume_direction(x, starts, ends, rig, moving), rig, swell)
+
+
 def dqs_tube(
     job: SkinningJob,
     strength: float = 1.0,
     softness: float = SOFTNESS,
-    smooth: int = 0,
+    relax_rounds: int = RELAX,
     swell: float = SWELL,
     axis: str = "+y",
 ) -> Deformed:
-    """DQS, pulled onto each vertex's tube, smoothed (``smooth`` rounds), its volume restored.
+    """DQS, pulled onto each vertex's tube, relaxed along it, its volume restored; the result is
+    ``dqs + strength · (that - dqs)``.
 
     Returns:
         Deformed with ``(F, N, 3)`` float64 arrays; normals and tangents are the DQS ones; stats:
@@ -365,17 +399,15 @@ def dqs_tube(
     rig = tube_rig(job, axis, softness)
     starts, ends = posed_segments(job.joint_globals, rig)
     skinned = deformed.positions
-    x = project(skinned, starts, ends, rig, strength)
-    if smooth and rig.mesh is not None:
-        delta = x - skinned
-        for _ in range(smooth):
-            delta = 0.5 * (delta + rig.mesh.neighbour_mean(delta))
-        x = skinned + delta
-    alpha = np.zeros(len(x))
-    if rig.mesh is not None and strength > 0:
-        x, alpha = restore_volume(x, volume_direction(x, starts, ends, rig), rig, swell * strength)
-    offset = np.linalg.norm(x - skinned, axis=-1)
-    deformed.positions = x
+    out = np.empty_like(skinned)
+    alpha = np.zeros(len(skinned))
+    chunk = max(1, VERTEX_FRAMES_PER_CHUNK // max(1, skinned.shape[1] * rig.segment.shape[1]))
+    for begin in range(0, len(skinned), chunk):
+        frames = slice(begin, begin + chunk)
+        moved, alpha[frames] = tube_positions(skinned[frames], starts[frames], ends[frames], rig, relax_rounds, swell)
+        out[frames] = skinned[frames] + strength * (moved - skinned[frames])
+    offset = np.linalg.norm(out - skinned, axis=-1)
+    deformed.positions = out
     deformed.stats = {
         "tube_vertices": int((rig.band > 0).sum()),
         "max_offset": float(offset.max(initial=0.0)),
@@ -398,7 +430,7 @@ def parse_rounds(text: str) -> int:
     """Param parser: a whole number of rounds, 0 to 100."""
     value = float(text)
     if not value.is_integer() or not 0 <= value <= 100:
-        raise ValueError(f"smooth must be a whole number from 0 to 100, got {text!r}")
+        raise ValueError(f"relax must be a whole number from 0 to 100, got {text!r}")
     return int(value)
 
 
@@ -414,7 +446,10 @@ class TubeDqs:
         Param("strength", 1.0, "share of the pull onto the tube, 0 to 1 (0 gives plain dqs)", parse_fraction),
         Param("softness", SOFTNESS, "width of the blend between bones' directions, in joint radii", parse_fraction),
         Param(
-            "smooth", 0, "rounds of smoothing of the displacement over mesh edges (less seam, more bulge)", parse_rounds
+            "relax",
+            RELAX,
+            "rounds of smoothing along the tube (evens out edge strain, keeps the distance)",
+            parse_rounds,
         ),
         Param("swell", SWELL, "joint radii the volume step may push the blended band outward", parse_fraction),
         Param(
@@ -430,7 +465,7 @@ class TubeDqs:
         try:
             strength = parse_fraction(values["strength"])
             softness = parse_fraction(values["softness"])
-            smooth = parse_rounds(values["smooth"])
+            relax_rounds = parse_rounds(values["relax"])
             swell = parse_fraction(values["swell"])
             check_axis(values["axis"])
         except (TypeError, ValueError) as error:
@@ -439,4 +474,4 @@ class TubeDqs:
             raise UsageError(f"{self.name}: strength must be between 0 and 1, got {strength}")
         if softness == 0:
             raise UsageError(f"{self.name}: softness must be > 0")
-        return dqs_tube(job, strength, softness, smooth, swell, values["axis"])
+        return dqs_tube(job, strength, softness, relax_rounds, swell, values["axis"])
