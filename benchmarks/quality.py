@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +56,25 @@ COLUMNS = (
     ("mean abs(d-r)", "mean_error", "{:.4f}"),
     ("volume", "volume_ratio", "{:.4f}"),
     ("seam", "seam", "{:.4f}"),
+    ("self-int", "self_intersection", "{:.4f}"),
 )
+HOLDOUT_CYLINDERS: dict[str, dict] = {
+    "r 0.5, 48x24, sigma 0.5": {"radius": 0.5, "length": 4.0, "rings": 48, "segments": 24, "sigma": 0.5},
+    "r 2, 96x40, sigma 0.8": {"radius": 2.0, "length": 16.0, "rings": 96, "segments": 40, "sigma": 0.8},
+}
+"""Cylinders no method was tuned on (other radius, ring and segment counts and weight width), bent like CASES."""
+HOLDOUT_BENDS = (45.0, 90.0, 120.0)
+BULGE_TARGET = 0.01
+"""The bent cylinder's targets: bulge max at most this many r ..."""
+VOLUME_TARGET = 0.01
+"""... and the volume ratio within this of 1; on the branching scenes the bulge target is half of dqs's."""
+SWEEPS: dict[str, tuple[str, tuple[float, ...]]] = {
+    "dqs-bc": ("strength", (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)),
+    "dqs-bcx": ("strength", (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5)),
+    "bulgefree": ("strength", (0.0, 0.25, 0.5, 0.75, 1.0)),
+    "dqs-tube": ("swell", (0.0, 0.005, 0.01, 0.02, 0.04, 0.08)),
+}
+"""The option each method's trade-off curve varies (the other methods are one point each)."""
 
 
 @dataclass(frozen=True)
@@ -66,9 +84,16 @@ class Row:
     figures: SceneFigures
 
 
-def pose_case(options: dict, methods: dict) -> dict[str, SceneFigures]:
-    """Figures of every method on one bent-cylinder case, posed at the animation's last key."""
-    asset = bent_cylinder(radius=RADIUS, **options)
+def pose_case(options: dict, methods: dict, method_options: dict | None = None) -> dict[str, SceneFigures]:
+    """Figures of every method on one bent-cylinder case, posed at the animation's last key.
+
+    Args:
+        options: ``bent_cylinder`` arguments (``radius`` defaults to :data:`RADIUS`).
+        method_options: options passed to every method's ``deform`` (default: none, the defaults).
+    """
+    options = {"radius": RADIUS, **options}
+    radius = options["radius"]
+    asset = bent_cylinder(**options)
     instance = asset.skinned_instances()[0]
     primitive = asset.meshes[instance.mesh].primitives[0]
     times = np.array([asset.animations[0].end])
@@ -79,8 +104,8 @@ def pose_case(options: dict, methods: dict) -> dict[str, SceneFigures]:
     triangles = primitive.triangles()
     figures = {}
     for name, method in methods.items():
-        posed = method.deform(job).positions[0]
-        figures[name] = scene_figures(rest, posed, triangles, joint_positions, job.joint_parents, center, RADIUS)
+        posed = method.deform(replace(job, cache={}), **(method_options or {})).positions[0]
+        figures[name] = scene_figures(rest, posed, triangles, joint_positions, job.joint_parents, center, radius)
     return figures
 
 
@@ -109,12 +134,86 @@ def run(methods: dict | None = None, comparisons: dict | None = None) -> list[Ro
     for case, options in CASES.items():
         for name, figures in pose_case(options, methods).items():
             rows.append(Row(case, name, figures))
+    for case, options in holdout_cases().items():
+        for name, figures in pose_case(options, methods).items():
+            rows.append(Row(case, name, figures))
     for name in scenes.SCENES:
         comparison = scene_comparison(name, methods)
         rows.extend(Row(scene_case(comparison, name), r.name, r.figures) for r in comparison.results)
         if comparisons is not None:
             comparisons[name] = comparison
     return rows
+
+
+def holdout_cases() -> dict[str, dict]:
+    """``bent_cylinder`` arguments of every hold-out case by case name (``HOLDOUT_CYLINDERS`` x ``HOLDOUT_BENDS``)."""
+    return {
+        f"hold-out {label}: {bend:.0f}°": {**options, "bend_deg": bend}
+        for label, options in HOLDOUT_CYLINDERS.items()
+        for bend in HOLDOUT_BENDS
+    }
+
+
+def is_cylinder(case: str) -> bool:
+    """Cylinder cases (the fixture's and the hold-outs) have absolute targets; the scenes' are relative to dqs."""
+    return case in CASES or case.startswith("hold-out")
+
+
+def targets(case: str, figures: SceneFigures, dqs: SceneFigures) -> dict[str, bool]:
+    """Which targets a method's figures meet on one case, against dqs's figures on the same case.
+
+    bulge: <= :data:`BULGE_TARGET` r on a cylinder, <= half of dqs's on a scene; volume: within
+    :data:`VOLUME_TARGET` of 1; seam: no worse than dqs's; self-intersection: none where dqs has none, no more than
+    dqs's elsewhere.
+    """
+    bulge_limit = BULGE_TARGET if is_cylinder(case) else dqs.bulge_max / 2
+    crossing, dqs_crossing = figures.self_intersection, dqs.self_intersection
+    return {
+        "bulge": figures.bulge_max <= bulge_limit,
+        "volume": figures.volume_ratio is not None and abs(figures.volume_ratio - 1.0) <= VOLUME_TARGET,
+        "seam": figures.seam <= dqs.seam + 1e-9,
+        "self-int": crossing is not None and dqs_crossing is not None and crossing <= dqs_crossing,
+    }
+
+
+CANDIDATES = ("lbs", "dqs", "dqs-bc", "dqs-bcx", "dqs-tube", "bulgefree", "cor")
+"""The methods a case's best is chosen from (the example plugin's ``rigid`` is a test double)."""
+
+
+def best_methods(rows: list[Row]) -> list[tuple[str, str, dict[str, bool]]]:
+    """Per case (in row order): (case, the best method, the targets it meets).  The best meets the most targets
+    (:func:`targets`); ties go to the smaller mean abs(d-r)."""
+    cases = list(dict.fromkeys(row.case for row in rows))
+    out = []
+    for case in cases:
+        figures = {row.method: row.figures for row in rows if row.case == case}
+        if "dqs" not in figures:
+            continue
+        scored = [
+            (sum(met.values()), -f.mean_error, name, met)
+            for name, f in figures.items()
+            if name in CANDIDATES
+            for met in [targets(case, f, figures["dqs"])]
+        ]
+        _, _, name, met = max(scored)
+        out.append((case, name, met))
+    return out
+
+
+def best_table(rows: list[Row]) -> str:
+    lines = ["| case | best method | targets met | bulge max | volume | seam | self-int | mean abs(d-r) |"]
+    lines.append("|---|---|---|---:|---:|---:|---:|---:|")
+    figures = {(row.case, row.method): row.figures for row in rows}
+    for case, name, met in best_methods(rows):
+        f = figures[case, name]
+        shown = ", ".join(f"{key} {'yes' if ok else 'no'}" for key, ok in met.items())
+        volume = "n/a" if f.volume_ratio is None else f"{f.volume_ratio:.4f}"
+        crossing = "n/a" if f.self_intersection is None else f"{f.self_intersection:.4f}"
+        lines.append(
+            f"| {case} | {name} | {shown} | {f.bulge_max:.4f} | {volume} | {f.seam:.4f} | {crossing} | "
+            f"{f.mean_error:.4f} |"
+        )
+    return "\n".join(lines)
 
 
 def cylinder_comparison(methods: dict) -> session.Comparison:
@@ -191,8 +290,22 @@ def quality_section(rows: list[Row]) -> str:
         "bend): r is each vertex's rest distance to the nearest rest bone segment (its joint radius), d its posed "
         "distance to the nearest posed segment, the region the vertices within 2 joint radii of the joint (rest "
         "pose). On the cylinder the two ways give the same figures. Pictures: `docs/images/compare-<scene>.png` "
-        "(colour: d - r in asset units, one scale per picture).\n\n"
+        "(colour: d - r in asset units, one scale per picture). self-int = share of the posed surface's area lying "
+        "inside the posed mesh (`dqtool.compare.crossing`: winding number of each triangle's centroid nudged along "
+        "its normal above 0.5; 0 for a surface that does not cross itself).\n\n"
+        "Hold-out cylinders (no method was tuned on them): "
+        + "; ".join(
+            f"{label}: radius {o['radius']:g}, length {o['length']:g}, {o['rings']} rings x {o['segments']} "
+            f"segments, sigma {o['sigma']:g}"
+            for label, o in HOLDOUT_CYLINDERS.items()
+        )
+        + ", bent 45°, 90° and 120°; lengths in their own radius.\n\n"
         f"{markdown_table(rows)}\n\n"
+        "Best method per case: the one meeting the most targets, ties to the smaller mean abs(d-r). Targets: bulge "
+        f"max <= {BULGE_TARGET} r on a cylinder, <= half of dqs's on a scene; volume within {VOLUME_TARGET:.0%} of "
+        "rest; seam no worse than dqs's; self-intersection no more than dqs's (none where dqs has none). "
+        f"Candidates: {', '.join(CANDIDATES)}.\n\n"
+        f"{best_table(rows)}\n\n"
         "dqs-bc against dqs at 90° (the figures method.md promises):\n\n"
         f"{checks}\n"
     )

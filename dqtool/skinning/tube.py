@@ -15,7 +15,7 @@ influences (siblings, a parent with two children, three bones at once):
 2. **Projection.** The target is the same ``φ`` of the rest mesh on the rest skeleton, ``t_i``.  Starting from
    DQS, :data:`ITERATIONS` Newton steps along the soft direction ``g = Σ β_s u_s`` (``u_s`` the unit vector from
    slot ``s``'s nearest point, ``β`` a softmax of ``-(d_s + π_s - φ) / (κ r_i)``, ``κ`` = ``softness``) move
-   ``v`` by ``(t - φ) g |g| / max(g · u_min, ½)``: at a crease, where two bones' directions cancel, ``|g|`` is
+   ``v`` by ``(t - φ) g |g| / max(|g|², ½)`` (``|g|²`` stands for the slope ``g · ∇φ``, continuously): at a crease, where two bones' directions cancel, ``|g|`` is
    small and the step with it, so the two sides meet in a rounded crease instead of folding through each other.
 3. **Relaxation** (closed meshes, ``relax`` rounds): the projection leaves the surface where it should be but
    its vertices bunched where DQS squeezed them (the seam figure).  Each round moves every blended vertex's
@@ -23,7 +23,7 @@ influences (siblings, a parent with two children, three bones at once):
    within the plane across ``g`` (so the distance to the bones is kept to first order); a last projection then
    puts the vertices back on the tube.
 4. **Volume** (closed meshes only).  The signed volume ``V(α)`` of ``v + α b_i |g|² r_i g`` (``b_i =
-   clip(2 (1 - w_max), 0, 1)``, zero on rigidly bound vertices) is solved for ``V(α) = V_rest`` by Newton's method
+   clip(10 (1 - w_max), 0, 1)``, zero on rigidly bound vertices) is solved for ``V(α) = V_rest`` by Newton's method
    per frame, ``α`` clipped to ``[-VOLUME_INWARD, swell]``: the blended band grows by at most ``swell`` joint radii
    (the bulge it may give back) or shrinks, where DQS added volume, by at most ``VOLUME_INWARD``.
 
@@ -57,6 +57,9 @@ ITERATIONS = 3
 """Newton steps of the projection (the volume solve takes as many)."""
 SWELL = 0.01
 """Default outward budget of the volume step, in joint radii: the bulge it may give back."""
+BAND_SHARPNESS = 10.0
+"""The volume step's profile ``b = clip(BAND_SHARPNESS (1 - w_max), 0, 1)``: 1 wherever the top weight is below
+0.9, falling to 0 on rigidly bound vertices (a wide band adds volume for the least bulge)."""
 VOLUME_INWARD = 0.25
 """Largest inward move of the volume step, in joint radii."""
 TINY = 1e-300
@@ -208,14 +211,13 @@ def posed_segments(joint_globals: np.ndarray, rig: TubeRig) -> tuple[np.ndarray,
 
 
 def tube_field(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, rows=slice(None)):
-    """The tube distance of points and its directions.
+    """The tube distance of points and its soft direction.
 
     Args:
         x: ``(F, n, 3)`` points (the vertices ``rows``); starts, ends: ``(F, S, 3)`` posed segments.
 
     Returns:
-        (``φ`` ``(F, n)``, soft direction ``g`` ``(F, n, 3)`` (length <= 1), unit direction from the nearest
-        slot's segment ``(F, n, 3)``).
+        (``φ`` ``(F, n)``, soft direction ``g`` ``(F, n, 3)``, its length at most 1).
     """
     segment, penalty = rig.segment[rows], rig.penalty[rows]
     distance, units = [], []
@@ -228,8 +230,7 @@ def tube_field(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig
     phi = distance.min(axis=-1)
     share = np.exp(-(distance - phi[..., None]) / rig.softness[rows][None, :, None])
     soft = np.einsum("fnk,fnka->fna", share / share.sum(axis=-1, keepdims=True), units)
-    nearest = np.take_along_axis(units, np.argmin(distance, axis=-1)[..., None, None], axis=-2)[..., 0, :]
-    return phi, soft, nearest
+    return phi, soft
 
 
 def tube_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
@@ -300,7 +301,7 @@ def build_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
     floor = np.clip(1.0 - share / WEIGHT_FLOOR, 0.0, 1.0) ** 2
     rig.penalty = np.where(weights != 0, FLOOR_PENALTY * scale[:, None] * floor, np.inf)
     rig.target = tube_field(rest[None], rest_starts, rest_ends, rig)[0][0]
-    rig.band = np.clip(2.0 * (1.0 - top[:, 0]), 0.0, 1.0) * rig.radius
+    rig.band = np.clip(BAND_SHARPNESS * (1.0 - top[:, 0]), 0.0, 1.0) * rig.radius
     triangles = np.asarray(job.triangles, dtype=np.int64).reshape(-1, 3)
     if closed(triangles, len(rest)):
         rig.mesh = MeshSums(triangles, len(rest))
@@ -314,8 +315,8 @@ def project(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, m
     out = x.copy()
     p = out[:, moving]
     for _ in range(ITERATIONS):
-        phi, soft, nearest = tube_field(p, starts, ends, rig, moving)
-        along = np.maximum(np.einsum("fna,fna->fn", soft, nearest), 0.5)
+        phi, soft = tube_field(p, starts, ends, rig, moving)
+        along = np.maximum(np.einsum("fna,fna->fn", soft, soft), 0.5)
         step = (rig.target[moving] - phi) * np.linalg.norm(soft, axis=-1) / along
         p = p + step[..., None] * soft
     out[:, moving] = p
@@ -330,7 +331,7 @@ def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: in
     delta = x - skinned
     for done in range(rounds):
         if done % RELAX_REFRESH == 0:
-            _, soft, _ = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
+            _, soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
             normal = soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY)
         pull = (rig.mesh.neighbour_mean(delta) - delta)[:, moving]
         pull -= np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
@@ -341,7 +342,7 @@ def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: in
 def volume_direction(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, moving) -> np.ndarray:
     """``(F, N, 3)``: ``b r |g|² g`` of the volume step (zero on the vertices that do not move)."""
     out = np.zeros_like(x)
-    _, soft, _ = tube_field(x[:, moving], starts, ends, rig, moving)
+    _, soft = tube_field(x[:, moving], starts, ends, rig, moving)
     out[:, moving] = soft * (rig.band[moving][None, :, None] * np.einsum("fna,fna->fn", soft, soft)[..., None])
     return out
 
