@@ -55,8 +55,9 @@ FLOOR_PENALTY = 2.0
 """... by up to this many joint radii (``P``, reached at weight 0)."""
 ITERATIONS = 3
 """Newton steps of the projection (the volume solve takes as many)."""
-SWELL = 0.01
-"""Default outward budget of the volume step, in joint radii: the bulge it may give back."""
+SWELL = 0.009
+"""Default outward budget of the volume step, in joint radii: the bulge it may give back (under the bent
+cylinder's 0.01 r target by a margin for what the projection leaves)."""
 BAND_SHARPNESS = 10.0
 """The volume step's profile ``b = clip(BAND_SHARPNESS (1 - w_max), 0, 1)``: 1 wherever the top weight is below
 0.9, falling to 0 on rigidly bound vertices (a wide band adds volume for the least bulge)."""
