@@ -181,8 +181,9 @@ CANDIDATES = ("lbs", "dqs", "dqs-bc", "dqs-bcx", "dqs-tube", "bulgefree", "cor")
 
 
 def best_methods(rows: list[Row]) -> list[tuple[str, str, dict[str, bool]]]:
-    """Per case (in row order): (case, the best method, the targets it meets).  The best meets the most targets
-    (:func:`targets`); ties go to the smaller mean abs(d-r)."""
+    """Per case (in row order): (case, the best method, the targets it meets).  The best meets the bulge target
+    if any candidate does, then the most of the others (:func:`targets`); ties go to the smaller mean abs(d-r)
+    (dqs meets its own seam and self-intersection figures by definition, so the bulge comes first)."""
     cases = list(dict.fromkeys(row.case for row in rows))
     out = []
     for case in cases:
@@ -190,12 +191,12 @@ def best_methods(rows: list[Row]) -> list[tuple[str, str, dict[str, bool]]]:
         if "dqs" not in figures:
             continue
         scored = [
-            (sum(met.values()), -f.mean_error, name, met)
+            (met["bulge"], sum(met.values()), -f.mean_error, name, met)
             for name, f in figures.items()
             if name in CANDIDATES
             for met in [targets(case, f, figures["dqs"])]
         ]
-        _, _, name, met = max(scored)
+        *_, name, met = max(scored)
         out.append((case, name, met))
     return out
 
@@ -301,7 +302,8 @@ def quality_section(rows: list[Row]) -> str:
         )
         + ", bent 45°, 90° and 120°; lengths in their own radius.\n\n"
         f"{markdown_table(rows)}\n\n"
-        "Best method per case: the one meeting the most targets, ties to the smaller mean abs(d-r). Targets: bulge "
+        "Best method per case: the one meeting the bulge target (if any does), then the most of the other targets, "
+        "ties to the smaller mean abs(d-r). Targets: bulge "
         f"max <= {BULGE_TARGET} r on a cylinder, <= half of dqs's on a scene; volume within {VOLUME_TARGET:.0%} of "
         "rest; seam no worse than dqs's; self-intersection no more than dqs's (none where dqs has none). "
         f"Candidates: {', '.join(CANDIDATES)}.\n\n"
