@@ -336,3 +336,31 @@ def test_registered_methods_behave_as_method_md_says_at_90_degrees():
     assert not failed
     assert figures["lbs"].volume_ratio < 0.97  # linear skinning loses volume
     assert abs(figures["dqs"].volume_ratio - 1) < 0.002 and figures["dqs"].bulge_max > 0.1  # DQS keeps it, bulges
+
+
+def test_targets_and_the_best_method_per_case():
+    from dataclasses import replace
+
+    def figures(bulge, error, volume, seam, crossing):
+        return replace(scene_figures_stub(bulge, error, volume, seam), self_intersection=crossing)
+
+    dqs = figures(0.12, 0.05, 1.0, 1.0, 0.002)
+    rows = [
+        quality.Row("90°", "dqs", dqs),
+        quality.Row("90°", "dqs-bc", figures(0.008, 0.03, 0.991, 0.9, 0.03)),  # crosses itself more than dqs
+        quality.Row("90°", "dqs-tube", figures(0.009, 0.005, 0.993, 1.2, 0.001)),  # seam worse than dqs
+        quality.Row("crotch: hip_l 77°", "dqs", figures(0.9, 0.08, 1.06, 2.7, 0.0)),
+        quality.Row("crotch: hip_l 77°", "lbs", figures(0.6, 0.1, 1.011, 2.3, 0.0)),  # above half of dqs's bulge
+        quality.Row("crotch: hip_l 77°", "rigid", figures(0.0, 0.0, 1.0, 0.1, 0.0)),  # not a candidate
+    ]
+    assert quality.targets("90°", rows[1].figures, dqs) == {
+        "bulge": True,
+        "volume": True,
+        "seam": True,
+        "self-int": False,
+    }
+    assert quality.targets("crotch: hip_l 77°", figures(0.45, 0, 1.0, 2.7, 0.0), rows[3].figures)["bulge"]
+    assert not quality.targets("crotch: hip_l 77°", rows[4].figures, rows[3].figures)["bulge"]
+    best = {case: name for case, name, _ in quality.best_methods(rows)}
+    assert best["90°"] == "dqs-tube"  # three targets each; dqs-tube's mean abs(d-r) is the smaller
+    assert best["crotch: hip_l 77°"] == "dqs"  # nobody meets the bulge target; dqs meets its own seam and volume

@@ -42,7 +42,7 @@ import numpy as np
 
 from ..errors import UsageError
 from .base import Deformed, Param, SkinningJob
-from .compensation import check_rig, resolved_axis
+from .compensation import COMPENSATION_PARAMS, check_rig, resolved_axis
 from .dqs import dqs
 from .lbs import check_options, job_influences
 from .radii import bone_segments, check_axis, parse_axis
@@ -454,12 +454,7 @@ class TubeDqs:
             parse_rounds,
         ),
         Param("swell", SWELL, "joint radii the volume step may push the blended band outward", parse_fraction),
-        Param(
-            "axis",
-            "auto",
-            "signed local limb axis (joint toward child): +x -x +y -y +z -z, or auto (detected per skin)",
-            check_axis,
-        ),
+        *(p for p in COMPENSATION_PARAMS if p.name == "axis"),
     )
 
     def deform(self, job: SkinningJob, **options: Any) -> Deformed:
