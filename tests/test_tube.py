@@ -154,3 +154,16 @@ def test_reachable_from_pose_bake_and_compare(tmp_path, run_cli):
     assert "dqs-tube" in out and "self-int" in out
     code, _, err = run_cli("pose", source, "--time", "1", "--method", "dqs-tube", "--option", "relax=x", "-o", "x.npy")
     assert code == 2 and len(err.strip().splitlines()) == 1, err
+
+
+def test_random_rigs_give_finite_results_and_strength_blends_linearly():
+    from test_compensation import random_job
+
+    job = random_job(3, vertices=120, joints=6, frames=2)
+    weights = job.weights.copy()
+    weights[:7] = 0.0
+    job = dataclasses.replace(job, weights=weights)
+    full, half, plain = (dqs_tube(dataclasses.replace(job, cache={}), strength=s).positions for s in (1.0, 0.5, 0.0))
+    assert np.isfinite(full).all()
+    np.testing.assert_allclose(full[:, :7], np.broadcast_to(job.positions[:7], (2, 7, 3)))  # no weight: bind pose
+    np.testing.assert_allclose(half, (full + plain) / 2, atol=1e-12)

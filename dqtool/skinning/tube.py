@@ -229,8 +229,9 @@ def tube_field(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig
         units.append(offset / np.maximum(length, TINY)[..., None])
     distance, units = np.stack(distance, -1), np.stack(units, -2)  # (F, n, K), (F, n, K, 3)
     phi = distance.min(axis=-1)
-    share = np.exp(-(distance - phi[..., None]) / rig.softness[rows][None, :, None])
-    soft = np.einsum("fnk,fnka->fna", share / share.sum(axis=-1, keepdims=True), units)
+    finite = np.where(np.isfinite(phi), phi, 0.0)  # a vertex without weights has no bone: no direction
+    share = np.exp(-(distance - finite[..., None]) / rig.softness[rows][None, :, None])
+    soft = np.einsum("fnk,fnka->fna", share / np.maximum(share.sum(axis=-1, keepdims=True), TINY), units)
     return phi, soft
 
 
