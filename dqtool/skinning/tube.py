@@ -17,7 +17,7 @@ influences (siblings, a parent with two children, three bones at once):
    slot ``s``'s nearest point, ``β`` a softmax of ``-(d_s + π_s - φ) / (κ r_i)``, ``κ`` = ``softness``) move
    ``v`` by ``(t - φ) g |g| / max(|g|², ½)`` (``|g|²`` stands for the slope ``g · ∇φ``, continuously): at a crease, where two bones' directions cancel, ``|g|`` is
    small and the step with it, so the two sides meet in a rounded crease instead of folding through each other.
-3. **Relaxation** (closed meshes, ``relax`` rounds): the projection leaves the surface where it should be but
+3. **Relaxation** (meshes with triangles, ``relax`` rounds): the projection leaves the surface where it should be but
    its vertices bunched where DQS squeezed them (the seam figure).  Each round moves every blended vertex's
    displacement from DQS :data:`RELAX_STEP` of the way toward the mean of its edge neighbours' displacements,
    within the plane across ``g`` (so the distance to the bones is kept to first order); a last projection then
@@ -86,8 +86,8 @@ class TubeRig:
             softness: ``(N,)`` ``κ r``; target: ``(N,)`` the rest tube distance ``t``.
         band: ``(N,)`` float64 ``b r``, the volume step's profile.
         rest: ``(N, 3)`` rest world positions.
-        mesh: the volume and smoothing data, or None when the triangles do not close; rest_volume: its rest
-            signed volume.
+        mesh: the relaxation and volume data, or None without triangles; closed: the triangles close (the volume
+            step needs it); rest_volume: the rest signed volume when they do.
     """
 
     weights: np.ndarray
@@ -102,6 +102,7 @@ class TubeRig:
     band: np.ndarray
     rest: np.ndarray
     mesh: MeshSums | None
+    closed: bool = False
     rest_volume: float = 0.0
 
 
@@ -305,9 +306,10 @@ def build_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
     rig.target = tube_field(rest[None], rest_starts, rest_ends, rig)[0][0]
     rig.band = np.clip(BAND_SHARPNESS * (1.0 - top[:, 0]), 0.0, 1.0) * rig.radius
     triangles = np.asarray(job.triangles, dtype=np.int64).reshape(-1, 3)
-    if closed(triangles, len(rest)):
+    if len(triangles) and triangles.min() >= 0 and triangles.max() < len(rest):
         rig.mesh = MeshSums(triangles, len(rest))
-        rig.rest_volume = float(rig.mesh.volume(rest[None])[0])
+        rig.closed = closed(triangles, len(rest))
+        rig.rest_volume = float(rig.mesh.volume(rest[None])[0]) if rig.closed else 0.0
     return rig
 
 
@@ -374,6 +376,8 @@ def tube_positions(skinned, starts, ends, rig: TubeRig, relax_rounds: int, swell
         return x, alpha
     if relax_rounds:
         x = project(relax(x, skinned, starts, ends, rig, moving, relax_rounds), starts, ends, rig, moving)
+    if not rig.closed:
+        return x, alpha
     return restore_volume(x, volume_direction(x, starts, ends, rig, moving), rig, swell)
 
 
@@ -414,7 +418,7 @@ def dqs_tube(
     deformed.stats = {
         "tube_vertices": int((rig.band > 0).sum()),
         "max_offset": float(offset.max(initial=0.0)),
-        "volume_term": rig.mesh is not None,
+        "volume_term": rig.closed,
         "volume_scale": float(np.abs(alpha).max(initial=0.0)),
         **axis_stats,
     }
