@@ -107,7 +107,7 @@ class TubeRig:
 
 
 class MeshSums:
-    """Per-vertex sums over a closed mesh's triangle corners and edges (sorted once, summed with reduceat).
+    """Per-vertex sums over a triangle mesh's corners and edges (sorted once, summed with reduceat).
 
     Args:
         triangles: ``(T, 3)`` int64; vertex_count: N.
