@@ -11,9 +11,12 @@ Each cylinder case poses the fixture ``fixtures.rigs.bent_cylinder`` at its last
 ``dqtool.plugins.skinning_methods()`` (default options) and measures, over the vertices within 2 r of the elbow:
 outward bulge (max and mean of the positive part of d - r), collapse (min and mean of the negative part), mean
 |d - r| (all in units of r, d the distance to the nearest segment of the bent skeleton), the volume ratio to rest
-of the whole closed mesh, and the seam figure (``dqtool.compare.figures``).  Each branching scene is measured the
-way ``dqtool compare`` measures any asset: at its last key, around its most bent joint, in each vertex's joint
-radius.  It then checks the figures method.md promises for ``dqs-bc``.
+of the whole closed mesh, the seam figure and the share of the surface lying inside the mesh
+(``dqtool.compare.figures``).  The same runs on hold-out cylinders (``HOLDOUT_CYLINDERS``: other radii, ring and
+segment counts and weight widths than the fixture's, which no method was tuned on).  Each branching scene is
+measured the way ``dqtool compare`` measures any asset: at its last key, around its most bent joint, in each
+vertex's joint radius.  It then names the best method per case (:func:`best_methods`) and checks the figures
+method.md promises for ``dqs-bc``.
 """
 
 from __future__ import annotations
