@@ -167,3 +167,17 @@ def test_random_rigs_give_finite_results_and_strength_blends_linearly():
     assert np.isfinite(full).all()
     np.testing.assert_allclose(full[:, :7], np.broadcast_to(job.positions[:7], (2, 7, 3)))  # no weight: bind pose
     np.testing.assert_allclose(half, (full + plain) / 2, atol=1e-12)
+
+
+def test_compiled_kernels_agree_with_numpy(monkeypatch):
+    pytest.importorskip("numba")
+    from dqtool.skinning import accel
+
+    job = cylinder_job(np.linspace(0.0, 1.0, 3), rings=24, segments=10, bend_deg=120.0, twist_deg=20.0)
+    open_job = dataclasses.replace(job, triangles=job.triangles[:-4])
+    for case in (job, open_job):
+        results = []
+        for mode in ("numpy", "numba"):
+            monkeypatch.setenv(accel.ENV, mode)
+            results.append(dqs_tube(dataclasses.replace(case, cache={})).positions)
+        np.testing.assert_allclose(results[1], results[0], atol=1e-12)

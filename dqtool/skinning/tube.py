@@ -30,7 +30,8 @@ influences (siblings, a parent with two children, three bones at once):
 At rest every step is the identity (``φ = t``, ``V = V_rest``); a rigid motion of the whole skeleton changes
 nothing; ``strength = 0`` is plain :func:`dqs`.  Normals and tangents are DQS's.  Everything is vectorised over
 frames and vertices; Python loops run over influence slots, a joint's children, frame chunks, Newton steps and
-relaxation rounds only.
+relaxation rounds only.  From :data:`KERNEL_VERTEX_FRAMES` on, the tube distance and the relaxation rounds run on
+compiled kernels (:mod:`dqtool.skinning.tube_kernels`) that agree with the numpy path to rounding.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import UsageError
+from . import accel
 from .base import Deformed, Param, SkinningJob
 from .compensation import COMPENSATION_PARAMS, check_rig, resolved_axis
 from .dqs import dqs
@@ -72,6 +74,9 @@ RELAX_STEP = 0.9
 """Share of the way toward the neighbours' mean displacement one relaxation round moves."""
 RELAX_REFRESH = 4
 """Relaxation rounds between two evaluations of the tube direction."""
+KERNEL_VERTEX_FRAMES = 20_000
+"""From this many vertex-frames a job runs on the compiled kernels (:mod:`dqtool.skinning.tube_kernels`): numpy
+takes about 0.1 s per frame of 5,000 vertices here, so loading the kernels (under a second) pays back soon."""
 
 
 @dataclass
@@ -88,6 +93,7 @@ class TubeRig:
         rest: ``(N, 3)`` rest world positions.
         mesh: the relaxation and volume data, or None without triangles; closed: the triangles close (the volume
             step needs it); rest_volume: the rest signed volume when they do.
+        compiled: run the inner loops on the compiled kernels (decided per call, :func:`dqs_tube`).
     """
 
     weights: np.ndarray
@@ -104,6 +110,7 @@ class TubeRig:
     mesh: MeshSums | None
     closed: bool = False
     rest_volume: float = 0.0
+    compiled: bool = False
 
 
 class MeshSums:
@@ -127,6 +134,7 @@ class MeshSums:
         self.neighbour = ends[order, 1]
         self.edge_vertices, self.edge_starts = np.unique(ends[order, 0], return_index=True)
         self.degree = np.bincount(ends[:, 0], minlength=vertex_count).astype(np.float64)
+        self.offsets = np.concatenate([[0], np.cumsum(self.degree.astype(np.int64))])  # CSR rows of neighbour
 
     def volume_gradient(self, x: np.ndarray) -> np.ndarray:
         """``(F, N, 3)`` positions -> ``(F, N, 3)`` ``∂V/∂x``: a sixth of the sum, over a vertex's corners, of
@@ -222,6 +230,8 @@ def tube_field(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig
         (``φ`` ``(F, n)``, soft direction ``g`` ``(F, n, 3)``, its length at most 1).
     """
     segment, penalty = rig.segment[rows], rig.penalty[rows]
+    if rig.compiled:
+        return compiled_field(x, starts, ends, segment, penalty, rig.softness[rows])
     distance, units = [], []
     for s in range(segment.shape[1]):
         offset = x - nearest_on_segments(x, starts[:, segment[:, s]], ends[:, segment[:, s]])
@@ -233,6 +243,28 @@ def tube_field(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig
     finite = np.where(np.isfinite(phi), phi, 0.0)  # a vertex without weights has no bone: no direction
     share = np.exp(-(distance - finite[..., None]) / rig.softness[rows][None, :, None])
     soft = np.einsum("fnk,fnka->fna", share / np.maximum(share.sum(axis=-1, keepdims=True), TINY), units)
+    return phi, soft
+
+
+def compiled_field(x, starts, ends, segment, penalty, softness):
+    """:func:`tube_field` on the compiled kernel (the same arguments, its rows already taken)."""
+    from . import tube_kernels
+
+    kernels = accel.kernels()
+    phi = np.empty(x.shape[:2])
+    soft = np.empty(x.shape)
+    kernels.run(
+        tube_kernels.tube_field_kernel,
+        x.shape[1],
+        np.ascontiguousarray(x, dtype=np.float64),
+        np.ascontiguousarray(starts),
+        np.ascontiguousarray(ends),
+        np.ascontiguousarray(segment),
+        np.ascontiguousarray(penalty),
+        np.ascontiguousarray(softness),
+        phi,
+        soft,
+    )
     return phi, soft
 
 
@@ -333,14 +365,38 @@ def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: in
     :data:`RELAX_REFRESH` rounds), so that the distance to the bones is kept to first order; ``(F, N, 3)`` in and
     out."""
     delta = x - skinned
+    spare = delta.copy()  # the compiled rounds write into it, then the two swap
     for done in range(rounds):
         if done % RELAX_REFRESH == 0:
             _, soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
             normal = soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY)
+        if rig.compiled:
+            relax_compiled(delta, spare, normal, moving, rig.mesh)
+            delta, spare = spare, delta
+            continue
         pull = (rig.mesh.neighbour_mean(delta) - delta)[:, moving]
         pull -= np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
         delta[:, moving] += RELAX_STEP * pull
     return skinned + delta
+
+
+def relax_compiled(delta, out, normal, moving, mesh: MeshSums) -> None:
+    """One round of :func:`relax` on the compiled kernel, ``delta`` -> ``out`` (both ``(F, N, 3)``; the rows that
+    do not move are equal in both and stay so)."""
+    from . import tube_kernels
+
+    kernels = accel.kernels()
+    kernels.run(
+        tube_kernels.relax_kernel,
+        len(moving),
+        delta,
+        out,
+        np.ascontiguousarray(normal),
+        moving,
+        mesh.offsets,
+        mesh.neighbour,
+        RELAX_STEP,
+    )
 
 
 def volume_direction(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, moving) -> np.ndarray:
@@ -406,6 +462,7 @@ def dqs_tube(
     rig = tube_rig(job, axis, softness)
     starts, ends = posed_segments(job.joint_globals, rig)
     skinned = deformed.positions
+    rig.compiled = accel.use_kernels(skinned.shape[0] * skinned.shape[1], job.cache, KERNEL_VERTEX_FRAMES)
     out = np.empty_like(skinned)
     alpha = np.zeros(len(skinned))
     chunk = max(1, VERTEX_FRAMES_PER_CHUNK // max(1, skinned.shape[1] * rig.segment.shape[1]))

@@ -1,0 +1,78 @@
+"""Compiled kernels (numba) of ``dqs-tube``'s two inner loops: the tube distance with its soft direction, and one
+round of the tangential relaxation.
+
+Imported only through :func:`dqtool.skinning.tube.compiled_path` when a job is worth it.  Each kernel does the
+arithmetic of its numpy counterpart in :mod:`dqtool.skinning.tube` (``tube_field``, ``relax``) in float64, vertex
+by vertex, so results agree to rounding; ranges of vertices run on a thread per core
+(:func:`dqtool.skinning.kernels.run`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .kernels import FLAGS, TINY
+
+
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
+def tube_field_kernel(start, stop, points, starts, ends, segment, penalty, softness, phi, soft):
+    """``tube.tube_field`` for rows ``start:stop``: points ``(F, n, 3)``; starts, ends ``(F, S, 3)``; segment,
+    penalty ``(n, K)``; softness ``(n,)``; out: phi ``(F, n)``, soft ``(F, n, 3)``."""
+    frames, slots = points.shape[0], segment.shape[1]
+    distance = np.empty(slots)
+    units = np.empty((slots, 3))
+    for i in range(start, stop):
+        for f in range(frames):
+            best = np.inf
+            for s in range(slots):
+                g = segment[i, s]
+                ax, ay, az = starts[f, g, 0], starts[f, g, 1], starts[f, g, 2]
+                sx, sy, sz = ends[f, g, 0] - ax, ends[f, g, 1] - ay, ends[f, g, 2] - az
+                px, py, pz = points[f, i, 0] - ax, points[f, i, 1] - ay, points[f, i, 2] - az
+                length_sq = sx * sx + sy * sy + sz * sz
+                t = (px * sx + py * sy + pz * sz) / length_sq if length_sq > 0 else 0.0
+                t = min(max(t, 0.0), 1.0)
+                ox, oy, oz = px - t * sx, py - t * sy, pz - t * sz
+                length = np.sqrt(ox * ox + oy * oy + oz * oz)
+                inverse = 1.0 / max(length, TINY)
+                units[s, 0], units[s, 1], units[s, 2] = ox * inverse, oy * inverse, oz * inverse
+                distance[s] = length + penalty[i, s]
+                best = min(best, distance[s])
+            phi[f, i] = best
+            finite = best if np.isfinite(best) else 0.0
+            total, gx, gy, gz = 0.0, 0.0, 0.0, 0.0
+            for s in range(slots):
+                share = np.exp(-(distance[s] - finite) / softness[i])
+                total += share
+                gx += share * units[s, 0]
+                gy += share * units[s, 1]
+                gz += share * units[s, 2]
+            total = max(total, TINY)
+            soft[f, i, 0], soft[f, i, 1], soft[f, i, 2] = gx / total, gy / total, gz / total
+
+
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
+def relax_kernel(start, stop, delta, out, normal, moving, offsets, neighbours, step):
+    """One relaxation round for moving rows ``start:stop``: delta, out ``(F, N, 3)`` (read, written);
+    normal ``(F, M, 3)`` unit tube directions of the moving vertices ``moving`` ``(M,)``; offsets ``(N + 1,)`` and
+    neighbours: each vertex's edge neighbours (CSR)."""
+    frames = delta.shape[0]
+    for m in range(start, stop):
+        v = moving[m]
+        first, last = offsets[v], offsets[v + 1]
+        for f in range(frames):
+            px, py, pz = 0.0, 0.0, 0.0
+            if last > first:
+                for e in range(first, last):
+                    u = neighbours[e]
+                    px += delta[f, u, 0]
+                    py += delta[f, u, 1]
+                    pz += delta[f, u, 2]
+                count = last - first
+                px, py, pz = px / count - delta[f, v, 0], py / count - delta[f, v, 1], pz / count - delta[f, v, 2]
+            nx, ny, nz = normal[f, m, 0], normal[f, m, 1], normal[f, m, 2]
+            along = px * nx + py * ny + pz * nz
+            out[f, v, 0] = delta[f, v, 0] + step * (px - along * nx)
+            out[f, v, 1] = delta[f, v, 1] + step * (py - along * ny)
+            out[f, v, 2] = delta[f, v, 2] + step * (pz - along * nz)
