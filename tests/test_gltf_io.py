@@ -792,8 +792,8 @@ def test_required_extensions(tmp_path):
     doc.primitive()
     doc.gltf.meshes[0].primitives[0].extensions = {"KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {}}}
     doc.gltf.extensionsUsed = doc.gltf.extensionsRequired = ["KHR_draco_mesh_compression"]
-    with pytest.raises(InputError, match="mesh 0 primitive 0 is stored with KHR_draco_mesh_compression"):
-        read_gltf(doc.save(tmp_path / "draco.glb"))
+    with pytest.raises(InputError, match="mesh 0 primitive 0: the Draco data cannot be decoded"):
+        read_gltf(doc.save(tmp_path / "draco.glb"))  # decoded now (tests/test_compressed_gltf.py): not Draco data
     doc.gltf.meshes[0].primitives[0].extensions = {}
     doc.gltf.extensionsUsed = doc.gltf.extensionsRequired = ["EXT_unheard_of"]
     with pytest.raises(InputError, match="requires extension EXT_unheard_of"):

@@ -139,6 +139,13 @@ def _natural(obj: dict[str, Any], key: str, default: int | None, where: str, pat
     return value
 
 
+def read_view_bytes(
+    doc: dict[str, Any], buffers: list[bytes], view_index: int, where: str, path: str | Path | None
+) -> memoryview:
+    """The bytes of bufferView ``view_index``, checked against its buffer (``where`` starts a refusal's message)."""
+    return _view_bytes(doc, buffers, view_index, where, path)[0]
+
+
 def _view_bytes(
     doc: dict[str, Any], buffers: list[bytes], view_index: int, where: str, path: str | Path | None
 ) -> tuple[memoryview, int | None]:

@@ -19,6 +19,7 @@ import numpy as np
 from dqtool.errors import InputError
 from dqtool.io import memory, paths
 from dqtool.io.gltf.accessors import read_accessor
+from dqtool.io.gltf.decompress import DECODED_EXTENSIONS, decompress, is_fallback
 from dqtool.io.gltf.document import TOO_DEEP, load_document
 from dqtool.io.gltf.gate import check_document, label, shown
 from dqtool.io.gltf.values import (
@@ -117,6 +118,7 @@ def _read(path: Path) -> Asset:
     check_document(doc, path)
     _check_extensions(doc, path)
     buffers = _load_buffers(doc, glb_chunk, budget, path)
+    doc, buffers = decompress(doc, buffers, budget, path)
     _check_image_uris(doc, path)
     read = _accessor_reader(doc, buffers, budget, path)
     repairs = Repairs(path)
@@ -175,7 +177,7 @@ def _check_extensions(doc: dict[str, Any], path: Path) -> None:
     unreadable = [
         name
         for name in doc.get("extensionsRequired", [])
-        if name not in PASSIVE_EXTENSIONS and not name.startswith("KHR_materials_")
+        if name not in PASSIVE_EXTENSIONS | DECODED_EXTENSIONS and not name.startswith("KHR_materials_")
     ]
     if not unreadable:
         return
@@ -196,7 +198,9 @@ def _load_buffers(doc: dict[str, Any], glb_chunk: bytes | None, budget: memory.B
         if not isinstance(length, int) or isinstance(length, bool) or length < 0:
             raise _fail(f"buffer {i} has an invalid byteLength {length!r}", path)
         uri = buffer.get("uri")
-        if uri is None:
+        if is_fallback(buffer):
+            data = b""  # stands in for bytes only a reader that cannot decode meshopt would need
+        elif uri is None:
             if i != 0 or glb_chunk is None:
                 raise _fail(f"buffer {i} has no uri and there is no GLB binary chunk", path)
             data = glb_chunk  # its bytes were counted with the file's
@@ -207,7 +211,7 @@ def _load_buffers(doc: dict[str, Any], glb_chunk: bytes | None, budget: memory.B
         else:
             budget.charge(length, f"buffer {i} (byteLength {length})")
             data = _read_external(uri, length, f"buffer {i} uri", path)
-        if len(data) < length:
+        if len(data) < length and not is_fallback(buffer):
             raise _fail(f"buffer {i} is truncated: {len(data)} bytes, byteLength says {length}", path)
         buffers.append(bytes(data))
     return buffers

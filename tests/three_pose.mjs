@@ -1,0 +1,82 @@
+// Poses a glTF file with three.js (GLTFLoader + MeshoptDecoder) and prints every skinned vertex's world position.
+//
+// Usage: node tests/three_pose.mjs FILE.glb ANIMATION_INDEX TIME
+// Prints a JSON object {"primitives": [[node, primitive, vertexCount], ...], "positions": [x, y, z, ...]}: the
+// skinned meshes in node order, then primitive order (dqtool pose's .npy order), each vertex skinned (and morphed)
+// by SkinnedMesh.getVertexPosition, three.js's own CPU skinning, then put in world space.  Materials are replaced
+// by empty ones before loading: textures need a DOM to decode, and skinning does not look at them.
+import { readFile } from "node:fs/promises";
+import path from "node:path";
+import { fileURLToPath } from "node:url";
+
+const repoRoot = path.resolve(path.dirname(fileURLToPath(import.meta.url)), "..");
+const threeRoot = path.join(repoRoot, "node_modules", "three");
+const THREE = await import(path.join(threeRoot, "build/three.module.js"));
+const { GLTFLoader } = await import(path.join(threeRoot, "examples/jsm/loaders/GLTFLoader.js"));
+const { MeshoptDecoder } = await import(path.join(threeRoot, "examples/jsm/libs/meshopt_decoder.module.js"));
+
+function withoutTextures(bytes) {
+  const view = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength);
+  const jsonLength = view.getUint32(12, true);
+  const doc = JSON.parse(new TextDecoder().decode(bytes.subarray(20, 20 + jsonLength)));
+  doc.materials = (doc.materials || []).map(() => ({}));
+  delete doc.textures;
+  delete doc.images;
+  delete doc.samplers;
+  let json = new TextEncoder().encode(JSON.stringify(doc));
+  const padded = new Uint8Array(json.length + ((4 - (json.length % 4)) % 4)).fill(0x20);
+  padded.set(json);
+  json = padded;
+  const rest = bytes.subarray(20 + jsonLength);
+  const out = new Uint8Array(20 + json.length + rest.length);
+  const outView = new DataView(out.buffer);
+  out.set(bytes.subarray(0, 12));
+  outView.setUint32(8, out.length, true);
+  outView.setUint32(12, json.length, true);
+  outView.setUint32(16, 0x4e4f534a, true);
+  out.set(json, 20);
+  out.set(rest, 20 + json.length);
+  return out.buffer;
+}
+
+async function main([file, animationText, timeText]) {
+  await MeshoptDecoder.ready;
+  const loader = new GLTFLoader().setMeshoptDecoder(MeshoptDecoder);
+  const bytes = new Uint8Array(await readFile(file));
+  const gltf = await loader.parseAsync(withoutTextures(bytes), "");
+  const scene = gltf.scene;
+  const clip = gltf.animations[Number(animationText)];
+  if (clip) {
+    const mixer = new THREE.AnimationMixer(scene);
+    mixer.clipAction(clip).play();
+    mixer.setTime(Number(timeText));
+  }
+  scene.updateMatrixWorld(true);
+  const associations = gltf.parser.associations;
+  const found = [];
+  scene.traverse((object) => {
+    if (!object.isSkinnedMesh) return;
+    const own = associations.get(object) || {};
+    const node = own.nodes ?? (associations.get(object.parent) || {}).nodes;
+    found.push({ object, node, primitive: own.primitives ?? 0 });
+  });
+  found.sort((a, b) => a.node - b.node || a.primitive - b.primitive);
+  const positions = [];
+  const vertex = new THREE.Vector3();
+  for (const { object } of found) {
+    object.skeleton.update();
+    const count = object.geometry.attributes.position.count;
+    for (let i = 0; i < count; i++) {
+      object.getVertexPosition(i, vertex);
+      vertex.applyMatrix4(object.matrixWorld);
+      positions.push(vertex.x, vertex.y, vertex.z);
+    }
+  }
+  const primitives = found.map(({ object, node, primitive }) => [node, primitive, object.geometry.attributes.position.count]);
+  process.stdout.write(JSON.stringify({ primitives, positions }));
+}
+
+main(process.argv.slice(2)).catch((error) => {
+  process.stderr.write(`${error.stack || error}\n`);
+  process.exit(1);
+});
