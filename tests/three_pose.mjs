@@ -1,8 +1,9 @@
 // Poses a glTF file with three.js (GLTFLoader + MeshoptDecoder) and prints every skinned vertex's world position.
 //
-// Usage: node tests/three_pose.mjs FILE.glb ANIMATION_INDEX TIME
+// Usage: node tests/three_pose.mjs FILE.glb ANIMATION_INDEX TIME [all]
 // Prints a JSON object {"primitives": [[node, primitive, vertexCount], ...], "positions": [x, y, z, ...]}: the
-// skinned meshes in node order, then primitive order (dqtool pose's .npy order), each vertex skinned (and morphed)
+// skinned meshes (every mesh with "all", e.g. for a baked file) in node order, then primitive order (dqtool
+// pose's .npy order), each vertex skinned (and morphed)
 // by SkinnedMesh.getVertexPosition, three.js's own CPU skinning, then put in world space.  Materials are replaced
 // by empty ones before loading: textures need a DOM to decode, and skinning does not look at them.
 import { readFile } from "node:fs/promises";
@@ -39,7 +40,7 @@ function withoutTextures(bytes) {
   return out.buffer;
 }
 
-async function main([file, animationText, timeText]) {
+async function main([file, animationText, timeText, which]) {
   await MeshoptDecoder.ready;
   const loader = new GLTFLoader().setMeshoptDecoder(MeshoptDecoder);
   const bytes = new Uint8Array(await readFile(file));
@@ -55,7 +56,7 @@ async function main([file, animationText, timeText]) {
   const associations = gltf.parser.associations;
   const found = [];
   scene.traverse((object) => {
-    if (!object.isSkinnedMesh) return;
+    if (!(which === "all" ? object.isMesh : object.isSkinnedMesh)) return;
     const own = associations.get(object) || {};
     const node = own.nodes ?? (associations.get(object.parent) || {}).nodes;
     found.push({ object, node, primitive: own.primitives ?? 0 });
@@ -64,7 +65,7 @@ async function main([file, animationText, timeText]) {
   const positions = [];
   const vertex = new THREE.Vector3();
   for (const { object } of found) {
-    object.skeleton.update();
+    if (object.isSkinnedMesh) object.skeleton.update();
     const count = object.geometry.attributes.position.count;
     for (let i = 0; i < count; i++) {
       object.getVertexPosition(i, vertex);

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..rig.align import joint_corrections, reorient
 from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG
-from .common import load_asset, save_asset
+from .common import compress_option, load_asset, save_asset
 
 
 @click.command()
@@ -29,7 +29,8 @@ from .common import load_asset, save_asset
     metavar="DEG",
     help="A joint with several children already within this angle is left as it is.",
 )
-def command(asset: str, output: str, axis: str, tolerance_deg: float) -> None:
+@compress_option
+def command(asset: str, output: str, axis: str, tolerance_deg: float, compress: str | None) -> None:
     """Turn the joint frames of ASSET so AXIS runs toward each joint's child, and write OUTPUT.
 
     Inverse bind matrices, child transforms and every animation channel are compensated, so every pose deforms
@@ -38,7 +39,7 @@ def command(asset: str, output: str, axis: str, tolerance_deg: float) -> None:
     """
     source = load_asset(asset)
     corrections = joint_corrections(source, axis, tolerance_deg)
-    written = save_asset(reorient(source, corrections), output, inputs=(asset,))
+    written = save_asset(reorient(source, corrections), output, inputs=(asset,), compress=compress)
     turned = np.abs(corrections[:, 3]) < 1.0 - 1e-15
     joints = {int(n) for skin in source.skins for n in skin.joints}
     click.echo(

@@ -13,7 +13,7 @@ from ..errors import InputError, UsageError
 from ..skinning.pipeline import default_fps
 from . import batch
 from .batch import FileResult, jobs_option
-from .common import load_asset, progress, save_asset
+from .common import check_compress, compress_option, load_asset, progress, save_asset
 from .skinning_options import collect_method_options, method_options, resolve_animation
 
 USD_SUFFIXES = (".usda", ".usdc", ".usd")
@@ -81,6 +81,7 @@ USD_SUFFIXES = (".usda", ".usdc", ".usd")
     help="Several ASSETs: one result line per file, as text or JSON lines.",
 )
 @jobs_option
+@compress_option
 def command(
     assets,
     output,
@@ -100,6 +101,7 @@ def command(
     batch_frames,
     output_format,
     jobs,
+    compress,
 ):
     """Bake ASSET's animation, skinned with --method, so any viewer plays it.
 
@@ -121,6 +123,7 @@ def command(
         interpolation=interpolation,
         sparse=sparse,
         quantize=quantize,
+        compress=compress,
         batch_frames=batch_frames,
         unwrap=unwrap,
         morph_options=[
@@ -151,10 +154,12 @@ def bake_file(
     quantize,
     batch_frames,
     morph_options=(),
+    compress=None,
     unwrap=False,
 ):
     """Bake one file as the command does; returns ``(files written, BakeSummary, seconds)``."""
     started = time.perf_counter()
+    check_compress(output, compress)
     source = load_asset(asset)
     if unwrap:
         from .uv import echo_report, unwrap_with_progress
@@ -181,7 +186,9 @@ def bake_file(
         written, summary = bake_point_cache(source, options, output, inputs=(asset,), progress=progress)
     else:
         baked, summary = bake(source, options, progress=progress)
-        written = save_asset(baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize)
+        written = save_asset(
+            baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize, compress=compress
+        )
     return written, summary, time.perf_counter() - started
 
 

@@ -12,6 +12,8 @@ import click
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+from ..errors import UsageError
+
 stdout_console = Console(soft_wrap=True)
 stderr_console = Console(stderr=True)
 
@@ -72,10 +74,41 @@ def flush_reader_warnings(say: bool = True) -> None:
     _reader_warnings.clear()
 
 
+COMPRESSIONS = ("meshopt", "meshopt-lossless")
+GLTF_SUFFIXES = (".glb", ".gltf")
+
+
+def compress_option(function):
+    """A ``--compress`` option (passed as ``compress``) for a command that writes glTF."""
+    return click.option(
+        "--compress",
+        type=click.Choice(COMPRESSIONS),
+        default=None,
+        help="glTF output: EXT_meshopt_compression; meshopt rounds vertex, morph and animation floats to 16 bits "
+        "(error <= 3.1e-5 of each vector), meshopt-lossless keeps every byte (docs/bake.md).",
+    )(function)
+
+
+def check_compress(output, compress: str | None) -> None:
+    """Refuse ``--compress`` for an output that is not glTF.
+
+    Raises:
+        UsageError: naming the output.
+    """
+    from pathlib import Path
+
+    if compress is not None and Path(output).suffix.lower() not in GLTF_SUFFIXES:
+        raise UsageError(f"--compress {compress} applies to .glb and .gltf output", str(output))
+
+
 def save_asset(asset, output, inputs=(), **options) -> list:
-    """``dqtool.io.files.save``, with the writer's own warnings (what it could not keep) said on stderr."""
+    """``dqtool.io.files.save``, with the writer's own warnings (what it could not keep) said on stderr; a
+    ``compress`` option is refused for an output that is not glTF and dropped when it is None."""
     from ..io import files
 
+    check_compress(output, options.get("compress"))
+    if options.get("compress", 0) is None:
+        del options["compress"]
     warnings = asset.passthrough.setdefault("warnings", [])
     already = len(warnings)
     written = files.save(asset, output, inputs=inputs, **options)

@@ -11,7 +11,7 @@ from rich.table import Table
 
 from ..errors import InputError
 from ..io.files import atomic_output
-from .common import echo_json, echo_warnings, format_option, load_asset, save_asset, stdout_console
+from .common import compress_option, echo_json, echo_warnings, format_option, load_asset, save_asset, stdout_console
 from .measure import announce_detection, pick_profile
 
 
@@ -52,6 +52,7 @@ from .measure import announce_detection, pick_profile
     help="Give the twin's primitives without texture coordinates an xatlas atlas (as `dqtool uv` does).",
 )
 @format_option("text", "json")
+@compress_option
 def command(
     template: str,
     measurements: str,
@@ -62,6 +63,7 @@ def command(
     embed_measurements: bool,
     unwrap: bool,
     output_format: str,
+    compress: str | None,
 ) -> None:
     """Fit TEMPLATE to the sizes in MEASUREMENTS (a dqtool-measurements/1 YAML file).
 
@@ -98,7 +100,7 @@ def command(
 
         twin, unwrapped = unwrap_with_progress(twin)
         echo_report(output, unwrapped)
-    save_asset(twin, output, inputs=(template, measurements))
+    save_asset(twin, output, inputs=(template, measurements), compress=compress)
     report = build_report(
         template=template,
         measurements_file=measurements,

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..io import files
 from ..skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii, skinned_primitives
-from .common import load_asset, save_asset
+from .common import compress_option, load_asset, save_asset
 from .skinning_options import AXES
 
 
@@ -27,14 +27,15 @@ from .skinning_options import AXES
     type=click.Path(dir_okay=False),
     help="Output asset (.glb/.gltf: vertex attribute _DQ_RADIUS; USD: primvars:dqtool:jointRadius).",
 )
-def command(asset: str, axis: str, output: str) -> None:
+@compress_option
+def command(asset: str, axis: str, output: str, compress: str | None) -> None:
     """Compute each skinned vertex's rest distance to the nearest bone segment and store it.
 
     dqs-bc then reads the stored radii instead of computing them for every pose.
     """
     source = load_asset(asset)
     attach_radii(source, axis=axis)
-    save_asset(source, output, inputs=(asset,))
+    save_asset(source, output, inputs=(asset,), compress=compress)
     radii = np.concatenate([p.attributes[RADIUS_ATTRIBUTE] for _, _, p in skinned_primitives(source)])
     stored_as = "primvars:dqtool:jointRadius" if files.suffix_of(output).startswith(".usd") else RADIUS_ATTRIBUTE
     click.echo(

@@ -7,7 +7,7 @@ import numpy as np
 
 from ..rig.reorder import permute_joints, plan_reorder
 from ..rig.rules import ORDERS
-from .common import load_asset, save_asset
+from .common import compress_option, load_asset, save_asset
 
 
 @click.command()
@@ -20,7 +20,8 @@ from .common import load_asset, save_asset
     show_default=True,
     help="depth: sorted by depth (what dqs-bc wants); parents-first: each joint after its parent.",
 )
-def command(asset: str, output: str, order: str) -> None:
+@compress_option
+def command(asset: str, output: str, order: str, compress: str | None) -> None:
     """Reorder the joints of every skin in ASSET and write OUTPUT.
 
     Inverse bind matrices and every JOINTS_n value follow the joints, so every pose deforms exactly as before.
@@ -28,7 +29,7 @@ def command(asset: str, output: str, order: str) -> None:
     """
     source = load_asset(asset)
     plans = plan_reorder(source, order)
-    written = save_asset(permute_joints(source, plans), output, inputs=(asset,))
+    written = save_asset(permute_joints(source, plans), output, inputs=(asset,), compress=compress)
     for s, new_to_old in enumerate(plans):
         moved = int(np.count_nonzero(new_to_old != np.arange(len(new_to_old))))
         name = f" {source.skins[s].name!r}" if source.skins[s].name else ""

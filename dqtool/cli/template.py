@@ -10,7 +10,7 @@ from .. import plugins
 from ..errors import UsageError
 from ..individualize.templates import TEMPLATES
 from ..io import files
-from .common import save_asset
+from .common import compress_option, save_asset
 
 
 @click.command()
@@ -28,7 +28,8 @@ from .common import save_asset
     show_default=True,
     help="Include the template's animation (human: walk; arm, leg: flex).",
 )
-def command(name: str, output: str, animation: bool) -> None:
+@compress_option
+def command(name: str, output: str, animation: bool, compress: str | None) -> None:
     """Write the built-in template NAME (human, arm or leg): a closed skinned mesh with adult proportions (the
     mean of the male and female ANSUR II medians).
 
@@ -39,7 +40,7 @@ def command(name: str, output: str, animation: bool) -> None:
     asset = TEMPLATES[name]()
     if not animation:
         asset.animations = []
-    save_asset(asset, output)
+    save_asset(asset, output, compress=compress)
     primitive = asset.meshes[0].primitives[0]
     moving = ", ".join(f"animation {a.name!r} ({a.duration:g} s)" for a in asset.animations) or "no animation"
     click.echo(

@@ -6,7 +6,7 @@ import click
 
 from .. import uv
 from ..io import files
-from .common import load_asset, progress, save_asset
+from .common import compress_option, load_asset, progress, save_asset
 
 LARGE_MESH_TRIANGLES = 20_000
 """From this many triangles to unwrap, a terminal shows a progress bar."""
@@ -65,7 +65,16 @@ def echo_report(output, report) -> None:
     show_default=True,
     help="Pixels between charts.",
 )
-def command(asset: str, output: str, texcoord_set: int | None, force: bool, resolution: int, padding: int) -> None:
+@compress_option
+def command(
+    asset: str,
+    output: str,
+    texcoord_set: int | None,
+    force: bool,
+    resolution: int,
+    padding: int,
+    compress: str | None,
+) -> None:
     """Give every mesh primitive without texture coordinates (all with --force) an xatlas atlas in [0, 1].
 
     Vertices on chart seams are split; every vertex attribute (skin weights, morph targets, colours, custom
@@ -76,5 +85,5 @@ def command(asset: str, output: str, texcoord_set: int | None, force: bool, reso
     unwrapped, report = unwrap_with_progress(
         source, texcoord_set=texcoord_set, force=force, resolution=resolution, padding=padding
     )
-    save_asset(unwrapped, output, inputs=(asset,))
+    save_asset(unwrapped, output, inputs=(asset,), compress=compress)
     echo_report(output, report)

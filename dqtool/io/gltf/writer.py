@@ -28,6 +28,7 @@ from dqtool.io.gltf.accessors import (
     quantize_normalized,
 )
 from dqtool.io.gltf.document import GLB_MAGIC
+from dqtool.io.gltf.meshopt_encode import COMPRESSIONS, compress_views
 from dqtool.mathx import quat
 from dqtool.model import TRS_PATHS, Animation, Asset, Channel, Mesh, Nodes, Primitive, Skin, hierarchy_depth
 
@@ -62,6 +63,7 @@ def write_gltf(
     quantize_targets: bool = False,
     sparse: bool = True,
     destination: str | Path | None = None,
+    compress: str | None = None,
 ) -> None:
     """Write ``asset`` as ``.glb`` (one binary file) or ``.gltf`` (JSON plus ``<stem>.bin`` beside it).
 
@@ -78,15 +80,19 @@ def write_gltf(
             weights animation has one non-zero weight per key.
         destination: where the file will finally live when ``path`` is a staging path (``dqtool.io.files.save``);
             relative image URIs are rewritten to point from there to the images the input referred to.
+        compress: ``"meshopt"`` or ``"meshopt-lossless"``: store the bufferViews with ``EXT_meshopt_compression``
+            (:mod:`dqtool.io.gltf.meshopt_encode` says what ``meshopt`` rounds, and by how much); None: plain.
 
     Raises:
-        UsageError: the suffix is neither ``.gltf`` nor ``.glb``.
+        UsageError: the suffix is neither ``.gltf`` nor ``.glb``, or ``compress`` names no known compression.
         ValueError: the asset cannot be expressed in glTF (cyclic hierarchy, joint index above 65535, NaN).
     """
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".gltf", ".glb"):
         raise UsageError(f"a glTF file must end in .gltf or .glb, not {path.suffix or '(no suffix)'}", str(path))
+    if compress not in (None, *COMPRESSIONS):
+        raise UsageError(f"unknown compression {compress!r} (one of {', '.join(COMPRESSIONS)})", str(path))
     parts = copy.deepcopy(asset.passthrough.get("gltf", {}))
     builder = BufferBuilder()
     writer = _DocumentWriter(builder, quantize_targets=quantize_targets, sparse=sparse)
@@ -109,8 +115,11 @@ def write_gltf(
         )
     blob = builder.blob()
     doc["accessors"], doc["bufferViews"] = builder.accessors, builder.buffer_views
+    fallback: list[dict[str, Any]] = []
+    if compress is not None and blob:
+        blob, fallback = compress_views(doc, blob, compress)
     if blob:
-        doc["buffers"] = [{"byteLength": len(blob)}]
+        doc["buffers"] = [{"byteLength": len(blob)}, *fallback]
         if suffix == ".gltf":
             bin_name = path.stem + ".bin"
             doc["buffers"][0]["uri"] = quote(bin_name)
