@@ -11,6 +11,7 @@ Where there is no ``os.fork`` (Windows) the function runs in this process.
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import os
 import pickle
 import select
@@ -70,6 +71,7 @@ def run_in_child(function: Callable[[], Any], what: str, timeout: float = TIMEOU
 def _child(function: Callable[[], Any], write_end: int) -> None:
     """The forked child: compute, send ``(ok, result or message)``, leave (never returns)."""
     try:
+        faulthandler.disable()  # a crash here is the parent's to report, in one line
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         quiet = os.open(os.devnull, os.O_WRONLY)
         os.dup2(quiet, 1)
