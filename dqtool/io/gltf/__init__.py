@@ -1,7 +1,7 @@
 """glTF 2.0 in and out: ``.gltf`` (external, data-URI buffers) and ``.glb``.
 
 The package, one module per stage: :mod:`.document` (the container and JSON), :mod:`.gate` (every type, index and
-enum), :mod:`.accessors` (accessors <-> numpy), :mod:`.values` (the decoded values), :mod:`.reader` (document ->
+enum), :mod:`.decompress` (meshopt and Draco decoded), :mod:`.accessors` (accessors <-> numpy), :mod:`.values` (the decoded values), :mod:`.reader` (document ->
 Asset) and :mod:`.writer` (Asset -> document).
 
 :func:`read_gltf` turns a file into an :class:`~dqtool.model.Asset`; :func:`write_gltf` builds a fresh document
@@ -19,7 +19,10 @@ one buffer, and everything the model does not interpret is copied back from what
 
 Decoding covers every component type, normalized integers, byteStride, sparse accessors, accessors without a
 bufferView and KHR_mesh_quantization (values are dequantized; a node scale that compensates stays on the node).
-Files that need an extension dqtool cannot decode (Draco, meshopt, ...) are refused with :class:`InputError`.
+``EXT_meshopt_compression`` bufferViews and ``KHR_draco_mesh_compression`` primitives are decoded into plain ones
+first (:mod:`.decompress`, a pass between loading the buffers and reading any accessor); files that need another
+extension dqtool cannot decode are refused with :class:`InputError`.  ``write_gltf(compress="meshopt")`` encodes
+the written bufferViews with meshopt (:mod:`.meshopt_encode`).
 
 The reader gates its input before it allocates: the container and JSON (:mod:`dqtool.io.gltf.document`), every
 type, index and enum (:mod:`dqtool.io.gltf.gate`), each buffer and decoded accessor against the memory ceiling
