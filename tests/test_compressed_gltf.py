@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import struct
 import subprocess
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +27,7 @@ from dqtool.io import forked
 from dqtool.io.gltf import read_gltf, read_json, write_gltf
 from dqtool.io.gltf.document import split_glb
 from fixtures.rigs import bent_cylinder, simple_arm
-from tests.conftest import SHARED_ASSETS
+from tests.conftest import GLTF_ASSETS, SHARED_ASSETS
 from tests.gltf_validator import errors, validate_many, validator_available
 from tests.three_oracle import (
     dqtool_pose,
@@ -258,18 +260,42 @@ TOOL_RUNS = {
 }
 
 
+def one_pixel_png() -> bytes:
+    """A valid 1x1 RGBA PNG."""
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+
+    header = struct.pack(">IIBBBBB", 1, 1, 8, 6, 0, 0, 0)
+    pixels = zlib.compress(b"\0\xff\xff\xff\xff")
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", pixels) + chunk(b"IEND", b"")
+
+
+def tool_input(source: Path, folder: Path) -> Path:
+    """``source`` copied into ``folder`` with its folder's files, and a 1-pixel PNG for every image it names that
+    is missing (the Kenney character refers to a texture that is not shipped; glTF-Transform refuses to load it)."""
+    shutil.copytree(source.parent, folder, dirs_exist_ok=True)
+    for image in read_json(source).get("images", []):
+        uri = image.get("uri")
+        if isinstance(uri, str) and not uri.startswith("data:") and not (folder / uri).exists():
+            (folder / uri).parent.mkdir(parents=True, exist_ok=True)
+            (folder / uri).write_bytes(one_pixel_png())
+    return folder / source.name
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("run", TOOL_RUNS, ids=lambda r: r.replace(" ", "_"))
-@pytest.mark.parametrize("asset", ["CesiumMan", "cylinder"])
+@pytest.mark.parametrize("asset", [*GLTF_ASSETS, "cylinder"], ids=lambda a: a if isinstance(a, str) else a.stem)
 def test_files_the_real_tools_write(tmp_path, sources, run, asset):
+    """Every shared asset and the cylinder fixture through each tool: LBS as three.js gives it on the same file
+    (Draco: three.js's Draco loader needs a browser worker, so the source comparison below stands for it), dqs-bc
+    as the uncompressed source gives it."""
     program, arguments = TOOL_RUNS[run]
     executable = tool(program)
     if executable is None:
         pytest.skip(f"npm {program} not installed (npm install)")
-    source = sources["cylinder"] if asset == "cylinder" else CESIUM_MAN
-    if not source.exists():
-        pytest.skip(f"shared asset {source} not present")
-    out = tmp_path / f"{asset}.glb"
+    source = sources["cylinder"] if asset == "cylinder" else tool_input(asset, tmp_path / "source")
+    out = tmp_path / "compressed.glb"
     command = [str(executable), *(a.format(src=source, out=out) for a in arguments)]
     subprocess.run(command, check=True, capture_output=True, timeout=300)
     when = pose_time(source)

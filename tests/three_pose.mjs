@@ -5,10 +5,19 @@
 // skinned meshes (every mesh with "all", e.g. for a baked file) in node order, then primitive order (dqtool
 // pose's .npy order), each vertex skinned (and morphed)
 // by SkinnedMesh.getVertexPosition, three.js's own CPU skinning, then put in world space.  Materials are replaced
-// by empty ones before loading: textures need a DOM to decode, and skinning does not look at them.
+// by empty ones before loading: textures need a DOM to decode, and skinning does not look at them.  FILE is a
+// .glb, or a .gltf whose buffers are data URIs (Node's fetch reads no file: URL).
 import { readFile } from "node:fs/promises";
 import path from "node:path";
 import { fileURLToPath } from "node:url";
+
+// three's FileLoader reports progress with the browser's ProgressEvent while it fetches a data URI buffer.
+globalThis.ProgressEvent ??= class ProgressEvent extends Event {
+  constructor(type, init = {}) {
+    super(type);
+    Object.assign(this, init);
+  }
+};
 
 const repoRoot = path.resolve(path.dirname(fileURLToPath(import.meta.url)), "..");
 const threeRoot = path.join(repoRoot, "node_modules", "three");
@@ -16,14 +25,21 @@ const THREE = await import(path.join(threeRoot, "build/three.module.js"));
 const { GLTFLoader } = await import(path.join(threeRoot, "examples/jsm/loaders/GLTFLoader.js"));
 const { MeshoptDecoder } = await import(path.join(threeRoot, "examples/jsm/libs/meshopt_decoder.module.js"));
 
-function withoutTextures(bytes) {
-  const view = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength);
-  const jsonLength = view.getUint32(12, true);
-  const doc = JSON.parse(new TextDecoder().decode(bytes.subarray(20, 20 + jsonLength)));
+function strippedDocument(doc) {
   doc.materials = (doc.materials || []).map(() => ({}));
   delete doc.textures;
   delete doc.images;
   delete doc.samplers;
+  return doc;
+}
+
+function withoutTextures(bytes) {
+  if (new TextDecoder().decode(bytes.subarray(0, 4)) !== "glTF") {
+    return JSON.stringify(strippedDocument(JSON.parse(new TextDecoder().decode(bytes))));
+  }
+  const view = new DataView(bytes.buffer, bytes.byteOffset, bytes.byteLength);
+  const jsonLength = view.getUint32(12, true);
+  const doc = strippedDocument(JSON.parse(new TextDecoder().decode(bytes.subarray(20, 20 + jsonLength))));
   let json = new TextEncoder().encode(JSON.stringify(doc));
   const padded = new Uint8Array(json.length + ((4 - (json.length % 4)) % 4)).fill(0x20);
   padded.set(json);
@@ -44,7 +60,7 @@ async function main([file, animationText, timeText, which]) {
   await MeshoptDecoder.ready;
   const loader = new GLTFLoader().setMeshoptDecoder(MeshoptDecoder);
   const bytes = new Uint8Array(await readFile(file));
-  const gltf = await loader.parseAsync(withoutTextures(bytes), "");
+  const gltf = await loader.parseAsync(withoutTextures(bytes), path.dirname(path.resolve(file)) + "/");
   const scene = gltf.scene;
   const clip = gltf.animations[Number(animationText)];
   if (clip) {

@@ -162,14 +162,20 @@ def _view_bytes(
             f"{where}: bufferView {view_index} has an invalid byteStride {stride!r} (must be 4..{MAX_STRIDE})",
             _str(path),
         )
-    data = buffers[buffer_index]
+    return byte_range(buffers, buffer_index, start, length, f"{where}: bufferView {view_index}", path), stride
+
+
+def byte_range(
+    buffers: list[bytes], buffer: int, start: int, length: int, where: str, path: str | Path | None
+) -> memoryview:
+    """Bytes ``start .. start + length`` of ``buffers[buffer]``, refused (``where`` starts the message) when they
+    run past its end."""
+    data = buffers[buffer]
     if start + length > len(data):
         raise InputError(
-            f"{where}: bufferView {view_index} spans bytes {start}..{start + length} "
-            f"but buffer {buffer_index} holds {len(data)} bytes",
-            _str(path),
+            f"{where} spans bytes {start}..{start + length} but buffer {buffer} holds {len(data)} bytes", _str(path)
         )
-    return memoryview(data)[start : start + length], stride
+    return memoryview(data)[start : start + length]
 
 
 def _element_layout(accessor_type: str, dtype: np.dtype) -> tuple[int, int, int]:

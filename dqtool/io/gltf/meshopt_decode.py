@@ -20,6 +20,7 @@ from typing import Any
 
 from dqtool.errors import InputError
 from dqtool.io import memory
+from dqtool.io.gltf.accessors import byte_range
 
 EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 MODES = ("ATTRIBUTES", "TRIANGLES", "INDICES")
@@ -122,15 +123,8 @@ def _settings(ext: Any, buffer_count: int, where: str, path: Path) -> dict[str, 
 
 
 def _encoded_bytes(settings: dict[str, Any], buffers: list[bytes], where: str, path: Path) -> memoryview:
-    start, length, buffer = settings["byteOffset"], settings["byteLength"], settings["buffer"]
-    data = buffers[buffer]
-    if start + length > len(data):
-        raise InputError(
-            f"{where}: meshopt compression spans bytes {start}..{start + length} of buffer {buffer}, "
-            f"which holds {len(data)}",
-            str(path),
-        )
-    return memoryview(data)[start : start + length]
+    start, length = settings["byteOffset"], settings["byteLength"]
+    return byte_range(buffers, settings["buffer"], start, length, f"{where}: meshopt compression", path)
 
 
 def _decode(meshopt: Any, source: memoryview, settings: dict[str, Any], where: str, path: Path) -> bytes:
