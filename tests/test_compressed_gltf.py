@@ -220,6 +220,32 @@ def test_truncated_draco_data_is_one_line(run_cli, tmp_path):
     assert not (tmp_path / "p.npy").exists()
 
 
+def test_the_primitive_whose_draco_data_is_bad_is_named(tmp_path):
+    """Two Draco primitives decode in one child; the refusal names the second, whose bytes are cut."""
+    doc, binary = glb_parts(DATA / "simple_arm.draco.glb")
+    first = doc["meshes"][0]["primitives"][0]
+    second = json.loads(json.dumps(first))
+    for name, index in [*first["attributes"].items(), ("indices", first["indices"])]:
+        doc["accessors"].append(dict(doc["accessors"][index]))
+        (second["attributes"] if name != "indices" else second)[name] = len(doc["accessors"]) - 1
+    view = doc["bufferViews"][first["extensions"]["KHR_draco_mesh_compression"]["bufferView"]]
+    start = view.get("byteOffset", 0)
+    cut = binary[start : start + view["byteLength"] // 2]
+    binary += b"\0" * (-len(binary) % 4)
+    doc["bufferViews"].append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(cut)})
+    binary += cut
+    doc["buffers"][0]["byteLength"] = len(binary) + (-len(binary) % 4)
+    second["extensions"]["KHR_draco_mesh_compression"]["bufferView"] = len(doc["bufferViews"]) - 1
+    doc["meshes"][0]["primitives"].append(second)
+    with pytest.raises(InputError, match="mesh 0 primitive 1: the Draco data cannot be decoded"):
+        read_gltf(write_glb(tmp_path / "two.glb", doc, binary))
+    second["extensions"]["KHR_draco_mesh_compression"]["bufferView"] = first["extensions"][
+        "KHR_draco_mesh_compression"
+    ]["bufferView"]
+    both = read_gltf(write_glb(tmp_path / "two_good.glb", doc, binary)).meshes[0].primitives
+    np.testing.assert_array_equal(both[0].positions, both[1].positions)
+
+
 def test_draco_count_that_does_not_match_the_accessor(tmp_path):
     doc, binary = glb_parts(DATA / "simple_arm.draco.glb")
     doc["accessors"][doc["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]["count"] += 1

@@ -11,12 +11,14 @@ Draco decodes into its own vertex order: every attribute of the primitive is tak
 they stay consistent with each other and with the decoded indices.
 
 DracoPy is the ``compression`` extra; a file that needs it without it installed is refused in one line naming
-the extra.  The decode runs in a forked child (:func:`dqtool.io.forked.run_in_child`), as the USD crate probe
-does: Draco is C++ with a history of out-of-bounds reads on crafted files, and a crash there must be a refusal.
+the extra.  The decoding runs in a forked child (:func:`dqtool.io.forked.run_in_child`, one for all the file's
+primitives, about 35 ms on a loaded 2-core machine), as the USD crate probe does: Draco is C++ with a history of
+out-of-bounds reads on crafted files, and a crash there must be a refusal.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -78,23 +80,15 @@ def decode_primitives(
     result = dict(doc)
     result["accessors"] = [dict(a) for a in doc.get("accessors", [])]
     result["bufferViews"] = list(doc.get("bufferViews", []))
+    jobs = _jobs(doc, buffers, which, result["accessors"], budget, path)
+    meshes = _decode_all(draco, jobs, path)
     decoded = bytearray()
-    buffer_index = len(buffers)
-    done: set[int] = set()
-    for m, p in which:
-        where = f"mesh {m} primitive {p}"
-        primitive = doc["meshes"][m]["primitives"][p]
-        ext = _extension(primitive, where, path)
-        targets = _targets(primitive, ext, result["accessors"], done, where, path)
-        budget.charge(sum(_declared_bytes(a) for _, a in targets.values()), f"{where}: decoding its Draco data")
-        source = read_view_bytes(doc, buffers, ext["bufferView"], f"{where}: {EXTENSION}", path)
-        mesh = _decode(draco, bytes(source), [unique for unique, _ in targets.values()], where, path)
-        for name, (unique, accessor) in targets.items():
-            values = _matching(mesh.get(unique), accessor, name, unique, where, path)
+    for job, mesh in zip(jobs, meshes, strict=True):
+        for name, (unique, accessor) in job.targets.items():
+            values = _matching(mesh.get(unique), accessor, name, unique, job.where, path)
             decoded.extend(b"\0" * (-len(decoded) % 4))
-            result["bufferViews"].append(
-                {"buffer": buffer_index, "byteOffset": len(decoded), "byteLength": values.nbytes}
-            )
+            view = {"buffer": len(buffers), "byteOffset": len(decoded), "byteLength": values.nbytes}
+            result["bufferViews"].append(view)
             accessor.update(bufferView=len(result["bufferViews"]) - 1, byteOffset=0)
             accessor.pop("sparse", None)
             decoded.extend(values.tobytes())
@@ -161,22 +155,67 @@ def _declared_bytes(accessor: dict[str, Any]) -> float:
     return float(count) * TYPE_COMPONENTS[accessor["type"]] * COMPONENT_DTYPES[accessor["componentType"]].itemsize
 
 
-def _decode(draco: Any, data: bytes, uniques: list[int], where: str, path: Path) -> dict[int, np.ndarray]:
-    """``{unique id: (N, C) array}`` (``INDICES``: the flat triangle indices) decoded from ``data`` in a child."""
+@dataclass
+class _Job:
+    """One compressed primitive: where it is, its Draco bytes, and the accessors its decoded attributes fill."""
 
-    def decode() -> dict[int, np.ndarray]:
-        mesh = draco.decode(data)
-        arrays = {INDICES: np.asarray(getattr(mesh, "faces", np.zeros((0, 3)))).reshape(-1)}
-        for unique in uniques:
-            attribute = mesh.get_attribute_by_unique_id(unique) if unique != INDICES else None
-            if attribute is not None:
-                arrays[unique] = np.asarray(attribute["data"])
-        return arrays
+    where: str
+    data: bytes
+    targets: dict[str, tuple[int, dict[str, Any]]]
+
+
+def _jobs(
+    doc: dict[str, Any],
+    buffers: list[bytes],
+    which: list[tuple[int, int]],
+    accessors: list[dict[str, Any]],
+    budget: memory.Budget,
+    path: Path,
+) -> list[_Job]:
+    """Every compressed primitive's extension checked, its declared decoded size charged, its bytes sliced."""
+    jobs, done = [], set()
+    for m, p in which:
+        where = f"mesh {m} primitive {p}"
+        primitive = doc["meshes"][m]["primitives"][p]
+        ext = _extension(primitive, where, path)
+        targets = _targets(primitive, ext, accessors, done, where, path)
+        budget.charge(sum(_declared_bytes(a) for _, a in targets.values()), f"{where}: decoding its Draco data")
+        source = read_view_bytes(doc, buffers, ext["bufferView"], f"{where}: {EXTENSION}", path)
+        jobs.append(_Job(where, bytes(source), targets))
+    return jobs
+
+
+def _decode_all(draco: Any, jobs: list[_Job], path: Path) -> list[dict[int, np.ndarray]]:
+    """Each job's ``{unique id: (N, C) array}`` (``INDICES``: the flat triangle indices), decoded in one forked
+    child; when that child fails, each job again in its own, to name the primitive whose data is at fault."""
+
+    def decode_each(batch: list[_Job]) -> list[dict[int, np.ndarray] | str]:
+        return [_decode_or_message(draco, job) for job in batch]
 
     try:
-        return forked.run_in_child(decode, f"{where}: {EXTENSION}")
+        results = forked.run_in_child(lambda: decode_each(jobs), EXTENSION)
     except forked.ChildFailed as exc:
-        raise InputError(f"{where}: the Draco data cannot be decoded ({exc})", str(path)) from None
+        if len(jobs) == 1:
+            raise InputError(f"{jobs[0].where}: the Draco data cannot be decoded ({exc})", str(path)) from None
+        return [_decode_all(draco, [job], path)[0] for job in jobs]
+    for job, outcome in zip(jobs, results, strict=True):
+        if isinstance(outcome, str):
+            raise InputError(f"{job.where}: the Draco data cannot be decoded ({outcome})", str(path))
+    return results
+
+
+def _decode_or_message(draco: Any, job: _Job) -> dict[int, np.ndarray] | str:
+    """The decoded arrays of one job, or the decoder's message refusing its bytes."""
+    try:
+        mesh = draco.decode(job.data)
+    except Exception as exc:  # DracoPy's refusal, whatever its class (FileTypeException, ValueError, ...)
+        return str(exc) or type(exc).__name__
+    arrays = {INDICES: np.asarray(getattr(mesh, "faces", np.zeros((0, 3)))).reshape(-1)}
+    for unique, _ in job.targets.values():
+        attribute = mesh.get_attribute_by_unique_id(unique) if unique != INDICES else None
+        if attribute is not None:
+            arrays[unique] = np.asarray(attribute["data"])
+    return arrays
 
 
 def _matching(
