@@ -59,6 +59,21 @@ def decoding_only(path: Path) -> float:
     return median_seconds(lambda: decompress(doc, buffers, memory.Budget(str(path)), path))
 
 
+def draco_split(path: Path) -> str:
+    """What of the Draco decoding pass is Draco itself and what the fork of the guarded child."""
+    import DracoPy
+
+    from dqtool.io import forked
+    from dqtool.io.gltf.accessors import read_view_bytes
+
+    doc, chunk = load_document(path)
+    ext = doc["meshes"][0]["primitives"][0]["extensions"]["KHR_draco_mesh_compression"]
+    data = bytes(read_view_bytes(doc, [chunk], ext["bufferView"], "draco", path))
+    decode = median_seconds(lambda: DracoPy.decode(data))
+    fork = median_seconds(lambda: forked.run_in_child(lambda: None, "nothing"))
+    return f"Of the Draco pass: DracoPy.decode {decode * 1e3:.1f} ms in this process, an empty forked child {fork * 1e3:.1f} ms."
+
+
 def read_rows(folder: Path) -> list[str]:
     files = {"as shipped": CESIUM}
     tools = {
@@ -70,18 +85,21 @@ def read_rows(folder: Path) -> list[str]:
             out = folder / (label.split()[0] + ".glb")
             subprocess.run([*command, str(out)], check=True, capture_output=True)
             files[label] = out
-    baseline = median_seconds(lambda: read_gltf(CESIUM))
+    measured = {label: median_seconds(lambda path=path: read_gltf(path)) for label, path in files.items()}
+    baseline = measured["as shipped"]
     lines = [
         "| CesiumMan | file KB | read_gltf ms | / as shipped | decoding pass ms |",
         "|---|---:|---:|---:|---:|",
     ]
     for label, path in files.items():
-        seconds = median_seconds(lambda path=path: read_gltf(path))
+        seconds = measured[label]
         decoding = decoding_only(path) if path != CESIUM else 0.0
         lines.append(
             f"| {label} | {path.stat().st_size / 1e3:.0f} | {seconds * 1e3:.1f} | {seconds / baseline:.2f}x "
             f"| {decoding * 1e3:.1f} |"
         )
+    if "gltf-transform draco" in files:
+        lines += ["", draco_split(files["gltf-transform draco"])]
     return lines
 
 
@@ -119,7 +137,9 @@ def main() -> None:
         writing = write_rows(Path(scratch))
     installs = (
         f"Installed: meshopt {metadata.version('meshopt')} {installed_size('meshopt') / 1e3:.0f} KB (a dependency), "
-        f"DracoPy {metadata.version('DracoPy')} {installed_size('DracoPy') / 1e6:.1f} MB (the `compression` extra)."
+        f"DracoPy {metadata.version('DracoPy')} {installed_size('DracoPy') / 1e6:.1f} MB (the `compression` extra; "
+        "its wheel also installs Draco's command-line tools, headers and static library into the environment: the "
+        "module dqtool loads is 8.2 MB)."
     )
     body = [
         f"Command: `{COMMAND}` (from the repository root; machine: {machine.describe()}). Reads: median of "

@@ -10,10 +10,10 @@ carry (morph targets, which KHR_draco_mesh_compression does not compress, and an
 Draco decodes into its own vertex order: every attribute of the primitive is taken from the one decoded mesh, so
 they stay consistent with each other and with the decoded indices.
 
-DracoPy is the ``compression`` extra; a file that needs it without it installed is refused in one line naming
-the extra.  The decoding runs in a forked child (:func:`dqtool.io.forked.run_in_child`, one for all the file's
-primitives, about 35 ms on a loaded 2-core machine), as the USD crate probe does: Draco is C++ with a history of
-out-of-bounds reads on crafted files, and a crash there must be a refusal.
+DracoPy is the ``compression`` extra; a file that needs it without it installed is refused in one line naming the
+extra. The decoding runs in a forked child (:func:`dqtool.io.forked.run_in_child`, one for all the file's
+primitives: 8 to 35 ms on the shared 2-core machine, `benchmarks/RESULTS.md`), as the USD crate probe does: Draco is
+C++ with a history of out-of-bounds reads on crafted files, and a crash there must be a refusal.
 """
 
 from __future__ import annotations
