@@ -1,5 +1,6 @@
-"""Valid files to mutate: the project's procedural fixtures, written by dqtool's own writers, and the small shared
-assets (copied into a scratch folder when a case is made, never into the repository).
+"""Valid files to mutate: the project's procedural fixtures, written by dqtool's own writers, the compressed ones
+gltfpack and glTF-Transform wrote of them (``tests/data/compressed``), and the small shared assets (copied into a
+scratch folder when a case is made, never into the repository).
 
 :func:`make_seeds` writes every seed once into ``folder`` and returns ``target name -> list of seed folders``; each
 seed folder holds one main file (``main.*``) and whatever it references (``main.bin``).
@@ -15,6 +16,9 @@ from .guard import REPO
 SHARED = REPO.parent / "shared" / "assets"
 SHARED_GLB = ("RiggedSimple/RiggedSimple.glb", "RiggedFigure/RiggedFigure.glb")
 SHARED_GLTF = ("SimpleSkin/SimpleSkin.gltf",)
+COMPRESSED = REPO / "tests" / "data" / "compressed"
+COMPRESSED_GLB = ("simple_arm.packc.glb", "simple_arm.optimize.glb", "simple_arm.draco.glb")
+"""meshopt (every mode, the QUATERNION and EXPONENTIAL filters) and Draco data for the mutators to break."""
 SHARED_USDA = (
     "usd__usdSkel__doxygen__skinnedArm.usda",
     "usdImaging__usdImagingGL__testenv__testUsdImagingGLUsdSkel__arm.usda",
@@ -53,6 +57,7 @@ def make_seeds(folder: Path) -> dict[str, list[Path]]:
     for target, names, base in (
         ("glb", SHARED_GLB, SHARED / "gltf"),
         ("gltf", SHARED_GLTF, SHARED / "gltf"),
+        ("glb", COMPRESSED_GLB, COMPRESSED),
         ("usda", SHARED_USDA, SHARED / "usd"),
     ):
         for relative in names:
