@@ -383,3 +383,24 @@ def test_compress_is_for_gltf_output(run_cli, tmp_path, output):
     assert code == 2 and "--compress meshopt applies to .glb and .gltf output" in err
     code, _, err = run_cli("bake", DATA / "simple_arm.packc.glb", "--compress", "meshopt", "-o", tmp_path / "b.usda")
     assert code == 2 and "--compress meshopt applies to .glb and .gltf output" in err
+
+
+WRITING_COMMANDS = {
+    "convert": ["convert", "{src}", "{out}"],
+    "pose": ["pose", "{src}", "--time", "0.5", "-o", "{out}"],
+    "reorder": ["reorder", "{src}", "-o", "{out}"],
+    "align": ["align", "{src}", "--axis", "+y", "-o", "{out}"],
+    "radii": ["radii", "{src}", "-o", "{out}"],
+    "uv": ["uv", "{src}", "--force", "-o", "{out}"],
+    "template": ["template", "arm", "-o", "{out}"],
+}
+
+
+@pytest.mark.parametrize("command", WRITING_COMMANDS)
+def test_every_command_that_writes_gltf_takes_compress(run_cli, tmp_path, command):
+    out = tmp_path / "out.glb"
+    argv = [a.format(src=DATA / "simple_arm.packc.glb", out=out) for a in WRITING_COMMANDS[command]]
+    code, _, err = run_cli(*argv, "--compress", "meshopt")
+    assert code == 0, err
+    assert read_json(out)["extensionsRequired"] == ["EXT_meshopt_compression"]
+    assert read_gltf(out).meshes
