@@ -46,6 +46,9 @@ SOURCES = {"simple_arm": simple_arm, "cylinder": bent_cylinder}
 CESIUM_MAN = SHARED_ASSETS / "gltf" / "CesiumMan" / "CesiumMan.glb"
 THREE_TOLERANCE = 1e-4  # of the model size: LBS against three.js on the same file
 SOURCE_TOLERANCE = 5e-3  # of the model size: dqs-bc against the uncompressed source, through quantisation
+# Draco, LBS against the source: glTF-Transform's defaults store positions in 14 bits (3e-5 of the size each way)
+# and normals, texture coordinates and weights in 10 to 12; the largest measured is 2.5e-4 (random_rig).
+DRACO_TOLERANCE = 1e-3
 ROUNDING = 2.0**-15  # --compress meshopt: relative error of a rounded float vector (docs/bake.md)
 needs_three = pytest.mark.skipif(not three_available(), reason="node and npm 'three' not installed (npm install)")
 needs_validator = pytest.mark.skipif(not validator_available(), reason="npm gltf-validator not installed")
@@ -98,7 +101,8 @@ def test_compressed_file_poses_as_its_source(path, sources):
         difference = matched_difference(
             rest, dqtool_pose(path, method, when), source_rest, dqtool_pose(source, method, when)
         )
-        assert difference < SOURCE_TOLERANCE * size, (method, difference / size)
+        tolerance = DRACO_TOLERANCE if method == "lbs" and ".draco." in path.name else SOURCE_TOLERANCE
+        assert difference < tolerance * size, (method, difference / size)
 
 
 @needs_three
@@ -328,7 +332,10 @@ def test_files_the_real_tools_write(tmp_path, sources, run, asset):
     rest, source_rest = rest_points(out), rest_points(source)
     size = model_size(source_rest)
     lbs = dqtool_pose(out, "lbs", when)
-    if "draco" not in run and three_available():
+    if "draco" in run:
+        lbs_source = matched_difference(rest, lbs, source_rest, dqtool_pose(source, "lbs", when))
+        assert lbs_source < DRACO_TOLERANCE * size
+    elif three_available():
         assert np.abs(lbs - three_pose(out, 0, when)).max() < THREE_TOLERANCE * size
     dqs = matched_difference(rest, dqtool_pose(out, "dqs-bc", when), source_rest, dqtool_pose(source, "dqs-bc", when))
     assert dqs < SOURCE_TOLERANCE * size
