@@ -814,9 +814,9 @@ def test_the_profile_json_schema():
     assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
     assert schema["properties"]["schema"]["const"] == "dqtool-profile/1"
     assert set(schema["properties"]) == {"schema", "name", "description", "up", "joint_prefixes", "measurements"}
-    from dqtool.individualize.profiles import KINDS
+    from dqtool.individualize.kinds import kind_names
 
-    assert schema["$defs"]["definition"]["properties"]["kind"]["enum"] == list(KINDS)
+    assert schema["$defs"]["definition"]["properties"]["kind"]["enum"] == list(kind_names())
     assert _refs_resolve(schema)
 
 

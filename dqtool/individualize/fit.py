@@ -31,6 +31,7 @@ from ..errors import InputErrors
 from ..model import Asset
 from ..skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii
 from .deform import SkinModel, fit_primitive, joint_factors, new_bind_positions, skin_model
+from .kinds import kind_of
 from .measure import RestGeometry, check_joints, measure_site, rest_geometry
 from .profiles import Profile, Site
 from .segments import Goal, SegmentPlan, plan_segments
@@ -125,12 +126,15 @@ def individualize(asset: Asset, profile: Profile, requests: list[Request]) -> tu
     """A fitted copy of ``asset`` and what the fit achieved (the input is not changed)."""
     template = rest_geometry(asset, profile)
     goals = resolve_goals(asset, profile, requests, template)
-    lengths, girths, extents = ([g for g in goals if g.kind == kind] for kind in ("length", "girth", "extent"))
-    height = next((g for g in goals if g.kind == "height"), None)
+    lengths, girths, extents, heights = (
+        [g for g in goals if kind_of(g.kind).solve == solve]
+        for solve in ("segment", "radial", "segment-solved", "global")
+    )
+    height = heights[0] if heights else None
     profile_nodes = {template.lookup[j] for j in profile.all_joints() if j in template.lookup}
     plan = plan_segments(asset, lengths + extents, profile_nodes)
     models = {s: skin_model(asset, s, plan, girths) for s in range(len(asset.skins))}
-    keep_floor = any(d.kind == "height" for d in profile.definitions.values())
+    keep_floor = any(kind_of(d.kind).solve == "global" for d in profile.definitions.values())
     parameters = _Parameters(
         _initial_k(lengths, height), np.array([g.ratio for g in girths]), np.array([g.ratio for g in extents])
     )
@@ -165,7 +169,9 @@ def _measure_goal(geometry: RestGeometry, goal: Goal) -> float:
 
 
 def _converged(goals: list[Goal], achieved: list[float]) -> bool:
-    return all(abs(a / g.target_mm - 1.0) < CONVERGED for g, a in zip(goals, achieved) if g.kind != "length")
+    return all(
+        abs(a / g.target_mm - 1.0) < CONVERGED for g, a in zip(goals, achieved) if kind_of(g.kind).solve != "segment"
+    )
 
 
 def _update(

@@ -23,7 +23,7 @@ from .. import animation as anim
 from ..errors import InputError, InputErrors
 from ..model import Asset
 from ..skinning.pipeline import joint_transforms, rest_positions, skinned_primitives
-from . import sections
+from .kinds import kind_of
 from .profiles import Definition, Profile, Site, close_joint_names, joint_lookup, profile_lookup
 
 UP_AXES = {"+y": np.array([0.0, 1.0, 0.0]), "+z": np.array([0.0, 0.0, 1.0])}
@@ -151,45 +151,12 @@ def joint_position(geometry: RestGeometry, name: str) -> np.ndarray:
 
 
 def measure_site(geometry: RestGeometry, kind: str, site: Site) -> tuple[float, str]:
-    """``(value_mm, note)`` of one side of one definition."""
-    if kind == "height":
-        heights = geometry.points @ geometry.up
-        return float(heights.max() - heights.min()) * geometry.mm_per_unit, ""
-    start, end = joint_position(geometry, site.start), joint_position(geometry, site.end)
-    if kind == "length":
-        return float(np.linalg.norm(end - start)) * geometry.mm_per_unit, ""
-    if kind == "extent":
-        return _extent(geometry, site, end - start)
-    bone = end - start
-    if np.linalg.norm(bone) == 0:
-        return 0.0, f"joints {site.start} and {site.end} coincide: no bone to measure round"
-    origin = start + site.at * bone
-    perimeter, note = sections.girth(geometry.points, geometry.triangles, origin, bone)
-    return perimeter * geometry.mm_per_unit, note
+    """``(value_mm, note)`` of one side of one definition, measured as its kind (:mod:`.kinds`) defines.
 
-
-def _extent(geometry: RestGeometry, site: Site, bone: np.ndarray) -> tuple[float, str]:
-    if site.horizontal:
-        bone = bone - (bone @ geometry.up) * geometry.up
-    if np.linalg.norm(bone) == 0:
-        return 0.0, f"the bone {site.start} - {site.end} has no direction to measure along"
-    region = _subtree_mask(geometry.parents, geometry.lookup[site.start])[geometry.top_nodes]
-    if not region.any():
-        return 0.0, f"no vertex follows {site.start} or a joint below it"
-    along = geometry.points[region] @ (bone / np.linalg.norm(bone))
-    return float(along.max() - along.min()) * geometry.mm_per_unit, ""
-
-
-def _subtree_mask(parents: np.ndarray, node: int) -> np.ndarray:
-    """``(Nn,)`` bool: ``node`` and every node below it."""
-    inside = np.zeros(len(parents), dtype=bool)
-    inside[node] = True
-    for _ in range(len(parents)):
-        grown = inside | ((parents >= 0) & inside[np.maximum(parents, 0)])
-        if np.array_equal(grown, inside):
-            break
-        inside = grown
-    return inside
+    Raises:
+        KeyError: ``kind`` is not registered.
+    """
+    return kind_of(kind).measure(geometry, site)
 
 
 def check_joints(profile: Profile, asset: Asset, names: list[str] | None = None) -> list[str]:

@@ -31,10 +31,10 @@ import yaml
 
 from ..errors import InputError, InputErrors
 from ..model import Asset
+from .kinds import REGISTRY, kind_names
 from .yaml_depth import MAX_DEPTH, too_deep
 
 SCHEMA = "dqtool-profile/1"
-KINDS = ("length", "girth", "height", "extent")
 SIDES = ("left", "right")
 BUILTIN_FOLDER = Path(__file__).with_name("profiles")
 
@@ -199,44 +199,25 @@ def parse_profile(text: str, path: str, source: str = "built-in") -> Profile:
 
 
 def _definition(name: str, spec: Any, problems: list[str]) -> Definition | None:
-    if not isinstance(spec, dict) or spec.get("kind") not in KINDS:
-        problems.append(f"measurement {name!r}: needs 'kind' (one of {', '.join(KINDS)})")
+    kind = REGISTRY.get(spec.get("kind")) if isinstance(spec, dict) and isinstance(spec.get("kind"), str) else None
+    if kind is None:
+        problems.append(f"measurement {name!r}: needs 'kind' (one of {', '.join(kind_names())})")
         return None
-    kind = spec["kind"]
-    if kind == "height":
-        return Definition(name, kind, (Site("both"),))
+    if not kind.sided:
+        return Definition(name, kind.name, (Site("both"),))
     sided = {side: spec[side] for side in SIDES if side in spec}
     for side, part in sided.items():
         if not isinstance(part, dict):
             problems.append(f"measurement {name!r} ({side}): a mapping of 'from', 'to' (and 'at') is needed")
             return None
-    sites = (
-        [_site(name, kind, side, {**spec, **part}, problems) for side, part in sided.items()]
-        if sided
-        else [_site(name, kind, "both", spec, problems)]
-    )
+    parts = [(side, {**spec, **part}) for side, part in sided.items()] if sided else [("both", spec)]
+    sites = [
+        kind.parse_site(f"measurement {name!r}" + ("" if side == "both" else f" ({side})"), side, part, problems)
+        for side, part in parts
+    ]
     if any(s is None for s in sites):
         return None
-    return Definition(name, kind, tuple(sites))
-
-
-def _site(name: str, kind: str, side: str, spec: Any, problems: list[str]) -> Site | None:
-    where = f"measurement {name!r}" + ("" if side == "both" else f" ({side})")
-    if not isinstance(spec, dict) or not isinstance(spec.get("from"), str) or not isinstance(spec.get("to"), str):
-        problems.append(f"{where}: a {kind} needs 'from' and 'to' joint names")
-        return None
-    at = None
-    if kind == "girth":
-        at = spec.get("at")
-        if isinstance(at, bool) or not isinstance(at, (int, float)) or not 0.0 <= float(at) <= 1.0:
-            problems.append(f"{where}: a girth needs 'at', a fraction from 0 to 1 along the bone")
-            return None
-        at = float(at)
-    horizontal = spec.get("horizontal", False)
-    if kind == "extent" and not isinstance(horizontal, bool):
-        problems.append(f"{where}: 'horizontal' is true or false")
-        return None
-    return Site(side, spec["from"], spec["to"], at, bool(horizontal) if kind == "extent" else False)
+    return Definition(name, kind.name, tuple(sites))
 
 
 # --- joint names in an asset ----------------------------------------------------------------------------------------

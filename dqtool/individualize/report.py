@@ -7,7 +7,8 @@ per measurement and side: ``name``, ``side``, ``kind``, ``target``, ``template``
 global factor, and ``rounds``), ``allow_outside_reference`` (the reason given, or null), ``output`` (``path``,
 ``sha256``), ``warnings``.
 
-Tolerances: lengths and extents 0.5% or 1 mm, girths 2% or 3 mm (whichever is larger), heights 1%.
+Tolerances (each kind's, :mod:`.kinds`): lengths and extents 0.5% or 1 mm, girths 2% or 3 mm (whichever is
+larger), heights 1%.
 """
 
 from __future__ import annotations
@@ -20,16 +21,14 @@ from typing import Any
 from .. import __version__
 from ..model import Asset
 from .fit import FitResult
+from .kinds import kind_of
 from .profiles import Profile
 from .segments import Goal
 
-TOLERANCES = {"length": (0.005, 1.0), "extent": (0.005, 1.0), "girth": (0.02, 3.0), "height": (0.01, 0.0)}
-"""kind -> (relative, absolute mm): a measurement is met within the larger of the two."""
-
 
 def tolerance_mm(kind: str, target_mm: float) -> float:
-    relative, absolute = TOLERANCES[kind]
-    return max(relative * target_mm, absolute)
+    """The larger of the kind's relative and absolute tolerance (:attr:`dqtool.individualize.kinds.Kind.tolerance`)."""
+    return kind_of(kind).tolerance_mm(target_mm)
 
 
 def sha256_of(path: str | Path) -> str:
