@@ -581,8 +581,10 @@ def test_unit_slips(body, expected):
 def test_outside_the_range_is_a_warning():
     result = measurements("measurements:\n  stature: 1450\n  thigh_girth: {left: 800, right: 610}\n")
     assert result.warnings == [
-        "m.yaml:3: stature 1450 mm is below the adult reference range 1482.6-1927 mm",
-        "m.yaml:4: thigh_girth (left) 800 mm is above the adult reference range 495-774 mm",
+        "m.yaml:3: stature 1450 mm is below the adult reference range 1482.6-1927 mm "
+        "(women's percentile 0.2, men's percentile < 0.1)",
+        "m.yaml:4: thigh_girth (left) 800 mm is above the adult reference range 495-774 mm "
+        "(women's percentile 99.8, men's percentile 99.6)",
     ]
     assert values(result)[("thigh_girth", "left")] == 800.0
 
@@ -590,7 +592,8 @@ def test_outside_the_range_is_a_warning():
 def test_a_warning_carries_a_unit_hint_when_another_unit_fits():
     result = measurements("units: in\nmeasurements:\n  knee_girth: 38\n")
     assert result.warnings == [
-        "m.yaml:4: knee_girth 38 in = 965.2 mm is above the adult reference range 312.7-620.5 mm (did you mean cm?)"
+        "m.yaml:4: knee_girth 38 in = 965.2 mm is above the adult reference range 312.7-620.5 mm "
+        "(women's percentile > 99.9, men's percentile > 99.9) (did you mean cm?)"
     ]
 
 
@@ -604,6 +607,17 @@ def test_far_outside_the_range_is_an_error():
     ]
 
 
+def test_a_range_warning_names_the_percentile_for_each_sex():
+    stature = REFERENCE["stature"]
+    for sex in ("female", "male"):
+        for p, z in (("p1", 1.0), ("p5", 5.0), ("p50", 50.0), ("p95", 95.0), ("p99", 99.0)):
+            assert stature.percentile(sex, stature.percentiles[sex][p]) == pytest.approx(z, abs=1e-3)
+    just_below = stature.low_mm - 5.0  # below the women's 1st percentile, but not by much
+    assert 0.5 < stature.percentile("female", just_below) < 1.0
+    (warning,) = measurements(f"measurements:\n  stature: {just_below}\n").warnings
+    assert f"women's percentile {stature.percentile('female', just_below):.1f}, men's percentile < 0.1" in warning
+
+
 def test_the_far_limits():
     stature = REFERENCE["stature"]
     assert not stature.is_far_outside(0.6 * stature.low_mm) and stature.is_far_outside(0.6 * stature.low_mm - 0.1)
@@ -614,10 +628,10 @@ def test_allow_outside_reference_turns_errors_into_warnings_that_name_the_reason
     body = "units: cm\nmeasurements:\n  stature: 85\n  hand_length: 7.5\n"
     result = measurements(body, allow_outside_reference="paediatric patient, age 2")
     assert result.warnings == [
-        "m.yaml:4: stature 85 cm = 850 mm is far below the adult reference range 1482.6-1927 mm; "
-        "allowed: paediatric patient, age 2",
-        "m.yaml:5: hand_length 7.5 cm = 75 mm is far below the adult reference range 160-218 mm (did you mean in?); "
-        "allowed: paediatric patient, age 2",
+        "m.yaml:4: stature 85 cm = 850 mm is far below the adult reference range 1482.6-1927 mm "
+        "(women's percentile < 0.1, men's percentile < 0.1); allowed: paediatric patient, age 2",
+        "m.yaml:5: hand_length 7.5 cm = 75 mm is far below the adult reference range 160-218 mm "
+        "(women's percentile < 0.1, men's percentile < 0.1) (did you mean in?); allowed: paediatric patient, age 2",
     ]
     assert values(result)[("stature", "both")] == 850.0
 

@@ -599,42 +599,53 @@ class _Reader:
     # -- reference ranges and unit slips
 
     def check_reference(self, value: _Value, value_mm: float, reference: Range) -> None:
-        if reference.contains(value_mm):
-            return
-        written = f"{value.label} {value.raw} {value.unit}"
-        slip = _unit_slip(value, reference)
-        hint = f"did you mean {slip}? " if slip else ""
-        where = "below" if value_mm < reference.low_mm else "above"
-        far = reference.is_far_outside(value_mm)
-        in_mm = "" if value.unit == "mm" else f" = {_mm(value_mm)} mm"
-        range_text = f"the adult reference range {_mm(reference.low_mm)}-{_mm(reference.high_mm)} mm"
-        if not far:
-            self.warn(value.line, f"{written}{in_mm} is {where} {range_text}" + (f" ({hint.strip()})" if slip else ""))
-        elif self.allow is not None:
-            self.warn(
-                value.line,
-                f"{written}{in_mm} is far {where} {range_text}"
-                + (f" ({hint.strip()})" if slip else "")
-                + f"; allowed: {self.allow}",
-            )
-        elif slip:
-            self.problem(
-                value.line, f"{written}: did you mean {slip}? ({_mm(value_mm)} mm is far {where} {range_text})"
-            )
-        else:
-            limit = f"below {FAR_BELOW:g}x its low end" if where == "below" else f"above {FAR_ABOVE:g}x its high end"
-            self.problem(
-                value.line,
-                f"{written}{in_mm} is far {where} {range_text} ({limit}); if it is right, "
-                "pass --allow-outside-reference REASON",
-            )
+        problem, warning = reference_finding(value.label, value.raw, value.unit, value_mm, reference, self.allow)
+        if problem:
+            self.problem(value.line, problem)
+        if warning:
+            self.warn(value.line, warning)
 
 
-def _unit_slip(value: _Value, reference: Range) -> str | None:
+def reference_finding(
+    label: str, raw: str, unit: str, value_mm: float, reference: Range, allow: str | None
+) -> tuple[str | None, str | None]:
+    """``(problem, warning)`` for a value against its adult reference range (either or both None): a warning
+    outside the range, naming the percentile it sits at for each sex; a problem far outside it unless ``allow``
+    gives the reason, or when another unit would put it inside (a probable slip)."""
+    if reference.contains(value_mm):
+        return None, None
+    written = f"{label} {raw} {unit}"
+    slip = _unit_slip(float(raw), unit, reference)
+    hint = f"did you mean {slip}? " if slip else ""
+    where = "below" if value_mm < reference.low_mm else "above"
+    far = reference.is_far_outside(value_mm)
+    in_mm = "" if unit == "mm" else f" = {_mm(value_mm)} mm"
+    range_text = f"the adult reference range {_mm(reference.low_mm)}-{_mm(reference.high_mm)} mm"
+    percentiles = reference.percentile_text(value_mm)
+    if not far:
+        return None, f"{written}{in_mm} is {where} {range_text} ({percentiles})" + (
+            f" ({hint.strip()})" if slip else ""
+        )
+    if allow is not None:
+        return None, (
+            f"{written}{in_mm} is far {where} {range_text} ({percentiles})"
+            + (f" ({hint.strip()})" if slip else "")
+            + f"; allowed: {allow}"
+        )
+    if slip:
+        return f"{written}: did you mean {slip}? ({_mm(value_mm)} mm is far {where} {range_text})", None
+    limit = f"below {FAR_BELOW:g}x its low end" if where == "below" else f"above {FAR_ABOVE:g}x its high end"
+    return (
+        f"{written}{in_mm} is far {where} {range_text} ({limit}); if it is right, pass --allow-outside-reference REASON",
+        None,
+    )
+
+
+def _unit_slip(number: float, unit: str, reference: Range) -> str | None:
     """The unit in which the number would be inside the reference range (nearest the median), or None."""
     median = math.sqrt(reference.median_male_mm * reference.median_female_mm)
-    fits = [u for u in UNITS if u != value.unit and reference.contains(value.number * UNITS[u])]
-    return min(fits, key=lambda u: abs(math.log(value.number * UNITS[u] / median)), default=None)
+    fits = [u for u in UNITS if u != unit and reference.contains(number * UNITS[u])]
+    return min(fits, key=lambda u: abs(math.log(number * UNITS[u] / median)), default=None)
 
 
 def _not_a_positive_number(node: Node) -> str | None:

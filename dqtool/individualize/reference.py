@@ -32,17 +32,21 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from typing import Any
 
+import numpy as np
 import yaml
 
 FAR_BELOW = 0.6  # below this times the low end: far outside the range (an error unless allowed)
 FAR_ABOVE = 1.6  # above this times the high end: far outside the range
 SEXES = ("male", "female")
 PERCENTILES = ("p1", "p5", "p50", "p95", "p99")
+Z_SCORES = {"p1": -2.326348, "p5": -1.644854, "p50": 0.0, "p95": 1.644854, "p99": 2.326348}
+"""The standard normal quantile of each tabled percentile."""
 SOURCE = (
     "ANSUR II, 2012 US Army Anthropometric Survey (Natick Soldier Research, Development and Engineering "
     "Center), public working databases: 4,082 men, 1,986 women; unweighted percentiles"
@@ -77,6 +81,32 @@ class Range:
     median_male_mm: float
     median_female_mm: float
     source: str
+    percentiles: dict[str, dict[str, float]] = field(default_factory=dict)  # sex -> {"p1": mm, ...}
+
+    def percentile(self, sex: str, value_mm: float) -> float:
+        """The percentile (0-100) a value sits at among one sex of ANSUR II: interpolated between the tabled
+        percentiles on the normal scale (linearly in z), extrapolated from the nearest two beyond p1 and p99."""
+        table = self.percentiles[sex]
+        values = np.array([table[p] for p in PERCENTILES])
+        z = np.array([Z_SCORES[p] for p in PERCENTILES])
+        if value_mm <= values[0] or value_mm >= values[-1]:
+            ends = slice(0, 2) if value_mm <= values[0] else slice(-2, None)
+            slope = (z[ends][1] - z[ends][0]) / (values[ends][1] - values[ends][0])
+            score = z[ends][0] + slope * (value_mm - values[ends][0])
+        else:
+            score = float(np.interp(value_mm, values, z))
+        return 50.0 * (1.0 + math.erf(score / math.sqrt(2.0)))
+
+    def percentile_text(self, value_mm: float) -> str:
+        """``women's percentile 0.8, men's < 0.1``: where a value sits for each sex."""
+        parts = []
+        for sex, label in (("female", "women's"), ("male", "men's")):
+            if sex not in self.percentiles:
+                continue
+            percentile = self.percentile(sex, value_mm)
+            shown = "< 0.1" if percentile < 0.1 else "> 99.9" if percentile > 99.9 else f"{percentile:.1f}"
+            parts.append(f"{label} percentile {shown}")
+        return ", ".join(parts)
 
     def contains(self, value_mm: float) -> bool:
         return self.low_mm <= value_mm <= self.high_mm
@@ -161,7 +191,12 @@ def load_reference_table() -> dict[str, dict[str, Any]]:
 def _ranges(table: dict[str, dict[str, Any]]) -> dict[str, Range]:
     return {
         name: Range(
-            float(e["low"]), float(e["high"]), float(e["male"]["p50"]), float(e["female"]["p50"]), str(e["source"])
+            float(e["low"]),
+            float(e["high"]),
+            float(e["male"]["p50"]),
+            float(e["female"]["p50"]),
+            str(e["source"]),
+            {sex: {p: float(e[sex][p]) for p in PERCENTILES} for sex in SEXES},
         )
         for name, e in table.items()
     }
