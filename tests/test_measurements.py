@@ -182,7 +182,7 @@ def test_every_problem_is_reported_at_once_in_line_order():
     )  # 10
     assert problems(text) == [
         "m.yaml:2: units 'inch' is not known (use one of mm, cm, m, in)",
-        "m.yaml:3: colour: unknown key (known: schema, subject, units, profile, measurements)",
+        "m.yaml:3: colour: unknown key (known: schema, subject, units, profile, measurements, suppress)",
         "m.yaml:5: uper_arm_length: unknown measurement; did you mean upper_arm_length?",
         "m.yaml:6: forearm_length: -3 must be positive",
         "m.yaml:7: hand_length: 'abc' is not a number",
@@ -241,8 +241,8 @@ def test_a_side_the_profile_does_not_define():
 def test_odd_keys_stay_on_one_line_and_are_reported_once():
     text = 'schema: dqtool-measurements/1\n"two\\nlines": 1\ncolour: 1\ncolour: 2\nmeasurements: {stature: 1710}\n'
     assert problems(text) == [
-        "m.yaml:2: 'two\\nlines': unknown key (known: schema, subject, units, profile, measurements)",
-        "m.yaml:3: colour: unknown key (known: schema, subject, units, profile, measurements)",
+        "m.yaml:2: 'two\\nlines': unknown key (known: schema, subject, units, profile, measurements, suppress)",
+        "m.yaml:3: colour: unknown key (known: schema, subject, units, profile, measurements, suppress)",
         "m.yaml:4: colour: duplicate key (first given at line 3)",
     ]
 
@@ -444,7 +444,7 @@ def test_merge_keys_are_refused():
     assert problems(
         "schema: dqtool-measurements/1\nbase: &b {left: 186}\nmeasurements:\n  hand_length: {<<: *b, right: 189}\n"
     ) == [
-        "m.yaml:2: base: unknown key (known: schema, subject, units, profile, measurements)",
+        "m.yaml:2: base: unknown key (known: schema, subject, units, profile, measurements, suppress)",
         "m.yaml:4: YAML merge keys (<<) are not supported in measurement files",
     ]
 
@@ -579,7 +579,7 @@ def test_unit_slips(body, expected):
 
 
 def test_outside_the_range_is_a_warning():
-    result = measurements("measurements:\n  stature: 1450\n  thigh_girth: {left: 800, right: 610}\n")
+    result = measurements("measurements:\n  stature: 1450\n  thigh_girth: {left: 800, right: 760}\n")
     assert result.warnings == [
         "m.yaml:3: stature 1450 mm is below the adult reference range 1482.6-1927 mm "
         "(women's percentile 0.2, men's percentile < 0.1)",
@@ -627,7 +627,8 @@ def test_the_far_limits():
 def test_allow_outside_reference_turns_errors_into_warnings_that_name_the_reason():
     body = "units: cm\nmeasurements:\n  stature: 85\n  hand_length: 7.5\n"
     result = measurements(body, allow_outside_reference="paediatric patient, age 2")
-    assert result.warnings == [
+    assert result.warnings[2].startswith("m.yaml:5: hand_length 75.0 mm (line 5) is 0.088 of the stature")
+    assert result.warnings[:2] == [
         "m.yaml:4: stature 85 cm = 850 mm is far below the adult reference range 1482.6-1927 mm "
         "(women's percentile < 0.1, men's percentile < 0.1); allowed: paediatric patient, age 2",
         "m.yaml:5: hand_length 7.5 cm = 75 mm is far below the adult reference range 160-218 mm "
@@ -814,7 +815,7 @@ def test_the_measurement_json_schema_describes_the_file():
     schema = json.loads((PACKAGE / "schemas" / "measurements.schema.json").read_text(encoding="utf-8"))
     assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
     assert schema["properties"]["schema"]["const"] == SCHEMA
-    assert tuple(schema["properties"]) == ("schema", "subject", "units", "profile", "measurements")
+    assert tuple(schema["properties"]) == ("schema", "subject", "units", "profile", "measurements", "suppress")
     assert schema["required"] == ["schema", "measurements"]
     assert schema["$defs"]["units"]["enum"] == list(UNITS)
     names = schema["properties"]["measurements"]["properties"]

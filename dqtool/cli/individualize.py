@@ -108,6 +108,7 @@ def command(
         output=output,
         allow_outside_reference=allow_reason,
         warnings=patient.warnings,
+        suppressions=patient.suppressions,
     )
     if report_path:
         with atomic_output(report_path, inputs=(template, measurements, output)) as staged:

@@ -45,6 +45,8 @@ import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 from ..errors import InputErrors, UsageError
+from . import plausibility
+from .plausibility import Given
 from .reference import FAR_ABOVE, FAR_BELOW, REFERENCE, Range
 from .yaml_depth import MAX_DEPTH, too_deep
 
@@ -72,7 +74,7 @@ STANDARD_SIDES: dict[str, frozenset[str]] = {
     for name in STANDARD_NAMES
 }
 SCHEMA = "dqtool-measurements/1"
-TOP_LEVEL_KEYS = ("schema", "subject", "units", "profile", "measurements")
+TOP_LEVEL_KEYS = ("schema", "subject", "units", "profile", "measurements", "suppress")
 VALUE_KEYS = ("left", "right", "value", "units")
 MAX_FILE_BYTES = 1 << 20
 
@@ -167,6 +169,8 @@ class MeasurementFile:
     profile: str | None  # as written (a built-in name or a path); None: detect
     targets: list[Target]
     warnings: list[str] = field(default_factory=list)  # one line each, "FILE:LINE: ..."
+    suppressions: list[dict] = field(default_factory=list)  # plausibility checks suppressed: check, reason, ...
+    row: int | None = None  # a cohort's row (its line in a YAML list)
 
 
 class MeasurementErrors(InputErrors):
@@ -277,8 +281,10 @@ def _parse(text: str, path: str, sha256: str, known, allow_outside_reference) ->
     result = reader.read(root)
     if reader.problems:
         raise MeasurementErrors(reader.sorted_problems(), path, reader.warnings)
-    subject, units, profile, targets = result
-    return MeasurementFile(path, sha256, subject, units, profile, targets, reader.warnings)
+    subject, units, profile, targets, suppress = result
+    given = {(t.name, t.side): Given(t.value_mm, f"line {t.line}", f"{path}:{t.line}") for t in targets}
+    warnings, suppressions = plausibility.checked(given, suppress)
+    return MeasurementFile(path, sha256, subject, units, profile, targets, reader.warnings + warnings, suppressions)
 
 
 def _compose(text: str, path: str) -> Node:
@@ -358,7 +364,7 @@ class _Reader:
         subject = self.subject(entries.get("subject"))
         profile = self.profile(entries.get("profile"))
         targets = self.measurements(root, entries.get("measurements"), units)
-        return subject, units or "mm", profile, targets
+        return subject, units or "mm", profile, targets, self.suppress(entries.get("suppress"))
 
     def check_every_node(self, root: Node) -> None:
         """Tags, duplicate keys, non-text keys and identifying keys, anywhere in the document (each node once)."""
@@ -474,6 +480,25 @@ class _Reader:
             self.problem(node, "subject: empty (leave it out or give a pseudonymous code such as P-0042)")
             return None
         return node.value
+
+    def suppress(self, entry) -> dict[str, str]:
+        """``suppress: {CHECK: REASON}``: plausibility checks left out for this subject, each with its reason."""
+        if entry is None or id(entry[1]) in self.refused:
+            return {}
+        _, node = entry
+        if not isinstance(node, MappingNode):
+            self.problem(node, "suppress: expected a mapping of plausibility check ids to reasons")
+            return {}
+        out = {}
+        for check, (key, value) in self.entries(node, None, "check").items():
+            problem = plausibility.unknown_suppression(check)
+            if problem:
+                self.problem(key, f"suppress: {problem}")
+            elif not _is_text(value) or not value.value.strip():
+                self.problem(value, f"suppress: {check}: give the reason (a limb difference, an amputation ...)")
+            else:
+                out[check] = value.value.strip()
+        return out
 
     def profile(self, entry) -> str | None:
         if entry is None:

@@ -5,7 +5,8 @@ Top-level keys: ``tool``, ``version``, ``template`` (``path``, ``sha256``), ``me
 per measurement and side: ``name``, ``side``, ``kind``, ``target``, ``template``, ``achieved``, ``residual``
 (achieved - target), ``residual_percent``, ``tolerance``, ``within_tolerance``, ``joints``), ``fit`` (``k``, the
 global factor, and ``rounds``), ``allow_outside_reference`` (the reason given, or null), ``output`` (``path``,
-``sha256``), ``warnings``.
+``sha256``), ``warnings``, ``suppressed_checks`` (per plausibility check the subject suppressed: ``check``,
+``reason``, ``suppressed``: the warnings it left out).  A cohort's report names its row in ``measurements_file``.
 
 Tolerances (each kind's, :mod:`.kinds`): lengths and extents 0.5% or 1 mm, girths 2% or 3 mm (whichever is
 larger), heights 1%.
@@ -67,21 +68,29 @@ def build_report(
     output: str | None,
     allow_outside_reference: str | None,
     warnings: list[str],
+    suppressions: list[dict[str, Any]] = (),
+    row: int | None = None,
+    output_sha256: str | None = None,
 ) -> dict[str, Any]:
     """The report as a JSON-ready dict (no timestamps: identical inputs give an identical report)."""
     return {
         "tool": "dqtool",
         "version": __version__,
         "template": {"path": str(template), "sha256": sha256_of(template)},
-        "measurements_file": {"path": str(measurements_file), "sha256": sha256_of(measurements_file)},
+        "measurements_file": {
+            "path": str(measurements_file),
+            "sha256": sha256_of(measurements_file),
+            **({"row": row} if row is not None else {}),
+        },
         "subject": subject,
         "profile": {"name": profile.name, "source": profile.source},
         "units": "mm",
         "measurements": measurement_rows(result),
         "fit": {"k": round(result.k, 6), "rounds": result.rounds},
         "allow_outside_reference": allow_outside_reference,
-        "output": {"path": str(output), "sha256": sha256_of(output)} if output else None,
+        "output": {"path": str(output), "sha256": output_sha256 or sha256_of(output)} if output else None,
         "warnings": list(warnings) + list(result.warnings),
+        "suppressed_checks": list(suppressions),
     }
 
 
