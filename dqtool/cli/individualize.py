@@ -9,8 +9,10 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from ..errors import InputError
+from ..errors import InputError, UsageError
 from ..io.files import atomic_output
+from . import batch
+from .cohort import run_cohort
 from .common import echo_json, echo_warnings, format_option, load_asset, save_asset, stdout_console
 from .measure import announce_detection, pick_profile
 
@@ -19,8 +21,23 @@ from .measure import announce_detection, pick_profile
 @click.argument("template", type=click.Path(dir_okay=False))
 @click.argument("measurements", type=click.Path(dir_okay=False))
 @click.option(
-    "-o", "--output", required=True, type=click.Path(dir_okay=False), help="The twin (.glb/.gltf/.usda/.usdc/.usd)."
+    "-o", "--output", default=None, type=click.Path(dir_okay=False), help="The twin (.glb/.gltf/.usda/.usdc/.usd)."
 )
+@click.option(
+    "--out-dir",
+    default=None,
+    type=click.Path(file_okay=False),
+    help="For a cohort (CSV, TSV, XLSX or a YAML list): write DIR/<subject>.glb, DIR/<subject>.report.json and "
+    "DIR/summary.csv.",
+)
+@click.option(
+    "--units",
+    type=click.Choice(("mm", "cm", "m", "in")),
+    default=None,
+    help="For a cohort: the unit of values whose column and row name none [default: mm].",
+)
+@click.option("--keep-going", is_flag=True, help="For a cohort: fit the readable rows when others cannot be read.")
+@batch.jobs_option
 @click.option(
     "--report",
     "report_path",
@@ -62,13 +79,19 @@ def command(
     embed_measurements: bool,
     unwrap: bool,
     output_format: str,
+    out_dir: str | None = None,
+    units: str | None = None,
+    keep_going: bool = False,
+    jobs: int | None = None,
 ) -> None:
-    """Fit TEMPLATE to the sizes in MEASUREMENTS (a dqtool-measurements/1 YAML file).
+    """Fit TEMPLATE to the sizes in MEASUREMENTS (a dqtool-measurements/1 YAML file), or every subject of a
+    cohort (a CSV, TSV or XLSX table, one row per subject, or a YAML list) with --out-dir.
 
     Lengths scale bones along themselves, girths scale the surface round them, stature sets every unmeasured
     segment; the twin is re-measured and the report says how close each measurement came.  Exit code 1 when a
     measurement misses its tolerance (lengths 0.5% or 1 mm, girths 2% or 3 mm, stature 1%).
     """
+    from ..individualize.cohort_table import is_cohort_file
     from ..individualize.fit import Request, individualize
     from ..individualize.measurements import peek_profile
     from ..individualize.report import build_report, missed
@@ -76,6 +99,25 @@ def command(
 
     if allow_reason is not None and not allow_reason.strip():
         raise InputError("--allow-outside-reference needs a reason")
+    if is_cohort_file(measurements):
+        if out_dir is None or output or report_path or unwrap:
+            raise UsageError(f"{measurements} is a cohort: give --out-dir DIR (not -o, --report or --unwrap)")
+        return run_cohort(
+            template,
+            measurements,
+            out_dir=out_dir,
+            profile_name=profile_name,
+            units=units,
+            allow_reason=allow_reason,
+            embed=embed_measurements,
+            keep_going=keep_going,
+            jobs=jobs,
+            output_format=output_format,
+        )
+    if output is None or out_dir is not None or units is not None or keep_going or jobs is not None:
+        raise UsageError(
+            "one subject's measurement file: give -o OUT (--out-dir, --units, --keep-going, --jobs are for cohorts)"
+        )
     source = load_asset(template)
     profile, detected = pick_profile(source, profile_name or peek_profile(measurements), relative_to=measurements)
     patient = read_checked(measurements, profile, source, allow_reason)

@@ -326,8 +326,15 @@ class _Value:
 class _Reader:
     """Walks a composed YAML document, collecting problems and warnings."""
 
-    def __init__(self, path: str, known: dict[str, frozenset[str]], allow_outside_reference: str | None):
+    def __init__(
+        self,
+        path: str,
+        known: dict[str, frozenset[str]],
+        allow_outside_reference: str | None,
+        require_schema: bool = True,
+    ):
         self.path = path
+        self.require_schema = require_schema  # False: an item of a cohort's YAML list, where schema is optional
         self.known = {name: frozenset(sides) for name, sides in known.items()}
         self.allow = allow_outside_reference
         self.problems: list[tuple[int, str]] = []
@@ -426,6 +433,8 @@ class _Reader:
         return found
 
     def schema_is_supported(self, root: MappingNode, entries) -> bool:
+        if "schema" not in entries and not self.require_schema:
+            return True
         if "schema" not in entries:
             self.problem(root, f"schema: missing (start the file with 'schema: {SCHEMA}')")
             return True  # probably just forgotten: check the rest as version 1
