@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 from rich.markup import escape
 from rich.table import Table
@@ -25,7 +27,8 @@ UNIT_CHOICES = ("mm", "cm", "m", "in")
     "--output",
     type=click.Path(dir_okay=False),
     default=None,
-    help="Write the measurements as a measurement file (YAML) to edit and pass to individualize.",
+    help="Write the measurements as a measurement file to edit and pass to individualize: YAML, or a cohort "
+    "table's row with a .csv or .tsv suffix.",
 )
 @click.option(
     "--units", type=click.Choice(UNIT_CHOICES), default="mm", show_default=True, help="Units of the values written."
@@ -33,7 +36,7 @@ UNIT_CHOICES = ("mm", "cm", "m", "in")
 @click.option(
     "--format",
     "output_format",
-    type=click.Choice(("text", "json", "yaml")),
+    type=click.Choice(("text", "json", "yaml", "csv")),
     default="text",
     show_default=True,
     help="What to print on stdout.",
@@ -41,6 +44,7 @@ UNIT_CHOICES = ("mm", "cm", "m", "in")
 def command(asset: str, profile_name: str | None, output: str | None, units: str, output_format: str) -> None:
     """Measure ASSET's rest pose as its profile defines each measurement (lengths between joint centres, girths
     round the bones, stature)."""
+    from ..individualize.cohort_table import dump_cohort, subject_code_for
     from ..individualize.measure import check_joints, measurable, measure
     from ..individualize.measurements import Target, dump_measurements
 
@@ -54,14 +58,19 @@ def command(asset: str, profile_name: str | None, output: str | None, units: str
         if m.note:
             click.echo(f"dqtool: warning: {asset}: {m.name} ({m.side}): {m.note}", err=True)
     profile_ref = profile.name if profile.source == "built-in" else profile.source
-    text = dump_measurements(
-        [Target(m.name, m.side, m.value_mm, None) for m in measured], units=units, profile=profile_ref
-    )
+    targets = [Target(m.name, m.side, m.value_mm, None) for m in measured]
+    text = dump_measurements(targets, units=units, profile=profile_ref)
+    table = dump_cohort([(subject_code_for(asset), targets)], units=units)
     if output:
+        suffix = Path(output).suffix.lower()
+        written = dump_cohort([(subject_code_for(asset), targets)], units, "\t") if suffix == ".tsv" else text
+        written = table if suffix == ".csv" else written
         with atomic_output(output, inputs=(asset,)) as staged:
-            staged.write_text(text, encoding="utf-8")
+            staged.write_text(written, encoding="utf-8")
     if output_format == "yaml":
         click.echo(text, nl=False)
+    elif output_format == "csv":
+        click.echo(table, nl=False)
     elif output_format == "json":
         echo_json(
             {

@@ -34,6 +34,7 @@ from . import plausibility
 from .measurements import (
     DECIMAL,
     MAX_FILE_BYTES,
+    STANDARD_NAMES,
     UNITS,
     MeasurementErrors,
     MeasurementFile,
@@ -111,7 +112,6 @@ def read_cohort(
     else:
         rows = _xlsx_rows(data, path) if suffix == ".xlsx" else _text_rows(_decode(data, path), suffix)
         _TableReader(cohort, known, units, allow_outside_reference).read(rows)
-    _check_unique_subjects(cohort)
     return cohort
 
 
@@ -182,6 +182,7 @@ class _TableReader:
 
     def __init__(self, cohort: Cohort, known, units: str | None, allow: str | None):
         self.cohort, self.known, self.units, self.allow = cohort, known, units, allow
+        self.first_row: dict[str, int] = {}  # subject code -> the row it was first given on
 
     def problem(self, row: int, column: str, text: str) -> None:
         self.cohort.problems.append(f"{self.cohort.path}:{row}:{column}: {text}")
@@ -249,6 +250,11 @@ class _TableReader:
             return None
         name, side, unit = match[1], match[2] or "both", match[3]
         sides = self.known.get(name)
+        if sides is None and name in STANDARD_NAMES:
+            self.problem(
+                row, text, f"{name}: the profile does not define this measurement (it defines: {', '.join(self.known)})"
+            )
+            return None
         if sides is None:
             self.problem(row, text, f"{name}: unknown measurement{_did_you_mean(name, tuple(self.known))}")
             return None
@@ -311,6 +317,10 @@ class _TableReader:
                 number, "subject", "a code of letters, digits, '.', '_' and '-' (it names the twin's files), at most 64"
             )
             return None
+        if code in self.first_row:
+            self.problem(number, "subject", f"{code!r} is given twice (first on row {self.first_row[code]})")
+            return None
+        self.first_row[code] = number
         return code
 
     def row_units(self, number: int, cells: list[str], specials: dict[str, int]) -> str | None:
@@ -378,6 +388,7 @@ def _read_yaml_list(cohort: Cohort, text: str, known, allow: str | None) -> None
         cohort.problems.append(f"{cohort.path}: a YAML cohort is a list of measurement mappings")
         cohort.fatal = True
         return
+    first_line: dict[str, int] = {}
     for item in root.value:
         line = item.start_mark.line + 1
         if not isinstance(item, MappingNode):
@@ -402,6 +413,12 @@ def _read_yaml_list(cohort: Cohort, text: str, known, allow: str | None) -> None
                 f"{cohort.path}:{line}: subject: a code of letters, digits, '.', '_' and '-' (it names the files)"
             )
             continue
+        if subject in first_line:
+            cohort.problems.append(
+                f"{cohort.path}:{line}: subject: {subject!r} is given twice (first on line {first_line[subject]})"
+            )
+            continue
+        first_line[subject] = line
         given = {(t.name, t.side): Given(t.value_mm, f"line {t.line}", f"{cohort.path}:{t.line}") for t in targets}
         found, suppressions = plausibility.checked(given, suppress)
         cohort.subjects.append(
@@ -419,16 +436,29 @@ def _read_yaml_list(cohort: Cohort, text: str, known, allow: str | None) -> None
         )
 
 
-def _check_unique_subjects(cohort: Cohort) -> None:
-    first: dict[str, int] = {}
-    kept = []
-    for subject in cohort.subjects:
-        if subject.subject in first:
-            cohort.problems.append(
-                f"{cohort.path}:{subject.row}:subject: {subject.subject!r} is given twice (first on row "
-                f"{first[subject.subject]})"
-            )
-            continue
-        first[subject.subject] = subject.row
-        kept.append(subject)
-    cohort.subjects = kept
+def dump_cohort(rows: list[tuple[str, list[Target]]], units: str = "mm", delimiter: str = ",") -> str:
+    """A cohort table's text: a ``subject`` and a ``units`` column, then one column per measurement and side
+    (``NAME`` for an unsided one, ``NAME.left``/``NAME.right``), values to 0.1 mm in ``units`` (``dqtool measure
+    --format csv``)."""
+    from .measurements import _group_by_name, _rounded
+
+    grouped = [(subject, _group_by_name(targets)) for subject, targets in rows]
+    columns: list[tuple[str, str]] = []
+    for _, by_name in grouped:
+        for name, sides in by_name.items():
+            for side in sorted(sides):
+                if (name, side) not in columns:
+                    columns.append((name, side))
+    out = io.StringIO()
+    writer = csv.writer(out, delimiter=delimiter, lineterminator="\n")
+    writer.writerow(["subject", "units", *(name if side == "both" else f"{name}.{side}" for name, side in columns)])
+    for subject, by_name in grouped:
+        values = [by_name.get(name, {}).get(side) for name, side in columns]
+        writer.writerow([subject, units, *("" if v is None else _rounded(v, units) for v in values)])
+    return out.getvalue()
+
+
+def subject_code_for(path: str | os.PathLike) -> str:
+    """A subject code from a file's stem (characters a code may not hold become ``-``)."""
+    stem = re.sub(r"[^A-Za-z0-9._-]", "-", Path(path).stem).strip(".-_") or "subject"
+    return stem[:64]
