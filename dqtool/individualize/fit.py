@@ -30,11 +30,13 @@ from .. import animation as anim
 from ..errors import InputErrors
 from ..model import Asset
 from ..skinning.pipeline import RADIUS_ATTRIBUTE, attach_radii
+from .coupling import COUPLED, limiting_geometry, radial_shares
 from .deform import SkinModel, fit_primitive, joint_factors, new_bind_positions, skin_model
 from .kinds import kind_of
 from .measure import RestGeometry, check_joints, measure_site, rest_geometry
 from .profiles import Profile, Site
 from .segments import Goal, SegmentPlan, plan_segments
+from .solve import CoupledSecant, coupled_start
 
 CONVERGED = 2e-4
 """Relative residual under which a girth or the stature counts as met (a tenth of the tightest tolerance)."""
@@ -138,18 +140,27 @@ def individualize(asset: Asset, profile: Profile, requests: list[Request]) -> tu
     parameters = _Parameters(
         _initial_k(lengths, height), np.array([g.ratio for g in girths]), np.array([g.ratio for g in extents])
     )
-    history: list[tuple[np.ndarray, np.ndarray]] = []
-    for rounds in range(1, MAX_ROUNDS + 1):
-        for goal, factor in zip(extents, parameters.extent):
+    shares = radial_shares(asset, template, models, girths)
+    steered = girths + extents + ([height] if height is not None else [])
+    solver = CoupledSecant(*coupled_start(shares, len(steered), COUPLED))
+
+    def evaluate(values: _Parameters) -> list[float]:
+        for goal, factor in zip(extents, values.extent):
             plan.set_factor(goal, factor)
-        fitted = apply_fit(asset, plan, models, parameters, template, keep_floor, positions_only=True)
+        fitted = apply_fit(asset, plan, models, values, template, keep_floor, positions_only=True)
         geometry = rest_geometry(fitted, profile, same_topology=template)
-        achieved = [_measure_goal(geometry, g) for g in goals]
+        return [_measure_goal(geometry, g) for g in goals]
+
+    for rounds in range(1, MAX_ROUNDS + 1):
+        achieved = evaluate(parameters)
         if _converged(goals, achieved) or rounds == MAX_ROUNDS:
             break
-        _update(parameters, girths, extents, height, goals, achieved, history)
+        columns = _measured_columns(parameters, solver.coupled, steered, goals, achieved, evaluate)
+        _update(parameters, steered, len(girths), len(extents), goals, achieved, solver, columns)
+    for goal, factor in zip(extents, parameters.extent):
+        plan.set_factor(goal, factor)
     fitted = apply_fit(asset, plan, models, parameters, template, keep_floor)
-    warnings = _warnings(goals, achieved, height)
+    warnings = _warnings(goals, achieved, height) + _limits(girths, goals, achieved, shares)
     if RADIUS_ATTRIBUTE in _attribute_names(fitted):
         attach_radii(fitted, axis=_stored_axis(asset))
     return fitted, FitResult(goals, achieved, parameters.k, rounds, warnings)
@@ -176,31 +187,67 @@ def _converged(goals: list[Goal], achieved: list[float]) -> bool:
 
 def _update(
     parameters: _Parameters,
-    girths: list[Goal],
-    extents: list[Goal],
-    height: Goal | None,
+    steered: list[Goal],
+    girths: int,
+    extents: int,
     goals: list[Goal],
     achieved: list[float],
-    history: list[tuple[np.ndarray, np.ndarray]],
+    solver: CoupledSecant,
+    columns: dict[int, np.ndarray] | None = None,
 ) -> None:
-    """One correcting round: a diagonal secant step in log space on every solved factor (radial by its girth's
-    miss, extent by its extent's, ``k`` by the stature's).  The first round assumes each value follows its factor
-    one to one."""
-    achieved_of = {id(g): a for g, a in zip(goals, achieved)}
-    steered = girths + extents + ([height] if height is not None else [])
-    x = np.log(np.concatenate([parameters.radial, parameters.extent, [parameters.k]])[: len(steered)])
-    miss = np.log(np.array([max(achieved_of[id(g)], 1e-12) / g.target_mm for g in steered]))
-    history.append((x, miss))
-    slope = np.ones(len(steered))
-    if len(history) >= 2:
-        dx, dm = history[-1][0] - history[-2][0], history[-1][1] - history[-2][1]
-        moved = np.abs(dx) > 1e-12
-        slope[moved] = np.clip(dm[moved] / dx[moved], 0.05, 2.0)
-    x = np.exp(x - np.clip(miss / slope, -0.3, 0.3))
-    parameters.radial = x[: len(girths)]
-    parameters.extent = x[len(girths) : len(girths) + len(extents)]
-    if height is not None:
+    """One correcting round on every solved factor at once (:mod:`.solve`): radial factors by their girths'
+    misses, extent factors by their extents', ``k`` by the stature's, coupled girths together."""
+    x = _unknowns(parameters, len(steered))
+    x = np.exp(solver.step(x, _misses(steered, goals, achieved), columns))
+    parameters.radial = x[:girths]
+    parameters.extent = x[girths : girths + extents]
+    if len(steered) > girths + extents:
         parameters.k = float(x[-1])
+
+
+def _unknowns(parameters: _Parameters, count: int) -> np.ndarray:
+    """``(count,)`` float64: the logs of the solved factors (radial, extent, then ``k``)."""
+    return np.log(np.concatenate([parameters.radial, parameters.extent, [parameters.k]])[:count])
+
+
+def _misses(steered: list[Goal], goals: list[Goal], achieved: list[float]) -> np.ndarray:
+    achieved_of = {id(g): a for g, a in zip(goals, achieved)}
+    return np.log(np.array([max(achieved_of[id(g)], 1e-12) / g.target_mm for g in steered]))
+
+
+def _measured_columns(parameters, coupled, steered, goals, achieved, evaluate, step: float = 0.01):
+    """Unknown -> ``(n,)`` float64 ``dm/dx_j`` by a forward difference in log space, for each coupled unknown."""
+    if not len(coupled):
+        return {}
+    x = _unknowns(parameters, len(steered))
+    base = _misses(steered, goals, achieved)
+    girths, extents = len(parameters.radial), len(parameters.extent)
+    columns = {}
+    for j in coupled:
+        probe = x.copy()
+        probe[j] += step
+        factors = np.exp(probe)
+        values = _Parameters(
+            float(factors[-1]) if len(steered) > girths + extents else parameters.k,
+            factors[:girths],
+            factors[girths : girths + extents],
+        )
+        columns[int(j)] = (_misses(steered, goals, evaluate(values)) - base) / step
+    return columns
+
+
+def _limits(girths: list[Goal], goals: list[Goal], achieved: list[float], shares: np.ndarray) -> list[str]:
+    """For each girth the rounds left outside its tolerance, the geometry that limits it (when one does)."""
+    achieved_of = {id(g): a for g, a in zip(goals, achieved)}
+    out = []
+    for i, goal in enumerate(girths):
+        reached = achieved_of[id(goal)]
+        if abs(reached - goal.target_mm) <= kind_of(goal.kind).tolerance_mm(goal.target_mm):
+            continue
+        why = limiting_geometry(i, girths, shares)
+        if why:
+            out.append(f"{goal.label}: {reached:.1f} mm of {goal.target_mm:.1f} mm; {why}")
+    return out
 
 
 def _warnings(goals: list[Goal], achieved: list[float], height: Goal | None) -> list[str]:

@@ -30,6 +30,7 @@ class Section:
     segments: np.ndarray
     component: np.ndarray
     count: int
+    edges: np.ndarray | None = None  # (S, 2, 2) int64: the mesh edge (two vertex indices) each segment end lies on
 
 
 def plane_basis(normal: np.ndarray) -> np.ndarray:
@@ -74,7 +75,7 @@ def cut(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray, normal: n
     low, high = np.minimum(edge_a, edge_b), np.maximum(edge_a, edge_b)  # (S, 2): the mesh edge of each end
     _, node = np.unique(low * len(points) + high, return_inverse=True)
     component = connected_components(node.reshape(-1, 2))
-    return Section(segments, component, int(component.max()) + 1)
+    return Section(segments, component, int(component.max()) + 1, np.stack([edge_a, edge_b], axis=-1))
 
 
 def connected_components(links: np.ndarray) -> np.ndarray:
@@ -147,13 +148,29 @@ def girth(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray, normal:
     section = cut(points, triangles, origin, normal)
     if not section.count:
         return 0.0, "the plane does not cut the mesh"
-    chosen = enclosing(section)
-    note = ""
-    if not chosen.any():
-        nearest = np.linalg.norm(section.segments, axis=-1).min(axis=1)
-        closest = np.full(section.count, np.inf)
-        np.minimum.at(closest, section.component, nearest)
-        chosen = np.arange(section.count) == int(np.argmin(closest))
-        note = "no cross-section loop encloses the bone; measured the nearest loop"
+    chosen, note = _tape_loops(section)
     ends = section.segments[chosen[section.component]].reshape(-1, 2)
     return hull_perimeter(ends), note
+
+
+def _tape_loops(section: Section) -> tuple[np.ndarray, str]:
+    """``((C,) bool, note)``: the loops a girth measures round: those enclosing the origin, else the nearest."""
+    chosen = enclosing(section)
+    if chosen.any():
+        return chosen, ""
+    nearest = np.linalg.norm(section.segments, axis=-1).min(axis=1)
+    closest = np.full(section.count, np.inf)
+    np.minimum.at(closest, section.component, nearest)
+    return np.arange(section.count) == int(np.argmin(closest)), (
+        "no cross-section loop encloses the bone; measured the nearest loop"
+    )
+
+
+def tape_vertices(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """``(M,)`` int64: the mesh vertices at the ends of the edges the girth's tape loops cross (what moves the
+    tape when the mesh deforms); empty when the plane does not cut the mesh."""
+    section = cut(points, triangles, origin, normal)
+    if not section.count:
+        return np.zeros(0, dtype=np.int64)
+    chosen, _ = _tape_loops(section)
+    return np.unique(section.edges[chosen[section.component]])
