@@ -27,6 +27,7 @@ def run_cohort(
     keep_going: bool,
     jobs: int | None,
     output_format: str,
+    pictures: bool = False,
 ) -> int:
     """Fit every readable subject; returns the exit code (2 a row could not be read or fitted, 1 a subject missed
     a tolerance, 0 all within)."""
@@ -60,6 +61,7 @@ def run_cohort(
         "out_dir": str(folder),
         "allow_reason": allow_reason,
         "embed": embed,
+        "picture": pictures,
     }
     reports, failed, worst = [], [], 2 if cohort.problems else 0
     for result in batch.run(_fit_one, list(patients), jobs, kwargs):
@@ -75,6 +77,8 @@ def run_cohort(
             click.echo(f"dqtool: {result.line}", err=True)
             worst = max(worst, 1)
     _write_summary(folder / "summary.csv", reports, failed, (template, cohort_path))
+    if pictures and reports:
+        _write_contact_sheet(folder, reports)
     _show(reports, failed, folder, output_format)
     return worst
 
@@ -90,7 +94,7 @@ def _output_folder(out_dir: str) -> Path:
     return folder
 
 
-def _fit_one(subject: str, *, template, profile, patients, out_dir, allow_reason, embed) -> batch.FileResult:
+def _fit_one(subject: str, *, template, profile, patients, out_dir, allow_reason, embed, picture) -> batch.FileResult:
     """One subject's fit (in a worker): the twin and the report written into ``out_dir``."""
     from ..individualize.cohort import fit_subject
     from ..individualize.report import missed
@@ -99,13 +103,22 @@ def _fit_one(subject: str, *, template, profile, patients, out_dir, allow_reason
     folder = Path(out_dir)
     twin_path = folder / f"{subject}{TWIN_SUFFIX}"
     fitted = fit_subject(
-        template, profile, patient, output_name=str(twin_path), allow_outside_reference=allow_reason, embed=embed
+        template,
+        profile,
+        patient,
+        output_name=str(twin_path),
+        allow_outside_reference=allow_reason,
+        embed=embed,
+        picture=picture,
     )
     inputs = (template, patient.path)
     with atomic_output(twin_path, inputs=inputs) as staged:
         staged.write_bytes(fitted.twin)
     with atomic_output(folder / f"{subject}.report.json", inputs=inputs) as staged:
         staged.write_text(json.dumps(fitted.report, indent=2) + "\n", encoding="utf-8")
+    if fitted.picture is not None:
+        with atomic_output(folder / f"{subject}.png", inputs=inputs) as staged:
+            staged.write_bytes(fitted.picture)
     misses = missed(fitted.report)
     names = ", ".join(f"{m['name']} ({m['side']})" for m in misses)
     line = f"{twin_path}: {len(misses)} measurement(s) outside tolerance: {names}" if misses else str(twin_path)
@@ -118,6 +131,15 @@ def _write_summary(path: Path, reports, failed, inputs) -> None:
 
     with atomic_output(path, inputs=inputs) as staged:
         staged.write_text(summary_csv(reports, failed), encoding="utf-8")
+
+
+def _write_contact_sheet(folder: Path, reports) -> None:
+    from ..individualize.picture import render_contact_sheet
+    from ..individualize.report import missed
+
+    pictures = [(r["subject"], folder / f"{r['subject']}.png", not missed(r)) for r in reports]
+    with atomic_output(folder / "contact-sheet.png") as staged:
+        render_contact_sheet(staged, pictures)
 
 
 def _show(reports, failed, folder: Path, output_format: str) -> None:

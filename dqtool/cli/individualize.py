@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import click
 from rich.console import Console
@@ -35,6 +36,17 @@ from .measure import announce_detection, pick_profile
     type=click.Choice(("mm", "cm", "m", "in")),
     default=None,
     help="For a cohort: the unit of values whose column and row name none [default: mm].",
+)
+@click.option(
+    "--report-png",
+    "report_png",
+    is_flag=False,
+    flag_value="",
+    default=None,
+    metavar="[FILE]",
+    help="Draw the report: template and twin, front and side, each measurement where it was taken, coloured by "
+    "residual, beside the table (needs the compare extra). One subject: FILE (default: OUT with .png); a cohort: "
+    "DIR/<subject>.png and DIR/contact-sheet.png.",
 )
 @click.option("--keep-going", is_flag=True, help="For a cohort: fit the readable rows when others cannot be read.")
 @batch.jobs_option
@@ -83,6 +95,7 @@ def command(
     units: str | None = None,
     keep_going: bool = False,
     jobs: int | None = None,
+    report_png: str | None = None,
 ) -> None:
     """Fit TEMPLATE to the sizes in MEASUREMENTS (a dqtool-measurements/1 YAML file), or every subject of a
     cohort (a CSV, TSV or XLSX table, one row per subject, or a YAML list) with --out-dir.
@@ -113,6 +126,7 @@ def command(
             keep_going=keep_going,
             jobs=jobs,
             output_format=output_format,
+            pictures=_cohort_pictures(report_png),
         )
     if output is None or out_dir is not None or units is not None or keep_going or jobs is not None:
         raise UsageError(
@@ -155,6 +169,12 @@ def command(
     if report_path:
         with atomic_output(report_path, inputs=(template, measurements, output)) as staged:
             staged.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    if report_png is not None:
+        from ..individualize.picture import draw_twin
+
+        picture = report_png or str(Path(output).with_suffix(".png"))
+        with atomic_output(picture, inputs=(template, measurements, output)) as staged:
+            draw_twin(staged, report, source, twin, profile)
     echo_warnings(result.warnings)
     if output_format == "json":
         echo_json(report)
@@ -166,6 +186,12 @@ def command(
         click.echo(f"dqtool: {output}: {len(misses)} measurement(s) outside tolerance: {names}", err=True)
         return 1
     return 0
+
+
+def _cohort_pictures(report_png: str | None) -> bool:
+    if report_png:
+        raise UsageError("for a cohort, --report-png takes no file: the pictures go to DIR/<subject>.png")
+    return report_png is not None
 
 
 def read_checked(measurements: str, profile, asset, allow_reason: str | None):

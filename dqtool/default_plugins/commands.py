@@ -18,6 +18,7 @@ COMMANDS = (
     "profiles",
     "measure",
     "individualize",
+    "report",
     "template",
     "compare",
     "uv",

@@ -42,6 +42,7 @@ class SubjectFit:
     twin: bytes
     report: dict[str, Any]
     writer_warnings: list[str] = field(default_factory=list)
+    picture: bytes | None = None  # the report's PNG (:mod:`.picture`), when asked for
 
     @property
     def passed(self) -> bool:
@@ -77,6 +78,7 @@ def fit_subject(
     allow_outside_reference: str | None = None,
     embed: bool = False,
     template: Asset | None = None,
+    picture: bool = False,
 ) -> SubjectFit:
     """One subject's twin (as bytes) and report.
 
@@ -88,6 +90,7 @@ def fit_subject(
         allow_outside_reference: the reason far-outside values are accepted (recorded in the report).
         embed: record the subject and targets in the twin.
         template: the template already read.
+        picture: also draw the report's PNG (matplotlib, the ``compare`` extra).
     """
     from ..io import files
 
@@ -112,7 +115,14 @@ def fit_subject(
         row=patient.row,
         output_sha256=hashlib.sha256(data).hexdigest(),
     )
-    return SubjectFit(patient.subject, data, report, warnings[already:])
+    png = None
+    if picture:
+        from .picture import draw_twin
+
+        buffer = io.BytesIO()
+        draw_twin(buffer, report, template, twin, profile)
+        png = buffer.getvalue()
+    return SubjectFit(patient.subject, data, report, warnings[already:], png)
 
 
 def summary_csv(reports: list[dict[str, Any]], failed: list[tuple[str, int | None, str]] = ()) -> str:

@@ -124,15 +124,34 @@ def hull_perimeter(points: np.ndarray) -> float:
     The hull's vertices are the points extreme in some direction; taken in the order of the directions they win,
     consecutive winners are consecutive hull vertices.
     """
+    hull = hull_vertices(points)
+    if len(hull) < 2:
+        return 0.0
+    return float(np.linalg.norm(hull - np.roll(hull, -1, axis=0), axis=1).sum())
+
+
+def hull_vertices(points: np.ndarray) -> np.ndarray:
+    """``(H, 2)`` float64: the convex hull's vertices of ``(P, 2)`` points, counter-clockwise (fewer than two
+    distinct points: those)."""
     points = np.unique(points, axis=0)
     if len(points) < 2:
-        return 0.0
+        return points
     angles = np.linspace(0.0, 2 * np.pi, HULL_DIRECTIONS, endpoint=False)
     directions = np.stack([np.cos(angles), np.sin(angles)])
     winners = np.argmax(points @ directions, axis=0)
     keep = winners != np.roll(winners, 1)
-    hull = points[winners[keep]] if keep.any() else points[winners[:1]]
-    return float(np.linalg.norm(hull - np.roll(hull, -1, axis=0), axis=1).sum())
+    return points[winners[keep]] if keep.any() else points[winners[:1]]
+
+
+def tape_loop(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """``(H, 3)`` float64: the girth's tape in world space, the hull round its loops (empty when the plane does
+    not cut the mesh)."""
+    section = cut(points, triangles, origin, normal)
+    if not section.count:
+        return np.zeros((0, 3))
+    chosen, _ = _tape_loops(section)
+    hull = hull_vertices(section.segments[chosen[section.component]].reshape(-1, 2))
+    return np.asarray(origin, dtype=np.float64) + hull @ plane_basis(normal)
 
 
 def girth(points: np.ndarray, triangles: np.ndarray, origin: np.ndarray, normal: np.ndarray) -> tuple[float, str]:
