@@ -174,7 +174,7 @@ def command(
 
         picture = report_png or str(Path(output).with_suffix(".png"))
         with atomic_output(picture, inputs=(template, measurements, output)) as staged:
-            draw_twin(staged, report, source, twin, profile)
+            draw_twin(staged, report, source, load_asset(output), profile)  # as written: what `dqtool report` reads
     echo_warnings(result.warnings)
     if output_format == "json":
         echo_json(report)

@@ -102,6 +102,7 @@ def fit_subject(
         staged = Path(folder) / f"twin{Path(output_name).suffix}"
         files.save(twin, staged)
         data = staged.read_bytes()
+        written = files.load(staged) if picture else None  # drawn as written, as `dqtool report` reads it
     report = build_report(
         template=template_path,
         measurements_file=patient.path,
@@ -120,7 +121,7 @@ def fit_subject(
         from .picture import draw_twin
 
         buffer = io.BytesIO()
-        draw_twin(buffer, report, template, twin, profile)
+        draw_twin(buffer, report, template, written, profile)
         png = buffer.getvalue()
     return SubjectFit(patient.subject, data, report, warnings[already:], png)
 
