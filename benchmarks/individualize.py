@@ -6,7 +6,8 @@ Run from the repository root::
     python -m benchmarks.individualize --no-write # print only
 
 Targets are the ANSUR II percentiles of every standard measurement the rig's profile defines (the 5th-percentile
-woman, the median woman and man, the 95th-percentile man), both sides alike.  Each fit is re-measured with
+woman, the median woman and man, the 95th-percentile man), both sides alike.  The clothed Mixamo fixture's thigh
+weights are smoothed across the crotch, so its two thigh girths interact and are solved together.  Each fit is re-measured with
 ``dqtool.individualize.measure`` and its worst residual per kind is compared with the tolerances of the report
 (lengths 0.5% or 1 mm, girths 2% or 3 mm, stature 1%).
 """
@@ -23,7 +24,7 @@ from dqtool.individualize.profiles import load_profile
 from dqtool.individualize.reference import percentile_targets
 from dqtool.individualize.report import tolerance_mm
 from dqtool.individualize.templates import TEMPLATES
-from fixtures.mixamo import mixamo_character
+from fixtures.mixamo import clothed_mixamo_character, mixamo_character
 
 from .results import write_section
 
@@ -35,6 +36,7 @@ KINDS = ("length", "extent", "girth", "height")
 def rigs() -> dict[str, tuple]:
     out = {name: (build(), load_profile(name)) for name, build in TEMPLATES.items()}
     out["mixamo fixture"] = (mixamo_character(), load_profile("mixamo"))
+    out["clothed mixamo fixture"] = (clothed_mixamo_character(), load_profile("mixamo"))
     return out
 
 
