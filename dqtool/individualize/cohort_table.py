@@ -38,12 +38,15 @@ from .measurements import (
     UNITS,
     MeasurementErrors,
     MeasurementFile,
+    MeasurementReader,
     Target,
-    _decode,
-    _did_you_mean,
-    _Reader,
+    compose_document,
+    decode_text,
+    did_you_mean,
+    group_by_name,
     is_identifying,
     reference_finding,
+    rounded_value,
     subject_looks_identifying,
 )
 from .plausibility import Given
@@ -108,9 +111,9 @@ def read_cohort(
     cohort = Cohort(path, hashlib.sha256(data).hexdigest())
     suffix = Path(path).suffix.lower()
     if suffix in YAML_SUFFIXES:
-        _read_yaml_list(cohort, _decode(data, path), known, allow_outside_reference)
+        _read_yaml_list(cohort, decode_text(data, path), known, allow_outside_reference)
     else:
-        rows = _xlsx_rows(data, path) if suffix == ".xlsx" else _text_rows(_decode(data, path), suffix)
+        rows = _xlsx_rows(data, path) if suffix == ".xlsx" else _text_rows(decode_text(data, path), suffix)
         _TableReader(cohort, known, units, allow_outside_reference).read(rows)
     return cohort
 
@@ -256,7 +259,7 @@ class _TableReader:
             )
             return None
         if sides is None:
-            self.problem(row, text, f"{name}: unknown measurement{_did_you_mean(name, tuple(self.known))}")
+            self.problem(row, text, f"{name}: unknown measurement{did_you_mean(name, tuple(self.known))}")
             return None
         if side != "both" and side not in sides:
             defined = "no sides" if sides == {"both"} else f"{', '.join(sorted(sides))}"
@@ -376,10 +379,9 @@ def _target_sides(side: str, sides: frozenset[str]) -> list[str]:
 
 
 def _read_yaml_list(cohort: Cohort, text: str, known, allow: str | None) -> None:
-    from .measurements import _compose
 
     try:
-        root = _compose(text, cohort.path)
+        root = compose_document(text, cohort.path)
     except MeasurementErrors as error:
         cohort.problems += error.lines()
         cohort.fatal = True
@@ -394,7 +396,7 @@ def _read_yaml_list(cohort: Cohort, text: str, known, allow: str | None) -> None
         if not isinstance(item, MappingNode):
             cohort.problems.append(f"{cohort.path}:{line}: each item is a measurement mapping (subject, measurements)")
             continue
-        reader = _Reader(cohort.path, known, allow, require_schema=False)
+        reader = MeasurementReader(cohort.path, known, allow, require_schema=False)
         result = reader.read(item)
         if reader.problems:
             cohort.problems += reader.sorted_problems()
@@ -440,9 +442,8 @@ def dump_cohort(rows: list[tuple[str, list[Target]]], units: str = "mm", delimit
     """A cohort table's text: a ``subject`` and a ``units`` column, then one column per measurement and side
     (``NAME`` for an unsided one, ``NAME.left``/``NAME.right``), values to 0.1 mm in ``units`` (``dqtool measure
     --format csv``)."""
-    from .measurements import _group_by_name, _rounded
 
-    grouped = [(subject, _group_by_name(targets)) for subject, targets in rows]
+    grouped = [(subject, group_by_name(targets)) for subject, targets in rows]
     columns: list[tuple[str, str]] = []
     for _, by_name in grouped:
         for name, sides in by_name.items():
@@ -454,7 +455,7 @@ def dump_cohort(rows: list[tuple[str, list[Target]]], units: str = "mm", delimit
     writer.writerow(["subject", "units", *(name if side == "both" else f"{name}.{side}" for name, side in columns)])
     for subject, by_name in grouped:
         values = [by_name.get(name, {}).get(side) for name, side in columns]
-        writer.writerow([subject, units, *("" if v is None else _rounded(v, units) for v in values)])
+        writer.writerow([subject, units, *("" if v is None else rounded_value(v, units) for v in values)])
     return out.getvalue()
 
 

@@ -205,7 +205,7 @@ def read_measurements(
     """
     path = os.fspath(path)
     data = _read_bytes(path)
-    text = _decode(data, path)
+    text = decode_text(data, path)
     return _parse(text, path, hashlib.sha256(data).hexdigest(), known, allow_outside_reference)
 
 
@@ -237,7 +237,7 @@ def peek_measurement_names(path) -> list[str]:
 
 def _peek(path, top_level_key: str) -> Node | None:
     try:
-        text = _decode(_read_bytes(os.fspath(path)), os.fspath(path))
+        text = decode_text(_read_bytes(os.fspath(path)), os.fspath(path))
         root = None if too_deep(text) else yaml.compose(text, Loader=yaml.SafeLoader)
     except (MeasurementErrors, yaml.YAMLError, RecursionError):
         return None
@@ -263,7 +263,7 @@ def _read_bytes(path: str) -> bytes:
         ) from None
 
 
-def _decode(data: bytes, path: str) -> str:
+def decode_text(data: bytes, path: str) -> str:
     if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
         raise MeasurementErrors([f"{path}: the file is UTF-16 text; save it as UTF-8"], path)
     try:
@@ -276,8 +276,8 @@ def _decode(data: bytes, path: str) -> str:
 
 
 def _parse(text: str, path: str, sha256: str, known, allow_outside_reference) -> MeasurementFile:
-    root = _compose(text, path)
-    reader = _Reader(path, STANDARD_SIDES if known is None else known, allow_outside_reference)
+    root = compose_document(text, path)
+    reader = MeasurementReader(path, STANDARD_SIDES if known is None else known, allow_outside_reference)
     result = reader.read(root)
     if reader.problems:
         raise MeasurementErrors(reader.sorted_problems(), path, reader.warnings)
@@ -287,7 +287,7 @@ def _parse(text: str, path: str, sha256: str, known, allow_outside_reference) ->
     return MeasurementFile(path, sha256, subject, units, profile, targets, reader.warnings + warnings, suppressions)
 
 
-def _compose(text: str, path: str) -> Node:
+def compose_document(text: str, path: str) -> Node:
     if too_deep(text):
         raise MeasurementErrors([f"{path}: not a measurement file: nested deeper than {MAX_DEPTH} levels"], path)
     try:
@@ -323,7 +323,7 @@ class _Value:
     line: int
 
 
-class _Reader:
+class MeasurementReader:
     """Walks a composed YAML document, collecting problems and warnings."""
 
     def __init__(
@@ -427,7 +427,7 @@ class _Reader:
                 continue
             seen.add(key.value)
             if valid is not None and key.value not in valid:
-                self.problem(key, f"{_key(key)}: unknown {what}{_did_you_mean(key.value, valid)}")
+                self.problem(key, f"{_key(key)}: unknown {what}{did_you_mean(key.value, valid)}")
                 continue
             found[key.value] = (key, value)
         return found
@@ -566,7 +566,7 @@ class _Reader:
                 f"{', '.join(self.known) or 'nothing'})",
             )
         else:
-            self.problem(node, f"{name}: unknown measurement{_did_you_mean(name, tuple(self.known))}")
+            self.problem(node, f"{name}: unknown measurement{did_you_mean(name, tuple(self.known))}")
 
     def target_sides(self, name: str, side: str, sides: frozenset[str], line: int) -> list[str]:
         if side == "both":
@@ -751,7 +751,7 @@ def dump_measurements(
     """
     if units not in UNITS:
         raise UsageError(f"units {units!r} is not known (use one of {', '.join(UNITS)})")
-    by_name = _group_by_name(values)
+    by_name = group_by_name(values)
     lines = [
         "# dqtool measurement file: values in " + units + "; a bare number means both sides.",
         f"schema: {SCHEMA}",
@@ -767,7 +767,7 @@ def dump_measurements(
     return "\n".join(lines) + "\n"
 
 
-def _group_by_name(values: list[Target]) -> dict[str, dict[str, float]]:
+def group_by_name(values: list[Target]) -> dict[str, dict[str, float]]:
     by_name: dict[str, dict[str, float]] = {}
     for target in values:
         sides = by_name.setdefault(target.name, {})
@@ -782,7 +782,7 @@ def _group_by_name(values: list[Target]) -> dict[str, dict[str, float]]:
 
 
 def _dumped_value(sides: dict[str, float], units: str) -> str:
-    shown = {side: _rounded(value_mm, units) for side, value_mm in sides.items()}
+    shown = {side: rounded_value(value_mm, units) for side, value_mm in sides.items()}
     if "both" in shown:
         return shown["both"]
     if shown.keys() == {"left", "right"} and shown["left"] == shown["right"]:
@@ -790,7 +790,7 @@ def _dumped_value(sides: dict[str, float], units: str) -> str:
     return "{" + ", ".join(f"{side}: {shown[side]}" for side in ("left", "right") if side in shown) + "}"
 
 
-def _rounded(value_mm: float, units: str) -> str:
+def rounded_value(value_mm: float, units: str) -> str:
     """The value in ``units`` to 0.1 mm (mm: 1 decimal, cm: 2, m: 4, in: 3), shortest form."""
     decimals = math.ceil(-math.log10(0.1 / UNITS[units]) - 1e-9)
     return repr(round(value_mm / UNITS[units], decimals))
@@ -845,7 +845,7 @@ def _short_tag(tag: str) -> str:
     return "!!" + tag[len("tag:yaml.org,2002:") :] if tag.startswith("tag:yaml.org,2002:") else tag
 
 
-def _did_you_mean(name: str, valid) -> str:
+def did_you_mean(name: str, valid) -> str:
     close = difflib.get_close_matches(name.lower(), list(valid), n=1, cutoff=0.6)
     return f"; did you mean {close[0]}?" if close else f" (known: {', '.join(valid)})"
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass
 
-from .reference import _TABLE, PERCENTILES, SEXES
+from .reference import PERCENTILES, SEXES, load_reference_table
 
 ORDERINGS = (
     ("wrist_girth", "forearm_girth"),
@@ -36,9 +36,10 @@ SEGMENTS = ("upper_arm_length", "forearm_length", "hand_length", "thigh_length",
 
 
 def _stature_ratios() -> dict[str, tuple[float, float]]:
+    table = load_reference_table()
     out = {}
     for name in SEGMENTS:
-        ratios = [_TABLE[name][s][p] / _TABLE["stature"][s][p] for s in SEXES for p in PERCENTILES]
+        ratios = [table[name][s][p] / table["stature"][s][p] for s in SEXES for p in PERCENTILES]
         out[name] = (min(ratios) * (1 - STATURE_MARGIN), max(ratios) * (1 + STATURE_MARGIN))
     return out
 

@@ -91,6 +91,9 @@ class CoupledSecant:
             if not allowed.any():
                 self.jacobian[i] = self.initial[i]  # nothing it follows moved: back to the first estimate
                 continue
+            if allowed.sum() == 1 and allowed[i]:  # its own factor alone: the secant slope, computed as such
+                self.jacobian[i, i] = dm[i] / dx[i] - (self.jacobian[i] @ dx - self.jacobian[i, i] * dx[i]) / dx[i]
+                continue
             scale = float(dx[allowed] @ dx[allowed])
             self.jacobian[i, allowed] += (dm[i] - self.jacobian[i] @ dx) * dx[allowed] / scale
         diagonal = np.clip(np.diag(self.jacobian), *SLOPES)
@@ -122,8 +125,8 @@ def _groups(links: np.ndarray) -> list[np.ndarray]:
 
 def coupled_start(shares: np.ndarray, unknowns: int, threshold: float) -> tuple[np.ndarray, np.ndarray]:
     """``(initial, pattern)`` for ``unknowns`` factors whose first ``G`` are the girths with coupling ``shares``
-    ``(G, G)``: each girth row the shares normalised to sum 1 (the identity where its loop follows no girth), the
-    identity elsewhere; the pattern the shares above ``threshold``."""
+    ``(G, G)``: a coupled girth's row its shares normalised to sum 1, every other row the identity (the first
+    round assumes a value follows its own factor one to one); the pattern the shares above ``threshold``."""
     initial = np.eye(unknowns)
     pattern = np.eye(unknowns, dtype=bool)
     count = len(shares)
@@ -133,6 +136,8 @@ def coupled_start(shares: np.ndarray, unknowns: int, threshold: float) -> tuple[
     usable = totals > 0.05
     block = np.where(usable[:, None], shares / np.where(usable, totals, 1.0)[:, None], np.eye(count))
     links = (block > threshold) | np.eye(count, dtype=bool)
+    alone = links.sum(axis=1) == 1
+    block[alone] = np.eye(count)[alone]  # a loop that follows its own girth only: one to one, as any factor
     initial[:count, :count] = np.where(links, block, 0.0)
     initial[np.arange(count), np.arange(count)] = np.clip(np.diag(initial)[:count], *SLOPES)
     pattern[:count, :count] = links
