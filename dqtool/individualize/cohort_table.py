@@ -216,7 +216,7 @@ class _TableReader:
         seen: dict[tuple[str, str], str] = {}
         for index, raw in enumerate(header):
             text = raw.strip()
-            where = text or str(index + 1)
+            where = (text if text.isprintable() else repr(text)) or str(index + 1)
             if not text:
                 self.problem(row, where, "a column without a header")
                 continue
@@ -230,7 +230,7 @@ class _TableReader:
                     self.problem(row, where, "duplicate column")
                 specials[text] = index
                 continue
-            column = self.measurement_column(row, text)
+            column = self.measurement_column(row, text, where)
             if column is None:
                 continue
             for side in ("left", "right", "both"):
@@ -246,10 +246,10 @@ class _TableReader:
             self.cohort.problems.append(f"{self.cohort.path}:{row}: no measurement column")
         return specials, columns
 
-    def measurement_column(self, row: int, text: str) -> _Column | None:
+    def measurement_column(self, row: int, text: str, where: str) -> _Column | None:
         match = HEADER.fullmatch(text)
         if match is None:
-            self.problem(row, text, "not a measurement column (NAME, NAME.left, NAME.right, optionally [UNIT])")
+            self.problem(row, where, "not a measurement column (NAME, NAME.left, NAME.right, optionally [UNIT])")
             return None
         name, side, unit = match[1], match[2] or "both", match[3]
         sides = self.known.get(name)
