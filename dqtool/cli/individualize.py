@@ -104,11 +104,10 @@ def command(
     segment; the twin is re-measured and the report says how close each measurement came.  Exit code 1 when a
     measurement misses its tolerance (lengths 0.5% or 1 mm, girths 2% or 3 mm, stature 1%).
     """
+    from ..individualize.cohort import fit_twin
     from ..individualize.cohort_table import is_cohort_file
-    from ..individualize.fit import Request, individualize
     from ..individualize.measurements import peek_profile
     from ..individualize.report import build_report, missed
-    from ..individualize.report import embed_measurements as embed
 
     if allow_reason is not None and not allow_reason.strip():
         raise InputError("--allow-outside-reference needs a reason")
@@ -137,18 +136,7 @@ def command(
     patient = read_checked(measurements, profile, source, allow_reason)
     announce_detection(profile, detected)  # after the file's checks: a refusal stays one line
     echo_warnings(patient.warnings)
-    requests = [Request(t.name, t.side, t.value_mm) for t in patient.targets]
-    twin, result = individualize(source, profile, requests)
-    if embed_measurements:
-        embed(
-            twin,
-            {
-                "subject": patient.subject,
-                "profile": profile.name,
-                "units": "mm",
-                "targets": [{"name": t.name, "side": t.side, "value": t.value_mm} for t in patient.targets],
-            },
-        )
+    twin, result = fit_twin(source, profile, patient, embed_measurements)
     if unwrap:
         from .uv import echo_report, unwrap_with_progress
 

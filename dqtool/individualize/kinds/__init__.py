@@ -51,7 +51,13 @@ class Kind:
         if not isinstance(spec.get("from"), str) or not isinstance(spec.get("to"), str):
             problems.append(f"{where}: a {self.name} needs 'from' and 'to' joint names")
             return None
-        return Site(side, spec["from"], spec["to"])
+        options = self.site_options(where, spec, problems)
+        return None if options is None else Site(side, spec["from"], spec["to"], **options)
+
+    def site_options(self, where: str, spec: dict[str, Any], problems: list[str]) -> dict[str, Any] | None:
+        """The kind's own keys of a site as :class:`~dqtool.individualize.profiles.Site` fields (``at``,
+        ``horizontal``), or None with a problem line appended."""
+        return {}
 
     def measure(self, geometry: RestGeometry, site: Site) -> tuple[float, str]:
         """``(value_mm, note)`` of one side on a rig's rest-pose geometry."""

@@ -19,15 +19,12 @@ class Extent(Kind):
         "`from` or below it"
     )
 
-    def parse_site(self, where, side, spec, problems):
-        site = super().parse_site(where, side, spec, problems)
-        if site is None:
-            return None
+    def site_options(self, where, spec, problems):
         horizontal = spec.get("horizontal", False)
         if not isinstance(horizontal, bool):
             problems.append(f"{where}: 'horizontal' is true or false")
             return None
-        return site.__class__(side, site.start, site.end, None, horizontal)
+        return {"horizontal": horizontal}
 
     def site_key_schemas(self):
         return {

@@ -20,15 +20,12 @@ class Girth(Kind):
         "in the plane perpendicular to the bone at `at`"
     )
 
-    def parse_site(self, where, side, spec, problems):
-        site = super().parse_site(where, side, spec, problems)
-        if site is None:
-            return None
+    def site_options(self, where, spec, problems):
         at = spec.get("at")
         if isinstance(at, bool) or not isinstance(at, (int, float)) or not 0.0 <= float(at) <= 1.0:
             problems.append(f"{where}: a girth needs 'at', a fraction from 0 to 1 along the bone")
             return None
-        return site.__class__(side, site.start, site.end, float(at))
+        return {"at": float(at)}
 
     def site_key_schemas(self):
         return {**super().site_key_schemas(), "at": {"$ref": "#/$defs/fraction"}}
