@@ -56,9 +56,11 @@ def test_the_clothed_thighs_are_coupled_and_the_plain_ones_are_not(clothed):
             assert off.max() < coupling.COUPLED
 
 
-def test_a_large_subject_on_the_clothed_character_meets_every_girth(clothed):
+@pytest.mark.parametrize("prefix", ["mixamorig:", ""])  # as Mixamo exports and as Ready Player Me names joints
+def test_a_large_subject_on_the_clothed_character_meets_every_girth(prefix, clothed):
     requests = large_subject(774, 762)
-    twin, result = individualize(clothed, MIXAMO, requests)
+    asset = clothed if prefix else clothed_mixamo_character(prefix=prefix)
+    twin, result = individualize(asset, MIXAMO, requests)
     assert misses(twin, requests) == []
     assert result.rounds < 15 and not [w for w in result.warnings if "tape loop" in w]
 

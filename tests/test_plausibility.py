@@ -3,6 +3,8 @@ and suppressions with a reason."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from dqtool.individualize.measurements import MeasurementErrors, parse_measurements
@@ -104,3 +106,29 @@ def test_check_ids_are_documented():
     ):
         assert check in check_ids() and check in docs
     assert "sides:NAME" in docs and "stature:NAME" in docs
+
+
+def test_a_suppression_goes_into_the_report_of_a_single_run(run_cli, tmp_path):
+    from dqtool.individualize.templates import TEMPLATES
+    from dqtool.io.files import save
+
+    save(TEMPLATES["arm"](), tmp_path / "arm.glb")
+    (tmp_path / "p.yaml").write_text(
+        HEADER + "measurements: {forearm_girth: 240, wrist_girth: 250}\n"
+        "suppress: {wrist_girth<forearm_girth: lymphoedema of the left hand}\n"
+    )
+    code, _, err = run_cli(
+        "individualize",
+        tmp_path / "arm.glb",
+        tmp_path / "p.yaml",
+        "-o",
+        tmp_path / "t.glb",
+        "--report",
+        tmp_path / "r.json",
+    )
+    assert code in (0, 1), err
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert not [w for w in report["warnings"] if "not smaller than" in w] and "not smaller than" not in err
+    (record,) = report["suppressed_checks"]
+    assert record["check"] == "wrist_girth<forearm_girth" and record["reason"] == "lymphoedema of the left hand"
+    assert "wrist_girth (left) 250.0 mm (line 2)" in record["suppressed"][0]
