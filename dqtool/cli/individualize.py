@@ -111,6 +111,10 @@ def command(
 
     if allow_reason is not None and not allow_reason.strip():
         raise InputError("--allow-outside-reference needs a reason")
+    if report_png is not None:
+        from ..individualize.picture import require_matplotlib
+
+        require_matplotlib("--report-png")
     if is_cohort_file(measurements):
         if out_dir is None or output or report_path or unwrap:
             raise UsageError(f"{measurements} is a cohort: give --out-dir DIR (not -o, --report or --unwrap)")

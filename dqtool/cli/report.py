@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from ..errors import InputError
+from ..errors import InputError, UsageError
 from ..io.files import atomic_output
 from .common import load_asset
 
@@ -34,20 +34,23 @@ def command(report_path: str, output: str, template_path: str | None, twin_path:
     """Draw REPORT (``individualize --report``): template and twin, front and side, every measurement where it was
     taken, coloured by residual, beside the table of targets, achieved values and tolerances (needs the compare
     extra: matplotlib)."""
-    from ..individualize.picture import draw_twin
+    from ..individualize.picture import draw_twin, require_matplotlib
     from ..individualize.profiles import load_profile
 
+    require_matplotlib("dqtool report")
+    if Path(output).suffix.lower() != ".png":
+        raise UsageError("the picture is a PNG: give -o FILE.png", output)
     report = read_report(report_path)
     template_path = template_path or report["template"]["path"]
     twin_path = twin_path or (report.get("output") or {}).get("path")
     if not twin_path:
         raise InputError("the report names no twin; pass --twin", report_path)
     profile = report["profile"]
-    name = profile_name or (profile["name"] if profile.get("source") == "built-in" else profile.get("source"))
+    name = profile_name or (profile.get("name") if profile.get("source") == "built-in" else profile.get("source"))
+    if not name:
+        raise InputError("the report names no profile; pass --profile", report_path)
     draw = load_profile(name)
     template, twin = load_asset(template_path), load_asset(twin_path)
-    if Path(output).suffix.lower() != ".png":
-        raise InputError("the picture is a PNG: give -o FILE.png", output)
     with atomic_output(output, inputs=(report_path, template_path, twin_path)) as staged:
         draw_twin(staged, report, template, twin, draw)
     click.echo(output)

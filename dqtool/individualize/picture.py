@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import UsageError
 from .measure import RestGeometry
 from .sections import tape_loop
 
@@ -29,6 +30,20 @@ PANEL = 2.6  # inches per view
 TABLE = 5.2  # inches for the table
 HEIGHT = 6.2
 THUMB = 1.8  # inches per view in a contact-sheet cell
+
+
+def require_matplotlib(what: str) -> None:
+    """Raise before any work is done when the pictures cannot be drawn.
+
+    Raises:
+        UsageError: matplotlib (the ``compare`` extra) is not installed.
+    """
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError as error:
+        raise UsageError(
+            f"{what} draws with matplotlib, which is missing ({error}): pip install 'dqtool[compare]'"
+        ) from None
 
 
 def colour(row: dict[str, Any]) -> str:
