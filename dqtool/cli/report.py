@@ -68,7 +68,15 @@ def read_report(path: str) -> dict:
         raise InputError(f"cannot read the report: {error}", path) from None
     except json.JSONDecodeError as error:
         raise InputError(f"not a JSON report: {error.msg} (line {error.lineno})", path) from None
-    needed = ("template", "profile", "measurements", "fit")
-    if not isinstance(report, dict) or report.get("tool") != "dqtool" or any(k not in report for k in needed):
+    needed = {"template": dict, "profile": dict, "measurements": list, "fit": dict}
+    if (
+        not isinstance(report, dict)
+        or report.get("tool") != "dqtool"
+        or not all(isinstance(report.get(k), kind) for k, kind in needed.items())
+        or not all(isinstance(row, dict) and _ROW_KEYS <= set(row) for row in report["measurements"])
+    ):
         raise InputError(f"not a dqtool individualize report (it needs {', '.join(needed)})", path)
     return report
+
+
+_ROW_KEYS = {"name", "side", "kind", "target", "achieved", "residual", "tolerance", "within_tolerance"}
