@@ -45,6 +45,8 @@ import yaml
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 from ..errors import InputErrors, UsageError
+from . import plausibility
+from .plausibility import Given
 from .reference import FAR_ABOVE, FAR_BELOW, REFERENCE, Range
 from .yaml_depth import MAX_DEPTH, too_deep
 
@@ -72,7 +74,7 @@ STANDARD_SIDES: dict[str, frozenset[str]] = {
     for name in STANDARD_NAMES
 }
 SCHEMA = "dqtool-measurements/1"
-TOP_LEVEL_KEYS = ("schema", "subject", "units", "profile", "measurements")
+TOP_LEVEL_KEYS = ("schema", "subject", "units", "profile", "measurements", "suppress")
 VALUE_KEYS = ("left", "right", "value", "units")
 MAX_FILE_BYTES = 1 << 20
 
@@ -167,6 +169,8 @@ class MeasurementFile:
     profile: str | None  # as written (a built-in name or a path); None: detect
     targets: list[Target]
     warnings: list[str] = field(default_factory=list)  # one line each, "FILE:LINE: ..."
+    suppressions: list[dict] = field(default_factory=list)  # plausibility checks suppressed: check, reason, ...
+    row: int | None = None  # a cohort's row (its line in a YAML list)
 
 
 class MeasurementErrors(InputErrors):
@@ -201,7 +205,7 @@ def read_measurements(
     """
     path = os.fspath(path)
     data = _read_bytes(path)
-    text = _decode(data, path)
+    text = decode_text(data, path)
     return _parse(text, path, hashlib.sha256(data).hexdigest(), known, allow_outside_reference)
 
 
@@ -233,7 +237,7 @@ def peek_measurement_names(path) -> list[str]:
 
 def _peek(path, top_level_key: str) -> Node | None:
     try:
-        text = _decode(_read_bytes(os.fspath(path)), os.fspath(path))
+        text = decode_text(_read_bytes(os.fspath(path)), os.fspath(path))
         root = None if too_deep(text) else yaml.compose(text, Loader=yaml.SafeLoader)
     except (MeasurementErrors, yaml.YAMLError, RecursionError):
         return None
@@ -259,7 +263,7 @@ def _read_bytes(path: str) -> bytes:
         ) from None
 
 
-def _decode(data: bytes, path: str) -> str:
+def decode_text(data: bytes, path: str) -> str:
     if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
         raise MeasurementErrors([f"{path}: the file is UTF-16 text; save it as UTF-8"], path)
     try:
@@ -272,16 +276,18 @@ def _decode(data: bytes, path: str) -> str:
 
 
 def _parse(text: str, path: str, sha256: str, known, allow_outside_reference) -> MeasurementFile:
-    root = _compose(text, path)
-    reader = _Reader(path, STANDARD_SIDES if known is None else known, allow_outside_reference)
+    root = compose_document(text, path)
+    reader = MeasurementReader(path, STANDARD_SIDES if known is None else known, allow_outside_reference)
     result = reader.read(root)
     if reader.problems:
         raise MeasurementErrors(reader.sorted_problems(), path, reader.warnings)
-    subject, units, profile, targets = result
-    return MeasurementFile(path, sha256, subject, units, profile, targets, reader.warnings)
+    subject, units, profile, targets, suppress = result
+    given = {(t.name, t.side): Given(t.value_mm, f"line {t.line}", f"{path}:{t.line}") for t in targets}
+    warnings, suppressions = plausibility.checked(given, suppress)
+    return MeasurementFile(path, sha256, subject, units, profile, targets, reader.warnings + warnings, suppressions)
 
 
-def _compose(text: str, path: str) -> Node:
+def compose_document(text: str, path: str) -> Node:
     if too_deep(text):
         raise MeasurementErrors([f"{path}: not a measurement file: nested deeper than {MAX_DEPTH} levels"], path)
     try:
@@ -317,11 +323,18 @@ class _Value:
     line: int
 
 
-class _Reader:
+class MeasurementReader:
     """Walks a composed YAML document, collecting problems and warnings."""
 
-    def __init__(self, path: str, known: dict[str, frozenset[str]], allow_outside_reference: str | None):
+    def __init__(
+        self,
+        path: str,
+        known: dict[str, frozenset[str]],
+        allow_outside_reference: str | None,
+        require_schema: bool = True,
+    ):
         self.path = path
+        self.require_schema = require_schema  # False: an item of a cohort's YAML list, where schema is optional
         self.known = {name: frozenset(sides) for name, sides in known.items()}
         self.allow = allow_outside_reference
         self.problems: list[tuple[int, str]] = []
@@ -358,7 +371,7 @@ class _Reader:
         subject = self.subject(entries.get("subject"))
         profile = self.profile(entries.get("profile"))
         targets = self.measurements(root, entries.get("measurements"), units)
-        return subject, units or "mm", profile, targets
+        return subject, units or "mm", profile, targets, self.suppress(entries.get("suppress"))
 
     def check_every_node(self, root: Node) -> None:
         """Tags, duplicate keys, non-text keys and identifying keys, anywhere in the document (each node once)."""
@@ -414,12 +427,14 @@ class _Reader:
                 continue
             seen.add(key.value)
             if valid is not None and key.value not in valid:
-                self.problem(key, f"{_key(key)}: unknown {what}{_did_you_mean(key.value, valid)}")
+                self.problem(key, f"{_key(key)}: unknown {what}{did_you_mean(key.value, valid)}")
                 continue
             found[key.value] = (key, value)
         return found
 
     def schema_is_supported(self, root: MappingNode, entries) -> bool:
+        if "schema" not in entries and not self.require_schema:
+            return True
         if "schema" not in entries:
             self.problem(root, f"schema: missing (start the file with 'schema: {SCHEMA}')")
             return True  # probably just forgotten: check the rest as version 1
@@ -474,6 +489,25 @@ class _Reader:
             self.problem(node, "subject: empty (leave it out or give a pseudonymous code such as P-0042)")
             return None
         return node.value
+
+    def suppress(self, entry) -> dict[str, str]:
+        """``suppress: {CHECK: REASON}``: plausibility checks left out for this subject, each with its reason."""
+        if entry is None or id(entry[1]) in self.refused:
+            return {}
+        _, node = entry
+        if not isinstance(node, MappingNode):
+            self.problem(node, "suppress: expected a mapping of plausibility check ids to reasons")
+            return {}
+        out = {}
+        for check, (key, value) in self.entries(node, None, "check").items():
+            problem = plausibility.unknown_suppression(check)
+            if problem:
+                self.problem(key, f"suppress: {problem}")
+            elif not _is_text(value) or not value.value.strip():
+                self.problem(value, f"suppress: {check}: give the reason (a limb difference, an amputation ...)")
+            else:
+                out[check] = value.value.strip()
+        return out
 
     def profile(self, entry) -> str | None:
         if entry is None:
@@ -532,7 +566,7 @@ class _Reader:
                 f"{', '.join(self.known) or 'nothing'})",
             )
         else:
-            self.problem(node, f"{name}: unknown measurement{_did_you_mean(name, tuple(self.known))}")
+            self.problem(node, f"{name}: unknown measurement{did_you_mean(name, tuple(self.known))}")
 
     def target_sides(self, name: str, side: str, sides: frozenset[str], line: int) -> list[str]:
         if side == "both":
@@ -599,42 +633,53 @@ class _Reader:
     # -- reference ranges and unit slips
 
     def check_reference(self, value: _Value, value_mm: float, reference: Range) -> None:
-        if reference.contains(value_mm):
-            return
-        written = f"{value.label} {value.raw} {value.unit}"
-        slip = _unit_slip(value, reference)
-        hint = f"did you mean {slip}? " if slip else ""
-        where = "below" if value_mm < reference.low_mm else "above"
-        far = reference.is_far_outside(value_mm)
-        in_mm = "" if value.unit == "mm" else f" = {_mm(value_mm)} mm"
-        range_text = f"the adult reference range {_mm(reference.low_mm)}-{_mm(reference.high_mm)} mm"
-        if not far:
-            self.warn(value.line, f"{written}{in_mm} is {where} {range_text}" + (f" ({hint.strip()})" if slip else ""))
-        elif self.allow is not None:
-            self.warn(
-                value.line,
-                f"{written}{in_mm} is far {where} {range_text}"
-                + (f" ({hint.strip()})" if slip else "")
-                + f"; allowed: {self.allow}",
-            )
-        elif slip:
-            self.problem(
-                value.line, f"{written}: did you mean {slip}? ({_mm(value_mm)} mm is far {where} {range_text})"
-            )
-        else:
-            limit = f"below {FAR_BELOW:g}x its low end" if where == "below" else f"above {FAR_ABOVE:g}x its high end"
-            self.problem(
-                value.line,
-                f"{written}{in_mm} is far {where} {range_text} ({limit}); if it is right, "
-                "pass --allow-outside-reference REASON",
-            )
+        problem, warning = reference_finding(value.label, value.raw, value.unit, value_mm, reference, self.allow)
+        if problem:
+            self.problem(value.line, problem)
+        if warning:
+            self.warn(value.line, warning)
 
 
-def _unit_slip(value: _Value, reference: Range) -> str | None:
+def reference_finding(
+    label: str, raw: str, unit: str, value_mm: float, reference: Range, allow: str | None
+) -> tuple[str | None, str | None]:
+    """``(problem, warning)`` for a value against its adult reference range (either or both None): a warning
+    outside the range, naming the percentile it sits at for each sex; a problem far outside it unless ``allow``
+    gives the reason, or when another unit would put it inside (a probable slip)."""
+    if reference.contains(value_mm):
+        return None, None
+    written = f"{label} {raw} {unit}"
+    slip = _unit_slip(float(raw), unit, reference)
+    hint = f"did you mean {slip}? " if slip else ""
+    where = "below" if value_mm < reference.low_mm else "above"
+    far = reference.is_far_outside(value_mm)
+    in_mm = "" if unit == "mm" else f" = {_mm(value_mm)} mm"
+    range_text = f"the adult reference range {_mm(reference.low_mm)}-{_mm(reference.high_mm)} mm"
+    percentiles = reference.percentile_text(value_mm)
+    if not far:
+        return None, f"{written}{in_mm} is {where} {range_text} ({percentiles})" + (
+            f" ({hint.strip()})" if slip else ""
+        )
+    if allow is not None:
+        return None, (
+            f"{written}{in_mm} is far {where} {range_text} ({percentiles})"
+            + (f" ({hint.strip()})" if slip else "")
+            + f"; allowed: {allow}"
+        )
+    if slip:
+        return f"{written}: did you mean {slip}? ({_mm(value_mm)} mm is far {where} {range_text})", None
+    limit = f"below {FAR_BELOW:g}x its low end" if where == "below" else f"above {FAR_ABOVE:g}x its high end"
+    return (
+        f"{written}{in_mm} is far {where} {range_text} ({limit}); if it is right, pass --allow-outside-reference REASON",
+        None,
+    )
+
+
+def _unit_slip(number: float, unit: str, reference: Range) -> str | None:
     """The unit in which the number would be inside the reference range (nearest the median), or None."""
     median = math.sqrt(reference.median_male_mm * reference.median_female_mm)
-    fits = [u for u in UNITS if u != value.unit and reference.contains(value.number * UNITS[u])]
-    return min(fits, key=lambda u: abs(math.log(value.number * UNITS[u] / median)), default=None)
+    fits = [u for u in UNITS if u != unit and reference.contains(number * UNITS[u])]
+    return min(fits, key=lambda u: abs(math.log(number * UNITS[u] / median)), default=None)
 
 
 def _not_a_positive_number(node: Node) -> str | None:
@@ -706,7 +751,7 @@ def dump_measurements(
     """
     if units not in UNITS:
         raise UsageError(f"units {units!r} is not known (use one of {', '.join(UNITS)})")
-    by_name = _group_by_name(values)
+    by_name = group_by_name(values)
     lines = [
         "# dqtool measurement file: values in " + units + "; a bare number means both sides.",
         f"schema: {SCHEMA}",
@@ -722,7 +767,7 @@ def dump_measurements(
     return "\n".join(lines) + "\n"
 
 
-def _group_by_name(values: list[Target]) -> dict[str, dict[str, float]]:
+def group_by_name(values: list[Target]) -> dict[str, dict[str, float]]:
     by_name: dict[str, dict[str, float]] = {}
     for target in values:
         sides = by_name.setdefault(target.name, {})
@@ -737,7 +782,7 @@ def _group_by_name(values: list[Target]) -> dict[str, dict[str, float]]:
 
 
 def _dumped_value(sides: dict[str, float], units: str) -> str:
-    shown = {side: _rounded(value_mm, units) for side, value_mm in sides.items()}
+    shown = {side: rounded_value(value_mm, units) for side, value_mm in sides.items()}
     if "both" in shown:
         return shown["both"]
     if shown.keys() == {"left", "right"} and shown["left"] == shown["right"]:
@@ -745,7 +790,7 @@ def _dumped_value(sides: dict[str, float], units: str) -> str:
     return "{" + ", ".join(f"{side}: {shown[side]}" for side in ("left", "right") if side in shown) + "}"
 
 
-def _rounded(value_mm: float, units: str) -> str:
+def rounded_value(value_mm: float, units: str) -> str:
     """The value in ``units`` to 0.1 mm (mm: 1 decimal, cm: 2, m: 4, in: 3), shortest form."""
     decimals = math.ceil(-math.log10(0.1 / UNITS[units]) - 1e-9)
     return repr(round(value_mm / UNITS[units], decimals))
@@ -800,7 +845,7 @@ def _short_tag(tag: str) -> str:
     return "!!" + tag[len("tag:yaml.org,2002:") :] if tag.startswith("tag:yaml.org,2002:") else tag
 
 
-def _did_you_mean(name: str, valid) -> str:
+def did_you_mean(name: str, valid) -> str:
     close = difflib.get_close_matches(name.lower(), list(valid), n=1, cutoff=0.6)
     return f"; did you mean {close[0]}?" if close else f" (known: {', '.join(valid)})"
 
