@@ -129,8 +129,8 @@ def hard_weights(asset: Asset) -> Asset:
 
 def far_top_joint(asset: Asset) -> Asset:
     """Blended vertices get the joint whose bone is farthest from them as their top joint (weights swapped)."""
-    from dqtool.rig.builtin_rules import bone_distances
     from dqtool.rig.rules import SkinnedPrimitive, ValidationContext
+    from dqtool.rig.rules.bones import bone_distances
 
     out = copy.deepcopy(asset)
     instance, primitive = _first_skinned(out)

@@ -185,10 +185,10 @@ def test_a_skeleton_root_deep_in_a_long_chain_is_checked_for_every_joint():
 
 
 def test_nearest_bone_rules_refuse_past_their_ceiling_in_one_finding(monkeypatch):
-    from dqtool.rig import builtin_rules
+    from dqtool.rig.rules import bones
     from dqtool.rig.validate import validate
 
-    monkeypatch.setattr(builtin_rules, "MAX_BONE_PAIRS", 1000)
+    monkeypatch.setattr(bones, "MAX_BONE_PAIRS", 1000)
     findings = validate(big.star_asset(200), select="DQ005,DQ010").findings
     assert [f.code for f in findings] == ["DQ005", "DQ010"]
     for finding in findings:
@@ -200,8 +200,8 @@ def test_nearest_bone_rules_refuse_past_their_ceiling_in_one_finding(monkeypatch
 
 
 def test_nearest_bones_match_the_whole_distance_table():
-    from dqtool.rig.builtin_rules import _top_joints, bone_distances, nearest_bones
     from dqtool.rig.rules import ValidationContext
+    from dqtool.rig.rules.bones import _top_joints, bone_distances, nearest_bones
     from fixtures.rigs import random_rig
 
     asset = random_rig()

@@ -18,13 +18,13 @@ from dqtool.io.files import load
 from dqtool.io.gltf import read_gltf, write_gltf
 from dqtool.model import model_size
 from dqtool.rig.align import align, joint_corrections
-from dqtool.rig.builtin_rules import BUILTIN_RULES
 from dqtool.rig.reorder import joint_permutation, permute_joints, plan_reorder, reorder
+from dqtool.rig.rules import all_rules
 from dqtool.rig.validate import validate as validate_with_registry
 from dqtool.skinning.pipeline import pose_asset
 from fixtures.rigs import bent_cylinder, random_rig, simple_arm
 
-BUILTIN = {rule.code: rule for rule in BUILTIN_RULES}
+BUILTIN = {rule.code: rule for rule in all_rules()}
 TOLERANCE = 1e-5  # of the model size
 
 

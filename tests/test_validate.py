@@ -24,14 +24,14 @@ import dqtool
 from dqtool import plugins
 from dqtool.errors import UsageError
 from dqtool.rig.align import align
-from dqtool.rig.builtin_rules import BUILTIN_RULES, weight_change
 from dqtool.rig.report_formats import to_json, to_junit, to_sarif
-from dqtool.rig.rules import Finding, Rule, Severity
+from dqtool.rig.rules import Finding, Rule, Severity, all_rules
+from dqtool.rig.rules.bones import weight_change
 from dqtool.rig.validate import validate as validate_with_registry
 from fixtures.rigs import bent_cylinder, simple_arm
 
-CODES = [rule.code for rule in BUILTIN_RULES]
-BUILTIN = {rule.code: rule for rule in BUILTIN_RULES}
+CODES = [rule.code for rule in all_rules()]
+BUILTIN = {rule.code: rule for rule in all_rules()}
 
 
 def validate(asset, **options):

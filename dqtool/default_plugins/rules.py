@@ -7,7 +7,7 @@ from dqtool import hookimpl
 
 @hookimpl
 def register_rules(register):
-    from dqtool.rig.builtin_rules import BUILTIN_RULES
+    from dqtool.rig.rules import all_rules
 
-    for rule in BUILTIN_RULES:
+    for rule in all_rules():
         register(rule)

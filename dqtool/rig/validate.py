@@ -1,7 +1,7 @@
 """Run the validation rules on an asset: ``validate(asset, ...) -> Report``.
 
 Rules come from the plugin registry (``dqtool.plugins.rules()``: the built-ins of
-:mod:`dqtool.rig.builtin_rules` plus any plugin's), filtered by ``select`` and ``ignore`` (codes or code prefixes,
+:mod:`dqtool.rig.rules` families plus any plugin's), filtered by ``select`` and ``ignore`` (codes or code prefixes,
 as in ruff: ``DQ00`` selects DQ001-DQ009).  With ``axis="auto"`` the signed local axis that fits the most limbs is
 detected first (:func:`detect_axis`) and the axis rule checks against it.
 """

@@ -1,4 +1,5 @@
-"""The rule contract of ``dqtool validate`` and the context every rule's check receives.
+"""The rule contract of ``dqtool validate`` and the context every rule's check receives (re-exported by
+:mod:`dqtool.rig.rules`).
 
 A :class:`Rule` has a stable ``code`` (``DQ001``...), a default :class:`Severity`, a one-line ``summary``, a ``fix``
 hint naming the command that repairs it, and ``check(context)``: a function of a :class:`ValidationContext` that
@@ -20,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import InputError, UsageError
-from ..model import AXES, Asset, Primitive, hierarchy_depth, model_size
-from ..skinning.limbs import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, limb_geometry, normalized  # noqa: F401
+from ...errors import InputError, UsageError
+from ...model import AXES, Asset, Primitive, hierarchy_depth, model_size
+from ...skinning.limbs import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, limb_geometry, normalized  # noqa: F401
 
 ORDERS = ("depth", "parents-first")
 # A bone shorter than this share of the model size has no direction (a child sitting on its joint).
@@ -102,7 +103,10 @@ class Rule:
         summary: one line: what the rule checks.
         fix: one line: what repairs it (the ``dqtool`` command where there is one).
         check: ``check(context) -> Iterable[Finding]``.
-        help: a longer explanation (docs, SARIF ``fullDescription``), optional.
+        help: the rationale: why the rule matters (docs, SARIF ``fullDescription``), optional.
+        example: what a failing asset looks like, with the message it gets (docs), optional.
+        details: markdown for the rule's docs section: how the check measures (thresholds, spaces), optional.
+        autofix: what ``validate --fix`` does about the rule's findings; empty when it repairs nothing.
     """
 
     code: str
@@ -112,6 +116,9 @@ class Rule:
     fix: str
     check: Callable[[ValidationContext], Iterable[Finding]]
     help: str = ""
+    example: str = ""
+    details: str = ""
+    autofix: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "severity", Severity(self.severity))
@@ -126,6 +133,14 @@ class SkinnedPrimitive:
     mesh: int
     index: int
     primitive: Primitive
+
+    def weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(joints (N, K) int64, weights (N, K) float64)`` of the primitive."""
+        return np.asarray(self.primitive.joints, dtype=np.int64), np.asarray(self.primitive.weights, dtype=np.float64)
+
+    def location(self) -> dict[str, int]:
+        """The :class:`Finding` location fields of the primitive: ``skin``, ``mesh``, ``primitive``."""
+        return {"skin": self.skin, "mesh": self.mesh, "primitive": self.index}
 
 
 def singular_matrices(matrices: np.ndarray) -> np.ndarray:
@@ -193,7 +208,7 @@ class ValidationContext:
     @cached_property
     def rest_globals(self) -> np.ndarray:
         """``(Nn, 4, 4)`` float64 world transforms of every node in the rest pose (node TRS or matrix)."""
-        from ..animation import rest_global_matrices
+        from ...animation import rest_global_matrices
 
         _ = self.node_depth  # raises InputError on a cycle before composing
         return rest_global_matrices(self.asset)
