@@ -1,16 +1,25 @@
-"""``dqtool validate``: check a rig against the rules DQ001... (and any plugin's); exit 1 on an error finding."""
+"""``dqtool validate``: check a rig against the rules DQ001... (and any plugin's); exit 1 on an error finding.
+
+The settings come from the configuration file that applies to each asset (:mod:`dqtool.rig.config`), with the
+options given on the command line on top.
+"""
 
 from __future__ import annotations
 
+import json
+
 import click
 
+from .. import plugins
 from ..io.files import load
+from ..rig.config import describe_settings, resolve, settings_dict
+from ..rig.fix import fix_asset, fix_dict, fix_lines
 from ..rig.report_formats import render, render_text
-from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG, ORDERS
+from ..rig.rules import AXES, ORDERS
 from ..rig.validate import validate
 from . import batch
 from .batch import FileResult, jobs_option
-from .common import format_option, stdout_console
+from .common import flush_reader_warnings, format_option, load_asset, save_asset, stdout_console
 
 
 @click.command()
@@ -18,58 +27,158 @@ from .common import format_option, stdout_console
 @click.option(
     "--axis",
     type=click.Choice(list(AXES) + ["auto"]),
-    default="auto",
-    show_default=True,
+    default=None,
     help="The local limb axis every joint should point along its limb; auto (as in pose and bake) "
-    "detects the best fit per skin.",
+    "detects the best fit per skin [default: auto].",
 )
 @click.option(
     "--order",
     type=click.Choice(ORDERS),
-    default="depth",
-    show_default=True,
-    help="Joint order rule: depth (DQ001 and DQ002) or parents-first (DQ002 only).",
+    default=None,
+    help="Joint order rule: depth (DQ001 and DQ002) or parents-first (DQ002 only) [default: depth].",
 )
-@click.option("--select", metavar="RULES", help="Comma-separated rule codes or prefixes to run (default: all).")
+@click.option(
+    "--select", metavar="RULES", help="Comma-separated rule codes or prefixes to run, instead of the configuration's."
+)
 @click.option("--ignore", metavar="RULES", help="Comma-separated rule codes or prefixes to leave out.")
 @click.option(
     "--tolerance",
     "tolerance_deg",
     type=float,
-    default=DEFAULT_TOLERANCE_DEG,
-    show_default=True,
+    default=None,
     metavar="DEG",
-    help="Largest angle in degrees between a joint's limb axis and its limb.",
+    help="Largest angle in degrees between a joint's limb axis and its limb [default: 10].",
+)
+@click.option(
+    "--max-findings-per-rule",
+    type=click.IntRange(min=0),
+    default=None,
+    metavar="N",
+    help="Findings of one rule listed; the others are counted (0: list all) [default: 10].",
+)
+@click.option(
+    "--config",
+    "config_file",
+    type=click.Path(dir_okay=False),
+    help="The configuration file to use (pyproject.toml or dqtool.toml) instead of the one found.",
+)
+@click.option("--isolated", is_flag=True, help="Read no configuration file.")
+@click.option("--show-config", is_flag=True, help="Print the settings that apply to each ASSET and where from.")
+@click.option(
+    "--fix",
+    is_flag=True,
+    help="Apply the repairs that keep every pose (joint order, weight sums, zero weights), write -o OUT (or the "
+    "input with --fix-in-place), say what changed, then validate the result.",
+)
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="Where --fix writes the repaired asset.")
+@click.option("--fix-in-place", is_flag=True, help="With --fix: replace ASSET (atomically) instead of writing -o.")
+@click.option("--diff", is_flag=True, help="Print what --fix would change without writing; exit 1 when it would.")
+@click.option(
+    "--max-influences",
+    type=click.IntRange(min=1),
+    default=None,
+    metavar="N",
+    help="With --fix: keep each vertex's N largest weights, renormalised (changes poses: the change is reported).",
 )
 @format_option("text", "json", "sarif", "junit")
 @jobs_option
 def command(
     assets: tuple[str, ...],
-    axis: str,
-    order: str,
+    axis: str | None,
+    order: str | None,
     select: str | None,
     ignore: str | None,
-    tolerance_deg: float,
+    tolerance_deg: float | None,
+    max_findings_per_rule: int | None,
+    config_file: str | None,
+    isolated: bool,
+    show_config: bool,
+    fix: bool,
+    output: str | None,
+    fix_in_place: bool,
+    diff: bool,
+    max_influences: int | None,
     output_format: str,
     jobs: int | None,
 ) -> int:
     """Check ASSET against what dual quaternion skinning with bulge compensation needs.
 
-    Several ASSETs are checked at once (--jobs processes), one result line each (JSON lines with --format json).
-    Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET cannot be read (several: the worst).
+    Settings come from [tool.dqtool.validate] in the nearest pyproject.toml (or [validate] in dqtool.toml) above
+    each ASSET; options given here win.  Several ASSETs are checked at once (--jobs processes), one result line
+    each (JSON lines with --format json).  Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET
+    or the configuration cannot be read (several: the worst).
     """
-    options = dict(axis=axis, order=order, select=select, ignore=ignore, tolerance_deg=tolerance_deg)
+    overrides = {
+        "axis": axis,
+        "order": order,
+        "select": select,
+        "ignore": ignore,
+        "tolerance": tolerance_deg,
+        "max-findings-per-rule": max_findings_per_rule,
+        "max-influences": max_influences,
+    }
+    settings = dict(overrides=overrides, config=config_file, isolated=isolated)
+    if show_config:
+        return _show_config(assets, settings, output_format)
+    if fix or diff or output or fix_in_place:
+        return _fix(assets, settings, fix, output, fix_in_place, diff, output_format)
     if len(assets) > 1:
         if output_format in ("sarif", "junit"):
             raise click.UsageError(f"--format {output_format} takes one ASSET; use text or json for several")
         debug = _debug()
-        return batch.report(batch.run(validate_file, list(assets), jobs, options, debug), output_format)
+        return batch.report(batch.run(validate_file, list(assets), jobs, settings, debug), output_format)
     asset = assets[0]
-    report = validate(load(asset), **options)
-    report.source = asset
+    report = validate_asset(asset, **settings)
     rendered = render(report, output_format)
     if rendered is None:
         render_text(report, stdout_console)
+    else:
+        click.echo(rendered)
+    return report.exit_code
+
+
+def _show_config(assets: tuple[str, ...], settings: dict, output_format: str) -> int:
+    rules = plugins.rules()
+    for asset in assets:
+        resolved = resolve(asset, rules, **settings)
+        if output_format == "json":
+            click.echo(json.dumps(settings_dict(resolved, asset)))
+        else:
+            click.echo("\n".join(describe_settings(resolved, asset)))
+    return 0
+
+
+def _fix(assets, settings: dict, fix: bool, output, in_place: bool, diff: bool, output_format: str) -> int:
+    """``--fix`` / ``--diff``: repair one ASSET, write it (or print the changes), validate what was written."""
+    if len(assets) > 1:
+        raise click.UsageError("--fix and --diff take one ASSET")
+    if not diff and not fix:
+        raise click.UsageError("-o and --fix-in-place go with --fix")
+    if fix and not diff and (output is None) == (not in_place):
+        raise click.UsageError("--fix needs -o OUT or --fix-in-place (one of them)")
+    asset = assets[0]
+    rules = plugins.rules()
+    resolved = resolve(asset, rules, **settings)
+    source = load_asset(asset)
+    result = fix_asset(source, order=resolved["order"], max_influences=resolved["max-influences"])
+    lines = fix_lines(result, asset, "would fix" if diff else "fixed")
+    if diff:
+        click.echo("\n".join(lines))
+        flush_reader_warnings()
+        return 1 if result.changed else 0
+    click.echo("\n".join(lines), err=True)
+    target = asset if in_place else output
+    written = save_asset(result.asset, target, inputs=(asset,))
+    flush_reader_warnings()
+    report = validate(load(written[0]), rules=rules, **resolved.validate_options())  # the input's settings
+    report.source = str(written[0])
+    rendered = render(report, output_format)
+    if rendered is None:
+        render_text(report, stdout_console)
+    elif output_format == "json":
+        data = json.loads(rendered)
+        data["fixes"] = fix_dict(result, str(written[0]))
+        click.echo(json.dumps(data, indent=2))
     else:
         click.echo(rendered)
     return report.exit_code
@@ -80,13 +189,21 @@ def _debug() -> bool:
     return bool(root.params.get("debug"))
 
 
-def validate_file(path: str, **options) -> FileResult:
+def validate_asset(path: str, overrides: dict, config: str | None, isolated: bool):
+    """The :class:`~dqtool.rig.validate.Report` of the file at ``path`` under the settings that apply to it."""
+    rules = plugins.rules()
+    resolved = resolve(path, rules, overrides, config, isolated)
+    report = validate(load(path), rules=rules, **resolved.validate_options())
+    report.source = path
+    return report
+
+
+def validate_file(path: str, **settings) -> FileResult:
     """One file of a many-file ``validate``: its summary line and its JSON report."""
     from ..rig.report_formats import to_json
     from ..rig.rules import Severity
 
-    report = validate(load(path), **options)
-    report.source = path
+    report = validate_asset(path, **settings)
     counts = {str(s): report.count(s) for s in Severity}
     verdict = "problems" if report.exit_code else "ok"
     line = (

@@ -66,6 +66,8 @@ def to_json(report: Report) -> dict[str, Any]:
             "exit_code": report.exit_code,
             "rules": [rule_dict(r) for r in report.rules],
             "skipped_rules": [r.code for r in report.skipped],
+            "max_findings_per_rule": report.max_findings_per_rule,
+            "omitted": report.omitted,
             "findings": [finding_dict(f) for f in report.findings],
         }
     )
@@ -94,6 +96,7 @@ def to_sarif(report: Report) -> dict[str, Any]:
             "axisDetected": report.axis_detected,
             "order": report.order,
             "toleranceDeg": report.tolerance_deg,
+            "omittedResults": report.omitted,
         },
     }
     if report.source:
@@ -167,7 +170,7 @@ def to_junit(report: Report) -> str:
             failure = ET.SubElement(
                 case, "failure", message=f"{len(errors)} error(s): {errors[0].message}", type=rule.code
             )
-            failure.text = "\n".join(_line(f) for f in errors)
+            failure.text = "\n".join([_line(f) for f in errors] + _more(report, rule.code))
         others = [f for f in findings if f.severity != Severity.ERROR]
         if others:
             ET.SubElement(case, "system-out").text = "\n".join(_line(f) for f in others)
@@ -183,6 +186,12 @@ def _testcase(suite: ET.Element, rule: Rule, asset_name: str) -> ET.Element:
     )
 
 
+def _more(report: Report, code: str) -> list[str]:
+    """``["... and 39,990 more"]`` when the cap left findings of ``code`` out, else ``[]``."""
+    n = report.omitted.get(code, 0)
+    return [f"... and {n:,} more"] if n else []
+
+
 def _line(finding: Finding) -> str:
     return f"{finding.severity}: {finding.message} (fix: {finding.fix})"
 
@@ -190,11 +199,14 @@ def _line(finding: Finding) -> str:
 def render_text(report: Report, console: Console) -> None:
     """Human-readable output: one line per finding with its fix, then a summary line."""
     source = report.source or "asset"
-    for finding in report.findings:
+    for index, finding in enumerate(report.findings):
         style = STYLES[Severity(finding.severity)]
         console.print(f"{escape(source)}: [{style}]{finding.code} {finding.severity}[/] {escape(finding.message)}")
         if finding.fix:
             console.print(f"    fix: {escape(finding.fix)}", style="dim")
+        last_of_rule = index + 1 == len(report.findings) or report.findings[index + 1].code != finding.code
+        for line in _more(report, finding.code) if last_of_rule else []:
+            console.print(f"{escape(source)}: {finding.code} {line} (--max-findings-per-rule 0 lists all)")
     console.print(_summary(report))
 
 

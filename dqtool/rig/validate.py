@@ -19,6 +19,9 @@ from ..model import Asset
 from ..skinning.limbs import AUTO_AXIS_ORDER, choose_axis
 from .rules import AXES, DEFAULT_TOLERANCE_DEG, Finding, Rule, Severity, ValidationContext
 
+# Findings of one rule ``dqtool validate`` lists by default; the others are counted (``... and 39,990 more``).
+DEFAULT_MAX_FINDINGS_PER_RULE = 10
+
 
 @dataclass
 class Report:
@@ -33,6 +36,10 @@ class Report:
         axis_fit: with auto, per candidate axis the share of checkable joints within the tolerance.
         order, tolerance_deg: the options of the run.
         source: the asset's file, or None.
+        omitted: per rule code, how many of its findings were left out of ``findings`` by the cap
+            (``max_findings_per_rule``); counted in :meth:`count`.
+        omitted_severities: per ``(code, severity)`` the same counts, by the severity the findings had.
+        max_findings_per_rule: the cap of the run (None: none).
     """
 
     findings: list[Finding]
@@ -45,9 +52,21 @@ class Report:
     tolerance_deg: float = DEFAULT_TOLERANCE_DEG
     source: str | None = None
     tool_version: str = __version__
+    omitted_severities: dict[tuple[str, Severity], int] = field(default_factory=dict)
+    max_findings_per_rule: int | None = None
+
+    @property
+    def omitted(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for (code, _), n in sorted(self.omitted_severities.items()):
+            out[code] = out.get(code, 0) + n
+        return out
 
     def count(self, severity: Severity | str) -> int:
-        return sum(1 for f in self.findings if f.severity == Severity(severity))
+        """Findings of ``severity``, those left out by the cap included."""
+        severity = Severity(severity)
+        shown = sum(1 for f in self.findings if f.severity == severity)
+        return shown + sum(n for (_, s), n in self.omitted_severities.items() if s == severity)
 
     @property
     def has_errors(self) -> bool:
@@ -70,6 +89,8 @@ def validate(
     ignore: Iterable[str] | str | None = None,
     tolerance_deg: float = DEFAULT_TOLERANCE_DEG,
     rules: dict[str, Rule] | None = None,
+    max_findings_per_rule: int | None = None,
+    severity: dict[str, Severity | str] | None = None,
 ) -> Report:
     """Check ``asset`` against the rules.
 
@@ -81,6 +102,10 @@ def validate(
         ignore: codes or prefixes to leave out (applied after ``select``).
         tolerance_deg: largest angle between a limb axis and its limb.
         rules: rules by code instead of the registry's (for tests).
+        max_findings_per_rule: how many findings of each rule the report lists (the first ones; the others are
+            counted in ``Report.omitted``); None or 0 lists all.
+        severity: per rule code, the severity every finding of that rule gets instead of its own (the
+            configuration's ``severity`` table).
 
     Returns:
         the :class:`Report`.
@@ -93,11 +118,17 @@ def validate(
     chosen = _filter(available, select, ignore)
     if axis != "auto" and axis not in AXES:
         raise UsageError(f"unknown axis {axis!r} (use one of {', '.join(AXES)} or auto)")
+    cap = _cap(max_findings_per_rule)
     context = ValidationContext(asset, "+y" if axis == "auto" else axis, order, float(tolerance_deg))
+    context.max_findings_per_rule = cap
     fit: dict[str, float] = {}
     if axis == "auto":
         context.axis, fit = detect_axis(context)
-    findings = [f for rule in chosen.values() for f in _run(rule, context)]
+    findings: list[Finding] = []
+    omitted: dict[tuple[str, Severity], int] = {}
+    overrides = {code.upper(): Severity(level) for code, level in (severity or {}).items()}
+    for rule in chosen.values():
+        findings += _run(rule, context, omitted, overrides.get(rule.code))
     return Report(
         findings=findings,
         rules=list(chosen.values()),
@@ -108,21 +139,43 @@ def validate(
         order=order,
         tolerance_deg=float(tolerance_deg),
         source=asset.source_path,
+        omitted_severities=omitted,
+        max_findings_per_rule=cap,
     )
 
 
-def _run(rule: Rule, context: ValidationContext) -> list[Finding]:
-    """The rule's findings with code, severity and fix filled in from the rule where the check left them out."""
-    out = []
-    for finding in rule.check(context):
-        out.append(
-            replace(
-                finding,
-                code=finding.code or rule.code,
-                severity=Severity(finding.severity or rule.severity),
-                fix=finding.fix or rule.fix,
-            )
-        )
+def _cap(value: int | None) -> int | None:
+    if value is None or value == 0:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise UsageError(f"the most findings per rule must be a whole number from 0 (no cap), got {value!r}")
+    return value
+
+
+def _run(
+    rule: Rule, context: ValidationContext, omitted: dict[tuple[str, Severity], int], override: Severity | None
+) -> list[Finding]:
+    """The rule's first findings (up to the context's cap) with code, severity and fix filled in from the rule
+    where the check left them out (the severity ``override`` replaces every finding's); the ones past the cap are
+    counted into ``omitted`` by (code, severity)."""
+    out: list[Finding] = []
+    cap = context.max_findings_per_rule
+    context.rule_code, context.rule_kept = rule.code, 0
+    context.omitted.clear()
+    try:
+        for finding in rule.check(context):
+            severity = override or Severity(finding.severity or rule.severity)
+            if cap is not None and len(out) >= cap:
+                key = (finding.code or rule.code, severity)
+                omitted[key] = omitted.get(key, 0) + 1
+                continue
+            out.append(replace(finding, code=finding.code or rule.code, severity=severity, fix=finding.fix or rule.fix))
+            context.rule_kept = len(out)
+    finally:
+        context.rule_code = None
+    for (_, severity), n in context.omitted.items():
+        key = (rule.code, override or Severity(severity or rule.severity))
+        omitted[key] = omitted.get(key, 0) + n
     return out
 
 

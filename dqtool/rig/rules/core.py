@@ -172,6 +172,9 @@ class ValidationContext:
         tolerance_deg: how far (degrees) a limb axis may be off its limb.
         cache: derived data rules share, keyed by tuples that start with the computing function's name (a
             plugin's rule may memoise here too).
+        max_findings_per_rule: how many findings of one rule the report keeps (None: all); see :meth:`first`.
+        omitted: per ``(code, severity)`` how many findings :meth:`first` left ungenerated (severity None: the
+            rule's own), for the validator to count.
     """
 
     asset: Asset
@@ -179,6 +182,10 @@ class ValidationContext:
     order: str = "depth"
     tolerance_deg: float = DEFAULT_TOLERANCE_DEG
     cache: dict[tuple, Any] = field(default_factory=dict, repr=False)
+    max_findings_per_rule: int | None = None
+    omitted: dict[tuple[str, Severity | None], int] = field(default_factory=dict, repr=False)
+    rule_code: str | None = field(default=None, repr=False)
+    rule_kept: int = field(default=0, repr=False)
     _limbs: dict[int, Limbs] = field(default_factory=dict, repr=False)
     _parents: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
 
@@ -187,6 +194,22 @@ class ValidationContext:
             raise UsageError(f"unknown order {self.order!r} (use one of {', '.join(ORDERS)})")
         if not np.isfinite(self.tolerance_deg) or not 0 <= self.tolerance_deg <= 180:
             raise UsageError(f"the tolerance must be an angle from 0 to 180 degrees, got {self.tolerance_deg!r}")
+
+    def first(self, indices: np.ndarray, severity: Severity | None = None) -> np.ndarray:
+        """The leading ``indices`` (``(M,)`` int64) the running rule still has room for, each to yield one finding.
+
+        A check that yields one finding per joint (or node) loops over ``context.first(flagged)`` instead of
+        ``flagged``: the findings past the rule's ``max_findings_per_rule`` are then counted (as ``severity``, None
+        for the rule's own) instead of built, which keeps a 50,000-joint skin with a finding per joint cheap.
+        """
+        indices = np.asarray(indices)
+        if self.max_findings_per_rule is None or self.rule_code is None:
+            return indices
+        room = max(self.max_findings_per_rule - self.rule_kept, 0)
+        if len(indices) > room:
+            key = (self.rule_code, severity)
+            self.omitted[key] = self.omitted.get(key, 0) + len(indices) - room
+        return indices[:room]
 
     @property
     def axis_vector(self) -> np.ndarray:

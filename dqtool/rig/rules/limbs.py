@@ -12,15 +12,18 @@ from .core import Finding, Limbs, Rule, Severity, ValidationContext
 def check_limb_axis(context: ValidationContext) -> Iterator[Finding]:
     """DQ003: every joint's local limb axis runs toward its child (mean or nearest of several; leaves skipped)."""
     axis = context.axis_vector
-    reported: set[int] = set()
+    reported = np.zeros(0, dtype=np.int64)
     for s, skin in enumerate(context.asset.skins):
         limbs = context.limbs(s)
         angles = limbs.off_axis_degrees(axis)
-        for j in np.flatnonzero(angles > context.tolerance_deg):
+        flagged = np.flatnonzero(angles > context.tolerance_deg)
+        nodes = np.asarray(skin.joints, dtype=np.int64)[flagged]
+        once = np.zeros(len(flagged), dtype=bool)
+        once[np.unique(nodes, return_index=True)[1]] = True
+        once &= ~np.isin(nodes, reported)  # a node shared by several skins is reported once
+        reported = np.concatenate([reported, nodes[once]])
+        for j in context.first(flagged[once]):
             node = int(skin.joints[j])
-            if node in reported:  # a node shared by several skins is reported once
-                continue
-            reported.add(node)
             yield Finding(
                 f"{context.joint_label(s, int(j))}: local {context.axis} is {angles[j]:.1f} degrees off "
                 f"{_limb_target(context, s, int(j), limbs)} (tolerance {context.tolerance_deg:g})",

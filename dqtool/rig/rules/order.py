@@ -56,6 +56,11 @@ DEPTH_ORDER = Rule(
         "joint, first joint 5 'Skeleton_arm_joint_L__4_' (depth 3) after joint 4 'Skeleton_neck_joint_2' (depth 4) "
         "(parents do come first: the skin is parents-first, not depth-sorted)`."
     ),
+    autofix=(
+        "the joints of every skin are put in depth order (a stable sort: joints at the same depth keep their "
+        "order), as `dqtool reorder` does; the inverse bind matrices and every `JOINTS_n` value follow, so "
+        "every pose is kept."
+    ),
 )
 
 
@@ -90,6 +95,10 @@ PARENTS_FIRST = Rule(
     example=(
         "a skin listing `LeftForeArm` (joint 2) before its parent `LeftArm` (joint 7): `skin 0: 1 of 9 joints "
         "come before their parent, first joint 2 'LeftForeArm' before its parent joint 7 'LeftArm'`."
+    ),
+    autofix=(
+        "with DQ001 (depth order puts every parent first); with `--order parents-first`, the parents-first "
+        "order closest to the old one. Every pose is kept."
     ),
 )
 

@@ -30,7 +30,7 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
     size = context.world_model_size
     for s, skin in enumerate(context.asset.skins):
         inverse_bind = np.asarray(skin.inverse_bind, dtype=np.float64)
-        for j in np.flatnonzero(singular_matrices(inverse_bind)):
+        for j in context.first(np.flatnonzero(singular_matrices(inverse_bind)), Severity.ERROR):
             node = int(skin.joints[j])
             yield Finding(
                 f"{context.joint_label(s, int(j))}: the inverse bind matrix is singular",
@@ -55,7 +55,7 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
 def _bind_pose_findings(context: ValidationContext, s: int, deviation: np.ndarray, bound: np.ndarray, size: float):
     """DQ011 findings of skin ``s`` from each joint's world move at rest ``deviation (J,)`` (model units)."""
     skin, metres = context.asset.skins[s], context.metres_per_unit
-    for j in np.flatnonzero(deviation / size > BIND_POSE_TOLERANCE):
+    for j in context.first(np.flatnonzero(deviation / size > BIND_POSE_TOLERANCE)):
         node, share = int(skin.joints[j]), float(deviation[j] / size)
         moved = "its vertices" if bound[j] else "itself (it weights no vertex)"
         yield Finding(
@@ -184,7 +184,7 @@ def check_common_root(context: ValidationContext) -> Iterator[Finding]:
             continue
         roots, counts = np.unique(top[joints], return_counts=True)
         main = int(roots[np.argmax(counts)])
-        for j in np.flatnonzero(top[joints] != main):
+        for j in context.first(np.flatnonzero(top[joints] != main)):
             yield Finding(
                 f"skin {s}: its joints have no common root: {context.joint_label(s, int(j))} hangs under root "
                 f"{context.node_name(int(top[joints[j]]))!r}, the others under {context.node_name(main)!r}",
@@ -205,7 +205,7 @@ def _skeleton_root_findings(context: ValidationContext, s: int, joints: np.ndarr
         return
     is_skeleton = np.arange(len(parents)) == skeleton
     under = (joints == skeleton) | (nearest_ancestor_in(parents, is_skeleton)[joints] == skeleton)
-    for j in np.flatnonzero(~under):
+    for j in context.first(np.flatnonzero(~under)):
         yield Finding(
             f"skin {s}: its skeleton root {context.node_name(skeleton)!r} (node {skeleton}) is not an ancestor of "
             f"{context.joint_label(s, int(j))}",
@@ -239,7 +239,8 @@ def check_duplicate_joints(context: ValidationContext) -> Iterator[Finding]:
     for s, skin in enumerate(context.asset.skins):
         joints = np.asarray(skin.joints, dtype=np.int64)
         unique, first, counts = np.unique(joints, return_index=True, return_counts=True)
-        for node, j, n in zip(unique[counts > 1], first[counts > 1], counts[counts > 1]):
+        repeated = context.first(np.flatnonzero(counts > 1))
+        for node, j, n in zip(unique[repeated], first[repeated], counts[repeated]):
             yield Finding(
                 f"skin {s}: node {int(node)} {context.node_name(int(node))!r} is listed {int(n)} times as a joint",
                 skin=s,

@@ -65,6 +65,13 @@ WEIGHT_SUM = Rule(
         "`mesh 0 'Body' primitive 0: 120 of 5000 vertices have weights not summing to 1 (worst: vertex 17, "
         "sum 0.9412)`."
     ),
+    autofix=(
+        "vertices whose sum is off 1 by more than 0.001 and at most 0.01 (the rounding of 8-bit weights, and "
+        "a little more) are renormalised. On a rigid skin DQS and dqs-bc do not move; linear skinning moves "
+        "such a vertex by its sum's error times its distance from the origin (and DQS too where a joint "
+        "carries a scale), which `--fix` measures and reports. Vertices further off, and vertices without "
+        "weight, are left for the DCC tool."
+    ),
 )
 
 
@@ -148,6 +155,10 @@ JOINT_INDEX_RANGE = Rule(
         "`mesh 0 primitive 0: 8 vertices put weight on joints outside skin 0's 24 joints (first: vertex 3, "
         "joint index 31, weight 0.5)`."
     ),
+    autofix=(
+        "zero-weight influences that name no joint of the skin (the warning) name joint 0; every pose is "
+        "kept. Weighted out-of-range indices are left for the DCC tool."
+    ),
 )
 
 
@@ -192,6 +203,12 @@ INFLUENCE_COUNT = Rule(
     example=(
         "`mesh 0 primitive 0: 310 of 2000 vertices (16%) have more than 3 influences (up to 6); the "
         "compensation reads the top 3 only ...`."
+    ),
+    autofix=(
+        "trailing sets of `JOINTS_n`/`WEIGHTS_n` that hold only zero weights are removed (the weighted "
+        "influences move forward, in their order); every pose is kept. With `--max-influences N` each vertex "
+        "keeps its N largest weights (ties: the earlier slot), renormalised: that changes poses, and `--fix` "
+        "reports the largest change per method (lbs, dqs, dqs-bc; rest and every key time)."
     ),
 )
 
