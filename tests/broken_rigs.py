@@ -213,6 +213,27 @@ def duplicate_joint(asset: Asset) -> Asset:
     return out
 
 
+def scaled_joint(asset: Asset) -> Asset:
+    """The first skin's middle joint gets a rest scale of 1.2 along x (its bind pose, the inverse bind matrices,
+    unchanged)."""
+    out = copy.deepcopy(asset)
+    joints = np.asarray(out.skins[0].joints)
+    node = int(joints[len(joints) // 2])
+    out.nodes.scale = np.array(out.nodes.scale, dtype=np.float64)
+    out.nodes.scale[node] = (1.2, 1.0, 1.0)
+    return out
+
+
+def linear_usd_skinning_method(asset: Asset) -> Asset:
+    """Every skinned primitive says ``skel:skinningMethod = classicLinear``, as a USD skin read without the
+    attribute does."""
+    out = copy.deepcopy(asset)
+    for instance in out.skinned_instances():
+        for primitive in out.meshes[instance.mesh].primitives:
+            primitive.extras["usd:skinningMethod"] = "classicLinear"
+    return out
+
+
 BREAKERS: dict[str, Callable[[Asset], Asset]] = {
     "DQ001": shuffled_joints,
     "DQ002": shuffled_joints,
@@ -228,4 +249,9 @@ BREAKERS: dict[str, Callable[[Asset], Asset]] = {
     "DQ012": joint_outside_hierarchy,
     "DQ013": duplicate_joint,
     "DQ014": hard_weights,
+    "DQ015": scaled_joint,
+    "DQ016": many_influences,  # with --target three (4 influences)
+    "DQ017": linear_usd_skinning_method,
 }
+# Options a rule needs to run at all.
+RULE_OPTIONS: dict[str, dict] = {"DQ016": {"target": "three"}}

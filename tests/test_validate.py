@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from broken_rigs import (
     BREAKERS,
+    RULE_OPTIONS,
     joint_outside_hierarchy,
     non_uniform_scale_key,
     shuffled_joints,
@@ -68,7 +69,7 @@ def test_clean_rigs_have_no_findings(name):
 @pytest.mark.parametrize("code", CODES)
 def test_each_rule_fires_on_its_broken_cylinder(code):
     broken = BREAKERS[code](clean("cylinder"))
-    report = validate(broken, select=code)
+    report = validate(broken, select=code, **RULE_OPTIONS.get(code, {}))
     assert codes(report) == {code}
     finding = report.findings[0]
     assert finding.message and finding.fix and finding.severity in Severity
@@ -136,20 +137,21 @@ def test_verdict_on_shared_asset(path):
     assert report.exit_code == (1 if "error" in expected else 0)
 
 
-# The UsdSkel test files of OpenUSD: (axis found, codes).  None: unreadable on purpose (exit 2).
+# The UsdSkel test files of OpenUSD: (axis found, codes).  None: unreadable on purpose (exit 2).  DQ017: the
+# linear samples' skel:skinningMethod (classicLinear) disagrees with the default --method dqs-bc.
 USD_VERDICTS = {
     "testUsdImagingGLSkelSkinning__test_dqs": ("+x", set()),
-    "testUsdImagingGLSkelSkinning__test_lbs": ("+x", set()),
-    "testUsdImagingGLUsdSkel__arm": ("+z", {"DQ014"}),
-    "testUsdImagingGLUsdSkel__twoBends": ("+x", {"DQ005", "DQ009"}),
-    "doxygen__skinnedArm": ("+z", {"DQ014"}),
+    "testUsdImagingGLSkelSkinning__test_lbs": ("+x", {"DQ017"}),
+    "testUsdImagingGLUsdSkel__arm": ("+z", {"DQ014", "DQ017"}),
+    "testUsdImagingGLUsdSkel__twoBends": ("+x", {"DQ005", "DQ009", "DQ017"}),
+    "doxygen__skinnedArm": ("+z", {"DQ014", "DQ017"}),
     "baseline__dqs.baked": ("+y", set()),
     "baseline__lbs.baked": ("+y", set()),
     "testUsdSkelBakeSkinning__blendshapesWithNormals": ("+y", set()),
     "testUsdSkelBakeSkinning__dqs": ("+x", {"DQ005"}),
-    "testUsdSkelBakeSkinning__lbs": ("+x", {"DQ005"}),
+    "testUsdSkelBakeSkinning__lbs": ("+x", {"DQ005", "DQ017"}),
     "testUsdSkelCache__populate": ("+y", set()),
-    "testUsdSkelRoot__root": ("+x", set()),
+    "testUsdSkelRoot__root": ("+x", {"DQ017"}),
     "testUsdSkelSkinningQuery__jointInfluences": None,
 }
 
@@ -164,6 +166,18 @@ def test_verdict_on_shared_usd_asset(path, run_cli):
     report = json.loads(out)
     assert (report["axis"], {f["code"] for f in report["findings"]}) == expected
     assert code == 0, "no USD sample has an error-level finding"
+
+
+@pytest.mark.parametrize("method, flagged", [("dqs-bc", "test_lbs"), ("dqs", "test_lbs"), ("lbs", "test_dqs")])
+def test_usd_skinning_method_agrees_with_the_method_the_asset_is_for(method, flagged, run_cli):
+    for path in [p for p in USD_ASSETS if "testUsdImagingGLSkelSkinning" in p.stem]:
+        code, out, _ = run_cli(
+            "validate", path, "--isolated", "--format", "json", "--select", "DQ017", "--method", method
+        )
+        findings = json.loads(out)["findings"]
+        assert bool(findings) == path.stem.endswith(flagged), (path.stem, method)
+        for finding in findings:
+            assert finding["data"]["expected"] == ("classicLinear" if method == "lbs" else "dualQuaternion")
 
 
 def test_rigged_simple_is_z_aligned_not_y():
@@ -337,3 +351,32 @@ def test_the_default_axis_is_detected_as_pose_and_bake_detect_it(run_cli):
     """RiggedSimple's bones run along +z: pose and bake use +z without a flag, so validate says OK without one."""
     code, out, _ = run_cli("validate", asset_path("RiggedSimple"), "--select", "DQ003")
     assert code == 0 and "limb axis +z (detected" in out, out
+
+
+def test_joint_scale_names_the_scaled_joint_not_its_descendants_and_passes_a_scaled_armature():
+    from broken_rigs import scaled_joint
+
+    from fixtures.mixamo import mixamo_character
+
+    character = mixamo_character()  # its armature node is scaled 0.01, the joints are not
+    assert validate(character, select="DQ015").findings == []
+    broken = scaled_joint(character)
+    findings = validate(broken, select="DQ015").findings
+    joints = np.asarray(broken.skins[0].joints)
+    assert [f.node for f in findings] == [int(joints[len(joints) // 2])]
+    assert findings[0].data["pose"] == "rest" and max(findings[0].data["scale"]) == pytest.approx(1.2)
+
+
+@pytest.mark.parametrize("target, fires", [("three", True), ("unity", True), ("babylon", False), ("godot", False)])
+def test_target_influences_use_each_runtimes_limit(target, fires):
+    from broken_rigs import many_influences
+
+    from dqtool.rig.rules.targets import RUNTIMES
+
+    broken = many_influences(clean("cylinder"))  # up to 6 weighted influences
+    findings = validate(broken, select="DQ016", target=target).findings
+    assert bool(findings) == fires
+    for finding in findings:
+        assert finding.data["limit"] == RUNTIMES[target].influences and RUNTIMES[target].link in finding.message
+        assert finding.fix.endswith(f"--max-influences {RUNTIMES[target].influences}")
+    assert validate(broken, select="DQ016").findings == [], "without a target DQ016 does not run"

@@ -181,3 +181,21 @@ def test_fix_usage_errors(args, message, run_cli, tmp_path):
 def test_fix_keeps_the_model_size(tmp_path):
     asset = load(CESIUM_MAN)
     assert model_size(fix_asset(asset, measure=False).asset) == pytest.approx(model_size(asset))
+
+
+def test_cli_max_influences_on_an_eight_influence_asset_reports_the_pose_change(tmp_path, run_cli):
+    from dqtool.io.gltf import write_gltf
+
+    source = tmp_path / "eight.glb"
+    write_gltf(eight_influences(), source)
+    out = tmp_path / "four.glb"
+    code, stdout, stderr = run_cli(
+        "validate", source, "--fix", "-o", out, "--isolated", "--target", "three", "--format", "json"
+    )
+    fixes = json.loads(stdout)["fixes"]
+    assert [c["data"]["max_influences"] for c in fixes["changes"] if "max_influences" in c["data"]] == [4]
+    assert "limited to 4 influences" in stderr and "largest pose change" in stderr
+    assert all(share > EXACT for share in fixes["pose_change"].values())
+    assert load(out).meshes[0].primitives[0].weights.shape[1] == 4
+    assert not [f for f in json.loads(stdout)["findings"] if f["code"] == "DQ016"]
+    assert_poses_kept(load(source), load(out), within=fixes["pose_change"])

@@ -57,6 +57,18 @@ from .common import flush_reader_warnings, format_option, load_asset, save_asset
     help="Findings of one rule listed; the others are counted (0: list all) [default: 10].",
 )
 @click.option(
+    "--target",
+    type=click.Choice(["three", "babylon", "unity", "unreal", "godot"]),
+    default=None,
+    help="The runtime the asset is for: DQ016 checks its influence limit (and --fix limits to it).",
+)
+@click.option(
+    "--method",
+    type=click.Choice(["lbs", "dqs", "dqs-bc"]),
+    default=None,
+    help="The skinning method the asset is baked for: DQ017 checks a USD skel:skinningMethod [default: dqs-bc].",
+)
+@click.option(
     "--config",
     "config_file",
     type=click.Path(dir_okay=False),
@@ -90,6 +102,8 @@ def command(
     ignore: str | None,
     tolerance_deg: float | None,
     max_findings_per_rule: int | None,
+    target: str | None,
+    method: str | None,
     config_file: str | None,
     isolated: bool,
     show_config: bool,
@@ -116,6 +130,8 @@ def command(
         "tolerance": tolerance_deg,
         "max-findings-per-rule": max_findings_per_rule,
         "max-influences": max_influences,
+        "target": target,
+        "method": method,
     }
     settings = dict(overrides=overrides, config=config_file, isolated=isolated)
     if show_config:
@@ -160,7 +176,7 @@ def _fix(assets, settings: dict, fix: bool, output, in_place: bool, diff: bool, 
     rules = plugins.rules()
     resolved = resolve(asset, rules, **settings)
     source = load_asset(asset)
-    result = fix_asset(source, order=resolved["order"], max_influences=resolved["max-influences"])
+    result = fix_asset(source, order=resolved["order"], max_influences=resolved.max_influences)
     lines = fix_lines(result, asset, "would fix" if diff else "fixed")
     if diff:
         click.echo("\n".join(lines))

@@ -6,7 +6,7 @@ In each folder from the asset's up to the root, ``dqtool.toml`` is read when pre
 applies, alone (no merging of several files).  ``--config FILE`` names the file instead, ``--isolated`` reads
 none.  Keys (:data:`KEYS`): ``select``, ``extend-select``, ``ignore``, ``per-file-ignores`` (glob -> codes),
 ``severity`` (code -> level), ``axis``, ``order``, ``tolerance``, ``max-findings-per-rule``, ``max-influences``,
-``target``.  A wrong key or value is a :class:`ConfigError` naming the file and the line: TOML readers give no
+``target``, ``method``.  A wrong key or value is a :class:`ConfigError` naming the file and the line: TOML readers give no
 line numbers, so the line is found by scanning the file's text for the table header and then the key (or the
 offending string) after it.
 
@@ -33,6 +33,7 @@ PYPROJECT = "pyproject.toml"
 DQTOOL_TOML = "dqtool.toml"
 TABLES = {PYPROJECT: ("tool", "dqtool", "validate"), DQTOOL_TOML: ("validate",)}
 TARGETS = ("three", "babylon", "unity", "unreal", "godot")
+METHODS = ("lbs", "dqs", "dqs-bc")
 KEYS = (
     "select",
     "extend-select",
@@ -45,6 +46,7 @@ KEYS = (
     "max-findings-per-rule",
     "max-influences",
     "target",
+    "method",
 )
 # The settings a run uses when neither the file nor the command line gives them.
 DEFAULTS: dict[str, Any] = {
@@ -59,6 +61,7 @@ DEFAULTS: dict[str, Any] = {
     "max-findings-per-rule": 10,
     "max-influences": None,
     "target": None,
+    "method": "dqs-bc",
 }
 
 
@@ -209,7 +212,18 @@ class Settings:
             "tolerance_deg": float(self["tolerance"]),
             "max_findings_per_rule": self["max-findings-per-rule"],
             "severity": dict(self["severity"]),
+            "target": self["target"],
+            "method": self["method"],
         }
+
+    @property
+    def max_influences(self) -> int | None:
+        """What ``--fix`` limits the influences to: ``max-influences``, else the target runtime's count."""
+        if self["max-influences"] is not None or self["target"] is None:
+            return self["max-influences"]
+        from .rules.targets import RUNTIMES
+
+        return RUNTIMES[self["target"]].influences
 
 
 def resolve(
@@ -296,6 +310,8 @@ def _checked(file: ConfigFile, key: str, value: Any, rules: dict[str, Rule]) -> 
         raise file.error(f"axis must be one of {', '.join((*AXES, 'auto'))}, got {value!r}", key)
     if key == "order" and value not in ORDERS:
         raise file.error(f"order must be one of {', '.join(ORDERS)}, got {value!r}", key)
+    if key == "method" and value not in METHODS:
+        raise file.error(f"method must be one of {', '.join(METHODS)}, got {value!r}", key)
     if key == "target" and value not in TARGETS:
         raise file.error(f"target must be one of {', '.join(TARGETS)}, got {value!r}", key)
     if key == "tolerance" and (isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 180):

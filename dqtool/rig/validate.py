@@ -91,6 +91,8 @@ def validate(
     rules: dict[str, Rule] | None = None,
     max_findings_per_rule: int | None = None,
     severity: dict[str, Severity | str] | None = None,
+    target: str | None = None,
+    method: str = "dqs-bc",
 ) -> Report:
     """Check ``asset`` against the rules.
 
@@ -106,6 +108,8 @@ def validate(
             counted in ``Report.omitted``); None or 0 lists all.
         severity: per rule code, the severity every finding of that rule gets instead of its own (the
             configuration's ``severity`` table).
+        target: the runtime the asset is for (DQ016), one of ``dqtool.rig.rules.targets.RUNTIMES``, or None.
+        method: the skinning method the asset is baked for (DQ017): ``lbs``, ``dqs`` or ``dqs-bc``.
 
     Returns:
         the :class:`Report`.
@@ -121,6 +125,7 @@ def validate(
     cap = _cap(max_findings_per_rule)
     context = ValidationContext(asset, "+y" if axis == "auto" else axis, order, float(tolerance_deg))
     context.max_findings_per_rule = cap
+    context.target, context.method = _checked_target(target, method)
     fit: dict[str, float] = {}
     if axis == "auto":
         context.axis, fit = detect_axis(context)
@@ -142,6 +147,16 @@ def validate(
         omitted_severities=omitted,
         max_findings_per_rule=cap,
     )
+
+
+def _checked_target(target: str | None, method: str) -> tuple[str | None, str]:
+    from .rules.targets import RUNTIMES, USD_SKINNING_METHODS
+
+    if target is not None and target not in RUNTIMES:
+        raise UsageError(f"unknown target {target!r} (use one of {', '.join(RUNTIMES)})")
+    if method not in USD_SKINNING_METHODS:
+        raise UsageError(f"unknown method {method!r} for validation (use one of {', '.join(USD_SKINNING_METHODS)})")
+    return target, method
 
 
 def _cap(value: int | None) -> int | None:

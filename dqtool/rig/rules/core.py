@@ -172,6 +172,8 @@ class ValidationContext:
         tolerance_deg: how far (degrees) a limb axis may be off its limb.
         cache: derived data rules share, keyed by tuples that start with the computing function's name (a
             plugin's rule may memoise here too).
+        target: the runtime the asset is for (``three``, ``babylon``, ``unity``, ``unreal``, ``godot``), or None.
+        method: the skinning method the asset is baked for (``lbs``, ``dqs``, ``dqs-bc``).
         max_findings_per_rule: how many findings of one rule the report keeps (None: all); see :meth:`first`.
         omitted: per ``(code, severity)`` how many findings :meth:`first` left ungenerated (severity None: the
             rule's own), for the validator to count.
@@ -182,6 +184,8 @@ class ValidationContext:
     order: str = "depth"
     tolerance_deg: float = DEFAULT_TOLERANCE_DEG
     cache: dict[tuple, Any] = field(default_factory=dict, repr=False)
+    target: str | None = None
+    method: str = "dqs-bc"
     max_findings_per_rule: int | None = None
     omitted: dict[tuple[str, Severity | None], int] = field(default_factory=dict, repr=False)
     rule_code: str | None = field(default=None, repr=False)

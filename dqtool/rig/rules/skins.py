@@ -10,6 +10,9 @@ import numpy as np
 from ...model import nearest_ancestor_in
 from .core import Finding, Rule, Severity, ValidationContext, singular_matrices
 
+# DQ015: a joint's own scale (its transform relative to its parent joint) may differ from 1 by this much (relative),
+# a skin root's from the scale most of the skin's joints share.
+JOINT_SCALE_TOLERANCE = 1e-3
 # DQ011: an inverse bind matrix matches the rest pose when it moves no vertex it weights by more than this share of the
 # model size (both in world space, rest pose).
 BIND_POSE_TOLERANCE = 1e-3
@@ -265,4 +268,70 @@ DUPLICATE_JOINT = Rule(
 )
 
 
-RULES = (BIND_POSE, COMMON_ROOT, DUPLICATE_JOINT)
+def check_joint_scale(context: ValidationContext) -> Iterator[Finding]:
+    """DQ015: no joint carries a scale of its own in the rest pose or the bind pose.
+
+    A joint's own scale is that of its transform relative to its parent joint (the singular values of the 3x3);
+    for a skin's root joints, relative to the scale most joints of the skin share in world space, so a whole
+    skeleton in other units (a 0.01-scaled armature) passes.
+    """
+    for s, skin in enumerate(context.asset.skins):
+        if not len(skin.joints):
+            continue
+        parents = context.joint_parents(s)
+        for pose, matrices in (("rest", context.joint_rest_globals(s)), ("bind", context.bind_globals(s))):
+            scales = own_scales(matrices, parents)
+            off = ~(np.abs(scales - 1.0).max(axis=1) <= JOINT_SCALE_TOLERANCE)
+            for j in context.first(np.flatnonzero(off)):
+                node = int(skin.joints[j])
+                shown = ", ".join(f"{v:.4g}" for v in scales[j])
+                yield Finding(
+                    f"{context.joint_label(s, int(j))}: scaled in the {pose} pose (its own scale: {shown}); DQS "
+                    f"represents rotation and translation only",
+                    skin=s,
+                    joint=int(j),
+                    node=node,
+                    name=context.node_name(node),
+                    data={"pose": pose, "scale": [float(v) for v in scales[j]]},
+                )
+
+
+def own_scales(matrices: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """``(J, 3)`` float64 singular values of each joint's transform relative to its parent joint, descending.
+
+    Args:
+        matrices: ``(J, 4, 4)`` world transforms of the joints; parents: ``(J,)`` int64 (-1 at roots).
+
+    Roots are measured against the median world scale of the skin's joints.
+    """
+    world = np.linalg.svd(matrices[:, :3, :3], compute_uv=False)
+    finite = np.isfinite(world).all(axis=1)
+    reference = float(np.median(world[finite])) if finite.any() else 1.0
+    has_parent = parents >= 0
+    local = matrices[:, :3, :3] / (reference if reference > 0 else 1.0)
+    parent_linear = matrices[np.where(has_parent, parents, 0), :3, :3]
+    usable = has_parent & (np.abs(np.linalg.det(parent_linear)) > 0)
+    local[usable] = np.linalg.solve(parent_linear[usable], matrices[usable, :3, :3])
+    return np.linalg.svd(local, compute_uv=False)
+
+
+JOINT_SCALE = Rule(
+    "DQ015",
+    "joint-scale",
+    Severity.WARNING,
+    "a joint is scaled in the rest or bind pose",
+    "apply the scale in the DCC tool (Blender: Apply > Scale on the armature and its bones) and re-export",
+    check_joint_scale,
+    help=(
+        "A dual quaternion represents rotation and translation only: runtimes that skin with DQS drop a joint's "
+        "scale, and dqtool's two-phase blend (Kavan et al. 2008) carries it apart from the dual quaternions, which "
+        "the bulge compensation does not see. A scale common to the whole skin (a centimetre skeleton under a "
+        "0.01-scaled root) is fine: each root joint is measured against the scale the skin's joints share."
+    ),
+    example=(
+        "a forearm exported with a leftover scale of 1.2 along its bone: `joint 3 'ForeArm': scaled in the rest "
+        "pose (its own scale: 1.2, 1, 1); DQS represents rotation and translation only`."
+    ),
+)
+
+RULES = (BIND_POSE, COMMON_ROOT, DUPLICATE_JOINT, JOINT_SCALE)
