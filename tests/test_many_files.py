@@ -35,9 +35,28 @@ def test_validate_many_as_json_lines(run_cli):
     assert code == 1
 
 
-def test_validate_many_refuses_single_file_formats(run_cli):
-    code, _, err = run_cli("validate", SMALL[0], SMALL[1], "--format", "sarif")
-    assert code == 2 and "--format sarif takes one ASSET" in err
+def test_validate_many_as_one_sarif_run_and_one_junit_document(run_cli, tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from test_pipelines import check_schema
+
+    missing = tmp_path / "missing.glb"
+    code, out, err = run_cli("validate", SMALL[0], missing, SMALL[1], "--format", "sarif", "--jobs", "2")
+    assert code == 2 and err.count("\n") == 1 and str(missing) in err
+    log = json.loads(out)
+    check_schema(log)
+    (run,) = log["runs"]
+    assert [a["location"]["uri"].rsplit("/", 1)[-1] for a in run["artifacts"]] == [SMALL[0].name, SMALL[1].name]
+    rules = [r["id"] for r in run["tool"]["driver"]["rules"]]
+    assert rules == sorted(rules)
+    for result in run["results"]:
+        assert rules[result["ruleIndex"]] == result["ruleId"]
+        assert result["locations"][0]["physicalLocation"]["artifactLocation"]["index"] in (0, 1)
+    code, out, _ = run_cli("validate", SMALL[0], SMALL[1], "--format", "junit", "--axis", "+y")
+    suites = ET.fromstring(out)
+    assert [s.get("name") for s in suites.findall("testsuite")] == [SMALL[0].name, SMALL[1].name]
+    assert int(suites.get("tests")) == sum(int(s.get("tests")) for s in suites.findall("testsuite"))
+    assert code == 1
 
 
 def test_bake_many_into_a_folder(run_cli, tmp_path):

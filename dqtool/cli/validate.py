@@ -14,7 +14,7 @@ from .. import plugins
 from ..io.files import load
 from ..rig.config import describe_settings, resolve, settings_dict
 from ..rig.fix import fix_asset, fix_dict, fix_lines
-from ..rig.report_formats import render, render_text
+from ..rig.report_formats import merge_junit, merge_sarif, render, render_text
 from ..rig.rules import AXES, ORDERS
 from ..rig.validate import validate
 from . import batch
@@ -139,10 +139,10 @@ def command(
     if fix or diff or output or fix_in_place:
         return _fix(assets, settings, fix, output, fix_in_place, diff, output_format)
     if len(assets) > 1:
+        results = batch.run(validate_file, list(assets), jobs, {**settings, "output_format": output_format}, _debug())
         if output_format in ("sarif", "junit"):
-            raise click.UsageError(f"--format {output_format} takes one ASSET; use text or json for several")
-        debug = _debug()
-        return batch.report(batch.run(validate_file, list(assets), jobs, settings, debug), output_format)
+            return _merged(results, output_format)
+        return batch.report(results, output_format)
     asset = assets[0]
     report = validate_asset(asset, **settings)
     rendered = render(report, output_format)
@@ -200,6 +200,23 @@ def _fix(assets, settings: dict, fix: bool, output, in_place: bool, diff: bool, 
     return report.exit_code
 
 
+def _merged(results, output_format: str) -> int:
+    """Several assets' SARIF logs as one run (JUnit documents as one, a suite per asset); unreadable files get
+    their one line on stderr.  Returns the worst exit code."""
+    worst, documents = 0, []
+    for result in results:
+        worst = max(worst, result.exit_code)
+        if result.exit_code == 2:
+            click.echo(result.line, err=True)
+        else:
+            documents.append(result.data["document"])
+    if output_format == "sarif":
+        click.echo(json.dumps(merge_sarif(documents), indent=2))
+    else:
+        click.echo(merge_junit(documents), nl=False)
+    return worst
+
+
 def _debug() -> bool:
     root = click.get_current_context().find_root()
     return bool(root.params.get("debug"))
@@ -214,9 +231,10 @@ def validate_asset(path: str, overrides: dict, config: str | None, isolated: boo
     return report
 
 
-def validate_file(path: str, **settings) -> FileResult:
-    """One file of a many-file ``validate``: its summary line and its JSON report."""
-    from ..rig.report_formats import to_json
+def validate_file(path: str, output_format: str = "json", **settings) -> FileResult:
+    """One file of a many-file ``validate``: its summary line and its JSON report (with sarif or junit, the
+    file's document in ``data["document"]``, for :func:`_merged`)."""
+    from ..rig.report_formats import to_json, to_junit, to_sarif
     from ..rig.rules import Severity
 
     report = validate_asset(path, **settings)
@@ -227,6 +245,9 @@ def validate_file(path: str, **settings) -> FileResult:
         + ", ".join(f"{n} {name}{'' if n == 1 or name == 'info' else 's'}" for name, n in counts.items())
         + ")"
     )
+    if output_format in ("sarif", "junit"):
+        document = to_sarif(report) if output_format == "sarif" else to_junit(report)
+        return FileResult(path, report.exit_code, line, {"document": document})
     data = to_json(report)
     data["exit_code"] = report.exit_code
     return FileResult(path, report.exit_code, line, data)

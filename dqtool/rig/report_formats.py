@@ -11,6 +11,7 @@ import json
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 from rich.console import Console
 from rich.markup import escape
@@ -20,6 +21,8 @@ from .validate import Report
 
 FORMATS = ("text", "json", "sarif", "junit")
 SARIF_SCHEMA = "https://json.schemastore.org/sarif-2.1.0.json"
+SRCROOT = "%SRCROOT%"
+INFORMATION_URI = "https://docs.oasis-open.org/sarif/sarif/v2.1.0/sarif-v2.1.0.html"
 SARIF_LEVELS = {Severity.ERROR: "error", Severity.WARNING: "warning", Severity.INFO: "note"}
 STYLES = {Severity.ERROR: "bold red", Severity.WARNING: "yellow", Severity.INFO: "cyan"}
 
@@ -74,23 +77,27 @@ def to_json(report: Report) -> dict[str, Any]:
     return out
 
 
-def to_sarif(report: Report) -> dict[str, Any]:
-    """A SARIF 2.1.0 log with one run: the rules as ``tool.driver.rules``, the findings as ``results``."""
+def to_sarif(report: Report, root: str | Path | None = None) -> dict[str, Any]:
+    """A SARIF 2.1.0 log with one run: the rules as ``tool.driver.rules``, the findings as ``results``.
+
+    Args:
+        root: the folder artifact URIs are relative to (``%SRCROOT%``, what code scanning resolves against the
+            repository); the working folder by default.
+    """
     index = {rule.code: i for i, rule in enumerate(report.rules)}
-    rules = [
-        {
-            "id": rule.code,
-            "name": rule.name,
-            "shortDescription": {"text": rule.summary},
-            "fullDescription": {"text": rule.help or rule.summary},
-            "help": {"text": f"Fix: {rule.fix}"},
-            "defaultConfiguration": {"level": SARIF_LEVELS[rule.severity]},
-        }
-        for rule in report.rules
-    ]
+    root = Path.cwd() if root is None else Path(root)
+    location = _artifact_location(report.source, root) if report.source else None
     run: dict[str, Any] = {
-        "tool": {"driver": {"name": "dqtool", "version": report.tool_version, "rules": rules}},
-        "results": [_sarif_result(f, index, report.source) for f in report.findings],
+        "tool": {
+            "driver": {
+                "name": "dqtool",
+                "version": report.tool_version,
+                "informationUri": INFORMATION_URI,
+                "rules": [_sarif_rule(rule) for rule in report.rules],
+            }
+        },
+        "originalUriBaseIds": {SRCROOT: {"uri": root.absolute().as_uri().rstrip("/") + "/"}},
+        "results": [_sarif_result(f, index, location) for f in report.findings],
         "properties": {
             "axis": report.axis,
             "axisDetected": report.axis_detected,
@@ -99,12 +106,82 @@ def to_sarif(report: Report) -> dict[str, Any]:
             "omittedResults": report.omitted,
         },
     }
-    if report.source:
-        run["artifacts"] = [{"location": {"uri": _uri(report.source)}}]
+    if location:
+        run["artifacts"] = [{"location": location}]
     return {"$schema": SARIF_SCHEMA, "version": "2.1.0", "runs": [run]}
 
 
-def _sarif_result(finding: Finding, index: dict[str, int], source: str | None) -> dict[str, Any]:
+def merge_sarif(logs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One SARIF log with one run for several assets' logs (:func:`to_sarif` each, same root): the rules once each,
+    every asset an artifact (its run's properties on it), every result pointing at its artifact and rule.
+
+    Code scanning wants one run per tool and category, so a pipeline uploads this rather than a log per asset.
+    """
+    if not logs:
+        return {"$schema": SARIF_SCHEMA, "version": "2.1.0", "runs": []}
+    rules: dict[str, dict[str, Any]] = {}
+    for log in logs:
+        for rule in log["runs"][0]["tool"]["driver"]["rules"]:
+            rules.setdefault(rule["id"], rule)
+    order = {code: i for i, code in enumerate(sorted(rules))}
+    artifacts, results = [], []
+    for log in logs:
+        (run,) = log["runs"]
+        for artifact in run.get("artifacts", []):
+            artifacts.append({**artifact, "properties": run.get("properties", {})})
+        for result in run["results"]:
+            result = {**result, "ruleIndex": order[result["ruleId"]]} if result["ruleId"] in order else dict(result)
+            for location in result.get("locations", []):
+                if "physicalLocation" in location:
+                    location["physicalLocation"]["artifactLocation"]["index"] = len(artifacts) - 1
+            results.append(result)
+    first = logs[0]["runs"][0]
+    driver = {**first["tool"]["driver"], "rules": [rules[code] for code in sorted(rules)]}
+    run = {
+        "tool": {"driver": driver},
+        "originalUriBaseIds": first["originalUriBaseIds"],
+        "artifacts": artifacts,
+        "results": results,
+    }
+    return {"$schema": SARIF_SCHEMA, "version": "2.1.0", "runs": [run]}
+
+
+def merge_junit(documents: list[str]) -> str:
+    """One JUnit XML document for several assets' (:func:`to_junit` each): a ``testsuite`` per asset."""
+    suites = ET.Element("testsuites", name="dqtool validate")
+    totals = dict.fromkeys(("tests", "failures", "errors", "skipped"), 0)
+    for document in documents:
+        for suite in ET.fromstring(document).findall("testsuite"):
+            suites.append(suite)
+            for key in totals:
+                totals[key] += int(suite.get(key, "0"))
+    for key, value in totals.items():
+        suites.set(key, str(value))
+    ET.indent(suites)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
+
+
+def _sarif_rule(rule: Rule) -> dict[str, Any]:
+    """A reporting descriptor: summary, rationale, and help (rationale and fix) as text and markdown."""
+    rationale = rule.help or rule.summary
+    return {
+        "id": rule.code,
+        "name": rule.name,
+        "shortDescription": {"text": rule.summary},
+        "fullDescription": {"text": rationale},
+        "help": {
+            "text": f"{rationale} Fix: {rule.fix}",
+            "markdown": f"{rationale}\n\n**Fix:** {rule.fix}"
+            + (f"\n\n**--fix:** {rule.autofix}" if rule.autofix else ""),
+        },
+        "defaultConfiguration": {"level": SARIF_LEVELS[rule.severity]},
+    }
+
+
+def _sarif_result(finding: Finding, index: dict[str, int], artifact: dict[str, Any] | None) -> dict[str, Any]:
+    """One result: always a logical location (the object's pointer, ``/`` for the whole asset) and, with a
+    source, a physical one at line 1 (assets have no lines where their objects are; the logical location says
+    which)."""
     result: dict[str, Any] = {
         "ruleId": finding.code,
         "level": SARIF_LEVELS[Severity(finding.severity)],
@@ -112,26 +189,29 @@ def _sarif_result(finding: Finding, index: dict[str, int], source: str | None) -
     }
     if finding.code in index:
         result["ruleIndex"] = index[finding.code]
-    location: dict[str, Any] = {}
-    if source:
-        location["physicalLocation"] = {"artifactLocation": {"uri": _uri(source), "index": 0}}
-    if finding.pointer():
-        logical = {"fullyQualifiedName": finding.pointer(), "kind": "element"}
-        if finding.name:
-            logical["name"] = finding.name
-        location["logicalLocations"] = [logical]
-    if location:
-        result["locations"] = [location]
+    pointer = finding.pointer()
+    logical = {"fullyQualifiedName": pointer or "/", "kind": "element" if pointer else "module"}
+    if finding.name:
+        logical["name"] = finding.name
+    location: dict[str, Any] = {"logicalLocations": [logical]}
+    if artifact is not None:
+        location["physicalLocation"] = {"artifactLocation": {**artifact, "index": 0}, "region": {"startLine": 1}}
+    result["locations"] = [location]
     properties = {**finding.location(), **finding.data}
     if properties:
         result["properties"] = properties
     return result
 
 
-def _uri(path: str) -> str:
-    """A relative path as a relative URI reference, an absolute one as a ``file://`` URI."""
-    p = Path(path)
-    return p.as_uri() if p.is_absolute() else p.as_posix()
+def _artifact_location(path: str, root: Path) -> dict[str, str]:
+    """The asset's URI: relative to ``root`` (``uriBaseId`` ``%SRCROOT%``) when it lies under it, else an
+    absolute ``file://`` URI."""
+    absolute = Path(path) if Path(path).is_absolute() else Path.cwd() / path
+    try:
+        relative = absolute.resolve().relative_to(root.resolve())
+    except ValueError:
+        return {"uri": absolute.resolve().as_uri()}
+    return {"uri": quote(relative.as_posix()), "uriBaseId": SRCROOT}
 
 
 def to_junit(report: Report) -> str:
