@@ -185,3 +185,33 @@ def test_the_50000_joint_broken_skin_validates_fast_and_capped(tmp_path, run_cli
     assert code == 1 and data["omitted"]["DQ012"] == 2 * 49_999 - 10
     assert len(data["findings"]) <= 10 * len(data["rules"])
     assert seconds < 3, f"{seconds:.1f} s of CPU (under 2 s on an idle machine)"
+
+
+def test_ignore_dq011_and_per_file_ignores_silence_exactly_the_named_files(tmp_path, run_cli):
+    """The issue's case: bind-pose warnings (RobotExpressive's IK targets) silenced where the repository says."""
+    from broken_rigs import moved_bind_pose, shuffled_joints
+
+    from dqtool.io.gltf import write_gltf
+    from fixtures.rigs import bent_cylinder
+
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "humans").mkdir()
+    broken = shuffled_joints(moved_bind_pose(bent_cylinder()))  # DQ011 warning, DQ001/DQ002 errors
+    for path in (tmp_path / "robots" / "robot.glb", tmp_path / "humans" / "human.glb"):
+        write_gltf(broken, path)
+    robot, human = tmp_path / "robots" / "robot.glb", tmp_path / "humans" / "human.glb"
+    before = found(report(run_cli, robot, "--isolated"))
+    assert {"DQ001", "DQ002", "DQ011"} <= before
+    config = tmp_path / "pyproject.toml"
+    config.write_text('[tool.dqtool.validate]\nignore = ["DQ011"]\n', encoding="utf-8")
+    assert found(report(run_cli, robot)) == found(report(run_cli, human)) == before - {"DQ011"}
+    config.write_text(
+        '[tool.dqtool.validate]\nignore = ["DQ011"]\n\n[tool.dqtool.validate.per-file-ignores]\n'
+        '"robots/*.glb" = ["DQ001", "DQ002"]\n',
+        encoding="utf-8",
+    )
+    assert found(report(run_cli, robot)) == before - {"DQ011", "DQ001", "DQ002"}
+    assert found(report(run_cli, human)) == before - {"DQ011"}
+    config.write_text('[tool.dqtool.validate]\nignore = ["DQ011", "DQ11"]\n', encoding="utf-8")
+    code, out, err = run_cli("validate", robot)
+    assert code == 2 and out == "" and f"{config}:2: no rule matches 'DQ11'" in err
