@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .core import Finding, Rule, Severity, ValidationContext
+from .weights import influences_beyond
 
 
 @dataclass(frozen=True)
@@ -69,12 +70,10 @@ def check_target_influences(context: ValidationContext) -> Iterator[Finding]:
     runtime = RUNTIMES[context.target]
     for item in context.weighted_primitives:
         _, weights = item.weights()
-        used = (weights > 0).sum(axis=1)
+        used, dropped = influences_beyond(weights, runtime.influences)
         many = used > runtime.influences
         if not many.any():
             continue
-        ranked = -np.sort(-weights, axis=1)
-        dropped = ranked[:, runtime.influences :].sum(axis=1)
         worst = int(np.argmax(dropped))
         yield Finding(
             f"{context.primitive_label(item)}: {int(many.sum())} of {len(used)} vertices have more than the "

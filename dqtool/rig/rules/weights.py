@@ -162,16 +162,22 @@ JOINT_INDEX_RANGE = Rule(
 )
 
 
+def influences_beyond(weights: np.ndarray, limit: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(used (N,) int64, left_out (N,) float64)``: each vertex's weighted influences and the weight beyond its
+    ``limit`` largest, for ``weights (N, K)``."""
+    used = (weights > 0).sum(axis=1)
+    ranked = -np.sort(-weights, axis=1)
+    return used, ranked[:, limit:].sum(axis=1)
+
+
 def check_influence_count(context: ValidationContext) -> Iterator[Finding]:
     """DQ009: how many vertices have more influences than the compensation reads (the top 3)."""
     for item in context.weighted_primitives:
         _, weights = item.weights()
-        used = (weights > 0).sum(axis=1)
+        used, ignored = influences_beyond(weights, COMPENSATED_INFLUENCES)
         many = used > COMPENSATED_INFLUENCES
         if not many.any():
             continue
-        ranked = -np.sort(-weights, axis=1)
-        ignored = ranked[:, COMPENSATED_INFLUENCES:].sum(axis=1)
         first = int(np.argmax(ignored))
         yield Finding(
             f"{context.primitive_label(item)}: {int(many.sum())} of {len(used)} vertices ({many.mean():.0%}) have "
