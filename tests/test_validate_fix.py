@@ -199,3 +199,21 @@ def test_cli_max_influences_on_an_eight_influence_asset_reports_the_pose_change(
     assert load(out).meshes[0].primitives[0].weights.shape[1] == 4
     assert not [f for f in json.loads(stdout)["findings"] if f["code"] == "DQ016"]
     assert_poses_kept(load(source), load(out), within=fixes["pose_change"])
+
+
+def test_fixable_dq003_turns_the_frames_keeping_lbs_and_dqs(tmp_path, run_cli):
+    (tmp_path / "dqtool.toml").write_text('[validate]\nfixable = ["DQ003"]\naxis = "+y"\n', encoding="utf-8")
+    source = tmp_path / "CesiumMan.glb"
+    source.write_bytes(CESIUM_MAN.read_bytes())
+    out = tmp_path / "aligned.glb"
+    code, stdout, stderr = run_cli("validate", source, "--fix", "-o", out, "--format", "json")
+    report = json.loads(stdout)
+    assert "fixed DQ003: 18 joint frames turned so that +y runs along the limb" in stderr
+    assert not [f for f in report["findings"] if f["code"] in ("DQ001", "DQ002", "DQ003")]
+    change = report["fixes"]["pose_change"]
+    assert change["lbs"] <= EXACT and change["dqs"] <= EXACT
+    assert change["dqs-bc"] > EXACT, "dqs-bc reads the joint frames: its change is reported"
+    (tmp_path / "dqtool.toml").write_text('[validate]\nfixable = ["DQ005"]\n', encoding="utf-8")
+    code, _, stderr = run_cli("validate", source, "--fix", "-o", tmp_path / "other.glb")
+    assert code == 2 and "dqtool.toml:2: --fix has no repair for 'DQ005'" in stderr
+    assert not (tmp_path / "other.glb").exists()

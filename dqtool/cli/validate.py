@@ -176,7 +176,13 @@ def _fix(assets, settings: dict, fix: bool, output, in_place: bool, diff: bool, 
     rules = plugins.rules()
     resolved = resolve(asset, rules, **settings)
     source = load_asset(asset)
-    result = fix_asset(source, order=resolved["order"], max_influences=resolved.max_influences)
+    result = fix_asset(
+        source,
+        order=resolved["order"],
+        max_influences=resolved.max_influences,
+        align_axis=resolved["axis"] if "DQ003" in resolved["fixable"] else None,
+        tolerance_deg=resolved["tolerance"],
+    )
     lines = fix_lines(result, asset, "would fix" if diff else "fixed")
     if diff:
         click.echo("\n".join(lines))

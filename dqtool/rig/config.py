@@ -6,7 +6,8 @@ In each folder from the asset's up to the root, ``dqtool.toml`` is read when pre
 applies, alone (no merging of several files).  ``--config FILE`` names the file instead, ``--isolated`` reads
 none.  Keys (:data:`KEYS`): ``select``, ``extend-select``, ``ignore``, ``per-file-ignores`` (glob -> codes),
 ``severity`` (code -> level), ``axis``, ``order``, ``tolerance``, ``max-findings-per-rule``, ``max-influences``,
-``target``, ``method``.  A wrong key or value is a :class:`ConfigError` naming the file and the line: TOML readers give no
+``target``, ``method``, ``fixable`` (rules whose repair ``--fix`` makes only when asked: DQ003, by turning the
+joint frames as ``dqtool align`` does).  A wrong key or value is a :class:`ConfigError` naming the file and the line: TOML readers give no
 line numbers, so the line is found by scanning the file's text for the table header and then the key (or the
 offending string) after it.
 
@@ -47,7 +48,11 @@ KEYS = (
     "max-influences",
     "target",
     "method",
+    "fixable",
 )
+# Rules whose repair changes more than --fix does by default, and run only when the configuration lists them in
+# ``fixable``: DQ003 (dqtool align turns the joint frames).
+OPT_IN_FIXES = ("DQ003",)
 # The settings a run uses when neither the file nor the command line gives them.
 DEFAULTS: dict[str, Any] = {
     "select": None,
@@ -62,6 +67,7 @@ DEFAULTS: dict[str, Any] = {
     "max-influences": None,
     "target": None,
     "method": "dqs-bc",
+    "fixable": [],
 }
 
 
@@ -306,6 +312,8 @@ def _checked(file: ConfigFile, key: str, value: Any, rules: dict[str, Rule]) -> 
         return out
     if key == "severity":
         return _severities(file, value, rules)
+    if key == "fixable":
+        return _fixable(file, value, rules)
     if key == "axis" and value not in (*AXES, "auto"):
         raise file.error(f"axis must be one of {', '.join((*AXES, 'auto'))}, got {value!r}", key)
     if key == "order" and value not in ORDERS:
@@ -330,6 +338,15 @@ def _string_list(file: ConfigFile, key: str, value: Any) -> list[str]:
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
         raise file.error(f"{key} must be a list of rule codes (strings), got {value!r}", key)
     return _codes(value)
+
+
+def _fixable(file: ConfigFile, value: Any, rules: dict[str, Rule]) -> list[str]:
+    codes = _string_list(file, "fixable", value)
+    for code in codes:
+        if code not in OPT_IN_FIXES and not (code in rules and rules[code].autofix):
+            message = f"--fix has no repair for {code!r} (fixable takes {', '.join(OPT_IN_FIXES)})"
+            raise file.error(message, "fixable", code)
+    return codes
 
 
 def _severities(file: ConfigFile, value: Any, rules: dict[str, Rule]) -> dict[str, Severity]:

@@ -12,6 +12,9 @@ that do.
   dropped (the weighted influences move forward, in their order).  Every pose is kept.
 - **influence limit** (``max_influences``): each vertex keeps its ``N`` largest weights (ties: the earlier slot),
   renormalised.  This changes poses; the largest change per method is measured and reported.
+- **limb axis** (DQ003, only when asked: ``align_axis``): the joint frames are turned as ``dqtool align`` turns
+  them.  Skinning matrices are kept, so lbs and dqs poses are; dqs-bc reads the frames, and its change is
+  reported.
 
 Each repair is a :class:`Change` naming the rule it answers.  :func:`fix_asset` measures the largest vertex move
 of ``lbs``, ``dqs`` and ``dqs-bc`` between the input and the result, at rest and at every key time of every
@@ -29,6 +32,7 @@ import numpy as np
 from ..errors import UsageError
 from ..model import Asset, Primitive, model_size
 from .reorder import permute_joints, plan_reorder
+from .rules import DEFAULT_TOLERANCE_DEG
 from .rules.weights import NO_WEIGHT, WEIGHT_SUM_TOLERANCE
 
 # DQ004's --fix renormalises a vertex whose weight sum is off 1 by at most this much: 8-bit normalised weights
@@ -70,13 +74,23 @@ class FixResult:
         return bool(self.changes)
 
 
-def fix_asset(asset: Asset, order: str = "depth", max_influences: int | None = None, measure: bool = True) -> FixResult:
+def fix_asset(
+    asset: Asset,
+    order: str = "depth",
+    max_influences: int | None = None,
+    measure: bool = True,
+    align_axis: str | None = None,
+    tolerance_deg: float = DEFAULT_TOLERANCE_DEG,
+) -> FixResult:
     """A repaired copy of ``asset`` and what was repaired (see the module docstring).
 
     Args:
         order: ``depth`` or ``parents-first``: the joint order to put the skins in.
         max_influences: keep at most this many influences per vertex (None: as many as there are).
         measure: compare the poses of input and result (:func:`pose_change`).
+        align_axis: also turn the joint frames so this axis (``auto``: the one detected) runs along each limb,
+            as ``dqtool align`` does (DQ003; only when the configuration lists DQ003 as ``fixable``).
+        tolerance_deg: DQ003's tolerance, for ``align_axis``.
 
     Raises:
         UsageError: ``max_influences`` below 1.
@@ -85,7 +99,8 @@ def fix_asset(asset: Asset, order: str = "depth", max_influences: int | None = N
         raise UsageError(f"--max-influences must be 1 or more, got {max_influences!r}")
     changes: list[Change] = []
     not_fixed: list[str] = []
-    out = _fix_order(asset, order, changes, not_fixed)
+    out = asset if align_axis is None else _fix_axis(asset, align_axis, tolerance_deg, changes, not_fixed)
+    out = _fix_order(out, order, changes, not_fixed)
     if out is asset:
         out = copy.deepcopy(asset)
     for (mesh_index, p), joint_count in _skinned_meshes(out).items():
@@ -96,6 +111,28 @@ def fix_asset(asset: Asset, order: str = "depth", max_influences: int | None = N
     if measure and changes:
         result.pose_change = pose_change(asset, out)
     return result
+
+
+def _fix_axis(asset: Asset, axis: str, tolerance_deg: float, changes: list[Change], not_fixed: list[str]) -> Asset:
+    """``asset`` with its joint frames turned so ``axis`` runs along each limb (itself when none needs to turn)."""
+    from .align import joint_corrections, reorient
+    from .rules import ValidationContext
+    from .validate import detect_axis
+
+    if axis == "auto":
+        axis, _ = detect_axis(ValidationContext(asset, tolerance_deg=tolerance_deg))
+    try:
+        corrections = joint_corrections(asset, axis, tolerance_deg)
+        turned = int((np.abs(corrections[:, 3]) < 1.0 - 1e-15).sum())
+        if not turned:
+            return asset
+        out = reorient(asset, corrections)
+    except UsageError as error:
+        not_fixed.append(f"DQ003: {error.message}")
+        return asset
+    message = f"{turned} joint frames turned so that {axis} runs along the limb"
+    changes.append(Change("DQ003", message, {"axis": axis, "turned": turned}))
+    return out
 
 
 def _fix_order(asset: Asset, order: str, changes: list[Change], not_fixed: list[str]) -> Asset:
