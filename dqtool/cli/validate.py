@@ -12,7 +12,7 @@ import click
 
 from .. import plugins
 from ..io.files import load
-from ..rig.config import describe_settings, resolve, settings_dict
+from ..rig.config import METHODS, TARGETS, describe_settings, resolve, settings_dict
 from ..rig.fix import fix_asset, fix_dict, fix_lines
 from ..rig.report_formats import merge_junit, merge_sarif, render, render_text
 from ..rig.rules import AXES, ORDERS
@@ -58,13 +58,13 @@ from .common import flush_reader_warnings, format_option, load_asset, save_asset
 )
 @click.option(
     "--target",
-    type=click.Choice(["three", "babylon", "unity", "unreal", "godot"]),
+    type=click.Choice(TARGETS),
     default=None,
     help="The runtime the asset is for: DQ016 checks its influence limit (and --fix limits to it).",
 )
 @click.option(
     "--method",
-    type=click.Choice(["lbs", "dqs", "dqs-bc"]),
+    type=click.Choice(METHODS),
     default=None,
     help="The skinning method the asset is baked for: DQ017 checks a USD skel:skinningMethod [default: dqs-bc].",
 )
@@ -79,8 +79,9 @@ from .common import flush_reader_warnings, format_option, load_asset, save_asset
 @click.option(
     "--fix",
     is_flag=True,
-    help="Apply the repairs that keep every pose (joint order, weight sums, zero weights), write -o OUT (or the "
-    "input with --fix-in-place), say what changed, then validate the result.",
+    help="Apply the repairs of docs/validate.md's --fix column (joint order, weight sums within 0.01, zero "
+    "weights), write -o OUT (or the input with --fix-in-place), say what changed and the largest pose change, then "
+    "validate the result.",
 )
 @click.option("-o", "--output", type=click.Path(dir_okay=False), help="Where --fix writes the repaired asset.")
 @click.option("--fix-in-place", is_flag=True, help="With --fix: replace ASSET (atomically) instead of writing -o.")
