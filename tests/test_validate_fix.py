@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 from broken_rigs import shuffled_joints
-from conftest import SHARED_ASSETS
+from conftest import GLTF_ASSETS, SHARED_ASSETS, asset_id
 
 from dqtool.io.files import load
 from dqtool.model import model_size
@@ -160,6 +160,9 @@ def test_fix_in_place_replaces_the_input_and_diff_writes_nothing(tmp_path, run_c
     assert sorted(p.name for p in tmp_path.iterdir()) == ["CesiumMan.glb"], "no temporary file is left"
     code, stdout, _ = run_cli("validate", target, "--diff", "--isolated")
     assert code == 0 and "nothing to fix" in stdout
+    stamp = target.stat().st_mtime_ns
+    code, _, stderr = run_cli("validate", target, "--fix", "--fix-in-place", "--isolated")
+    assert "nothing to fix" in stderr and target.stat().st_mtime_ns == stamp, "an input with nothing to fix is left"
 
 
 @pytest.mark.parametrize(
@@ -217,3 +220,12 @@ def test_fixable_dq003_turns_the_frames_keeping_lbs_and_dqs(tmp_path, run_cli):
     code, _, stderr = run_cli("validate", source, "--fix", "-o", tmp_path / "other.glb")
     assert code == 2 and "dqtool.toml:2: --fix has no repair for 'DQ005'" in stderr
     assert not (tmp_path / "other.glb").exists()
+
+
+@pytest.mark.parametrize("path", GLTF_ASSETS, ids=asset_id)
+def test_fix_on_every_shared_asset_keeps_every_pose(path):
+    asset = load(path)
+    result = fix_asset(asset)
+    assert_poses_kept(asset, result.asset)
+    if not result.not_fixed:
+        assert codes(result.asset, "DQ001,DQ002") == set()

@@ -190,8 +190,10 @@ def _fix(assets, settings: dict, fix: bool, output, in_place: bool, diff: bool, 
         flush_reader_warnings()
         return 1 if result.changed else 0
     click.echo("\n".join(lines), err=True)
-    target = asset if in_place else output
-    written = save_asset(result.asset, target, inputs=(asset,))
+    if in_place and not result.changed:
+        written = [asset]  # nothing to repair: the input is left untouched
+    else:
+        written = save_asset(result.asset, asset if in_place else output, inputs=(asset,))
     flush_reader_warnings()
     report = validate(load(written[0]), rules=rules, **resolved.validate_options())  # the input's settings
     report.source = str(written[0])
