@@ -169,3 +169,28 @@ def test_sarif_of_a_clean_asset_and_of_an_unlocated_plugin_finding_match(tmp_pat
     check_schema(sarif)
     (result,) = sarif["runs"][0]["results"]
     assert result["locations"][0]["logicalLocations"] == [{"fullyQualifiedName": "/", "kind": "module"}]
+
+
+def test_sarif_results_in_a_gltf_sit_on_the_line_of_their_object(tmp_path, run_cli, monkeypatch):
+    write_gltf(shuffled_joints(bent_cylinder()), tmp_path / "shuffled.gltf")
+    text = (tmp_path / "shuffled.gltf").read_text(encoding="utf-8")
+    assert text.count("\n") > 50, "the writer indents its JSON (else every object is on line 1)"
+    log = sarif_of(tmp_path, run_cli, monkeypatch, Path("shuffled.gltf"), "--select", "DQ001,DQ002")
+    check_schema(log)
+    document, lines = json.loads(text), text.splitlines()
+    results = log["runs"][0]["results"]
+    assert {r["ruleId"] for r in results} == {"DQ001", "DQ002"}
+    for result in results:
+        (location,) = result["locations"]
+        _, _, skin, _, joint = location["logicalLocations"][0]["fullyQualifiedName"].split("/")
+        line = location["physicalLocation"]["region"]["startLine"]
+        assert lines[line - 1].strip().rstrip(",") == str(document["skins"][int(skin)]["joints"][int(joint)])
+
+
+def test_pointer_lines_follow_keys_indices_escapes_and_strings():
+    from dqtool.rig.json_lines import pointer_lines
+
+    text = '{\n "nodes": [\n  {"name": "a]}"},\n  {"name": "b\\\\\\"", "x": [0]}\n ],\n "a/b": {"c~d": 5}\n}'
+    assert json.loads(text)["a/b"]["c~d"] == 5
+    found = pointer_lines(text, ["/nodes/0", "/nodes/1", "/nodes/1/x/0", "/a~1b/c~0d", "/missing"])
+    assert found == {"/nodes/0": 3, "/nodes/1": 4, "/nodes/1/x/0": 4, "/a~1b/c~0d": 6}

@@ -16,6 +16,7 @@ from urllib.parse import quote
 from rich.console import Console
 from rich.markup import escape
 
+from .json_lines import pointer_lines
 from .rules import Finding, Rule, Severity
 from .validate import Report
 
@@ -87,6 +88,7 @@ def to_sarif(report: Report, root: str | Path | None = None) -> dict[str, Any]:
     index = {rule.code: i for i, rule in enumerate(report.rules)}
     root = Path.cwd() if root is None else Path(root)
     location = _artifact_location(report.source, root) if report.source else None
+    lines = _finding_lines(report)
     run: dict[str, Any] = {
         "tool": {
             "driver": {
@@ -97,7 +99,7 @@ def to_sarif(report: Report, root: str | Path | None = None) -> dict[str, Any]:
             }
         },
         "originalUriBaseIds": {SRCROOT: {"uri": root.absolute().as_uri().rstrip("/") + "/"}},
-        "results": [_sarif_result(f, index, location) for f in report.findings],
+        "results": [_sarif_result(f, index, location, lines) for f in report.findings],
         "properties": {
             "axis": report.axis,
             "axisDetected": report.axis_detected,
@@ -178,10 +180,23 @@ def _sarif_rule(rule: Rule) -> dict[str, Any]:
     }
 
 
-def _sarif_result(finding: Finding, index: dict[str, int], artifact: dict[str, Any] | None) -> dict[str, Any]:
+def _finding_lines(report: Report) -> dict[str, int]:
+    """``{pointer: line}`` of the findings' objects in a ``.gltf`` source (a JSON text); empty for other assets."""
+    if not report.source or Path(report.source).suffix.lower() != ".gltf":
+        return {}
+    try:
+        text = Path(report.source).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return {}
+    return pointer_lines(text, {f.pointer() for f in report.findings if f.pointer()})
+
+
+def _sarif_result(
+    finding: Finding, index: dict[str, int], artifact: dict[str, Any] | None, lines: dict[str, int]
+) -> dict[str, Any]:
     """One result: always a logical location (the object's pointer, ``/`` for the whole asset) and, with a
-    source, a physical one at line 1 (assets have no lines where their objects are; the logical location says
-    which)."""
+    source, a physical one: the line of the object in a ``.gltf``, line 1 elsewhere (a GLB or USD crate has no
+    lines; the logical location says which object)."""
     result: dict[str, Any] = {
         "ruleId": finding.code,
         "level": SARIF_LEVELS[Severity(finding.severity)],
@@ -195,7 +210,8 @@ def _sarif_result(finding: Finding, index: dict[str, int], artifact: dict[str, A
         logical["name"] = finding.name
     location: dict[str, Any] = {"logicalLocations": [logical]}
     if artifact is not None:
-        location["physicalLocation"] = {"artifactLocation": {**artifact, "index": 0}, "region": {"startLine": 1}}
+        region = {"startLine": lines.get(pointer, 1)}
+        location["physicalLocation"] = {"artifactLocation": {**artifact, "index": 0}, "region": region}
     result["locations"] = [location]
     properties = {**finding.location(), **finding.data}
     if properties:
