@@ -1,4 +1,5 @@
-"""The rule contract of ``dqtool validate`` and the context every rule's check receives.
+"""The rule contract of ``dqtool validate`` and the context every rule's check receives (re-exported by
+:mod:`dqtool.rig.rules`).
 
 A :class:`Rule` has a stable ``code`` (``DQ001``...), a default :class:`Severity`, a one-line ``summary``, a ``fix``
 hint naming the command that repairs it, and ``check(context)``: a function of a :class:`ValidationContext` that
@@ -20,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from ..animation import model_size
-from ..errors import InputError, UsageError
-from ..mathx.matrices import singular_transforms
-from ..model import AXES, Asset, Primitive, hierarchy_depth  # noqa: F401  (AXES: re-exported)
-from ..skinning.limbs import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, parse_axis, skin_limbs  # noqa: F401
+from ...animation import model_size
+from ...errors import InputError, UsageError
+from ...mathx.matrices import singular_transforms
+from ...model import AXES, Asset, Primitive, hierarchy_depth  # noqa: F401  (AXES: re-exported)
+from ...skinning.limbs import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, parse_axis, skin_limbs  # noqa: F401
 
 ORDERS = ("depth", "parents-first")
 
@@ -102,7 +103,10 @@ class Rule:
         summary: one line: what the rule checks.
         fix: one line: what repairs it (the ``dqtool`` command where there is one).
         check: ``check(context) -> Iterable[Finding]``.
-        help: a longer explanation (docs, SARIF ``fullDescription``), optional.
+        help: the rationale: why the rule matters (docs, SARIF ``fullDescription``), optional.
+        example: what a failing asset looks like, with the message it gets (docs), optional.
+        details: markdown for the rule's docs section: how the check measures (thresholds, spaces), optional.
+        autofix: what ``validate --fix`` does about the rule's findings; empty when it repairs nothing.
     """
 
     code: str
@@ -112,6 +116,9 @@ class Rule:
     fix: str
     check: Callable[[ValidationContext], Iterable[Finding]]
     help: str = ""
+    example: str = ""
+    details: str = ""
+    autofix: str = ""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "severity", Severity(self.severity))
@@ -127,6 +134,14 @@ class SkinnedPrimitive:
     index: int
     primitive: Primitive
 
+    def weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(joints (N, K) int64, weights (N, K) float64)`` of the primitive."""
+        return np.asarray(self.primitive.joints, dtype=np.int64), np.asarray(self.primitive.weights, dtype=np.float64)
+
+    def location(self) -> dict[str, int]:
+        """The :class:`Finding` location fields of the primitive: ``skin``, ``mesh``, ``primitive``."""
+        return {"skin": self.skin, "mesh": self.mesh, "primitive": self.index}
+
 
 @dataclass
 class ValidationContext:
@@ -139,6 +154,11 @@ class ValidationContext:
         tolerance_deg: how far (degrees) a limb axis may be off its limb.
         cache: derived data rules share, keyed by tuples that start with the computing function's name (a
             plugin's rule may memoise here too).
+        target: the runtime the asset is for (``three``, ``babylon``, ``unity``, ``unreal``, ``godot``), or None.
+        method: the skinning method the asset is baked for (``lbs``, ``dqs``, ``dqs-bc``).
+        max_findings_per_rule: how many findings of one rule the report keeps (None: all); see :meth:`first`.
+        omitted: per ``(code, severity)`` how many findings :meth:`first` left ungenerated (severity None: the
+            rule's own), for the validator to count.
     """
 
     asset: Asset
@@ -146,6 +166,12 @@ class ValidationContext:
     order: str = "depth"
     tolerance_deg: float = DEFAULT_TOLERANCE_DEG
     cache: dict[tuple, Any] = field(default_factory=dict, repr=False)
+    target: str | None = None
+    method: str = "dqs-bc"
+    max_findings_per_rule: int | None = None
+    omitted: dict[tuple[str, Severity | None], int] = field(default_factory=dict, repr=False)
+    rule_code: str | None = field(default=None, repr=False)
+    rule_kept: int = field(default=0, repr=False)
     _limbs: dict[int, Limbs] = field(default_factory=dict, repr=False)
     _parents: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
 
@@ -154,6 +180,22 @@ class ValidationContext:
             raise UsageError(f"unknown order {self.order!r} (use one of {', '.join(ORDERS)})")
         if not np.isfinite(self.tolerance_deg) or not 0 <= self.tolerance_deg <= 180:
             raise UsageError(f"the tolerance must be an angle from 0 to 180 degrees, got {self.tolerance_deg!r}")
+
+    def first(self, indices: np.ndarray, severity: Severity | None = None) -> np.ndarray:
+        """The leading ``indices`` (``(M,)`` int64) the running rule still has room for, each to yield one finding.
+
+        A check that yields one finding per joint (or node) loops over ``context.first(flagged)`` instead of
+        ``flagged``: the findings past the rule's ``max_findings_per_rule`` are then counted (as ``severity``, None
+        for the rule's own) instead of built, which keeps a 50,000-joint skin with a finding per joint cheap.
+        """
+        indices = np.asarray(indices)
+        if self.max_findings_per_rule is None or self.rule_code is None:
+            return indices
+        room = max(self.max_findings_per_rule - self.rule_kept, 0)
+        if len(indices) > room:
+            key = (self.rule_code, severity)
+            self.omitted[key] = self.omitted.get(key, 0) + len(indices) - room
+        return indices[:room]
 
     @property
     def axis_vector(self) -> np.ndarray:
@@ -175,7 +217,7 @@ class ValidationContext:
     @cached_property
     def rest_globals(self) -> np.ndarray:
         """``(Nn, 4, 4)`` float64 world transforms of every node in the rest pose (node TRS or matrix)."""
-        from ..animation import rest_global_matrices
+        from ...animation import rest_global_matrices
 
         _ = self.node_depth  # raises InputError on a cycle before composing
         return rest_global_matrices(self.asset)
