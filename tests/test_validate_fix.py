@@ -11,8 +11,8 @@ import pytest
 from broken_rigs import shuffled_joints
 from conftest import GLTF_ASSETS, SHARED_ASSETS, asset_id
 
+from dqtool.animation import model_size
 from dqtool.io.files import load
-from dqtool.model import model_size
 from dqtool.rig.fix import RENORMALISE_TOLERANCE, drop_zero_weights, fix_asset, limit_influences, pose_change
 from dqtool.rig.rules import all_rules
 from dqtool.rig.validate import validate
