@@ -16,7 +16,7 @@ TRS, and a node given by a matrix keeps that exact matrix unless the animation t
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 
@@ -436,9 +436,9 @@ def _default_weights(asset: Asset, node: int, mesh: Mesh, count: int) -> np.ndar
     return np.zeros(count)
 
 
-def starting_at_zero(asset: Asset) -> Asset:
+def starting_at_zero(asset: Asset, warn: Callable[[str], None] | None = None) -> Asset:
     """``asset`` with each animation whose first key comes before 0 s shifted so that it starts at 0, one warning line
-    each in ``asset.passthrough["warnings"]``; ``asset`` itself is left as it is.
+    each given to ``warn``; ``asset`` itself is left as it is.
 
     glTF key times cannot be negative, USD time codes can: a glTF writer takes the shifted copy.  The clip keeps its
     length and every key its place relative to the others; only where it starts on the timeline changes.
@@ -451,8 +451,9 @@ def starting_at_zero(asset: Asset) -> Asset:
             continue
         channels = [dataclasses.replace(c, times=np.asarray(c.times, np.float64) - start) for c in animation.channels]
         animations.append(dataclasses.replace(animation, channels=channels))
-        asset.passthrough.setdefault("warnings", []).append(
-            f"animation {a} {animation.name!r} starts at {start:g} s (a negative time code) and glTF key times cannot "
-            f"be negative: shifted by {-start:g} s so that its first key is at 0 s"
-        )
+        if warn is not None:
+            warn(
+                f"animation {a} {animation.name!r} starts at {start:g} s (a negative time code) and glTF key times "
+                f"cannot be negative: shifted by {-start:g} s so that its first key is at 0 s"
+            )
     return dataclasses.replace(asset, animations=animations)

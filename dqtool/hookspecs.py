@@ -28,6 +28,12 @@ def register_readers(register):
 
     Call ``register(suffixes, read, name=...)``: ``suffixes`` a tuple like ``(".gltf", ".glb")``, ``read(path)``
     returning a :class:`dqtool.model.Asset` or raising :class:`dqtool.errors.InputError`.
+
+    A reader may also take, by keyword, ``options`` (a :class:`dqtool.io.options.ReadOptions`: whether references
+    may leave the asset's folder, the memory ceiling, ``lenient`` for ``validate``) and ``diagnostics`` (a
+    :class:`dqtool.io.options.Diagnostics` to ``warn(line)`` into); each is passed only to a reader whose signature
+    names it.  A reader taking only ``path`` keeps working: its ``asset.passthrough["warnings"]`` lines, if any,
+    are copied into the command's collector.
     """
 
 
@@ -37,7 +43,9 @@ def register_writers(register):
 
     Call ``register(suffixes, write, name=...)``: ``write(asset, path, **options)`` writes the asset to ``path``.
     ``options`` are what the command asks of any writer (``bake`` passes ``sparse`` and ``quantize_targets``);
-    ignore those that mean nothing to your format.  The host makes writing atomic: ``path`` carries the
+    ignore those that mean nothing to your format.  ``destination`` (the final path) and ``diagnostics`` (a
+    :class:`dqtool.io.options.Diagnostics` to ``warn(line)`` what the file cannot keep) are offered to a writer that
+    names them or takes ``**options``.  The host makes writing atomic: ``path`` carries the
     destination's name inside a temporary folder beside it, and every file the writer creates in that folder is
     renamed into place when it returns.
     """

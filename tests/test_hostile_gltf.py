@@ -455,7 +455,7 @@ def test_rotation_keys_a_little_off_unit_are_kept_as_they_are(run_cli, rig):
     key = np.array([0, 0, 0.6, 0.8]) * 1.0004  # inside the keys' tolerance, outside the nodes'
     put_floats(rig, ROTATIONS, 1, key)
     asset = read_gltf(rig)
-    assert asset.passthrough["warnings"] == []
+    assert asset.passthrough["warnings"] == ()
     np.testing.assert_allclose(asset.animations[0].channels[0].values[1], key.astype(np.float32))
 
 
@@ -637,8 +637,7 @@ def test_the_default_ceiling_is_half_the_physical_memory():
 
     from dqtool.io import memory
 
-    memory.set_ceiling(None)
-    assert memory.ceiling() == os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+    assert memory.default_ceiling() == os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
 
 
 def test_max_memory_reaches_the_batch_workers(run_cli, rig):

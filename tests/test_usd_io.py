@@ -16,6 +16,7 @@ from pxr import Gf, Usd, UsdGeom, UsdSkel, UsdValidation, Vt
 from dqtool import animation as anim
 from dqtool.errors import InputError, UsageError
 from dqtool.io import files
+from dqtool.io.options import Diagnostics
 from dqtool.io.usd import CacheMesh, StageSettings, read_usd, write_point_cache, write_usd
 from dqtool.io.usd.reader import matrix_from_gf
 from dqtool.model import model_size
@@ -626,8 +627,9 @@ def test_step_channels_are_resampled_at_every_time_code(tmp_path):
     for channel in asset.animations[0].channels:
         channel.interpolation = "STEP"
     out = tmp_path / "step.usda"
-    write_usd(asset, out)
-    assert any("resampled" in w for w in asset.passthrough["warnings"])
+    diagnostics = Diagnostics()
+    write_usd(asset, out, diagnostics=diagnostics)
+    assert any("resampled" in w for w in diagnostics.warnings)
     again = read_usd(out)
     codes = np.arange(np.ceil(asset.animations[0].start * 30), np.floor(asset.animations[0].end * 30) + 1)
     np.testing.assert_allclose(

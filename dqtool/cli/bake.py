@@ -11,7 +11,7 @@ from ..bake.morph import MODES, bake
 from ..bake.sampling import MAX_FPS, BakeOptions
 from ..errors import InputError, UsageError
 from ..skinning.pipeline import default_fps
-from . import batch
+from . import batch, session
 from .batch import FileResult, jobs_option
 from .common import load_asset, progress, save_asset
 from .skinning_options import collect_method_options, method_options, resolve_animation
@@ -135,7 +135,8 @@ def command(
         return 0
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     debug = bool(context.find_root().params.get("debug"))
-    return batch.report(batch.run(bake_into, list(assets), jobs, dict(settings, out_dir=out_dir), debug), output_format)
+    settings.update(out_dir=out_dir, read_options=session.current().read_options)  # a value the workers get
+    return batch.report(batch.run(bake_into, list(assets), jobs, settings, debug), output_format)
 
 
 def bake_file(
@@ -152,10 +153,13 @@ def bake_file(
     batch_frames,
     morph_options=(),
     unwrap=False,
+    read_options=None,
 ):
-    """Bake one file as the command does; returns ``(files written, BakeSummary, seconds)``."""
+    """Bake one file as the command does; returns ``(files written, BakeSummary, seconds)``.
+
+    ``read_options``: a batch worker's (the command's own session's otherwise)."""
     started = time.perf_counter()
-    source = load_asset(asset)
+    source = load_asset(asset, read_options)
     if unwrap:
         from .uv import echo_report, unwrap_with_progress
 

@@ -5,6 +5,10 @@ fails gives exit code 2 and its one-line error as its result, and the others go 
 order the files were given, each as soon as it and the ones before it are done; the command's exit code is the
 worst of them (0 ok, 1 a check found problems, 2 an error).
 
+The global options reach the workers as a value, not as process state: a command puts its
+:class:`~dqtool.io.options.ReadOptions` among the task's arguments (``read_options``), which are pickled to the
+worker with the path.
+
 A worker's skinning kernels get one thread when several workers share the cores, so the pool does not ask for
 more threads than there are cores.
 """
@@ -68,13 +72,9 @@ def guarded(task: Callable[..., FileResult], path: str, kwargs: dict[str, Any], 
         return FileResult(path, 2, message, {"source": path, "exit_code": 2, "error": message})
 
 
-def _worker_init(threads: int, allow_external_paths: bool, max_memory: int | None) -> None:
-    from ..io import memory, paths
-
+def _worker_init(threads: int) -> None:
     os.environ["DQTOOL_THREADS"] = str(threads)
     idle_worker()
-    paths.allow_external_paths(allow_external_paths)  # a spawned worker does not inherit the global options
-    memory.set_ceiling(max_memory)
 
 
 def run(
@@ -89,17 +89,13 @@ def run(
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    from ..io.memory import explicit_ceiling
-    from ..io.paths import external_paths_allowed
-
     threads = max(1, cores() // jobs)
     # fork where there is one: a worker then starts without importing dqtool and numpy again (0.5 s each).  The
     # kernels make a fresh thread pool in a forked child (dqtool.skinning.kernels.run), so nothing the parent
     # started is waited on there.
     method = "fork" if sys.platform.startswith("linux") else "spawn"
     context = multiprocessing.get_context(method)
-    settings = (threads, external_paths_allowed(), explicit_ceiling())
-    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=settings) as pool:
+    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=(threads,)) as pool:
         futures = [pool.submit(guarded, task, path, kwargs, debug) for path in paths]
         try:
             for path, future in zip(paths, futures):

@@ -50,36 +50,25 @@ def progress(description: str, total: int) -> Iterator[Any]:
         yield lambda n=1: bar.advance(task, n)
 
 
-_reader_warnings: list[str] = []
-"""What readers repaired or noticed, said when the command ends well (:func:`flush_reader_warnings`): a command
-that then refuses its input says so in one line, not after a warning."""
-
-
-def load_asset(path) -> Any:
-    """``dqtool.io.files.load``; what the reader repaired or noticed on the way in is said on stderr when the
-    command has finished (or dropped, when it refuses)."""
+def load_asset(path, read_options=None) -> Any:
+    """``dqtool.io.files.load`` with the run's read options (or ``read_options``, a batch worker's); what the
+    reader repaired or noticed on the way in is said on stderr when the command has finished (or dropped, when
+    it refuses: :class:`dqtool.cli.session.Session`)."""
     from ..io import files
+    from . import session
 
-    asset = files.load(path)
-    _reader_warnings.extend(asset.passthrough.get("warnings", []))
-    return asset
-
-
-def flush_reader_warnings(say: bool = True) -> None:
-    """Say (or, for a command that failed, drop) the readers' warnings held back by :func:`load_asset`."""
-    if say:
-        echo_warnings(_reader_warnings)
-    _reader_warnings.clear()
+    current = session.current()
+    return files.load(path, read_options or current.read_options, current.diagnostics)
 
 
 def save_asset(asset, output, inputs=(), **options) -> list:
     """``dqtool.io.files.save``, with the writer's own warnings (what it could not keep) said on stderr."""
     from ..io import files
+    from ..io.options import Diagnostics
 
-    warnings = asset.passthrough.setdefault("warnings", [])
-    already = len(warnings)
-    written = files.save(asset, output, inputs=inputs, **options)
-    echo_warnings(warnings[already:])
+    diagnostics = Diagnostics()
+    written = files.save(asset, output, inputs=inputs, diagnostics=diagnostics, **options)
+    echo_warnings(diagnostics.warnings)
     return written
 
 

@@ -11,6 +11,7 @@ from rich.table import Table
 
 from ..describe import describe
 from ..io.files import load
+from . import session
 from .common import echo_json, format_option, stdout_console
 
 TABLE_ROWS = 200
@@ -32,7 +33,7 @@ def command(asset: str, output_format: str, full: bool) -> None:
 
     The JSON schema is documented in ``dqtool/describe.py`` and stable; it always lists everything.
     """
-    report = describe(load(asset))
+    report = describe(load(asset, session.current().read_options))  # the report lists the reader's warnings
     if output_format == "json":
         echo_json(report)
     else:

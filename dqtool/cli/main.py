@@ -53,18 +53,20 @@ class DqtoolGroup(click.Group):
         return real
 
     def main(self, args=None, **kwargs):
+        from .session import Session
+
         args = list(sys.argv[1:] if args is None else args)
         kwargs["standalone_mode"] = False
+        session = kwargs.setdefault("obj", Session())
         debug = "--debug" in args
         try:
             with interruptible():
                 result = super().main(args, **kwargs)
         except Interrupted as stopped:  # SIGINT or SIGTERM, after every cleanup on the way out ran
-            _flush_reader_warnings(say=False)
             _say(stopped.line())
             sys.exit(stopped.exit_code)
         except click.exceptions.Exit as done:
-            _flush_reader_warnings(say=done.exit_code in (EXIT_OK, 1))
+            _say_reader_warnings(session, done.exit_code in (EXIT_OK, 1))
             sys.exit(done.exit_code)
         except click.Abort:
             click.echo("dqtool: aborted", err=True)
@@ -77,19 +79,17 @@ class DqtoolGroup(click.Group):
             _say(error.format_message())
             sys.exit(EXIT_INPUT)
         except DqtoolError as error:
-            _flush_reader_warnings(say=False)
             if debug:
                 _traceback_and_exit()
             for line in error.lines():
                 _say(line)
             sys.exit(EXIT_INPUT)
         except Exception as error:  # anything unforeseen still gets one line, not a traceback
-            _flush_reader_warnings(say=False)
             if debug:
                 _traceback_and_exit()
             _say(f"internal error: {error.__class__.__name__}: {error} (rerun with --debug)")
             sys.exit(EXIT_INPUT)
-        _flush_reader_warnings()
+        _say_reader_warnings(session)
         sys.exit(result if isinstance(result, int) else EXIT_OK)
 
 
@@ -102,11 +102,11 @@ def _say(line: str) -> None:
     click.echo("dqtool: " + _CONTROL.sub(lambda m: repr(m.group())[1:-1], line), err=True)
 
 
-def _flush_reader_warnings(say: bool = True) -> None:
-    """Say or drop the readers' held-back warnings (none when no command loaded an asset: nothing to import)."""
-    common = sys.modules.get(f"{__package__}.common")
-    if common is not None:
-        common.flush_reader_warnings(say)
+def _say_reader_warnings(session, say: bool = True) -> None:
+    """Say the readers' warnings held back in the session (a command that failed drops them)."""
+    if say and getattr(session, "diagnostics", None) is not None:
+        for warning in session.diagnostics.warnings:
+            _say(f"warning: {warning}")
 
 
 def _traceback_and_exit() -> None:
@@ -148,15 +148,17 @@ class MemorySize(click.ParamType):
     help="Refuse an input that would need more memory than this, e.g. 4GiB or 500MB "
     "[default: half the machine's physical memory].",
 )
-def cli(debug: bool, allow_external_paths: bool, max_memory: int | None) -> None:
+@click.pass_context
+def cli(context: click.Context, debug: bool, allow_external_paths: bool, max_memory: int | None) -> None:
     """Dual quaternion skinning with bulge compensation for skinned glTF and USD assets.
 
     Exit codes: 0 ok, 1 a check found problems, 2 usage or input error.
     """
-    from ..io import memory, paths
+    from ..io.options import ReadOptions
+    from .session import Session
 
-    paths.allow_external_paths(allow_external_paths)
-    memory.set_ceiling(max_memory)
+    session = context.ensure_object(Session)
+    session.read_options = ReadOptions(allow_external_paths=allow_external_paths, max_memory=max_memory)
 
 
 def add_plugin_commands(group: click.Group) -> None:

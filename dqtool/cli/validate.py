@@ -5,10 +5,11 @@ from __future__ import annotations
 import click
 
 from ..io.files import load
+from ..io.options import ReadOptions
 from ..rig.report_formats import render, render_text
 from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG, ORDERS
 from ..rig.validate import validate
-from . import batch
+from . import batch, session
 from .batch import FileResult, jobs_option
 from .common import format_option, stdout_console
 
@@ -59,13 +60,15 @@ def command(
     Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET cannot be read (several: the worst).
     """
     options = dict(axis=axis, order=order, select=select, ignore=ignore, tolerance_deg=tolerance_deg)
+    read_options = session.current().read_options
     if len(assets) > 1:
         if output_format in ("sarif", "junit"):
             raise click.UsageError(f"--format {output_format} takes one ASSET; use text or json for several")
         debug = _debug()
-        return batch.report(batch.run(validate_file, list(assets), jobs, options, debug), output_format)
+        tasks = dict(options, read_options=read_options)  # a value the workers get
+        return batch.report(batch.run(validate_file, list(assets), jobs, tasks, debug), output_format)
     asset = assets[0]
-    report = validate(load(asset), **options)
+    report = validate(load(asset, read_options), **options)
     report.source = asset
     rendered = render(report, output_format)
     if rendered is None:
@@ -80,12 +83,12 @@ def _debug() -> bool:
     return bool(root.params.get("debug"))
 
 
-def validate_file(path: str, **options) -> FileResult:
+def validate_file(path: str, read_options: ReadOptions, **options) -> FileResult:
     """One file of a many-file ``validate``: its summary line and its JSON report."""
     from ..rig.report_formats import to_json
     from ..rig.rules import Severity
 
-    report = validate(load(path), **options)
+    report = validate(load(path, read_options), **options)
     report.source = path
     counts = {str(s): report.count(s) for s in Severity}
     verdict = "problems" if report.exit_code else "ok"

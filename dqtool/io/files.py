@@ -22,14 +22,22 @@ from .. import plugins
 from ..errors import DqtoolError, InputError, UsageError
 from ..interrupts import held
 from ..model import Asset
+from .options import STRICT, Diagnostics, ReadOptions
 
 
 def suffix_of(path: str | Path) -> str:
     return Path(path).suffix.lower()
 
 
-def load(path: str | Path) -> Asset:
+def load(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagnostics | None = None) -> Asset:
     """Read ``path`` with the reader registered for its suffix.
+
+    Args:
+        path: the file.
+        options: the paths policy, memory ceiling and leniency (:class:`~dqtool.io.options.ReadOptions`), given
+            to a reader that takes ``options``.
+        diagnostics: where the reader's warnings go, given to a reader that takes ``diagnostics``; a reader that
+            does not take it has the warnings it left in ``passthrough["warnings"]`` copied there.
 
     Raises:
         InputError: no such file, no reader for the suffix, or the reader could not make sense of it.
@@ -41,13 +49,17 @@ def load(path: str | Path) -> Asset:
     if handler is None:
         known = ", ".join(sorted(plugins.readers()))
         raise InputError(f"no reader for {path.suffix or 'files without a suffix'} (readable: {known})", str(path))
+    offered = accepted_options(handler.function, {"options": options, "diagnostics": diagnostics})
     try:
-        return handler.function(path)
+        asset = handler.function(path, **offered)
     except DqtoolError as error:
         error.path = error.path or str(path)
         raise
     except (OSError, ValueError, KeyError, IndexError, TypeError, AttributeError) as error:
         raise InputError(f"cannot read: {error.__class__.__name__}: {error}", str(path)) from error
+    if diagnostics is not None and "diagnostics" not in offered:
+        diagnostics.warnings.extend(asset.passthrough.get("warnings", ()))
+    return asset
 
 
 def check_output(output: str | Path, inputs: tuple[str | Path, ...] = ()) -> Path:
@@ -71,7 +83,13 @@ def referenced_files(asset: Asset) -> list[Path]:
     return [Path(p) for p in asset.passthrough.get("referenced_files", [])]
 
 
-def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **options) -> list[Path]:
+def save(
+    asset: Asset,
+    path: str | Path,
+    inputs: tuple[str | Path, ...] = (),
+    diagnostics: Diagnostics | None = None,
+    **options,
+) -> list[Path]:
     """Write ``asset`` to ``path`` with the writer registered for its suffix; returns the files written, ``path``
     first.
 
@@ -80,8 +98,9 @@ def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **
         path: destination; its suffix picks the writer.
         inputs: files the command read, which must not be replaced through another name; the files they
             reference (``referenced_files``) must not be replaced at all.
+        diagnostics: where the writer says what it could not keep (offered to the writer as ``diagnostics``).
         options: passed to the writer where its signature takes them (``sparse``, ``quantize_targets`` for glTF);
-            ``destination`` (the final path) is always offered.
+            ``destination`` (the final path) and ``diagnostics`` are always offered.
     """
     path = check_output(path, inputs)
     handler = plugins.writers().get(suffix_of(path))
@@ -89,7 +108,7 @@ def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **
         known = ", ".join(sorted(plugins.writers()))
         raise UsageError(f"no writer for {path.suffix or 'files without a suffix'} (writable: {known})", str(path))
     check_finite(asset)
-    options = accepted_options(handler.function, {"destination": path, **options})
+    options = accepted_options(handler.function, {"destination": path, "diagnostics": diagnostics, **options})
     with atomic_folder(path, protected=referenced_files(asset)) as staging:
         handler.function(asset, staging.path, **options)
     return staging.written

@@ -3,8 +3,8 @@
 A reader estimates what a file will cost before allocating it (the bytes of its buffers, the decoded arrays of its
 accessors) and refuses with one :class:`~dqtool.errors.InputError` line when the estimate is above the ceiling, so
 that a small file cannot make dqtool allocate until the kernel kills it.  The default ceiling is half the machine's
-physical memory (:func:`default_ceiling`); ``--max-memory`` sets another for the whole command and is set again in
-every worker process of a batch (:func:`set_ceiling`).
+physical memory (:func:`default_ceiling`); ``--max-memory`` sets another, carried to the readers in
+:class:`dqtool.io.options.ReadOptions` (``max_memory``).
 
 Sizes are written ``4GiB``, ``500MB``, ``1.5 GB`` or a plain number of bytes (:func:`parse_size`): ``kB``, ``MB``,
 ``GB``, ``TB`` are powers of 1000, ``KiB``, ``MiB``, ``GiB``, ``TiB`` powers of 1024.
@@ -16,6 +16,7 @@ import functools
 import os
 import re
 from collections.abc import Callable
+from types import MappingProxyType
 
 from ..errors import InputError
 
@@ -23,21 +24,22 @@ FALLBACK_PHYSICAL_MEMORY = 8 << 30
 """What the machine is assumed to have when the system does not say (not Linux or macOS)."""
 DEFAULT_SHARE = 0.5
 """Share of the physical memory a command may use by default."""
-UNITS = {
-    "": 1,
-    "b": 1,
-    "k": 1000,
-    "kb": 1000,
-    "mb": 1000**2,
-    "gb": 1000**3,
-    "tb": 1000**4,
-    "kib": 1 << 10,
-    "mib": 1 << 20,
-    "gib": 1 << 30,
-    "tib": 1 << 40,
-}
+UNITS = MappingProxyType(
+    {
+        "": 1,
+        "b": 1,
+        "k": 1000,
+        "kb": 1000,
+        "mb": 1000**2,
+        "gb": 1000**3,
+        "tb": 1000**4,
+        "kib": 1 << 10,
+        "mib": 1 << 20,
+        "gib": 1 << 30,
+        "tib": 1 << 40,
+    }
+)
 _SIZE = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*([A-Za-z]*)\s*$")
-_settings: dict[str, int | None] = {"ceiling": None}
 
 
 def physical_memory() -> int:
@@ -72,22 +74,6 @@ def parse_size(text: str) -> int:
     return size
 
 
-def set_ceiling(size: int | None) -> None:
-    """Set the ceiling in bytes for this process (None: back to :func:`default_ceiling`)."""
-    _settings["ceiling"] = None if size is None else int(size)
-
-
-def ceiling() -> int:
-    """The ceiling in bytes now in force."""
-    size = _settings["ceiling"]
-    return default_ceiling() if size is None else size
-
-
-def explicit_ceiling() -> int | None:
-    """The ceiling given with ``--max-memory``, or None for the default (what a batch passes to its workers)."""
-    return _settings["ceiling"]
-
-
 def format_size(size: float) -> str:
     """Bytes in the largest binary unit that keeps the number at least 1 (``1.5 GiB``, ``512 B``)."""
     for unit, factor in (("TiB", 1 << 40), ("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
@@ -96,18 +82,19 @@ def format_size(size: float) -> str:
     return f"{int(size)} B"
 
 
-def check(estimate: float, what: str, path: str | None) -> None:
+def check(estimate: float, what: str, path: str | None, limit: int | None = None) -> None:
     """Refuse ``what`` when its estimated bytes are above the ceiling.
 
     Args:
         estimate: bytes the reader is about to need (a float: counts from a file can overflow an int64 product).
         what: the object and what it costs (``accessor 3: decoding 2^28 VEC3``), the start of the message.
         path: the file, for the message.
+        limit: the ceiling in bytes (``ReadOptions.memory_ceiling``); None for :func:`default_ceiling`.
 
     Raises:
         InputError: one line with the estimate, the ceiling and how to raise it.
     """
-    limit = ceiling()
+    limit = default_ceiling() if limit is None else limit
     if not estimate <= limit:
         raise InputError(
             f"{what} needs about {format_size(estimate)} of memory, above the ceiling of "
@@ -121,12 +108,13 @@ class Budget:
 
     Args:
         path: the file being read, for messages.
+        limit: the ceiling in bytes (``ReadOptions.memory_ceiling``); None for :func:`default_ceiling`.
     """
 
-    def __init__(self, path: str | None):
+    def __init__(self, path: str | None, limit: int | None = None):
         self.path = path
         self.used = 0.0
-        self.limit = ceiling()
+        self.limit = default_ceiling() if limit is None else int(limit)
 
     def charge(self, estimate: float, what: str | Callable[[], str]) -> None:
         """Add ``estimate`` bytes for ``what`` (or a function that says it, called only for a refusal), refusing
@@ -135,4 +123,9 @@ class Budget:
             self.used += estimate
             return
         what = what() if callable(what) else what
-        check(self.used + estimate, f"{what} (with what the file needed before)" if self.used else what, self.path)
+        check(
+            self.used + estimate,
+            f"{what} (with what the file needed before)" if self.used else what,
+            self.path,
+            self.limit,
+        )

@@ -2,9 +2,9 @@
 
 A file an asset refers to (a glTF buffer or image URI, a USD sublayer or reference) is refused with one
 :class:`~dqtool.errors.InputError` line when it resolves outside the folder of the asset that names it (``..``, an
-absolute path, a percent-encoded ``%2e%2e/``, a symlink pointing out), unless external paths are allowed; the
-global ``dqtool --allow-external-paths`` flag allows them for the whole command (:func:`allow_external_paths`, set
-again in every worker process of a batch).  Whatever the flag, a reference to anything but a regular file (a FIFO,
+absolute path, a percent-encoded ``%2e%2e/``, a symlink pointing out), unless external paths are allowed
+(``ReadOptions.allow_external_paths`` of :mod:`dqtool.io.options`, the global ``dqtool --allow-external-paths``
+flag), which the reader passes to :func:`inside_folder`.  Whatever the flag, a reference to anything but a regular file (a FIFO,
 a device such as ``/dev/zero``, a folder) is refused, and a URI with a scheme (``http:``, ``https:``, ``file:``,
 ...) is refused with its own message: dqtool never fetches anything.
 """
@@ -19,16 +19,6 @@ from pathlib import Path
 from ..errors import InputError
 
 _SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]+):")  # two letters at least: "C:" is a Windows drive
-_settings = {"allow_external_paths": False}
-
-
-def allow_external_paths(allowed: bool) -> None:
-    """Let readers follow references out of the asset's folder (the ``--allow-external-paths`` flag)."""
-    _settings["allow_external_paths"] = bool(allowed)
-
-
-def external_paths_allowed() -> bool:
-    return _settings["allow_external_paths"]
 
 
 def refuse_scheme(uri: str, where: str, asset: Path) -> None:
@@ -42,7 +32,7 @@ def refuse_scheme(uri: str, where: str, asset: Path) -> None:
         )
 
 
-def inside_folder(file: Path, where: str, asset: Path, shown: str) -> Path:
+def inside_folder(file: Path, where: str, asset: Path, shown: str, allow_external: bool = False) -> Path:
     """``file`` resolved (symlinks followed), refused when it lies outside ``asset``'s folder and that is not allowed.
 
     Args:
@@ -50,13 +40,14 @@ def inside_folder(file: Path, where: str, asset: Path, shown: str) -> Path:
         where: the object that names it (``buffer 0 uri '...'``).
         asset: the asset file, for the message and its folder.
         shown: how the reference is spelled in the asset, for the message.
+        allow_external: accept a file outside the folder (``ReadOptions.allow_external_paths``).
     """
     try:
         resolved = (asset.absolute().parent / file).resolve()
         folder = asset.absolute().parent.resolve()
     except (OSError, ValueError) as error:  # a NUL byte, a symlink loop
         raise InputError(f"{where} {shown!r}: not a usable path ({error})", str(asset)) from None
-    if not external_paths_allowed() and not resolved.is_relative_to(folder):
+    if not allow_external and not resolved.is_relative_to(folder):
         raise InputError(
             f"{where} {shown!r}: resolves outside the asset's folder; pass --allow-external-paths to read it",
             str(asset),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -19,17 +20,19 @@ from dqtool.errors import InputError
 from dqtool.io import memory
 
 BYTE, UNSIGNED_BYTE, SHORT, UNSIGNED_SHORT, UNSIGNED_INT, FLOAT = 5120, 5121, 5122, 5123, 5125, 5126
-COMPONENT_DTYPES: dict[int, np.dtype] = {
-    BYTE: np.dtype("<i1"),
-    UNSIGNED_BYTE: np.dtype("<u1"),
-    SHORT: np.dtype("<i2"),
-    UNSIGNED_SHORT: np.dtype("<u2"),
-    UNSIGNED_INT: np.dtype("<u4"),
-    FLOAT: np.dtype("<f4"),
-}
-TYPE_COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-MATRIX_COLUMNS = {"MAT2": 2, "MAT3": 3, "MAT4": 4}
-COMPONENTS_TYPE = {1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 9: "MAT3", 16: "MAT4"}
+COMPONENT_DTYPES: MappingProxyType[int, np.dtype] = MappingProxyType(
+    {
+        BYTE: np.dtype("<i1"),
+        UNSIGNED_BYTE: np.dtype("<u1"),
+        SHORT: np.dtype("<i2"),
+        UNSIGNED_SHORT: np.dtype("<u2"),
+        UNSIGNED_INT: np.dtype("<u4"),
+        FLOAT: np.dtype("<f4"),
+    }
+)
+TYPE_COMPONENTS = MappingProxyType({"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16})
+MATRIX_COLUMNS = MappingProxyType({"MAT2": 2, "MAT3": 3, "MAT4": 4})
+COMPONENTS_TYPE = MappingProxyType({1: "SCALAR", 2: "VEC2", 3: "VEC3", 4: "VEC4", 9: "MAT3", 16: "MAT4"})
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 SPARSE_INDEX_TYPES = (UNSIGNED_BYTE, UNSIGNED_SHORT, UNSIGNED_INT)
 MAX_STRIDE = 252
@@ -39,7 +42,7 @@ DECODED_BYTES_PER_COMPONENT = 16
 out and the float64 array the model makes of it (an accessor with no bufferView costs no bytes in the file, so this
 estimate is the only gate before allocating it)."""
 # Largest magnitude of each integer component type, for normalized decoding (glTF 2.0 section 3.11).
-NORMALIZED_DIVISOR = {BYTE: 127.0, UNSIGNED_BYTE: 255.0, SHORT: 32767.0, UNSIGNED_SHORT: 65535.0}
+NORMALIZED_DIVISOR = MappingProxyType({BYTE: 127.0, UNSIGNED_BYTE: 255.0, SHORT: 32767.0, UNSIGNED_SHORT: 65535.0})
 
 
 # ---------------------------------------------------------------------------------------------------- reading

@@ -14,31 +14,34 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 from dqtool.errors import InputError
 from dqtool.model import INTERPOLATIONS
 
-OBJECT_LISTS = {
-    "accessors": "accessor",
-    "animations": "animation",
-    "buffers": "buffer",
-    "bufferViews": "bufferView",
-    "cameras": "camera",
-    "images": "image",
-    "materials": "material",
-    "meshes": "mesh",
-    "nodes": "node",
-    "samplers": "sampler",
-    "scenes": "scene",
-    "skins": "skin",
-    "textures": "texture",
-}
-PLURALS = {"mesh": "meshes"}
+OBJECT_LISTS = MappingProxyType(
+    {
+        "accessors": "accessor",
+        "animations": "animation",
+        "buffers": "buffer",
+        "bufferViews": "bufferView",
+        "cameras": "camera",
+        "images": "image",
+        "materials": "material",
+        "meshes": "mesh",
+        "nodes": "node",
+        "samplers": "sampler",
+        "scenes": "scene",
+        "skins": "skin",
+        "textures": "texture",
+    }
+)
+PLURALS = MappingProxyType({"mesh": "meshes"})
 STRING_LISTS = ("extensionsUsed", "extensionsRequired")
 OBJECT_KEYS = ("asset", "extensions")
 PRIMITIVE_MODES = ("points", "lines", "line loop", "line strip", "triangles", "triangle strip", "triangle fan")
-NODE_VECTORS = {"translation": 3, "rotation": 4, "scale": 3, "matrix": 16}
+NODE_VECTORS = MappingProxyType({"translation": 3, "rotation": 4, "scale": 3, "matrix": 16})
 SHOWN_CHARACTERS = 40
 MAX_FLOAT = int(sys.float_info.max)
 MAX_PRIMITIVES = 16_384
@@ -46,7 +49,7 @@ MAX_PRIMITIVES = 16_384
 of JSON repeating one primitive would otherwise keep every command busy for minutes.  Skinned characters hold tens."""
 MAX_ANIMATIONS = 4_096
 """Animations a file may hold, for the same reason (each becomes its own clip, USD prim or bake): tens are usual."""
-_NUMBER, _INT = {float, int}, {int}  # JSON floats are finite: the parser refuses the others
+_NUMBER, _INT = frozenset({float, int}), frozenset({int})  # JSON floats are finite: the parser refuses the others
 
 
 def check_document(doc: dict[str, Any], path: Path) -> None:

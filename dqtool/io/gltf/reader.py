@@ -11,6 +11,7 @@ import copy
 import re
 from collections.abc import Callable
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 from urllib.parse import unquote, unquote_to_bytes
 
@@ -33,6 +34,7 @@ from dqtool.io.gltf.values import (
     unit_rotations,
 )
 from dqtool.io.gltf.writer import QUANTIZATION, is_relative_file
+from dqtool.io.options import STRICT, Diagnostics, ReadOptions
 from dqtool.mathx import quat
 from dqtool.model import (
     ANIMATION_PATHS,
@@ -50,14 +52,16 @@ from dqtool.model import (
 __all__ = ["read_gltf", "read_json"]
 
 # Extensions that only concern materials, textures or lights: a file requiring them still has plain geometry.
-PASSIVE_EXTENSIONS = {
-    QUANTIZATION,
-    "KHR_texture_transform",
-    "KHR_texture_basisu",
-    "EXT_texture_webp",
-    "EXT_texture_avif",
-    "KHR_lights_punctual",
-}
+PASSIVE_EXTENSIONS = frozenset(
+    {
+        QUANTIZATION,
+        "KHR_texture_transform",
+        "KHR_texture_basisu",
+        "EXT_texture_webp",
+        "EXT_texture_avif",
+        "KHR_lights_punctual",
+    }
+)
 PASSTHROUGH_KEYS = (
     "asset",
     "extensionsUsed",
@@ -72,13 +76,13 @@ PASSTHROUGH_KEYS = (
     "samplers",
     "cameras",
 )
-NODE_KEYS = {"name", "children", "translation", "rotation", "scale", "matrix", "mesh", "skin"}
-SKIN_KEYS = {"name", "joints", "inverseBindMatrices", "skeleton"}
-MESH_KEYS = {"name", "primitives", "weights"}
-PRIMITIVE_KEYS = {"attributes", "indices", "mode", "material", "targets"}
-ANIMATION_KEYS = {"name", "channels", "samplers"}
+NODE_KEYS = frozenset({"name", "children", "translation", "rotation", "scale", "matrix", "mesh", "skin"})
+SKIN_KEYS = frozenset({"name", "joints", "inverseBindMatrices", "skeleton"})
+MESH_KEYS = frozenset({"name", "primitives", "weights"})
+PRIMITIVE_KEYS = frozenset({"attributes", "indices", "mode", "material", "targets"})
+ANIMATION_KEYS = frozenset({"name", "channels", "samplers"})
 NUMBERED_ATTRIBUTE = re.compile(r"^(TEXCOORD|COLOR|JOINTS|WEIGHTS)_(\d+)$")
-PATH_COMPONENTS = {"translation": 3, "rotation": 4, "scale": 3}
+PATH_COMPONENTS = MappingProxyType({"translation": 3, "rotation": 4, "scale": 3})
 MAX_SKIN_JOINTS = 65536  # JOINTS_n are at most unsigned shorts: a skin cannot use more joints
 AFFINE_TOLERANCE = 1e-6
 """How far a node matrix's last row may be from ``0 0 0 1``."""
@@ -89,15 +93,18 @@ BASE64_SLACK = 3
 # ======================================================================================================= reading
 
 
-def read_gltf(path: str | Path) -> Asset:
+def read_gltf(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagnostics | None = None) -> Asset:
     """Read a ``.gltf`` or ``.glb`` file.
 
     Args:
         path: the file; external buffers are resolved relative to it (percent-encoded URIs allowed).
+        options: the paths policy and memory ceiling (:class:`~dqtool.io.options.ReadOptions`; default: the
+            asset's folder only, the default ceiling).
+        diagnostics: where the repairs made are said, one warning line each.
 
     Returns:
         the Asset, with ``source_format="gltf"`` and what the model does not hold in ``passthrough`` (the repairs
-        made in ``passthrough["warnings"]``, one line each).
+        made also in ``passthrough["warnings"]``, a tuple of lines).
 
     Raises:
         InputError: unreadable or invalid file, missing or truncated buffer, out-of-range accessor, an extension
@@ -106,18 +113,21 @@ def read_gltf(path: str | Path) -> Asset:
     """
     path = Path(path)
     try:
-        return _read(path)
+        asset = _read(path, options)
     except RecursionError:  # copying extras nested deeper than Python's stack allows
         raise _fail(TOO_DEEP, path) from None
+    if diagnostics is not None:
+        diagnostics.warnings.extend(asset.passthrough["warnings"])
+    return asset
 
 
-def _read(path: Path) -> Asset:
-    budget = memory.Budget(str(path))
+def _read(path: Path, options: ReadOptions) -> Asset:
+    budget = memory.Budget(str(path), options.memory_ceiling)
     doc, glb_chunk = load_document(path, budget)
     check_document(doc, path)
     _check_extensions(doc, path)
-    buffers = _load_buffers(doc, glb_chunk, budget, path)
-    _check_image_uris(doc, path)
+    buffers = _load_buffers(doc, glb_chunk, budget, path, options.allow_external_paths)
+    _check_image_uris(doc, path, options.allow_external_paths)
     read = _accessor_reader(doc, buffers, budget, path)
     repairs = Repairs(path)
     checks = BatchedChecks(repairs, path)
@@ -146,7 +156,7 @@ def _read(path: Path) -> Asset:
             "gltf_image_bytes": image_bytes,
             "gltf_folder": str(path.parent.absolute()),
             "referenced_files": _referenced_files(doc, path),
-            "warnings": repairs.lines(),
+            "warnings": tuple(repairs.lines()),
         },
     )
 
@@ -187,7 +197,9 @@ def _check_extensions(doc: dict[str, Any], path: Path) -> None:
     raise _fail(f"the file requires extension {', '.join(sorted(unreadable))}, which dqtool cannot decode", path)
 
 
-def _load_buffers(doc: dict[str, Any], glb_chunk: bytes | None, budget: memory.Budget, path: Path) -> list[bytes]:
+def _load_buffers(
+    doc: dict[str, Any], glb_chunk: bytes | None, budget: memory.Budget, path: Path, allow_external: bool
+) -> list[bytes]:
     """The bytes of every buffer, checked against its byteLength (an external file is read only that far) and,
     before reading or decoding, against the memory ceiling."""
     buffers = []
@@ -206,7 +218,7 @@ def _load_buffers(doc: dict[str, Any], glb_chunk: bytes | None, budget: memory.B
             data = _decode_data_uri(uri, length, f"buffer {i}", budget, path)
         else:
             budget.charge(length, f"buffer {i} (byteLength {length})")
-            data = _read_external(uri, length, f"buffer {i} uri", path)
+            data = _read_external(uri, length, f"buffer {i} uri", path, allow_external)
         if len(data) < length:
             raise _fail(f"buffer {i} is truncated: {len(data)} bytes, byteLength says {length}", path)
         buffers.append(bytes(data))
@@ -239,20 +251,21 @@ def _base64_size(payload: str, length: int) -> int:
     return size
 
 
-def _read_external(uri: str, length: int, where: str, path: Path) -> bytes:
-    """The first ``length`` bytes of the file a relative URI names, inside the asset's folder (``dqtool.io.paths``)."""
+def _read_external(uri: str, length: int, where: str, path: Path, allow_external: bool) -> bytes:
+    """The first ``length`` bytes of the file a relative URI names, inside the asset's folder unless
+    ``allow_external`` (``dqtool.io.paths``)."""
     paths.refuse_scheme(uri, where, path)
-    file = paths.inside_folder(Path(unquote(uri)), where, path, uri)
+    file = paths.inside_folder(Path(unquote(uri)), where, path, uri, allow_external)
     return paths.read_regular(file, length, where, path, uri)
 
 
-def _check_image_uris(doc: dict[str, Any], path: Path) -> None:
+def _check_image_uris(doc: dict[str, Any], path: Path, allow_external: bool) -> None:
     """Image files are not read, but an image URI must still name a file inside the asset's folder."""
     for i, image in enumerate(doc.get("images", [])):
         uri = image.get("uri")
         if isinstance(uri, str) and not uri.startswith("data:"):
             paths.refuse_scheme(uri, f"image {i} uri", path)
-            paths.inside_folder(Path(unquote(uri)), f"image {i} uri", path, uri)
+            paths.inside_folder(Path(unquote(uri)), f"image {i} uri", path, uri, allow_external)
 
 
 def _accessor_reader(

@@ -28,6 +28,7 @@ from dqtool.io.gltf.accessors import (
     quantize_normalized,
 )
 from dqtool.io.gltf.document import GLB_MAGIC
+from dqtool.io.options import Diagnostics
 from dqtool.mathx import quat
 from dqtool.model import TRS_PATHS, Animation, Asset, Channel, Mesh, Nodes, Primitive, Skin, hierarchy_depth
 
@@ -36,17 +37,19 @@ __all__ = ["write_gltf"]
 QUANTIZATION = "KHR_mesh_quantization"
 # Optional extensions whose data lives in accessors or bufferViews the writer rebuilds: their references would go
 # stale, so the writer drops them (compressed geometry keeps its uncompressed fallback).
-REBUILT_DATA_EXTENSIONS = {
-    "KHR_draco_mesh_compression",
-    "EXT_meshopt_compression",
-    "KHR_meshopt_compression",
-    "EXT_mesh_gpu_instancing",
-    "EXT_structural_metadata",
-}
+REBUILT_DATA_EXTENSIONS = frozenset(
+    {
+        "KHR_draco_mesh_compression",
+        "EXT_meshopt_compression",
+        "KHR_meshopt_compression",
+        "EXT_mesh_gpu_instancing",
+        "EXT_structural_metadata",
+    }
+)
 # What the writer takes back from the extras dicts: the glTF properties the model does not own.
-EXTENSIBLE_KEYS = {"extras", "extensions"}
-NODE_EXTRA_KEYS = EXTENSIBLE_KEYS | {"camera", "weights"}
-QUANTIZABLE_TARGETS = {"POSITION", "NORMAL", "TANGENT"}
+EXTENSIBLE_KEYS = frozenset({"extras", "extensions"})
+NODE_EXTRA_KEYS = EXTENSIBLE_KEYS | frozenset({"camera", "weights"})
+QUANTIZABLE_TARGETS = frozenset({"POSITION", "NORMAL", "TANGENT"})
 UINT16_INDEX_LIMIT = 65534  # 65535 is the primitive restart value, not allowed as an index
 
 
@@ -62,6 +65,7 @@ def write_gltf(
     quantize_targets: bool = False,
     sparse: bool = True,
     destination: str | Path | None = None,
+    diagnostics: Diagnostics | None = None,
 ) -> None:
     """Write ``asset`` as ``.glb`` (one binary file) or ``.gltf`` (JSON plus ``<stem>.bin`` beside it).
 
@@ -78,6 +82,7 @@ def write_gltf(
             weights animation has one non-zero weight per key.
         destination: where the file will finally live when ``path`` is a staging path (``dqtool.io.files.save``);
             relative image URIs are rewritten to point from there to the images the input referred to.
+        diagnostics: where what could not be kept is said (one warning line each).
 
     Raises:
         UsageError: the suffix is neither ``.gltf`` nor ``.glb``.
@@ -103,10 +108,8 @@ def write_gltf(
     doc["scenes"], doc["scene"] = _scenes(asset, parts)
     doc["extensionsUsed"], doc["extensionsRequired"] = _extension_lists(parts, writer.quantized)
     dropped = sorted(REBUILT_DATA_EXTENSIONS.intersection(parts.get("extensionsUsed", [])))
-    if dropped:
-        asset.passthrough.setdefault("warnings", []).append(
-            f"{', '.join(dropped)} not written: its data refers to accessors that the rewrite renumbers"
-        )
+    if dropped and diagnostics is not None:
+        diagnostics.warn(f"{', '.join(dropped)} not written: its data refers to accessors that the rewrite renumbers")
     blob = builder.blob()
     doc["accessors"], doc["bufferViews"] = builder.accessors, builder.buffer_views
     if blob:

@@ -40,8 +40,9 @@ _TF_ERROR = re.compile(r"^\s*Error in '[^']*' at line \d+ in file \S+ : '(.*?)'?
 _CPP_NAMESPACE = re.compile(r"pxrInternal_v\w+?__pxrReserved__::")
 
 
-def open_stage(path: Path):
-    """The composed ``Usd.Stage`` of ``path``, every layer it names checked before usd-core opens it.
+def open_stage(path: Path, allow_external: bool = False):
+    """The composed ``Usd.Stage`` of ``path``, every layer it names checked before usd-core opens it (layers outside
+    the asset's folder allowed when ``allow_external``: ``ReadOptions.allow_external_paths``).
 
     Raises:
         InputError: a layer names a file outside the asset's folder (unless allowed) or anything but a regular file,
@@ -51,19 +52,19 @@ def open_stage(path: Path):
     from pxr import Tf, Usd
 
     try:
-        layers = checked_layers(path)
+        layers = checked_layers(path, allow_external)
         stage = Usd.Stage.Open(layers[0])
     except Tf.ErrorException as error:
         raise InputError(f"cannot open as USD: {tf_message(error)}", str(path)) from None
     if stage is None:
         raise InputError("cannot open as USD", str(path))
-    check_layer_paths(stage, path)
+    check_layer_paths(stage, path, allow_external)
     walked = {layer.identifier for layer in layers}
     refuse_crashing_layers([layer for layer in stage.GetUsedLayers() if layer.identifier not in walked], path)
     return stage
 
 
-def checked_layers(path: Path) -> list:
+def checked_layers(path: Path, allow_external: bool = False) -> list:
     """The root layer of ``path`` and every layer it composes, each dependency checked before it is opened.
 
     Every crate layer is probed (:mod:`dqtool.io.usd.probe`) as soon as it is opened, before its fields are read.
@@ -83,7 +84,7 @@ def checked_layers(path: Path) -> list:
         found = []
         named = [(str(spelled), None) for spelled in layer.GetCompositionAssetDependencies()]
         for spelled, where in filter(lambda item: item[0], named + _clip_asset_paths(layer)):  # '': in this layer
-            identifier = _checked_dependency(layer, spelled, path, layer is root, where)
+            identifier = _checked_dependency(layer, spelled, path, layer is root, where, allow_external)
             if identifier in seen:
                 continue
             seen.add(identifier)
@@ -96,7 +97,9 @@ def checked_layers(path: Path) -> list:
     return opened
 
 
-def _checked_dependency(layer, spelled: str, asset: Path, in_root: bool, kind: str | None) -> str | None:
+def _checked_dependency(
+    layer, spelled: str, asset: Path, in_root: bool, kind: str | None, allow_external: bool
+) -> str | None:
     """The identifier of the layer ``spelled`` in ``layer`` names, after the path checks (a missing one is refused).
 
     The message of a refusal names the dependency (:func:`_dependency_name`), worked out only then: naming a
@@ -111,7 +114,8 @@ def _checked_dependency(layer, spelled: str, asset: Path, in_root: bool, kind: s
             )
         paths.refuse_scheme(spelled, "", asset)
         identifier = layer.ComputeAbsolutePath(spelled)
-        file = paths.inside_folder(Path(identifier.split("[", 1)[0]), "", asset, spelled)  # "pkg.usdz[inner.usdc]"
+        inner = Path(identifier.split("[", 1)[0])  # "pkg.usdz[inner.usdc]"
+        file = paths.inside_folder(inner, "", asset, spelled, allow_external)
         if not paths.regular_file_or_missing(file, "", asset, spelled):
             # usd-core would compose without it, with a warning: the stage would silently lack what it names
             raise InputError(f" {spelled!r}: no such file", str(asset))
@@ -173,15 +177,15 @@ def _clip_asset_paths(layer) -> list[tuple[str, str]]:
     return found
 
 
-def check_layer_paths(stage, path: Path) -> None:
+def check_layer_paths(stage, path: Path, allow_external: bool = False) -> None:
     """Refuse a stage that composed a layer (sublayer, reference, payload) from outside the asset's folder, unless
-    ``--allow-external-paths`` (``dqtool.io.paths``); checked after opening, before anything of the stage is used."""
+    ``allow_external`` (``dqtool.io.paths``); checked after opening, before anything of the stage is used."""
     root = stage.GetRootLayer()
     for layer in stage.GetUsedLayers():
         if layer.anonymous or not layer.realPath or layer == root:
             continue
         real = layer.realPath.split("[", 1)[0]  # a file inside a package: "pkg.usdz[inner.usdc]"
-        paths.inside_folder(Path(real), "layer", path, real)
+        paths.inside_folder(Path(real), "layer", path, real, allow_external)
 
 
 @contextlib.contextmanager

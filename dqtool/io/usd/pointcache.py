@@ -142,7 +142,7 @@ class PointCacheWriter:
         normals: list[bool] | None,
     ) -> None:
         self.stage_info, self.fps = stage_info, float(fps)
-        self.stage, self.layer, self.from_source = open_base(stage_info.source)
+        self.stage, self.layer, self.from_source = open_base(stage_info)
         self.tcps = stage_info.time_codes_per_second if self.from_source else float(fps)
         self.codes = snap_time_codes(times * self.tcps)
         if len(self.codes) != len(times):

@@ -55,6 +55,7 @@ import numpy as np
 from ...errors import InputError
 from ...mathx import quat
 from ...model import RADIUS_ATTRIBUTE, Asset, Instance, Mesh, Nodes, Primitive, Skin
+from ..options import STRICT, Diagnostics, ReadOptions
 from .animation import EXACT_TRS, AnimationReader
 from .layers import open_stage, tf_message, usd_diagnostics
 from .values import (
@@ -82,16 +83,19 @@ RADIUS_PRIMVAR = "dqtool:jointRadius"
 DQTOOL_PRIMVAR_NAMESPACE = "dqtool:"
 
 
-def read_usd(path: str | Path) -> Asset:
+def read_usd(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagnostics | None = None) -> Asset:
     """Read a USD stage with its UsdSkel rigs.
 
     Args:
         path: a ``.usda``, ``.usdc``, ``.usd`` or ``.usdz`` file.
+        options: the paths policy (:class:`~dqtool.io.options.ReadOptions`; default: the asset's folder only).
+        diagnostics: where what was repaired or left out is said, one warning line each.
 
     Returns:
         the Asset (``source_format="usd"``); ``passthrough["usd"]`` holds the stage metadata (``upAxis``,
         ``metersPerUnit``, ``defaultPrim``, ``timeCodesPerSecond``, ``framesPerSecond``, ``startTimeCode``,
-        ``endTimeCode``, ``source``), ``passthrough["warnings"]`` what was repaired or left out.
+        ``endTimeCode``, ``source``, ``externalPathsAllowed``), ``passthrough["warnings"]`` what was repaired or left
+        out (a tuple of lines).
 
     Raises:
         InputError: the file cannot be opened, a layer it names may not be read (:mod:`dqtool.io.usd.layers`), or a
@@ -100,14 +104,19 @@ def read_usd(path: str | Path) -> Asset:
     from pxr import Tf
 
     path = Path(path)
-    diagnostics: list[str] = []
-    with usd_diagnostics(diagnostics):
-        stage = open_stage(path)
+    said: list[str] = []
+    with usd_diagnostics(said):
+        stage = open_stage(path, options.allow_external_paths)
         try:
-            asset = _StageReader(stage, path).read()
+            reader = _StageReader(stage, path)
+            asset = reader.read()
         except Tf.ErrorException as error:  # a value usd-core cannot read (a corrupt crate file)
             raise InputError(f"cannot read as USD: {tf_message(error)}", str(path)) from None
-    asset.passthrough["warnings"] += [f"usd-core: {line}" for line in dict.fromkeys(diagnostics)]
+    warnings = tuple(reader.warnings + [f"usd-core: {line}" for line in dict.fromkeys(said)])
+    asset.passthrough["warnings"] = warnings
+    asset.passthrough["usd"]["externalPathsAllowed"] = options.allow_external_paths
+    if diagnostics is not None:
+        diagnostics.warnings.extend(warnings)
     return asset
 
 
@@ -212,7 +221,7 @@ class _StageReader(AnimationReader):
             scene_roots=[i for i, p in enumerate(self.nodes.parents) if p < 0],
             source_format="usd",
             source_path=str(self.path),
-            passthrough={"usd": self._metadata(), "warnings": self.warnings},
+            passthrough={"usd": self._metadata()},
         )
 
     def _metadata(self) -> dict:

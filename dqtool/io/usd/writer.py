@@ -39,7 +39,7 @@ The mapping back from the model (the reader's, inverted; see :mod:`dqtool.io.usd
   displayName; joint and blend shape names in ``customData["dqtool:jointNames"|"dqtool:targetNames"]``) and the
   reader restores them.
 
-Write-time warnings are appended to ``asset.passthrough["warnings"]``.
+Write-time warnings go to the ``diagnostics`` collector the writer is given (:class:`dqtool.io.options.Diagnostics`).
 """
 
 from __future__ import annotations
@@ -54,6 +54,7 @@ from ... import animation as anim
 from ...animation import MAX_FRAMES
 from ...errors import InputError, UsageError
 from ...model import RADIUS_ATTRIBUTE, Asset, Primitive
+from ..options import Diagnostics
 from .layers import open_stage, usd_core_errors, usd_diagnostics
 from .reader import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, matrix_from_gf, transform_points
 
@@ -73,6 +74,7 @@ def write_usd(
     time_codes_per_second: float | None = None,
     up_axis: str | None = None,
     meters_per_unit: float | None = None,
+    diagnostics: Diagnostics | None = None,
     **options: Any,
 ) -> None:
     """Write ``asset`` as a UsdSkel stage (``.usda`` text, ``.usdc``/``.usd`` crate).
@@ -86,6 +88,7 @@ def write_usd(
             rewrite keep their time codes.)
         up_axis: ``"Y"`` or ``"Z"``; default: the USD input's, else ``"Y"`` (glTF's).
         meters_per_unit: default: the USD input's, else 1 (glTF's metres).
+        diagnostics: where what could not be written is said, one warning line each.
         options: glTF-only options are accepted and ignored.
 
     Raises:
@@ -96,10 +99,12 @@ def write_usd(
         raise UsageError(f"the USD writer does not take {', '.join(unknown)}")
     settings = StageSettings.for_asset(asset, time_codes_per_second, up_axis, meters_per_unit)
     bound = _bound_animation(asset, animation)
-    diagnostics: list[str] = []
-    with usd_core_errors(diagnostics):
-        _RigWriter(asset, settings, bound).write(Path(path))
-    asset.passthrough.setdefault("warnings", []).extend(f"usd-core: {line}" for line in dict.fromkeys(diagnostics))
+    said: list[str] = []
+    writer = _RigWriter(asset, settings, bound)
+    with usd_core_errors(said):
+        writer.write(Path(path))
+    if diagnostics is not None:
+        diagnostics.warnings.extend(writer.warnings + [f"usd-core: {line}" for line in dict.fromkeys(said)])
 
 
 # ------------------------------------------------------------------------------------------------ stage settings
@@ -117,6 +122,8 @@ class StageSettings:
         default_prim: name of the root prim (a new stage's SkelRoot or Xform).
         source: the USD file the asset was read from, when it still exists: writers start from a flattened copy.
         custom_layer_data: entries for the root layer's customLayerData (``passthrough["usd_custom_layer_data"]``).
+        source_external_paths: the source was read with external paths allowed (``passthrough["usd"]
+            ["externalPathsAllowed"]``), so it is opened again so.
     """
 
     up_axis: str = "Y"
@@ -126,6 +133,7 @@ class StageSettings:
     default_prim: str = ROOT_NAME
     source: str | None = None
     custom_layer_data: dict[str, str] = field(default_factory=dict)
+    source_external_paths: bool = False
 
     @classmethod
     def for_asset(
@@ -146,6 +154,7 @@ class StageSettings:
             default_prim=identifier(usd.get("defaultPrim") or ROOT_NAME),
             source=str(usd["source"]) if usd.get("source") and Path(usd["source"]).is_file() else None,
             custom_layer_data=dict(asset.passthrough.get("usd_custom_layer_data", {})),
+            source_external_paths=bool(usd.get("externalPathsAllowed", False)),
         )
         if settings.up_axis not in ("Y", "Z"):
             raise UsageError(f"up axis must be Y or Z, not {settings.up_axis!r}")
@@ -258,17 +267,18 @@ def unique_names(names: list[str], taken: set[str] | None = None) -> list[str]:
 # -------------------------------------------------------------------------------------------- shared authoring
 
 
-def open_base(source: str | None):
-    """``(stage, layer, from_source)``: a flattened copy of the USD file ``source`` if given, else a new stage.
+def open_base(settings: StageSettings):
+    """``(stage, layer, from_source)``: a flattened copy of the USD file ``settings.source`` if given, else a new
+    stage.
 
-    The source is opened with the reader's checks (:func:`dqtool.io.usd.layers.open_stage`); what usd-core says
-    about it was reported when it was read, so it is not said again.
+    The source is opened with the reader's checks (:func:`dqtool.io.usd.layers.open_stage`), under the paths policy
+    it was read with; what usd-core says about it was reported when it was read, so it is not said again.
     """
     from pxr import Sdf, Usd
 
-    if source:
+    if settings.source:
         with usd_diagnostics([]):
-            layer = open_stage(Path(source)).Flatten()
+            layer = open_stage(Path(settings.source), settings.source_external_paths).Flatten()
         return Usd.Stage.Open(layer), layer, True
     layer = Sdf.Layer.CreateAnonymous("dqtool.usda")
     return Usd.Stage.Open(layer), layer, False
@@ -439,13 +449,13 @@ class _RigWriter:
         self.asset = asset
         self.settings = settings
         self.bound = bound
-        self.warnings = asset.passthrough.setdefault("warnings", [])
+        self.warnings: list[str] = []
         self.samples: dict[int, tuple[np.ndarray, tuple]] = {}
         self.reserved: set[str] = set()
         self.rest_world = anim.rest_global_matrices(asset) if len(asset.nodes) else np.zeros((0, 4, 4))
 
     def write(self, path: Path) -> None:
-        stage, layer, self.from_source = open_base(self.settings.source)
+        stage, layer, self.from_source = open_base(self.settings)
         self.stage = stage
         self.root = self._root_path()
         old_bindings = self._existing_bindings() if self.from_source else {}
