@@ -25,7 +25,22 @@ class DqtoolError(Exception):
 
 
 class InputError(DqtoolError):
-    """The input file cannot be read or does not hold what the command needs."""
+    """The input file cannot be read or does not hold what the command needs.
+
+    Args:
+        kind: what part of the file the problem concerns, where the code raising it knows (``references`` for a
+            file or index an asset names, ``memory`` for the ceiling, ...: ``dqtool.io.options.KINDS``);
+            ``validate``'s lenient read records the problem under it.
+    """
+
+    def __init__(self, message: str, path: str | None = None, kind: str | None = None):
+        super().__init__(message, path)
+        self.kind = kind
+
+
+class UnparseableError(InputError):
+    """The file is not of its format at all (not JSON, not a GLB container, not a USD layer): nothing in it can be
+    checked, so even ``validate`` refuses it (exit code 2)."""
 
 
 class UsageError(DqtoolError):
@@ -52,3 +67,8 @@ class InputErrors(InputError):
 
     def lines(self) -> list[str]:
         return list(self.problems)
+
+
+class ModelSkipped(InputErrors):
+    """A lenient read (``ReadOptions(lenient=True)``) found problems that leave no model to build: every problem
+    is in the read's :class:`dqtool.io.options.Diagnostics`, one line each here."""

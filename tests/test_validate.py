@@ -31,6 +31,7 @@ from dqtool.rig.validate import validate as validate_with_registry
 from fixtures.rigs import bent_cylinder, simple_arm
 
 CODES = [rule.code for rule in all_rules()]
+MODEL_CODES = [rule.code for rule in all_rules() if rule.needs_model]  # the input rules: tests/test_lenient_validate.py
 BUILTIN = {rule.code: rule for rule in all_rules()}
 
 
@@ -65,7 +66,7 @@ def test_clean_rigs_have_no_findings(name):
     assert report.exit_code == 0
 
 
-@pytest.mark.parametrize("code", CODES)
+@pytest.mark.parametrize("code", MODEL_CODES)
 def test_each_rule_fires_on_its_broken_cylinder(code):
     broken = BREAKERS[code](clean("cylinder"))
     report = validate(broken, select=code)
@@ -158,10 +159,11 @@ USD_VERDICTS = {
 def test_verdict_on_shared_usd_asset(path, run_cli):
     (expected,) = [v for key, v in USD_VERDICTS.items() if path.stem.endswith(key)]
     code, out, err = run_cli("validate", path, "--axis", "auto", "--format", "json", "--select", "DQ")
-    if expected is None:
-        assert code == 2 and "jointIndices interpolation" in err
-        return
     report = json.loads(out)
+    if expected is None:  # what the reader refuses is validate's finding
+        assert code == 1 and err == "", err
+        assert [f["code"] for f in report["findings"] if "jointIndices interpolation" in f["message"]] == ["DQ101"]
+        return
     assert (report["axis"], {f["code"] for f in report["findings"]}) == expected
     assert code == 0, "no USD sample has an error-level finding"
 

@@ -1,14 +1,20 @@
-"""``dqtool validate``: check a rig against the rules DQ001... (and any plugin's); exit 1 on an error finding."""
+"""``dqtool validate``: check a rig against the rules DQ001... (and any plugin's); exit 1 on an error finding.
+
+The file is read leniently (:func:`dqtool.rig.validate.validate_path`): what the other commands refuse is reported
+as findings (DQ101-DQ105); only a file that cannot be checked at all is an error (exit 2), and even then ``--format
+sarif`` and ``junit`` write a report naming the failure.
+"""
 
 from __future__ import annotations
 
 import click
 
-from ..io.files import load
+from .. import __version__
+from ..errors import InputError
 from ..io.options import ReadOptions
-from ..rig.report_formats import render, render_text
+from ..rig.report_formats import render, render_failure, render_text
 from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG, ORDERS
-from ..rig.validate import validate
+from ..rig.validate import validate_path
 from . import batch, session
 from .batch import FileResult, jobs_option
 from .common import format_option, stdout_console
@@ -57,7 +63,9 @@ def command(
     """Check ASSET against what dual quaternion skinning with bulge compensation needs.
 
     Several ASSETs are checked at once (--jobs processes), one result line each (JSON lines with --format json).
-    Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET cannot be read (several: the worst).
+    What the other commands refuse in ASSET is reported as findings, all at once (DQ101-DQ105).  Exit code 0
+    when no finding is an error, 1 when one is, 2 when an ASSET cannot be checked at all: not JSON, not a GLB,
+    not a USD layer (several: the worst).
     """
     options = dict(axis=axis, order=order, select=select, ignore=ignore, tolerance_deg=tolerance_deg)
     read_options = session.current().read_options
@@ -68,8 +76,13 @@ def command(
         tasks = dict(options, read_options=read_options)  # a value the workers get
         return batch.report(batch.run(validate_file, list(assets), jobs, tasks, debug), output_format)
     asset = assets[0]
-    report = validate(load(asset, read_options), **options)
-    report.source = asset
+    try:
+        report = validate_path(asset, read_options, **options)
+    except InputError as error:  # nothing could be checked: the one-line error, and a report that says so
+        failure = render_failure(asset, error.message, output_format, __version__)
+        if failure is not None:
+            click.echo(failure)
+        raise
     rendered = render(report, output_format)
     if rendered is None:
         render_text(report, stdout_console)
@@ -88,8 +101,7 @@ def validate_file(path: str, read_options: ReadOptions, **options) -> FileResult
     from ..rig.report_formats import to_json
     from ..rig.rules import Severity
 
-    report = validate(load(path, read_options), **options)
-    report.source = path
+    report = validate_path(path, read_options, **options)
     counts = {str(s): report.count(s) for s in Severity}
     verdict = "problems" if report.exit_code else "ok"
     line = (

@@ -9,6 +9,7 @@ the renames themselves are not interrupted, so the outputs are all in place or n
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import inspect
 import os
 import shutil
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import plugins
-from ..errors import DqtoolError, InputError, UsageError
+from ..errors import DqtoolError, InputError, ModelSkipped, UnparseableError, UsageError
 from ..interrupts import held
 from ..model import Asset
 from .options import STRICT, Diagnostics, ReadOptions
@@ -43,12 +44,7 @@ def load(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagnosti
         InputError: no such file, no reader for the suffix, or the reader could not make sense of it.
     """
     path = Path(path)
-    if not path.is_file():  # a FIFO or a device is never opened: it would block or never end
-        raise InputError("not a regular file" if path.exists() else "no such file", str(path))
-    handler = plugins.readers().get(suffix_of(path))
-    if handler is None:
-        known = ", ".join(sorted(plugins.readers()))
-        raise InputError(f"no reader for {path.suffix or 'files without a suffix'} (readable: {known})", str(path))
+    handler = _reader_for(path)
     offered = accepted_options(handler.function, {"options": options, "diagnostics": diagnostics})
     try:
         asset = handler.function(path, **offered)
@@ -60,6 +56,48 @@ def load(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagnosti
     if diagnostics is not None and "diagnostics" not in offered:
         diagnostics.warnings.extend(asset.passthrough.get("warnings", ()))
     return asset
+
+
+def _reader_for(path: Path):
+    """The registered reader of a regular file ``path``.
+
+    Raises:
+        InputError: not a regular file, or no reader for its suffix.
+    """
+    if not path.is_file():  # a FIFO or a device is never opened: it would block or never end
+        raise InputError("not a regular file" if path.exists() else "no such file", str(path))
+    handler = plugins.readers().get(suffix_of(path))
+    if handler is None:
+        known = ", ".join(sorted(plugins.readers()))
+        raise InputError(f"no reader for {path.suffix or 'files without a suffix'} (readable: {known})", str(path))
+    return handler
+
+
+def load_leniently(path: str | Path, options: ReadOptions, diagnostics: Diagnostics) -> Asset | None:
+    """Read ``path`` as ``validate`` does: what the input gate would refuse is recorded as a problem in
+    ``diagnostics`` (:class:`~dqtool.io.options.Problem`) and the read goes on where it can.
+
+    A reader that does not take ``options`` (or cannot go on) refuses as usual; its refusal is then the file's one
+    problem.
+
+    Returns:
+        the asset, or None when the problems leave no model to build.
+
+    Raises:
+        InputError: nothing could be checked: not a regular file, no reader for the suffix, or a file that is not
+            of its format at all (:class:`~dqtool.errors.UnparseableError`).
+    """
+    path = Path(path)
+    _reader_for(path)
+    try:
+        return load(path, dataclasses.replace(options, lenient=True), diagnostics)
+    except UnparseableError:
+        raise
+    except ModelSkipped:  # its problems are in diagnostics already
+        return None
+    except InputError as error:
+        diagnostics.problem(error.kind or "structure", error)
+        return None
 
 
 def check_output(output: str | Path, inputs: tuple[str | Path, ...] = ()) -> Path:

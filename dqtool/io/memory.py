@@ -100,6 +100,7 @@ def check(estimate: float, what: str, path: str | None, limit: int | None = None
             f"{what} needs about {format_size(estimate)} of memory, above the ceiling of "
             f"{format_size(limit)} (raise it with dqtool --max-memory SIZE)",
             path,
+            kind="memory",
         )
 
 

@@ -29,6 +29,7 @@ def refuse_scheme(uri: str, where: str, asset: Path) -> None:
             f"{where} {uri!r}: {match.group(1).lower()}: URIs are never fetched; "
             "put the file next to the asset and name it by a relative path",
             str(asset),
+            kind="references",
         )
 
 
@@ -46,11 +47,12 @@ def inside_folder(file: Path, where: str, asset: Path, shown: str, allow_externa
         resolved = (asset.absolute().parent / file).resolve()
         folder = asset.absolute().parent.resolve()
     except (OSError, ValueError) as error:  # a NUL byte, a symlink loop
-        raise InputError(f"{where} {shown!r}: not a usable path ({error})", str(asset)) from None
+        raise InputError(f"{where} {shown!r}: not a usable path ({error})", str(asset), kind="references") from None
     if not allow_external and not resolved.is_relative_to(folder):
         raise InputError(
             f"{where} {shown!r}: resolves outside the asset's folder; pass --allow-external-paths to read it",
             str(asset),
+            kind="references",
         )
     return resolved
 
@@ -64,18 +66,24 @@ def read_regular(file: Path, length: int, where: str, asset: Path, shown: str) -
     try:
         handle = os.open(file, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except FileNotFoundError:
-        raise InputError(f"{where} {shown!r}: file {file.name!r} not found next to the asset", str(asset)) from None
+        raise InputError(
+            f"{where} {shown!r}: file {file.name!r} not found next to the asset", str(asset), kind="references"
+        ) from None
     except OSError as error:
-        raise InputError(f"{where} {shown!r}: cannot read: {error.strerror or error}", str(asset)) from None
+        raise InputError(
+            f"{where} {shown!r}: cannot read: {error.strerror or error}", str(asset), kind="references"
+        ) from None
     kind = os.fstat(handle).st_mode
     if not stat.S_ISREG(kind):
         os.close(handle)
-        raise InputError(f"{where} {shown!r}: not a regular file ({_kind_name(kind)})", str(asset))
+        raise InputError(f"{where} {shown!r}: not a regular file ({_kind_name(kind)})", str(asset), kind="references")
     with os.fdopen(handle, "rb") as opened:
         data = opened.read(length)
     if len(data) < length:
         raise InputError(
-            f"{where} {shown!r}: truncated: the file holds {len(data)} bytes, byteLength says {length}", str(asset)
+            f"{where} {shown!r}: truncated: the file holds {len(data)} bytes, byteLength says {length}",
+            str(asset),
+            kind="references",
         )
     return data
 
@@ -88,9 +96,11 @@ def regular_file_or_missing(file: Path, where: str, asset: Path, shown: str) -> 
     except FileNotFoundError:
         return False
     except OSError as error:
-        raise InputError(f"{where} {shown!r}: cannot read: {error.strerror or error}", str(asset)) from None
+        raise InputError(
+            f"{where} {shown!r}: cannot read: {error.strerror or error}", str(asset), kind="references"
+        ) from None
     if not stat.S_ISREG(mode):
-        raise InputError(f"{where} {shown!r}: not a regular file", str(asset))
+        raise InputError(f"{where} {shown!r}: not a regular file", str(asset), kind="references")
     return True
 
 

@@ -1,8 +1,11 @@
 """Render a validation :class:`~dqtool.rig.validate.Report` as text (rich), JSON, SARIF 2.1.0 or JUnit XML.
 
 The JSON and SARIF layouts are documented in ``docs/validate.md``; JUnit XML shows each rule that ran as one test
-case (failed when it found an error, skipped when ``--select``/``--ignore`` left it out), so CI systems list the
-rules like tests.
+case (failed when it found an error, skipped when ``--select``/``--ignore`` left it out or when the file left no
+model to check), so CI systems list the rules like tests.
+
+A file that could not be checked at all (not JSON, not a GLB, not a USD layer) still gets a valid SARIF log or
+JUnit file from :func:`render_failure`, naming the failure (SARIF ``invocations[].toolExecutionNotifications``).
 """
 
 from __future__ import annotations
@@ -66,6 +69,8 @@ def to_json(report: Report) -> dict[str, Any]:
             "exit_code": report.exit_code,
             "rules": [rule_dict(r) for r in report.rules],
             "skipped_rules": [r.code for r in report.skipped],
+            "not_run_rules": [r.code for r in report.not_run],
+            "notes": list(report.notes),
             "findings": [finding_dict(f) for f in report.findings],
         }
     )
@@ -96,9 +101,50 @@ def to_sarif(report: Report) -> dict[str, Any]:
             "toleranceDeg": report.tolerance_deg,
         },
     }
+    if report.notes:
+        notifications = [{"level": "note", "message": {"text": note}} for note in report.notes]
+        run["invocations"] = [{"executionSuccessful": True, "toolExecutionNotifications": notifications}]
     if report.source:
         run["artifacts"] = [{"location": {"uri": _uri(report.source)}}]
     return {"$schema": SARIF_SCHEMA, "version": "2.1.0", "runs": [run]}
+
+
+def failure_sarif(source: str, message: str, tool_version: str) -> dict[str, Any]:
+    """A SARIF log for a file that could not be checked: no results, one error notification naming the failure."""
+    notification: dict[str, Any] = {
+        "level": "error",
+        "message": {"text": message},
+        "locations": [{"physicalLocation": {"artifactLocation": {"uri": _uri(source), "index": 0}}}],
+    }
+    run = {
+        "tool": {"driver": {"name": "dqtool", "version": tool_version, "rules": []}},
+        "invocations": [{"executionSuccessful": False, "toolExecutionNotifications": [notification]}],
+        "artifacts": [{"location": {"uri": _uri(source)}}],
+        "results": [],
+    }
+    return {"$schema": SARIF_SCHEMA, "version": "2.1.0", "runs": [run]}
+
+
+def failure_junit(source: str, message: str) -> str:
+    """JUnit XML for a file that could not be checked: one test case, reading the file, in error."""
+    name = Path(source).name
+    suites = ET.Element("testsuites", name="dqtool validate", tests="1", failures="0", errors="1", skipped="0")
+    suite = ET.SubElement(suites, "testsuite", name=name, tests="1", failures="0", errors="1", skipped="0")
+    suite.set("file", source)
+    case = ET.SubElement(suite, "testcase", classname=f"dqtool.validate.{name}", name=f"read {name}")
+    ET.SubElement(case, "error", message=message, type="unreadable").text = message
+    ET.indent(suites)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
+
+
+def render_failure(source: str, message: str, output_format: str, tool_version: str) -> str | None:
+    """For a file that could not be checked at all: the SARIF or JUnit report naming the failure; None for the
+    other formats (the one-line error is all they say)."""
+    if output_format == "sarif":
+        return json.dumps(failure_sarif(source, message, tool_version), indent=2)
+    if output_format == "junit":
+        return failure_junit(source, message)
+    return None
 
 
 def _sarif_result(finding: Finding, index: dict[str, int], source: str | None) -> dict[str, Any]:
@@ -139,24 +185,11 @@ def to_junit(report: Report) -> str:
     """
     name = Path(report.source).name if report.source else "asset"
     failed = {f.code for f in report.findings if f.severity == Severity.ERROR}
-    total = len(report.rules) + len(report.skipped)
-    suites = ET.Element(
-        "testsuites",
-        name="dqtool validate",
-        tests=str(total),
-        failures=str(len(failed)),
-        errors="0",
-        skipped=str(len(report.skipped)),
-    )
-    suite = ET.SubElement(
-        suites,
-        "testsuite",
-        name=name,
-        tests=str(total),
-        failures=str(len(failed)),
-        errors="0",
-        skipped=str(len(report.skipped)),
-    )
+    total = len(report.rules) + len(report.skipped) + len(report.not_run)
+    skipped = str(len(report.skipped) + len(report.not_run))
+    counts = dict(tests=str(total), failures=str(len(failed)), errors="0", skipped=skipped)
+    suites = ET.Element("testsuites", name="dqtool validate", **counts)
+    suite = ET.SubElement(suites, "testsuite", name=name, **counts)
     if report.source:
         suite.set("file", report.source)
     for rule in report.rules:
@@ -173,6 +206,10 @@ def to_junit(report: Report) -> str:
             ET.SubElement(case, "system-out").text = "\n".join(_line(f) for f in others)
     for rule in report.skipped:
         ET.SubElement(_testcase(suite, rule, name), "skipped", message="left out by --select/--ignore")
+    for rule in report.not_run:
+        ET.SubElement(_testcase(suite, rule, name), "skipped", message="not run: the file left no model to check")
+    if report.notes:
+        ET.SubElement(suite, "system-out").text = "\n".join(report.notes)
     ET.indent(suites)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
 
@@ -195,6 +232,8 @@ def render_text(report: Report, console: Console) -> None:
         console.print(f"{escape(source)}: [{style}]{finding.code} {finding.severity}[/] {escape(finding.message)}")
         if finding.fix:
             console.print(f"    fix: {escape(finding.fix)}", style="dim")
+    for note in report.notes:
+        console.print(f"{escape(source)}: note: {escape(note)}")
     console.print(_summary(report))
 
 

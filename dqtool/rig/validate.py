@@ -4,6 +4,10 @@ Rules come from the plugin registry (``dqtool.plugins.rules()``: the built-ins o
 :mod:`dqtool.rig.rules` families plus any plugin's), filtered by ``select`` and ``ignore`` (codes or code prefixes,
 as in ruff: ``DQ00`` selects DQ001-DQ009).  With ``axis="auto"`` the signed local axis that fits the most limbs is
 detected first (:func:`detect_axis`) and the axis rule checks against it.
+
+What the lenient read recorded of the file (``diagnostics``) is reported by the rules of
+:mod:`dqtool.rig.rules.input`; when those problems left no model to build (``asset`` None), the rules that need
+one are listed as not run, with the reason in the report's notes.
 """
 
 from __future__ import annotations
@@ -14,7 +18,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .. import __version__, plugins
-from ..errors import UsageError
+from ..errors import InputError, UsageError
+from ..io.options import STRICT, Diagnostics, ReadOptions
 from ..model import Asset
 from ..skinning.limbs import AUTO_AXIS_ORDER, choose_axis
 from .rules import AXES, DEFAULT_TOLERANCE_DEG, Finding, Rule, Severity, ValidationContext
@@ -28,6 +33,9 @@ class Report:
         findings: every finding, in rule-code order, then in the order the rule found them.
         rules: the rules that ran, by code order.
         skipped: rules left out by ``select``/``ignore``.
+        not_run: rules chosen but not run: they need a model and the file's problems left none.
+        notes: what the reader of the report should know beyond the findings (why rules did not run, problems
+            not listed).
         axis: the limb axis checked (detected when ``axis_detected``).
         axis_detected: True with ``--axis auto``.
         axis_fit: with auto, per candidate axis the share of checkable joints within the tolerance.
@@ -38,6 +46,8 @@ class Report:
     findings: list[Finding]
     rules: list[Rule]
     skipped: list[Rule] = field(default_factory=list)
+    not_run: list[Rule] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
     axis: str = "+y"
     axis_detected: bool = False
     axis_fit: dict[str, float] = field(default_factory=dict)
@@ -63,31 +73,37 @@ class Report:
 
 
 def validate(
-    asset: Asset,
+    asset: Asset | None,
     axis: str = "+y",
     order: str = "depth",
     select: Iterable[str] | str | None = None,
     ignore: Iterable[str] | str | None = None,
     tolerance_deg: float = DEFAULT_TOLERANCE_DEG,
     rules: dict[str, Rule] | None = None,
+    diagnostics: Diagnostics | None = None,
+    source: str | None = None,
 ) -> Report:
     """Check ``asset`` against the rules.
 
     Args:
-        asset: the asset.
+        asset: the asset; None when the file's problems (in ``diagnostics``) left no model to build.
         axis: ``+x -x +y -y +z -z`` or ``auto``.
         order: ``depth`` (DQ001 and DQ002) or ``parents-first`` (DQ002 only).
         select: codes or code prefixes to run (comma-separated string or iterable); None runs all.
         ignore: codes or prefixes to leave out (applied after ``select``).
         tolerance_deg: largest angle between a limb axis and its limb.
         rules: rules by code instead of the registry's (for tests).
+        diagnostics: what the lenient read (:func:`dqtool.io.files.load_leniently`) recorded of the file.
+        source: the file, when ``asset`` is None (else the asset's ``source_path``).
 
     Returns:
         the :class:`Report`.
 
     Raises:
         UsageError: unknown axis, order, or a select/ignore entry that matches no rule.
-        InputError: the asset is inconsistent beyond what the rules report (a cycle in the hierarchy).
+        InputError: the asset is inconsistent beyond what the rules report (a cycle in the hierarchy, world
+            transforms that overflow).  With ``diagnostics`` (a lenient validation) such a problem is recorded
+            there instead (DQ104 reports it) and the rules that met it are listed as not run.
     """
     available = dict(sorted((rules if rules is not None else plugins.rules()).items()))
     chosen = _filter(available, select, ignore)
@@ -95,20 +111,105 @@ def validate(
         raise UsageError(f"unknown axis {axis!r} (use one of {', '.join(AXES)} or auto)")
     context = ValidationContext(asset, "+y" if axis == "auto" else axis, order, float(tolerance_deg))
     fit: dict[str, float] = {}
-    if axis == "auto":
-        context.axis, fit = detect_axis(context)
-    findings = [f for rule in chosen.values() for f in _run(rule, context)]
+    findings: dict[str, list[Finding]] = {}
+    refused: dict[str, str] = {}  # a model rule that met a problem of the model -> the problem
+    if asset is not None:
+        fit = _detect_axis_or_refusal(context, axis, diagnostics, refused)
+        for code, rule in chosen.items():
+            if rule.needs_model and not refused.get("axis"):
+                findings[code] = _run_or_refusal(rule, context, diagnostics, refused)
+    context.problems = tuple(diagnostics.problems) if diagnostics is not None else ()
+    for code, rule in chosen.items():  # after the model rules: they may have added a problem
+        if not rule.needs_model:
+            findings[code] = _run(rule, context)
+    ran = [rule for code, rule in chosen.items() if code in findings and code not in refused]
     return Report(
-        findings=findings,
-        rules=list(chosen.values()),
+        findings=[f for code in chosen if code in findings for f in findings[code]],
+        rules=ran,
         skipped=[r for code, r in available.items() if code not in chosen],
+        not_run=[r for code, r in chosen.items() if r not in ran],
+        notes=_notes(asset, [r for r in chosen.values() if r not in ran], refused, diagnostics),
         axis=context.axis,
         axis_detected=axis == "auto",
         axis_fit=fit,
         order=order,
         tolerance_deg=float(tolerance_deg),
-        source=asset.source_path,
+        source=asset.source_path if asset is not None else source,
     )
+
+
+def validate_path(path: str, read_options: ReadOptions = STRICT, **options) -> Report:
+    """Read ``path`` leniently (:func:`dqtool.io.files.load_leniently`) and check it: what the input gate would
+    refuse becomes findings of the input rules (DQ101-DQ105), every problem of the file at once, and the rules
+    that need a model run when the file still gives one.
+
+    Args:
+        path: the file; the report's ``source``.
+        read_options: the paths policy and memory ceiling (leniency is this function's).
+        options: :func:`validate`'s options (``axis``, ``order``, ``select``, ``ignore``, ``tolerance_deg``).
+
+    Raises:
+        InputError: nothing could be checked: no such file, no reader, or a file that is not of its format at all
+            (:class:`~dqtool.errors.UnparseableError`).
+    """
+    from ..io.files import load_leniently
+
+    diagnostics = Diagnostics()
+    asset = load_leniently(path, read_options, diagnostics)
+    report = validate(asset, diagnostics=diagnostics, source=str(path), **options)
+    report.source = str(path)
+    return report
+
+
+def _detect_axis_or_refusal(
+    context: ValidationContext, axis: str, diagnostics: Diagnostics | None, refused: dict[str, str]
+) -> dict[str, float]:
+    """``--axis auto``: set ``context.axis``; the fit per candidate axis.  A problem of the model met on the way
+    (lenient) goes to ``diagnostics`` and ``refused["axis"]``: no model rule can run then."""
+    if axis != "auto":
+        return {}
+    try:
+        context.axis, fit = detect_axis(context)
+    except InputError as error:
+        if diagnostics is None:
+            raise
+        _record(diagnostics, error)
+        refused["axis"] = error.message
+        return {}
+    return fit
+
+
+def _run_or_refusal(
+    rule: Rule, context: ValidationContext, diagnostics: Diagnostics | None, refused: dict[str, str]
+) -> list[Finding]:
+    """:func:`_run`; in a lenient validation a problem of the model the rule meets (an overflowing world transform)
+    is recorded once in ``diagnostics`` and the rule counts as not run."""
+    try:
+        return _run(rule, context)
+    except InputError as error:
+        if diagnostics is None:
+            raise
+        _record(diagnostics, error)
+        refused[rule.code] = error.message
+        return []
+
+
+def _record(diagnostics: Diagnostics, error: InputError) -> None:
+    if all(problem.message != error.message for problem in diagnostics.problems):
+        diagnostics.problem(error.kind or "values", error)
+
+
+def _notes(asset, not_run: list[Rule], refused: dict[str, str], diagnostics: Diagnostics | None) -> list[str]:
+    notes = []
+    codes = ", ".join(rule.code for rule in not_run)
+    if asset is None and not_run:
+        notes.append(f"the file's problems leave no model to build, so the rules that check one did not run: {codes}")
+    elif not_run:
+        reasons = "; ".join(dict.fromkeys(refused.values()))
+        notes.append(f"the rules {codes} did not run: the model has a problem they cannot compute with ({reasons})")
+    if diagnostics is not None and diagnostics.omitted:
+        notes.append(f"{diagnostics.omitted} more problems of the file are not listed")
+    return notes
 
 
 def _run(rule: Rule, context: ValidationContext) -> list[Finding]:

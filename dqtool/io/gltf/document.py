@@ -5,7 +5,8 @@ it, lengths that add up); a ``.gltf`` holding a GLB is read as one.  The JSON mu
 ``Infinity`` and no number too large for a float (Python's :mod:`json` accepts all three); a document nested too
 deeply for the parser (or, in :func:`dqtool.io.gltf.read_gltf`, for the copies the reader makes of it) is refused
 in one line, :data:`TOO_DEEP`, rather than walked beforehand: a walk would cost a third of the read of a large
-document.
+document.  Each of these refusals is an :class:`~dqtool.errors.UnparseableError`: a file that is not JSON or not a
+GLB holds nothing ``validate`` could check either.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import struct
 from pathlib import Path
 from typing import Any
 
-from dqtool.errors import InputError
+from dqtool.errors import UnparseableError
 from dqtool.io import memory
 
 GLB_MAGIC = b"glTF"
@@ -59,14 +60,14 @@ def load_document(path: Path, budget: memory.Budget | None = None) -> tuple[dict
             memory.check(estimate, what, str(path))
         data = path.read_bytes()
     except OSError as exc:
-        raise InputError(f"cannot read the file: {exc.strerror or exc}", str(path)) from exc
+        raise UnparseableError(f"cannot read the file: {exc.strerror or exc}", str(path)) from exc
     if data[:4] == GLB_MAGIC or path.suffix.lower() == ".glb":
         json_bytes, bin_chunk = split_glb(data, path)
     else:
         json_bytes, bin_chunk = data, None
     doc = parse_json(json_bytes, path)
     if not isinstance(doc, dict):
-        raise InputError("invalid glTF: the JSON top level is not an object", str(path))
+        raise UnparseableError("invalid glTF: the JSON top level is not an object", str(path))
     return doc, bin_chunk
 
 
@@ -77,22 +78,22 @@ def split_glb(data: bytes, path: Path) -> tuple[bytes, bytes | None]:
         InputError: saying what is wrong with the container (magic, version, lengths, chunk order).
     """
     if len(data) < 12:
-        raise InputError(f"not a GLB file: {len(data)} bytes, less than the 12-byte GLB header", str(path))
+        raise UnparseableError(f"not a GLB file: {len(data)} bytes, less than the 12-byte GLB header", str(path))
     magic, version, length = struct.unpack_from("<4sII", data)
     if magic != GLB_MAGIC:
-        raise InputError(f"not a GLB file: it starts with {magic!r}, a GLB starts with {GLB_MAGIC!r}", str(path))
+        raise UnparseableError(f"not a GLB file: it starts with {magic!r}, a GLB starts with {GLB_MAGIC!r}", str(path))
     if version != 2:
-        raise InputError(f"GLB version {version} is not supported (only 2)", str(path))
+        raise UnparseableError(f"GLB version {version} is not supported (only 2)", str(path))
     if length != len(data):
         problem = "truncated GLB" if length > len(data) else "invalid GLB"
-        raise InputError(f"{problem}: the header says {length} bytes, the file has {len(data)}", str(path))
+        raise UnparseableError(f"{problem}: the header says {length} bytes, the file has {len(data)}", str(path))
     chunks = _glb_chunks(data, length, path)
     if not chunks or chunks[0][0] != GLB_JSON:
         first = repr(chunks[0][0]) if chunks else "missing"
-        raise InputError(f"invalid GLB: the first chunk must be JSON, it is {first}", str(path))
+        raise UnparseableError(f"invalid GLB: the first chunk must be JSON, it is {first}", str(path))
     binary = [(i, payload) for i, (kind, payload) in enumerate(chunks) if kind == GLB_BIN]
     if len(binary) > 1 or (binary and binary[0][0] != 1):
-        raise InputError("invalid GLB: a GLB has at most one BIN chunk, right after the JSON chunk", str(path))
+        raise UnparseableError("invalid GLB: a GLB has at most one BIN chunk, right after the JSON chunk", str(path))
     return chunks[0][1], binary[0][1] if binary else None
 
 
@@ -102,12 +103,12 @@ def _glb_chunks(data: bytes, length: int, path: Path) -> list[tuple[bytes, bytes
     offset = 12
     while offset < length:
         if offset + 8 > length:
-            raise InputError(
+            raise UnparseableError(
                 f"truncated GLB: chunk {len(chunks)} has {length - offset} bytes of its 8-byte header", str(path)
             )
         size, kind = struct.unpack_from("<I4s", data, offset)
         if offset + 8 + size > length:
-            raise InputError(
+            raise UnparseableError(
                 f"truncated GLB: chunk {len(chunks)} ({kind!r}) says {size} bytes, "
                 f"{length - offset - 8} are left in the file",
                 str(path),
@@ -122,22 +123,22 @@ def parse_json(json_bytes: bytes, path: Path) -> Any:
     try:
         text = json_bytes.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise InputError(
+        raise UnparseableError(
             f"not a glTF file: the JSON is not UTF-8 ({exc.reason} at byte {exc.start})", str(path)
         ) from exc
     checked = {"parse_float": _finite_float} if _may_overflow(json_bytes) else {}
     try:
         return json.loads(text, parse_constant=_refuse_constant, **checked)
     except json.JSONDecodeError as exc:
-        raise InputError(f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", str(path)) from exc
+        raise UnparseableError(f"invalid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", str(path)) from exc
     except _NotFinite as exc:
-        raise InputError(
+        raise UnparseableError(
             f"invalid JSON: {exc.args[0]} {_position(text, exc.args[0])}is not a finite number "
             "(glTF numbers must be finite)",
             str(path),
         ) from None
     except RecursionError:
-        raise InputError(TOO_DEEP, str(path)) from None
+        raise UnparseableError(TOO_DEEP, str(path)) from None
 
 
 def _may_overflow(json_bytes: bytes) -> bool:

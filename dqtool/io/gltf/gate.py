@@ -4,6 +4,9 @@ read or array allocated.
 :func:`check_document` walks the document once (linear in its size) and refuses the first problem in one
 :class:`~dqtool.errors.InputError` line naming the object (``node 4 'leg_L': mesh 7 does not exist (the file has 2
 meshes)``).  After it, the reader may index every list it follows and call ``.get`` on every object it finds.
+Given a lenient :class:`~dqtool.io.options.Gate` (``validate``), it records the first problem of every object
+instead, each with a JSON pointer to it (an index that names nothing is a ``references`` problem, anything else a
+``structure`` one), and the reader builds no model when there is one.
 What needs the decoded arrays (finite values, key times, quaternions, weights) is checked in
 :mod:`dqtool.io.gltf.values`; accessors and bufferViews are checked as they are decoded
 (:mod:`dqtool.io.gltf.accessors`).
@@ -18,6 +21,7 @@ from types import MappingProxyType
 from typing import Any
 
 from dqtool.errors import InputError
+from dqtool.io.options import STRICT, Checking, Gate
 from dqtool.model import INTERPOLATIONS
 
 OBJECT_LISTS = MappingProxyType(
@@ -52,14 +56,14 @@ MAX_ANIMATIONS = 4_096
 _NUMBER, _INT = frozenset({float, int}), frozenset({int})  # JSON floats are finite: the parser refuses the others
 
 
-def check_document(doc: dict[str, Any], path: Path) -> None:
+def check_document(doc: dict[str, Any], path: Path, gate: Gate | None = None) -> None:
     """Refuse the first wrong type, missing required property, index out of range or unknown enum the reader
-    would meet in ``doc``.
+    would meet in ``doc`` (a lenient ``gate``: record the first of every object).
 
     Raises:
         InputError: one line naming the object and what was expected.
     """
-    checker = _Checker(doc, path)
+    checker = _Checker(doc, path, gate or Gate(STRICT, None, str(path)))
     checker.top_level()
     checker.scenes()
     checker.nodes()
@@ -99,16 +103,23 @@ def _type_name(value: Any) -> str:
 class _Checker:
     """One pass over a document; ``self.counts[key]`` is the length of each top-level object list."""
 
-    def __init__(self, doc: dict[str, Any], path: Path):
+    def __init__(self, doc: dict[str, Any], path: Path, gate: Gate):
         self.doc = doc
         self.path = path
+        self.gate = gate
         self.counts = {key: 0 for key in OBJECT_LISTS}
+        self.usable: dict[str, list[tuple[int, dict[str, Any]]]] = {key: [] for key in OBJECT_LISTS}
 
-    def fail(self, message: str) -> InputError:
-        return InputError(message, str(self.path))
+    def fail(self, message: str, kind: str | None = None) -> InputError:
+        return InputError(message, str(self.path), kind=kind)
 
-    def objects(self, key: str) -> list[dict[str, Any]]:
-        return self.doc.get(key, [])
+    def objects(self, key: str) -> list[tuple[int, dict[str, Any]]]:
+        """``(index, object)`` of the top-level list ``key`` (in lenient mode, those that are objects)."""
+        return self.usable[key]
+
+    def each(self, key: str, pointer: str = "") -> Checking:
+        """The gate's context for the checks of one object (``/nodes/3``)."""
+        return self.gate.checking("structure", pointer or f"/{key}")
 
     # ----------------------------------------------------------------------------------------------- generic
 
@@ -119,23 +130,33 @@ class _Checker:
             raise self.fail(f"{where}: {key} is null; leave it out or give it a value")
 
     def top_level(self) -> None:
-        self.no_nulls(self.doc, "the document")
+        with self.each("", "/"):
+            self.no_nulls(self.doc, "the document")
         for key, kind in OBJECT_LISTS.items():
             items = self.doc.get(key, [])
-            if not isinstance(items, list):
-                raise self.fail(f"{key} must be a list of objects, got {_type_name(items)}")
-            for i, item in enumerate(items):
-                if not isinstance(item, dict):
-                    raise self.fail(f"{kind} {i} must be an object, got {_type_name(item)} {shown(item)}")
-                self.no_nulls(item, label(kind, i, item))
-            self.counts[key] = len(items)
+            with self.each(key):
+                if not isinstance(items, list):
+                    raise self.fail(f"{key} must be a list of objects, got {_type_name(items)}")
+                self.counts[key] = len(items)
+            for i, item in enumerate(items if isinstance(items, list) else []):
+                if type(item) is dict and None not in item.values():
+                    self.usable[key].append((i, item))  # the common case, without a context per object
+                    continue
+                with self.each(key, f"/{key}/{i}") as checking:
+                    if not isinstance(item, dict):
+                        raise self.fail(f"{kind} {i} must be an object, got {_type_name(item)} {shown(item)}")
+                    self.no_nulls(item, label(kind, i, item))
+                if not checking.failed:
+                    self.usable[key].append((i, item))
         for key in STRING_LISTS:
             names = self.doc.get(key, [])
-            if not isinstance(names, list) or not all(isinstance(name, str) for name in names):
-                raise self.fail(f"{key} must be a list of extension names (strings), got {shown(names)}")
+            with self.each(key):
+                if not isinstance(names, list) or not all(isinstance(name, str) for name in names):
+                    raise self.fail(f"{key} must be a list of extension names (strings), got {shown(names)}")
         for key in OBJECT_KEYS:
-            if not isinstance(self.doc.get(key, {}), dict):
-                raise self.fail(f"{key} must be an object, got {_type_name(self.doc[key])}")
+            with self.each(key):
+                if not isinstance(self.doc.get(key, {}), dict):
+                    raise self.fail(f"{key} must be an object, got {_type_name(self.doc[key])}")
 
     def index(self, obj: dict[str, Any], key: str, target: str, where: str, *, required: bool = False) -> None:
         """``obj[key]`` must index the top-level list ``target`` (``"nodes"``); absent is fine unless required."""
@@ -148,13 +169,14 @@ class _Checker:
 
     def index_value(self, value: Any, shown_as: str, target: str, where: str) -> None:
         if not is_index(value):
-            raise self.fail(f"{where}: {shown_as} is not an index (an integer >= 0)")
+            raise self.fail(f"{where}: {shown_as} is not an index (an integer >= 0)", "references")
         count = self.counts[target]
         if not 0 <= value < count:
             kind = OBJECT_LISTS[target]
             raise self.fail(
                 f"{where}: {shown_as} does not exist (the file has {count} "
-                f"{PLURALS.get(kind, kind + 's') if count != 1 else kind})"
+                f"{PLURALS.get(kind, kind + 's') if count != 1 else kind})",
+                "references",
             )
 
     def index_list(self, obj: dict[str, Any], key: str, target: str, where: str) -> None:
@@ -193,22 +215,27 @@ class _Checker:
 
     def scenes(self) -> None:
         if "scene" in self.doc:
-            self.index(self.doc, "scene", "scenes", "the default scene")
-        for i, scene in enumerate(self.objects("scenes")):  # null properties were refused in top_level()
-            self.index_list(scene, "nodes", "nodes", label("scene", i, scene))
+            with self.each("scene"):
+                self.index(self.doc, "scene", "scenes", "the default scene")
+        for i, scene in self.objects("scenes"):  # null properties were refused in top_level()
+            with self.each("scenes", f"/scenes/{i}"):
+                self.index_list(scene, "nodes", "nodes", label("scene", i, scene))
 
     def nodes(self) -> None:
-        for i, node in enumerate(self.objects("nodes")):
+        for i, node in self.objects("nodes"):
             if self.plain_node(node):
                 continue
-            where = label("node", i, node)
-            self.name(node, where)
-            self.index_list(node, "children", "nodes", where)
-            for key, target in (("mesh", "meshes"), ("skin", "skins"), ("camera", "cameras")):
-                self.index(node, key, target, where)
-            for key, length in NODE_VECTORS.items():
-                self.numbers(node, key, where, length)
-            self.numbers(node, "weights", where)
+            with self.each("nodes", f"/nodes/{i}"):
+                self.node(node, label("node", i, node))
+
+    def node(self, node: dict[str, Any], where: str) -> None:
+        self.name(node, where)
+        self.index_list(node, "children", "nodes", where)
+        for key, target in (("mesh", "meshes"), ("skin", "skins"), ("camera", "cameras")):
+            self.index(node, key, target, where)
+        for key, length in NODE_VECTORS.items():
+            self.numbers(node, key, where, length)
+        self.numbers(node, "weights", where)
 
     def plain_node(self, node: dict[str, Any]) -> bool:
         """True when a node passes :meth:`nodes` for certain: the common case, tested in a third of the time
@@ -238,26 +265,30 @@ class _Checker:
         return "weights" not in node
 
     def skins(self) -> None:
-        for i, skin in enumerate(self.objects("skins")):
+        for i, skin in self.objects("skins"):
             where = label("skin", i, skin)
-            self.name(skin, where)
-            self.index(skin, "inverseBindMatrices", "accessors", where)
-            self.index(skin, "skeleton", "nodes", where)
+            with self.each("skins", f"/skins/{i}"):
+                self.name(skin, where)
+                self.index(skin, "inverseBindMatrices", "accessors", where)
+                self.index(skin, "skeleton", "nodes", where)
 
     def meshes(self) -> None:
-        self.primitive_count()
-        for m, mesh in enumerate(self.objects("meshes")):
+        with self.each("meshes"):
+            self.primitive_count()
+        for m, mesh in self.objects("meshes"):
             where = label("mesh", m, mesh)
-            self.name(mesh, where)
-            self.numbers(mesh, "weights", where)
-            primitives = mesh.get("primitives", [])
-            if not isinstance(primitives, list):
-                raise self.fail(f"{where}: primitives must be a list of objects, got {_type_name(primitives)}")
-            for p, primitive in enumerate(primitives):
-                self.primitive(primitive, f"mesh {m} primitive {p}")
+            with self.each("meshes", f"/meshes/{m}"):
+                self.name(mesh, where)
+                self.numbers(mesh, "weights", where)
+                primitives = mesh.get("primitives", [])
+                if not isinstance(primitives, list):
+                    raise self.fail(f"{where}: primitives must be a list of objects, got {_type_name(primitives)}")
+            for p, primitive in enumerate(primitives if isinstance(primitives, list) else []):
+                with self.each("meshes", f"/meshes/{m}/primitives/{p}"):
+                    self.primitive(primitive, f"mesh {m} primitive {p}")
 
     def primitive_count(self) -> None:
-        meshes = [mesh for mesh in self.objects("meshes") if isinstance(mesh, dict)]
+        meshes = [mesh for _, mesh in self.objects("meshes")]
         count = sum(len(m["primitives"]) for m in meshes if isinstance(m.get("primitives"), list))
         if count > MAX_PRIMITIVES:
             raise self.fail(
@@ -295,19 +326,21 @@ class _Checker:
             self.index_value(accessor, f"{what} {name} accessor {shown(accessor)}", "accessors", where)
 
     def animations(self) -> None:
-        if len(self.objects("animations")) > MAX_ANIMATIONS:
-            raise self.fail(
-                f"{len(self.objects('animations'))} animations, above the {MAX_ANIMATIONS} dqtool reads "
-                "(split the file)"
-            )
-        for a, animation in enumerate(self.objects("animations")):
-            where = label("animation", a, animation)
-            self.name(animation, where)
-            samplers = self.object_list(animation, "samplers", where)
-            for s, sampler in enumerate(samplers):
-                self.sampler(sampler, (where, "sampler", s))
-            for c, channel in enumerate(self.object_list(animation, "channels", where)):
-                self.channel(channel, len(samplers), (where, "channel", c))
+        if self.counts["animations"] > MAX_ANIMATIONS:
+            with self.each("animations"):
+                count = self.counts["animations"]
+                raise self.fail(f"{count} animations, above the {MAX_ANIMATIONS} dqtool reads (split the file)")
+        for a, animation in self.objects("animations"):
+            with self.each("animations", f"/animations/{a}"):
+                self.animation(animation, label("animation", a, animation))
+
+    def animation(self, animation: dict[str, Any], where: str) -> None:
+        self.name(animation, where)
+        samplers = self.object_list(animation, "samplers", where)
+        for s, sampler in enumerate(samplers):
+            self.sampler(sampler, (where, "sampler", s))
+        for c, channel in enumerate(self.object_list(animation, "channels", where)):
+            self.channel(channel, len(samplers), (where, "channel", c))
 
     def object_list(self, obj: dict[str, Any], key: str, where: str) -> list[dict[str, Any]]:
         items = obj.get(key, [])
@@ -347,7 +380,9 @@ class _Checker:
             return  # the common case, as in sampler()
         where = " ".join(map(str, at))
         if not is_index(sampler) or not 0 <= sampler < sampler_count:
-            raise self.fail(f"{where}: sampler {shown(sampler)} does not exist (the animation has {sampler_count})")
+            raise self.fail(
+                f"{where}: sampler {shown(sampler)} does not exist (the animation has {sampler_count})", "references"
+            )
         target = self.object_at(channel, "target", where, required=True)
         self.no_nulls(target, f"{where} target")
         self.index(target, "node", "nodes", f"{where} target")

@@ -27,6 +27,7 @@ from dqtool.io.gltf.values import (
     MAX_MAGNITUDE,
     BatchedChecks,
     Repairs,
+    check_inverse_binds,
     check_joint_range,
     check_weights,
     first_bad_row,
@@ -34,7 +35,7 @@ from dqtool.io.gltf.values import (
     unit_rotations,
 )
 from dqtool.io.gltf.writer import QUANTIZATION, is_relative_file
-from dqtool.io.options import STRICT, Diagnostics, ReadOptions
+from dqtool.io.options import STRICT, Diagnostics, Gate, ReadOptions
 from dqtool.mathx import quat
 from dqtool.model import (
     ANIMATION_PATHS,
@@ -98,9 +99,9 @@ def read_gltf(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diag
 
     Args:
         path: the file; external buffers are resolved relative to it (percent-encoded URIs allowed).
-        options: the paths policy and memory ceiling (:class:`~dqtool.io.options.ReadOptions`; default: the
-            asset's folder only, the default ceiling).
-        diagnostics: where the repairs made are said, one warning line each.
+        options: the paths policy, memory ceiling and leniency (:class:`~dqtool.io.options.ReadOptions`; default:
+            the asset's folder only, the default ceiling, strict).
+        diagnostics: where the repairs made are said, one warning line each, and a lenient read's problems.
 
     Returns:
         the Asset, with ``source_format="gltf"`` and what the model does not hold in ``passthrough`` (the repairs
@@ -110,10 +111,13 @@ def read_gltf(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diag
         InputError: unreadable or invalid file, missing or truncated buffer, out-of-range accessor, an extension
             that cannot be decoded, a value the model cannot use (non-finite, a zero rotation, decreasing key
             times, a singular inverse bind matrix, a vertex with no weight), more memory than the ceiling.
+            Lenient: :class:`~dqtool.errors.ModelSkipped` when the problems recorded leave no model to build
+            (a lenient read records what it can and skips a broken mesh or animation; :mod:`dqtool.io.gltf`).
+        UnparseableError: not JSON, not a GLB container (whatever the mode).
     """
     path = Path(path)
     try:
-        asset = _read(path, options)
+        asset = _read(path, options, Gate(options, diagnostics, str(path)))
     except RecursionError:  # copying extras nested deeper than Python's stack allows
         raise _fail(TOO_DEEP, path) from None
     if diagnostics is not None:
@@ -121,27 +125,45 @@ def read_gltf(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diag
     return asset
 
 
-def _read(path: Path, options: ReadOptions) -> Asset:
+def _read(path: Path, options: ReadOptions, gate: Gate) -> Asset:
+    """The stages of a read; each check reports through ``gate`` (strict: it raises; lenient: it is recorded, and
+    the read stops where the model could not be built: after the document, the buffers and accessors, the nodes
+    and skins)."""
     budget = memory.Budget(str(path), options.memory_ceiling)
     doc, glb_chunk = load_document(path, budget)
-    check_document(doc, path)
-    _check_extensions(doc, path)
-    buffers = _load_buffers(doc, glb_chunk, budget, path, options.allow_external_paths)
-    _check_image_uris(doc, path, options.allow_external_paths)
+    check_document(doc, path, gate)
+    gate.stop_if_unbuildable()
+    with gate.checking("structure", "/extensionsRequired"):
+        _check_extensions(doc, path)
+    buffers = _load_buffers(doc, glb_chunk, budget, path, options.allow_external_paths, gate)
+    _check_image_uris(doc, path, options.allow_external_paths, gate)
+    gate.stop_if_unbuildable()
     read = _accessor_reader(doc, buffers, budget, path)
+    if gate.lenient:
+        _decode_every_accessor(doc, read, gate)
+        gate.stop_if_unbuildable()
     repairs = Repairs(path)
     checks = BatchedChecks(repairs, path)
-    nodes = _read_nodes(doc, repairs, path)
-    skins = [_read_skin(skin, i, read, nodes, checks, path) for i, skin in enumerate(doc.get("skins", []))]
-    meshes = [_read_mesh(mesh, i, read, path) for i, mesh in enumerate(doc.get("meshes", []))]
+    with gate.checking("values", "/nodes"):
+        nodes = _read_nodes(doc, repairs, path)
+    gate.stop_if_unbuildable()
+    skins = []
+    for i, skin in enumerate(doc.get("skins", [])):
+        with gate.checking("values", f"/skins/{i}"):
+            skins.append(_read_skin(skin, i, read, nodes, checks, path, gate.leaves_to_rules))
+    gate.stop_if_unbuildable()
+    meshes = [_read_mesh_or_skip(mesh, i, read, path, gate) for i, mesh in enumerate(doc.get("meshes", []))]
     instances = _read_instances(doc)
-    _check_joint_indices(doc, instances, skins, read, path)
+    if not gate.leaves_to_rules:  # DQ008 reports them on the model
+        _check_joint_indices(doc, instances, skins, read, path)
     animations = [
-        _read_animation(animation, i, read, doc, meshes, checks, path)
+        _read_animation_or_skip(animation, i, read, doc, meshes, checks, path, gate)
         for i, animation in enumerate(doc.get("animations", []))
     ]
     checks.run()
-    parts, image_bytes = _passthrough(doc, buffers, path)
+    with gate.checking("references", "/images", blocks_model=False):
+        parts, image_bytes = _passthrough(doc, buffers, path)
+    gate.stop_if_unbuildable()
     return Asset(
         nodes=nodes,
         skins=skins,
@@ -167,8 +189,45 @@ def _referenced_files(doc: dict[str, Any], path: Path) -> list[str]:
     return [str((path.parent / unquote(u)).absolute()) for u in uris if isinstance(u, str) and is_relative_file(u)]
 
 
-def _fail(message: str, path: Path) -> InputError:
-    return InputError(message, str(path))
+def _fail(message: str, path: Path, kind: str | None = None) -> InputError:
+    return InputError(message, str(path), kind=kind)
+
+
+def _decode_every_accessor(doc: dict[str, Any], read: Callable[[int], np.ndarray], gate: Gate) -> None:
+    """A lenient read decodes every accessor first, so that each broken one is a problem of its own (the decoded
+    arrays are cached for the model)."""
+    for index in range(len(doc.get("accessors", []))):
+        with gate.checking("accessors", f"/accessors/{index}"):
+            read(index)
+
+
+def _read_mesh_or_skip(mesh: dict[str, Any], index: int, read: Callable, path: Path, gate: Gate) -> Mesh:
+    """The mesh; in a lenient read, one that cannot be read is recorded and left empty (no primitives)."""
+    with gate.checking("values", f"/meshes/{index}", blocks_model=False):
+        return _read_mesh(mesh, index, read, path, gate.leaves_to_rules)
+    return Mesh(name=str(mesh.get("name", "")), primitives=[], weights=np.zeros(0))
+
+
+def _read_animation_or_skip(
+    animation: dict[str, Any],
+    index: int,
+    read: Callable,
+    doc: dict[str, Any],
+    meshes: list[Mesh],
+    checks: BatchedChecks,
+    path: Path,
+    gate: Gate,
+) -> Animation:
+    """The animation; in a lenient read its values are checked on their own (not batched with the file's), and
+    one that fails is recorded and left without channels."""
+    if not gate.lenient:
+        return _read_animation(animation, index, read, doc, meshes, checks, path)
+    with gate.checking("values", f"/animations/{index}", blocks_model=False):
+        own = BatchedChecks(checks.repairs, path)
+        read_animation = _read_animation(animation, index, read, doc, meshes, own, path)
+        own.run()
+        return read_animation
+    return Animation(name=str(animation.get("name", "")), channels=[])
 
 
 def read_json(path: str | Path) -> dict[str, Any]:
@@ -198,31 +257,40 @@ def _check_extensions(doc: dict[str, Any], path: Path) -> None:
 
 
 def _load_buffers(
-    doc: dict[str, Any], glb_chunk: bytes | None, budget: memory.Budget, path: Path, allow_external: bool
+    doc: dict[str, Any], glb_chunk: bytes | None, budget: memory.Budget, path: Path, allow_external: bool, gate: Gate
 ) -> list[bytes]:
     """The bytes of every buffer, checked against its byteLength (an external file is read only that far) and,
-    before reading or decoding, against the memory ceiling."""
+    before reading or decoding, against the memory ceiling (a lenient read: each buffer's problem recorded)."""
     buffers = []
     for i, buffer in enumerate(doc.get("buffers", [])):
-        length = buffer.get("byteLength")
-        if not isinstance(length, int) or isinstance(length, bool) or length < 0:
-            raise _fail(f"buffer {i} has an invalid byteLength {length!r}", path)
-        uri = buffer.get("uri")
-        if uri is None:
-            if i != 0 or glb_chunk is None:
-                raise _fail(f"buffer {i} has no uri and there is no GLB binary chunk", path)
-            data = glb_chunk  # its bytes were counted with the file's
-        elif not isinstance(uri, str):
-            raise _fail(f"buffer {i} uri {uri!r} is not a string", path)
-        elif uri.startswith("data:"):
-            data = _decode_data_uri(uri, length, f"buffer {i}", budget, path)
-        else:
-            budget.charge(length, f"buffer {i} (byteLength {length})")
-            data = _read_external(uri, length, f"buffer {i} uri", path, allow_external)
-        if len(data) < length:
-            raise _fail(f"buffer {i} is truncated: {len(data)} bytes, byteLength says {length}", path)
-        buffers.append(bytes(data))
+        with gate.checking("structure", f"/buffers/{i}") as checking:
+            buffers.append(_load_buffer(buffer, i, glb_chunk, budget, path, allow_external))
+        if checking.failed:
+            buffers.append(b"")
     return buffers
+
+
+def _load_buffer(
+    buffer: dict[str, Any], i: int, glb_chunk: bytes | None, budget: memory.Budget, path: Path, allow_external: bool
+) -> bytes:
+    length = buffer.get("byteLength")
+    if not isinstance(length, int) or isinstance(length, bool) or length < 0:
+        raise _fail(f"buffer {i} has an invalid byteLength {length!r}", path)
+    uri = buffer.get("uri")
+    if uri is None:
+        if i != 0 or glb_chunk is None:
+            raise _fail(f"buffer {i} has no uri and there is no GLB binary chunk", path, "references")
+        data = glb_chunk  # its bytes were counted with the file's
+    elif not isinstance(uri, str):
+        raise _fail(f"buffer {i} uri {uri!r} is not a string", path)
+    elif uri.startswith("data:"):
+        data = _decode_data_uri(uri, length, f"buffer {i}", budget, path)
+    else:
+        budget.charge(length, f"buffer {i} (byteLength {length})")
+        data = _read_external(uri, length, f"buffer {i} uri", path, allow_external)
+    if len(data) < length:
+        raise _fail(f"buffer {i} is truncated: {len(data)} bytes, byteLength says {length}", path, "references")
+    return bytes(data)
 
 
 def _decode_data_uri(uri: str, length: int, where: str, budget: memory.Budget, path: Path) -> bytes:
@@ -259,13 +327,14 @@ def _read_external(uri: str, length: int, where: str, path: Path, allow_external
     return paths.read_regular(file, length, where, path, uri)
 
 
-def _check_image_uris(doc: dict[str, Any], path: Path, allow_external: bool) -> None:
+def _check_image_uris(doc: dict[str, Any], path: Path, allow_external: bool, gate: Gate) -> None:
     """Image files are not read, but an image URI must still name a file inside the asset's folder."""
     for i, image in enumerate(doc.get("images", [])):
         uri = image.get("uri")
         if isinstance(uri, str) and not uri.startswith("data:"):
-            paths.refuse_scheme(uri, f"image {i} uri", path)
-            paths.inside_folder(Path(unquote(uri)), f"image {i} uri", path, uri, allow_external)
+            with gate.checking("references", f"/images/{i}", blocks_model=False):
+                paths.refuse_scheme(uri, f"image {i} uri", path)
+                paths.inside_folder(Path(unquote(uri)), f"image {i} uri", path, uri, allow_external)
 
 
 def _accessor_reader(
@@ -330,14 +399,17 @@ def _parents(raw: list[dict[str, Any]], path: Path) -> np.ndarray:
         for child in node.get("children", []):
             if parents[child] >= 0:
                 raise _fail(
-                    f"{label('node', child, raw[child])} has two parents (nodes {parents[child]} and {i})", path
+                    f"{label('node', child, raw[child])} has two parents (nodes {parents[child]} and {i})",
+                    path,
+                    "structure",
                 )
             parents[child] = i
     try:
         hierarchy_depth(parents)
     except ValueError:
         node = _node_on_cycle(parents)
-        raise _fail(f"{label('node', node, raw[node])}: the node hierarchy has a cycle through it", path) from None
+        message = f"{label('node', node, raw[node])}: the node hierarchy has a cycle through it"
+        raise _fail(message, path, "structure") from None
     return parents
 
 
@@ -383,9 +455,16 @@ def _set_matrices(nodes: Nodes, raw: list[dict[str, Any]], path: Path) -> None:
 
 
 def _read_skin(
-    skin: dict[str, Any], index: int, read: Callable, nodes: Nodes, checks: BatchedChecks, path: Path
+    skin: dict[str, Any],
+    index: int,
+    read: Callable,
+    nodes: Nodes,
+    checks: BatchedChecks,
+    path: Path,
+    leave_to_rules: bool = False,
 ) -> Skin:
-    joints = _skin_joints(skin, index, len(nodes), path)
+    """``leave_to_rules``: duplicate joints and singular or non-finite inverse binds are let through (DQ013, DQ011)."""
+    joints = _skin_joints(skin, index, len(nodes), path, leave_to_rules)
     where = label("skin", index, skin)
     if "inverseBindMatrices" in skin:
         accessor = skin["inverseBindMatrices"]
@@ -395,6 +474,7 @@ def _read_skin(
                 f"{where}: inverseBindMatrices accessor {accessor} holds {len(flat)} elements of "
                 f"{flat.shape[1]} components, expected {len(joints)} MAT4",
                 path,
+                "accessors",
             )
         with np.errstate(invalid="ignore", over="ignore"):  # a NaN or an overflow is refused below, in one line
             inverse_bind = flat.astype(np.float64).reshape(-1, 4, 4).transpose(0, 2, 1)
@@ -402,7 +482,11 @@ def _read_skin(
         def joint_label(j: int) -> str:
             return f"joint {j} (node {joints[j]} {nodes.names[joints[j]]!r})"
 
-        checks.add_inverse_binds(inverse_bind, f"{where}: inverseBindMatrices accessor {accessor}", joint_label)
+        what = f"{where}: inverseBindMatrices accessor {accessor}"
+        if leave_to_rules:
+            check_inverse_binds(inverse_bind, what, joint_label, path, leave_to_rules=True)
+        else:
+            checks.add_inverse_binds(inverse_bind, what, joint_label)
     else:
         inverse_bind = np.tile(np.eye(4), (len(joints), 1, 1))
     skeleton = skin.get("skeleton")
@@ -415,32 +499,37 @@ def _read_skin(
     )
 
 
-def _skin_joints(skin: dict[str, Any], index: int, node_count: int, path: Path) -> np.ndarray:
+def _skin_joints(
+    skin: dict[str, Any], index: int, node_count: int, path: Path, leave_to_rules: bool = False
+) -> np.ndarray:
     """A skin's joint node indices, checked (list of distinct existing nodes, at most MAX_SKIN_JOINTS) in linear
-    time before anything is allocated for them."""
+    time before anything is allocated for them (``leave_to_rules``: a joint listed twice is let through)."""
     raw = skin.get("joints", [])
     where = f"skin {index}"
     if not isinstance(raw, list) or not all(isinstance(j, int) and not isinstance(j, bool) for j in raw):
-        raise _fail(f"{where}: joints must be a list of node indices", path)
+        raise _fail(f"{where}: joints must be a list of node indices", path, "structure")
     if len(raw) > min(node_count, MAX_SKIN_JOINTS):
         raise _fail(
             f"{where}: {len(raw)} joints, more than the file's {node_count} nodes or the "
             f"{MAX_SKIN_JOINTS} a skin can index",
             path,
+            "structure",
         )
     outside = next((j for j in raw if not 0 <= j < node_count), None)  # before numpy: any int may be there
     if outside is not None:
-        raise _fail(f"{where}: joint node {shown(outside)} does not exist (the file has {node_count} nodes)", path)
+        message = f"{where}: joint node {shown(outside)} does not exist (the file has {node_count} nodes)"
+        raise _fail(message, path, "references")
     joints = np.asarray(raw, dtype=np.int64).reshape(-1)
     unique, counts = np.unique(joints, return_counts=True)
-    if len(unique) < len(joints):
+    if len(unique) < len(joints) and not leave_to_rules:
         raise _fail(f"{where}: joint node {int(unique[counts > 1][0])} is listed more than once", path)
     return joints
 
 
-def _read_mesh(mesh: dict[str, Any], index: int, read: Callable, path: Path) -> Mesh:
+def _read_mesh(mesh: dict[str, Any], index: int, read: Callable, path: Path, leave_to_rules: bool = False) -> Mesh:
+    """``leave_to_rules``: negative weights and vertices without weight are let through (DQ007, DQ004)."""
     primitives = [
-        _read_primitive(primitive, f"mesh {index} primitive {p}", read, path)
+        _read_primitive(primitive, f"mesh {index} primitive {p}", read, path, leave_to_rules)
         for p, primitive in enumerate(mesh.get("primitives", []))
     ]
     weights = _morph_weights(mesh, index, primitives, path)
@@ -463,31 +552,34 @@ def _morph_weights(mesh: dict[str, Any], index: int, primitives: list[Primitive]
             f"{label('mesh', index, mesh)}: its primitives have different numbers of morph targets "
             f"({', '.join(map(str, counts))}); glTF needs the same on every primitive",
             path,
+            "structure",
         )
     target_count = counts[0] if counts else 0
     weights = np.asarray(mesh.get("weights", [0.0] * target_count), dtype=np.float64).reshape(-1)
     if len(weights) != target_count:
-        raise _fail(f"{label('mesh', index, mesh)}: {len(weights)} weights for {target_count} morph targets", path)
+        message = f"{label('mesh', index, mesh)}: {len(weights)} weights for {target_count} morph targets"
+        raise _fail(message, path, "structure")
     return weights
 
 
-def _read_primitive(primitive: dict[str, Any], where: str, read: Callable, path: Path) -> Primitive:
+def _read_primitive(
+    primitive: dict[str, Any], where: str, read: Callable, path: Path, leave_to_rules: bool = False
+) -> Primitive:
     attributes = primitive["attributes"]
     if "POSITION" not in attributes:
-        raise _fail(f"{where} has no POSITION attribute", path)
+        raise _fail(f"{where} has no POSITION attribute", path, "structure")
     positions = read(attributes["POSITION"])
     vertex_count = len(positions)
     if vertex_count == 0:
-        raise _fail(f"{where}: POSITION accessor {attributes['POSITION']} has no vertices", path)
+        raise _fail(f"{where}: POSITION accessor {attributes['POSITION']} has no vertices", path, "accessors")
 
     def attribute(name: str, accessor: int, components: tuple[int, ...] | None = None) -> np.ndarray:
         values = read(accessor)
         if len(values) != vertex_count:
-            raise _fail(
-                f"{where}: {name} accessor {accessor} has {len(values)} elements, POSITION has {vertex_count}", path
-            )
+            message = f"{where}: {name} accessor {accessor} has {len(values)} elements, POSITION has {vertex_count}"
+            raise _fail(message, path, "accessors")
         if components is not None and values.shape[1] not in components:
-            raise _fail(f"{where}: {name} accessor {accessor} has {values.shape[1]} components", path)
+            raise _fail(f"{where}: {name} accessor {accessor} has {values.shape[1]} components", path, "accessors")
         require_finite(values, f"{where}: {name} accessor {accessor}", "vertex", path)
         return values
 
@@ -496,7 +588,7 @@ def _read_primitive(primitive: dict[str, Any], where: str, read: Callable, path:
     weight_sets = [attribute(n, attributes[n], (4,)) for n in numbered["WEIGHTS"]]
     weights = np.concatenate(weight_sets, axis=1).astype(np.float32) if weight_sets else None
     if weights is not None:
-        check_weights(weights, [attributes[n] for n in numbered["WEIGHTS"]], where, path)
+        check_weights(weights, [attributes[n] for n in numbered["WEIGHTS"]], where, path, leave_to_rules)
     known = {"POSITION", "NORMAL", "TANGENT"}.union(*numbered.values())
     return Primitive(
         positions=attribute("POSITION", attributes["POSITION"], (3,)).astype(np.float32),
@@ -529,7 +621,7 @@ def _numbered_attributes(attributes: dict[str, int], where: str, path: Path) -> 
     joint_sets = [int(n.split("_")[1]) for n in ordered["JOINTS"]]
     weight_sets = [int(n.split("_")[1]) for n in ordered["WEIGHTS"]]
     if joint_sets != weight_sets:
-        raise _fail(f"{where}: JOINTS sets {joint_sets} do not match WEIGHTS sets {weight_sets}", path)
+        raise _fail(f"{where}: JOINTS sets {joint_sets} do not match WEIGHTS sets {weight_sets}", path, "structure")
     return ordered
 
 
@@ -550,12 +642,13 @@ def _read_indices(
     accessor = primitive["indices"]
     values = read(accessor)
     if values.shape[1] != 1 or values.dtype.kind != "u":
-        raise _fail(f"{where}: indices accessor {accessor} is not a SCALAR of unsigned integers", path)
+        raise _fail(f"{where}: indices accessor {accessor} is not a SCALAR of unsigned integers", path, "accessors")
     indices = values[:, 0].astype(np.int64)
     if len(indices) and indices.max() >= vertex_count:
         raise _fail(
             f"{where}: indices accessor {accessor} holds vertex {int(indices.max())} but there are {vertex_count}",
             path,
+            "references",
         )
     return indices
 

@@ -4,6 +4,10 @@ invertible or unit-able.
 Each check is vectorised over the rows of one array and refuses in one :class:`~dqtool.errors.InputError` line
 naming the object, the first offending row and how many there are.  The one repair, normalising a rotation that is
 not of unit length, is said once per kind of object in :class:`Repairs`, which the reader turns into warning lines.
+
+``leave_to_rules`` (a lenient read, ``validate``): what one of validate's rules reports on the model itself (a
+negative or missing weight: DQ007 and DQ004; a singular or non-finite inverse bind matrix: DQ011) is let through
+rather than refused, so that the rule's finding says it.
 """
 
 from __future__ import annotations
@@ -146,15 +150,20 @@ def check_key_times(times: np.ndarray, what: str, path: Path) -> None:
         )
 
 
-def check_inverse_binds(matrices: np.ndarray, where: str, joint_label: Callable[[int], str], path: Path) -> None:
+def check_inverse_binds(
+    matrices: np.ndarray, where: str, joint_label: Callable[[int], str], path: Path, leave_to_rules: bool = False
+) -> None:
     """Inverse bind matrices ``(J, 4, 4)`` float64 (row-major): finite, with an invertible 3x3 part.
 
     Args:
         where: the skin and its accessor, for the message.
         joint_label: ``joint j (node n 'name')`` for joint ``j``, for the message.
+        leave_to_rules: only refuse a finite value beyond MAX_MAGNITUDE (DQ011 reports the others).
     """
     finite = np.isfinite(matrices).all(axis=(1, 2))
-    if not finite.all():
+    if leave_to_rules:
+        matrices = np.where(np.isfinite(matrices), matrices, 0.0)
+    elif not finite.all():
         first, count = first_bad_row(~finite)
         raise InputError(
             f"{where}: the inverse bind matrix of {joint_label(first)} holds NaN or infinity "
@@ -169,6 +178,8 @@ def check_inverse_binds(matrices: np.ndarray, where: str, joint_label: Callable[
             f"{MAX_MAGNITUDE:g} dqtool computes with ({_rows(count, 'joint')} so)",
             str(path),
         )
+    if leave_to_rules:
+        return
     upper = matrices[:, :3, :3]
     largest = np.abs(upper).max(axis=(1, 2), initial=0.0)
     singular = ~(np.abs(np.linalg.det(upper)) > SINGULAR_DETERMINANT * largest**3) | (largest == 0)
@@ -181,14 +192,17 @@ def check_inverse_binds(matrices: np.ndarray, where: str, joint_label: Callable[
         )
 
 
-def check_weights(weights: np.ndarray, accessors: list[int], where: str, path: Path) -> None:
+def check_weights(
+    weights: np.ndarray, accessors: list[int], where: str, path: Path, leave_to_rules: bool = False
+) -> None:
     """Skin weights ``(N, K)`` float32 of one primitive (its WEIGHTS_n sets side by side): finite, >= 0, and at
     least one above 0 on every vertex.
 
     Args:
         accessors: the WEIGHTS_n accessor indices, in order, four columns each.
+        leave_to_rules: only refuse non-finite weights (DQ007 and DQ004 report the others).
     """
-    bad = ~np.isfinite(weights) | (weights < 0)
+    bad = ~np.isfinite(weights) if leave_to_rules else ~np.isfinite(weights) | (weights < 0)
     if bad.any():
         first, count = first_bad_row(bad)
         column = int(np.argmax(bad[first]))
@@ -198,6 +212,8 @@ def check_weights(weights: np.ndarray, accessors: list[int], where: str, path: P
             f"(first: vertex {first}, {weights[first, column]:g})",
             str(path),
         )
+    if leave_to_rules:
+        return
     empty = ~(weights > 0).any(axis=1)
     if empty.any():
         first, count = first_bad_row(empty)

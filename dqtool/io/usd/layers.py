@@ -29,7 +29,7 @@ import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
-from ...errors import InputError
+from ...errors import InputError, UnparseableError
 from .. import paths
 from .probe import refuse_crashing_layers
 
@@ -55,9 +55,9 @@ def open_stage(path: Path, allow_external: bool = False):
         layers = checked_layers(path, allow_external)
         stage = Usd.Stage.Open(layers[0])
     except Tf.ErrorException as error:
-        raise InputError(f"cannot open as USD: {tf_message(error)}", str(path)) from None
+        raise UnparseableError(f"cannot open as USD: {tf_message(error)}", str(path)) from None
     if stage is None:
-        raise InputError("cannot open as USD", str(path))
+        raise UnparseableError("cannot open as USD", str(path))
     check_layer_paths(stage, path, allow_external)
     walked = {layer.identifier for layer in layers}
     refuse_crashing_layers([layer for layer in stage.GetUsedLayers() if layer.identifier not in walked], path)
@@ -76,7 +76,7 @@ def checked_layers(path: Path, allow_external: bool = False) -> list:
 
     root = Sdf.Layer.FindOrOpen(str(path))
     if root is None:
-        raise InputError("cannot open as USD", str(path))
+        raise UnparseableError("cannot open as USD", str(path))
     refuse_crashing_layers([root], path)
     opened, pending, seen = [root], [root], {root.identifier}
     while pending:
@@ -121,7 +121,8 @@ def _checked_dependency(
             raise InputError(f" {spelled!r}: no such file", str(asset))
         return identifier
     except InputError as error:  # its message starts " 'spelled': ...", after the empty name
-        raise InputError(_dependency_name(layer, spelled, asset, in_root, kind) + error.message, str(asset)) from None
+        named = _dependency_name(layer, spelled, asset, in_root, kind) + error.message
+        raise InputError(named, str(asset), kind="references") from None
 
 
 def _dependency_name(layer, spelled: str, asset: Path, in_root: bool, kind: str | None) -> str:

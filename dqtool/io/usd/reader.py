@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import InputError
+from ...errors import InputError, UnparseableError
 from ...mathx import quat
 from ...model import RADIUS_ATTRIBUTE, Asset, Instance, Mesh, Nodes, Primitive, Skin
 from ..options import STRICT, Diagnostics, ReadOptions
@@ -111,7 +111,7 @@ def read_usd(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagn
             reader = _StageReader(stage, path)
             asset = reader.read()
         except Tf.ErrorException as error:  # a value usd-core cannot read (a corrupt crate file)
-            raise InputError(f"cannot read as USD: {tf_message(error)}", str(path)) from None
+            raise UnparseableError(f"cannot read as USD: {tf_message(error)}", str(path)) from None
     warnings = tuple(reader.warnings + [f"usd-core: {line}" for line in dict.fromkeys(said)])
     asset.passthrough["warnings"] = warnings
     asset.passthrough["usd"]["externalPathsAllowed"] = options.allow_external_paths

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ...errors import InputError, UsageError
+from ...io.options import Problem
 from ...model import AXES, Asset, Primitive, hierarchy_depth, model_size
 from ...skinning.limbs import DEFAULT_TOLERANCE_DEG, MIN_MEAN_LENGTH, Limbs, angle_degrees, limb_geometry, normalized  # noqa: F401
 
@@ -107,6 +108,8 @@ class Rule:
         example: what a failing asset looks like, with the message it gets (docs), optional.
         details: markdown for the rule's docs section: how the check measures (thresholds, spaces), optional.
         autofix: what ``validate --fix`` does about the rule's findings; empty when it repairs nothing.
+        needs_model: False for a rule that checks what the reader found (``context.problems``) rather than the
+            model: it runs even when a file's problems leave no model to build (``context.asset`` is None).
     """
 
     code: str
@@ -119,6 +122,7 @@ class Rule:
     example: str = ""
     details: str = ""
     autofix: str = ""
+    needs_model: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "severity", Severity(self.severity))
@@ -144,10 +148,13 @@ class SkinnedPrimitive:
 
 
 def singular_matrices(matrices: np.ndarray) -> np.ndarray:
-    """``(J, 4, 4)`` -> ``(J,)`` bool: not invertible in practice (condition number above 1e12, whatever the scale)."""
-    if not len(matrices):
-        return np.zeros(0, dtype=bool)
-    return ~(np.linalg.cond(matrices) < 1e12)
+    """``(J, 4, 4)`` -> ``(J,)`` bool: not invertible in practice (condition number above 1e12, whatever the
+    scale, or a NaN or infinity in the matrix)."""
+    finite = np.isfinite(matrices).all(axis=(1, 2))
+    out = ~finite
+    if finite.any():
+        out[finite] = ~(np.linalg.cond(matrices[finite]) < 1e12)
+    return out
 
 
 def axis_vector(axis: str) -> np.ndarray:
@@ -166,18 +173,22 @@ class ValidationContext:
     """What a rule's ``check`` receives: the asset, the run's options and derived data computed once.
 
     Attributes:
-        asset: the asset under validation.
+        asset: the asset under validation; None when the file's problems left no model to build (only the rules
+            that do not need one run).
         axis: the signed limb axis in force (``"+y"``); with ``--axis auto`` the one detected.
         order: ``"depth"`` or ``"parents-first"``: the joint-order rule in force.
         tolerance_deg: how far (degrees) a limb axis may be off its limb.
+        problems: what the lenient read recorded of the file (:class:`dqtool.io.options.Problem`): what the
+            input gate would have refused.
         cache: derived data rules share, keyed by tuples that start with the computing function's name (a
             plugin's rule may memoise here too).
     """
 
-    asset: Asset
+    asset: Asset | None
     axis: str = "+y"
     order: str = "depth"
     tolerance_deg: float = DEFAULT_TOLERANCE_DEG
+    problems: tuple[Problem, ...] = ()
     cache: dict[tuple, Any] = field(default_factory=dict, repr=False)
     _limbs: dict[int, Limbs] = field(default_factory=dict, repr=False)
     _parents: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
@@ -231,14 +242,17 @@ class ValidationContext:
     def bind_globals(self, skin: int) -> np.ndarray:
         """``(J, 4, 4)`` float64 world transforms at bind time (inverses of the inverse bind matrices).
 
-        A singular inverse bind matrix gets its pseudo-inverse (DQ011 reports it).
+        A singular inverse bind matrix gets its pseudo-inverse, one holding NaN or infinity (let into the model by
+        validate's lenient read) the identity (DQ011 reports both).
         """
         key = ("bind_globals", skin)
         if key not in self.cache:
             inverse_bind = np.asarray(self.asset.skins[skin].inverse_bind, dtype=np.float64)
-            singular = singular_matrices(inverse_bind)
-            out = np.empty_like(inverse_bind)
-            out[~singular] = np.linalg.inv(inverse_bind[~singular])
+            finite = np.isfinite(inverse_bind).all(axis=(1, 2))
+            singular = singular_matrices(inverse_bind) & finite
+            regular = ~singular & finite
+            out = np.tile(np.eye(4), (len(inverse_bind), 1, 1))
+            out[regular] = np.linalg.inv(inverse_bind[regular])
             out[singular] = np.linalg.pinv(inverse_bind[singular])
             self.cache[key] = out
         return self.cache[key]

@@ -30,10 +30,12 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
     size = context.world_model_size
     for s, skin in enumerate(context.asset.skins):
         inverse_bind = np.asarray(skin.inverse_bind, dtype=np.float64)
-        for j in np.flatnonzero(singular_matrices(inverse_bind)):
+        finite = np.isfinite(inverse_bind).all(axis=(1, 2))
+        for j in np.flatnonzero(singular_matrices(inverse_bind) | ~finite):
             node = int(skin.joints[j])
+            problem = "is singular" if finite[j] else "holds NaN or infinity"
             yield Finding(
-                f"{context.joint_label(s, int(j))}: the inverse bind matrix is singular",
+                f"{context.joint_label(s, int(j))}: the inverse bind matrix {problem}",
                 severity=Severity.ERROR,
                 skin=s,
                 joint=int(j),
@@ -42,13 +44,14 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
             )
         if len(skin.joints) == 0:
             continue
-        rest = context.joint_rest_globals(s) @ inverse_bind
+        rest = context.joint_rest_globals(s) @ np.where(finite[:, None, None], inverse_bind, np.eye(4))
         corners = _skin_corners(context, s)
         bound = _bound_joints(context, s)
         reference = _reference_matrix(rest, corners, size, bound)
         heads = np.concatenate([context.bind_globals(s)[:, :3, 3], np.ones((len(rest), 1))], axis=1)
         deviation = np.linalg.norm(np.einsum("jab,jb->ja", (rest - reference)[:, :3], heads), axis=1)
         deviation[bound] = _vertex_deviation(context, s, rest - reference)[bound]
+        deviation[~finite] = 0.0  # reported above
         yield from _bind_pose_findings(context, s, deviation, bound, size)
 
 
