@@ -1016,7 +1016,9 @@ def breaches(case: Case, main: Path, argv: list[str], run, out: Path) -> list[st
     if RAW_DIAGNOSTIC.search(run.stderr):
         found.append(f"{command}: raw library diagnostic on stderr")
     expect = case.expect
-    if isinstance(expect, Refusal):
+    if command == "validate" and isinstance(expect, Refusal) and expect.names_file:
+        found += _validate_breaches(main, run, lines)
+    elif isinstance(expect, Refusal):
         if run.code == 0 and expect.repair is not None:
             found += _repair_breaches(Repair(expect.repair), command, run, out)
         else:
@@ -1028,6 +1030,23 @@ def breaches(case: Case, main: Path, argv: list[str], run, out: Path) -> list[st
     elif run.code not in (0, 1):
         found.append(f"{command}: exit {run.code}, expected it to finish: {' | '.join(lines)[:300]}")
     return found
+
+
+def _validate_breaches(main: Path, run, lines: list[str]) -> list[str]:
+    """``validate`` reads leniently: what the other commands refuse is a finding (exit 1, nothing on stderr); only
+    a file that is not JSON or GLB at all (or not a USD layer) is refused, in one line naming it."""
+    from .lenient import parseable
+
+    said = " | ".join(lines)[:400]
+    if main.suffix.lower() in (".gltf", ".glb") and not parseable(main):
+        if run.code != 2 or len(lines) != 1 or not lines[0].startswith(f"dqtool: {main}: "):
+            return [f"validate: an unparseable file: exit {run.code}, expected one refusal line: {said}"]
+        return []
+    if run.code == 2 and len(lines) == 1 and "cannot open as USD" in lines[0]:
+        return []
+    if run.code != 1 or lines or not re.search(r"\bDQ\d{3} error\b", run.stdout):
+        return [f"validate: exit {run.code}, expected error findings (exit 1) and no stderr; stderr: {said or '-'}"]
+    return []
 
 
 def _refusal_breaches(expect: Refusal, command: str, main: Path, run, lines: list[str]) -> list[str]:

@@ -35,8 +35,10 @@ def mesh_argv(rng: random.Random, main: Path, out: Path, usd: bool) -> list[str]
     command = rng.choice(MESH_COMMANDS)
     if command == "inspect":
         return ["inspect", str(main)] + (["--format", "json"] if rng.random() < 0.3 else [])
-    if command == "validate":
-        return ["validate", "-j", "1", str(main)] + (["--axis", "auto"] if rng.random() < 0.3 else [])
+    if command == "validate":  # one draw, as before: the seeds of earlier findings still make the same cases
+        draw = rng.random()
+        extra = ["--axis", "auto"] if draw < 0.3 else ["--format", "sarif"] if draw < 0.6 else []
+        return ["validate", "-j", "1", str(main)] + extra
     if command == "convert":
         return ["convert", str(main), str(out / rng.choice(("copy.glb", "copy.gltf", "copy.usda", "copy.usdc")))]
     if command == "pose":
