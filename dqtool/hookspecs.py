@@ -57,7 +57,9 @@ def register_rules(register):
 
     Call ``register(rule)`` with a :class:`dqtool.rig.rules.Rule`: a stable ``code`` (``DQ001``... for built-ins;
     use your own prefix), a ``name``, a default ``severity``, a ``summary``, a ``fix`` hint, and
-    ``check(context)`` yielding :class:`dqtool.rig.rules.Finding` objects.
+    ``check(context)`` yielding :class:`dqtool.rig.rules.Finding` objects.  A rule runs only when the file gave a
+    model (``context.asset``); one with ``needs_model=False`` runs on what the reader found of the file
+    (``context.problems``) even when it did not.
     """
 
 
