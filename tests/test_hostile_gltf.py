@@ -643,10 +643,11 @@ def test_the_default_ceiling_is_half_the_physical_memory():
 def test_max_memory_reaches_the_batch_workers(run_cli, rig):
     second = rig.parent / "second.gltf"
     shutil.copy(rig, second)
-    code, _, stderr = run_cli("--max-memory", "1KiB", "validate", rig, second, "--jobs", "2")
-    lines = stderr.strip().splitlines()
-    assert code == 2 and len(lines) == 2, stderr
-    assert all("above the ceiling of 1 KiB" in line for line in lines), stderr
+    code, out, stderr = run_cli("--max-memory", "1KiB", "validate", rig, second, "--jobs", "2", "--format", "json")
+    reports = [json.loads(line) for line in out.splitlines()]
+    assert code == 1 and stderr == "" and len(reports) == 2, stderr  # validate reports what the reader refuses
+    for report in reports:
+        assert [f["code"] for f in report["findings"] if "above the ceiling of 1 KiB" in f["message"]] == ["DQ105"]
 
 
 # ------------------------------------------------------------------------------------------------ no warnings
@@ -713,6 +714,11 @@ HUGE_VALUES = {
 def test_a_value_too_large_to_compute_with_is_refused_before_any_numpy_warning(run_cli, rig, case, command):
     change, message = HUGE_VALUES[case]
     change(rig)
+    if command == "validate":  # what the reader refuses is validate's finding, said the same way
+        code, out, stderr = run_cli("validate", "--format", "json", rig)
+        assert (code, stderr) == (1, "")
+        assert [f["message"] for f in json.loads(out)["findings"] if f["code"] == "DQ104"] == [message]
+        return
     after = ("-o", rig.parent.parent / "out" / "r.glb") if command == "radii" else ()
     assert refused(run_cli, rig, command=command, after=after) == message
 

@@ -221,9 +221,12 @@ def test_an_invalid_byte_stride_is_refused(run_cli, rig, stride):
 
 def test_a_skin_with_more_joints_than_nodes_is_refused(run_cli, rig):
     gltf = edit(rig, lambda doc: doc["skins"][0].update(joints=[0] * 200_000))
-    line = refused(run_cli, gltf, command="validate")
+    line = refused(run_cli, gltf, command="inspect")
     nodes = len(json.loads(gltf.read_text())["nodes"])
-    assert line.endswith(f"skin 0: 200000 joints, more than the file's {nodes} nodes or the 65536 a skin can index")
+    said = f"skin 0: 200000 joints, more than the file's {nodes} nodes or the 65536 a skin can index"
+    assert line.endswith(said)
+    code, out, stderr = run_cli("validate", "--format", "json", gltf)
+    assert (code, stderr) == (1, "") and [f["message"] for f in json.loads(out)["findings"]] == [said]
 
 
 def test_a_skin_above_65536_joints_is_refused(run_cli, rig):
@@ -362,8 +365,8 @@ def test_allow_external_paths_reaches_the_workers_of_a_batch(run_cli, rig, tmp_p
     (tmp_path / "outside" / "rig.bin").write_bytes((rig.parent / "rig.bin").read_bytes())
     second = rig.with_name("second.gltf")
     shutil.copy(buffer_uri(rig, "../outside/rig.bin"), second)
-    code, out, stderr = run_cli("validate", rig, second, "--jobs", "2")
-    assert code == 2 and "resolves outside the asset's folder" in out + stderr
+    code, out, stderr = run_cli("validate", rig, second, "--jobs", "2", "--format", "json")
+    assert code == 1 and "resolves outside the asset's folder" in out  # validate's DQ102 finding
     code, out, stderr = run_cli("--allow-external-paths", "validate", rig, second, "--jobs", "2")
     assert code in (0, 1) and "resolves outside" not in out + stderr
 

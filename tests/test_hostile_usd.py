@@ -10,6 +10,7 @@ root/elbow/tip, its SkelAnimation ``bend`` animating root/elbow at time codes 0,
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import resource
@@ -192,9 +193,10 @@ def test_the_usd_gate_refuses_in_one_line(run_cli, make_usd, case):
 def test_validate_refuses_invalid_joint_paths_instead_of_ok(run_cli, make_usd):
     """The issue: invalid USD joint paths gave "OK 0 errors" (UsdSkel warned and read the skeleton without them)."""
     usd = make_usd(GATE["joint path with a space"][0])
-    code, stdout, stderr = run_cli("validate", usd)
-    assert code == 2 and "OK" not in stdout
-    assert stderr.strip().splitlines() == [f"dqtool: {usd}: {GATE['joint path with a space'][1]}"]
+    code, stdout, stderr = run_cli("validate", "--format", "json", usd)
+    assert code == 1 and stderr == ""  # what the reader refuses is validate's finding
+    findings = json.loads(stdout)["findings"]
+    assert [(f["code"], f["message"]) for f in findings] == [("DQ101", GATE["joint path with a space"][1])]
 
 
 def test_more_time_samples_than_the_ceiling_are_refused(run_cli, make_usd, monkeypatch):

@@ -192,3 +192,23 @@ def test_several_files_are_validated_leniently_in_the_workers(run_cli, tmp_path)
         True,
         True,
     ]
+
+
+@pytest.mark.parametrize(("name", "code"), [("usd-zero-weights-to-gltf", "DQ004"), ("usd-sublayer-climbing", "DQ102")])
+def test_a_usd_file_s_problem_is_a_finding(run_cli, tmp_path, name, code):
+    from fuzz.corpus import CASES
+
+    (case,) = [c for c in CASES if c.name == name]
+    path = case.build(tmp_path)
+    assert run_cli("inspect", path)[0] == 2, "the other commands refuse it"
+    exit_code, out, stderr = run_cli("validate", "--format", "sarif", path)
+    assert (exit_code, stderr) == (1, "") and sarif_errors(out) == []
+    assert code in {r["ruleId"] for r in json.loads(out)["runs"][0]["results"]}
+
+
+def test_a_file_that_is_no_usd_layer_is_exit_2(run_cli, tmp_path):
+    path = tmp_path / "broken.usda"
+    path.write_text("#usda 1.0\ndef Xform (\n")
+    code, out, stderr = run_cli("validate", "--format", "sarif", path)
+    assert code == 2 and len(stderr.strip().splitlines()) == 1 and "cannot open as USD" in stderr
+    assert sarif_errors(out) == [] and json.loads(out)["runs"][0]["invocations"][0]["executionSuccessful"] is False

@@ -108,7 +108,7 @@ def read_usd(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagn
     with usd_diagnostics(said):
         stage = open_stage(path, options.allow_external_paths)
         try:
-            reader = _StageReader(stage, path)
+            reader = _StageReader(stage, path, leave_to_rules=options.lenient)
             asset = reader.read()
         except Tf.ErrorException as error:  # a value usd-core cannot read (a corrupt crate file)
             raise UnparseableError(f"cannot read as USD: {tf_message(error)}", str(path)) from None
@@ -180,13 +180,18 @@ class SkeletonRecord:
 
 
 class _StageReader(AnimationReader):
-    """One read of one stage: walks SkelRoots, then the remaining meshes, and assembles the Asset."""
+    """One read of one stage: walks SkelRoots, then the remaining meshes, and assembles the Asset.
 
-    def __init__(self, stage, path: Path):
+    ``leave_to_rules`` (a lenient read): points without any joint weight are let into the model (DQ004 reports
+    them); every other problem is still refused, and in lenient mode is the file's one problem.
+    """
+
+    def __init__(self, stage, path: Path, leave_to_rules: bool = False):
         from pxr import Usd, UsdGeom
 
         self.stage = stage
         self.path = path
+        self.leave_to_rules = leave_to_rules
         self.nodes = _NodeList()
         self.skins: list[Skin] = []
         self.meshes: list[Mesh] = []
@@ -529,7 +534,8 @@ class _StageReader(AnimationReader):
         bad_weight = first_unusable_row(weights)
         if bad_weight is not None:
             raise self.fail(where, f"jointWeights of point {bad_weight} is {unusable(weights[bad_weight])}")
-        self._refuse_unweighted(weights, where)
+        if not self.leave_to_rules:  # validate's DQ004 reports points without weight
+            self._refuse_unweighted(weights, where)
         weights = self._normalised_weights(weights, where)
         # a slot without weight names joint 0: USD allows any index there, glTF validators flag a used one
         return np.where(weights != 0, order[indices], 0), weights
