@@ -10,6 +10,9 @@ import numpy as np
 from ...model import nearest_ancestor_in
 from .core import Finding, Rule, Severity, ValidationContext, singular_matrices
 
+# DQ015: a joint's own scale (its transform relative to its parent joint) may differ from 1 by this much (relative),
+# a skin root's from the scale most of the skin's joints share.
+JOINT_SCALE_TOLERANCE = 1e-3
 # DQ011: an inverse bind matrix matches the rest pose when it moves no vertex it weights by more than this share of the
 # model size (both in world space, rest pose).
 BIND_POSE_TOLERANCE = 1e-3
@@ -31,7 +34,7 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
     for s, skin in enumerate(context.asset.skins):
         inverse_bind = np.asarray(skin.inverse_bind, dtype=np.float64)
         finite = np.isfinite(inverse_bind).all(axis=(1, 2))
-        for j in np.flatnonzero(singular_matrices(inverse_bind) | ~finite):
+        for j in context.first(np.flatnonzero(singular_matrices(inverse_bind) | ~finite), Severity.ERROR):
             node = int(skin.joints[j])
             problem = "is singular" if finite[j] else "holds NaN or infinity"
             yield Finding(
@@ -58,7 +61,7 @@ def check_bind_pose(context: ValidationContext) -> Iterator[Finding]:
 def _bind_pose_findings(context: ValidationContext, s: int, deviation: np.ndarray, bound: np.ndarray, size: float):
     """DQ011 findings of skin ``s`` from each joint's world move at rest ``deviation (J,)`` (model units)."""
     skin, metres = context.asset.skins[s], context.metres_per_unit
-    for j in np.flatnonzero(deviation / size > BIND_POSE_TOLERANCE):
+    for j in context.first(np.flatnonzero(deviation / size > BIND_POSE_TOLERANCE)):
         node, share = int(skin.joints[j]), float(deviation[j] / size)
         moved = "its vertices" if bound[j] else "itself (it weights no vertex)"
         yield Finding(
@@ -187,7 +190,7 @@ def check_common_root(context: ValidationContext) -> Iterator[Finding]:
             continue
         roots, counts = np.unique(top[joints], return_counts=True)
         main = int(roots[np.argmax(counts)])
-        for j in np.flatnonzero(top[joints] != main):
+        for j in context.first(np.flatnonzero(top[joints] != main)):
             yield Finding(
                 f"skin {s}: its joints have no common root: {context.joint_label(s, int(j))} hangs under root "
                 f"{context.node_name(int(top[joints[j]]))!r}, the others under {context.node_name(main)!r}",
@@ -208,7 +211,7 @@ def _skeleton_root_findings(context: ValidationContext, s: int, joints: np.ndarr
         return
     is_skeleton = np.arange(len(parents)) == skeleton
     under = (joints == skeleton) | (nearest_ancestor_in(parents, is_skeleton)[joints] == skeleton)
-    for j in np.flatnonzero(~under):
+    for j in context.first(np.flatnonzero(~under)):
         yield Finding(
             f"skin {s}: its skeleton root {context.node_name(skeleton)!r} (node {skeleton}) is not an ancestor of "
             f"{context.joint_label(s, int(j))}",
@@ -242,7 +245,8 @@ def check_duplicate_joints(context: ValidationContext) -> Iterator[Finding]:
     for s, skin in enumerate(context.asset.skins):
         joints = np.asarray(skin.joints, dtype=np.int64)
         unique, first, counts = np.unique(joints, return_index=True, return_counts=True)
-        for node, j, n in zip(unique[counts > 1], first[counts > 1], counts[counts > 1]):
+        repeated = context.first(np.flatnonzero(counts > 1))
+        for node, j, n in zip(unique[repeated], first[repeated], counts[repeated]):
             yield Finding(
                 f"skin {s}: node {int(node)} {context.node_name(int(node))!r} is listed {int(n)} times as a joint",
                 skin=s,
@@ -267,4 +271,70 @@ DUPLICATE_JOINT = Rule(
 )
 
 
-RULES = (BIND_POSE, COMMON_ROOT, DUPLICATE_JOINT)
+def check_joint_scale(context: ValidationContext) -> Iterator[Finding]:
+    """DQ015: no joint carries a scale of its own in the rest pose or the bind pose.
+
+    A joint's own scale is that of its transform relative to its parent joint (the singular values of the 3x3);
+    for a skin's root joints, relative to the scale most joints of the skin share in world space, so a whole
+    skeleton in other units (a 0.01-scaled armature) passes.
+    """
+    for s, skin in enumerate(context.asset.skins):
+        if not len(skin.joints):
+            continue
+        parents = context.joint_parents(s)
+        for pose, matrices in (("rest", context.joint_rest_globals(s)), ("bind", context.bind_globals(s))):
+            scales = own_scales(matrices, parents)
+            off = ~(np.abs(scales - 1.0).max(axis=1) <= JOINT_SCALE_TOLERANCE)
+            for j in context.first(np.flatnonzero(off)):
+                node = int(skin.joints[j])
+                shown = ", ".join(f"{v:.4g}" for v in scales[j])
+                yield Finding(
+                    f"{context.joint_label(s, int(j))}: scaled in the {pose} pose (its own scale: {shown}); DQS "
+                    f"represents rotation and translation only",
+                    skin=s,
+                    joint=int(j),
+                    node=node,
+                    name=context.node_name(node),
+                    data={"pose": pose, "scale": [float(v) for v in scales[j]]},
+                )
+
+
+def own_scales(matrices: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """``(J, 3)`` float64 singular values of each joint's transform relative to its parent joint, descending.
+
+    Args:
+        matrices: ``(J, 4, 4)`` world transforms of the joints; parents: ``(J,)`` int64 (-1 at roots).
+
+    Roots are measured against the median world scale of the skin's joints.
+    """
+    world = np.linalg.svd(matrices[:, :3, :3], compute_uv=False)
+    finite = np.isfinite(world).all(axis=1)
+    reference = float(np.median(world[finite])) if finite.any() else 1.0
+    has_parent = parents >= 0
+    local = matrices[:, :3, :3] / (reference if reference > 0 else 1.0)
+    parent_linear = matrices[np.where(has_parent, parents, 0), :3, :3]
+    usable = has_parent & (np.abs(np.linalg.det(parent_linear)) > 0)
+    local[usable] = np.linalg.solve(parent_linear[usable], matrices[usable, :3, :3])
+    return np.linalg.svd(local, compute_uv=False)
+
+
+JOINT_SCALE = Rule(
+    "DQ015",
+    "joint-scale",
+    Severity.WARNING,
+    "a joint is scaled in the rest or bind pose",
+    "apply the scale in the DCC tool (Blender: Apply > Scale on the armature and its bones) and re-export",
+    check_joint_scale,
+    help=(
+        "A dual quaternion represents rotation and translation only: runtimes that skin with DQS drop a joint's "
+        "scale, and dqtool's two-phase blend (Kavan et al. 2008) carries it apart from the dual quaternions, which "
+        "the bulge compensation does not see. A scale common to the whole skin (a centimetre skeleton under a "
+        "0.01-scaled root) is fine: each root joint is measured against the scale the skin's joints share."
+    ),
+    example=(
+        "a forearm exported with a leftover scale of 1.2 along its bone: `joint 3 'ForeArm': scaled in the rest "
+        "pose (its own scale: 1.2, 1, 1); DQS represents rotation and translation only`."
+    ),
+)
+
+RULES = (BIND_POSE, COMMON_ROOT, DUPLICATE_JOINT, JOINT_SCALE)

@@ -65,6 +65,13 @@ WEIGHT_SUM = Rule(
         "`mesh 0 'Body' primitive 0: 120 of 5000 vertices have weights not summing to 1 (worst: vertex 17, "
         "sum 0.9412)`."
     ),
+    autofix=(
+        "vertices whose sum is off 1 by more than 0.001 and at most 0.01 (the rounding of 8-bit weights, and "
+        "a little more) are renormalised. On a rigid skin DQS and dqs-bc do not move; linear skinning moves "
+        "such a vertex by its sum's error times its distance from the origin (and DQS too where a joint "
+        "carries a scale), which `--fix` measures and reports. Vertices further off, and vertices without "
+        "weight, are left for the DCC tool."
+    ),
 )
 
 
@@ -148,19 +155,29 @@ JOINT_INDEX_RANGE = Rule(
         "`mesh 0 primitive 0: 8 vertices put weight on joints outside skin 0's 24 joints (first: vertex 3, "
         "joint index 31, weight 0.5)`."
     ),
+    autofix=(
+        "zero-weight influences that name no joint of the skin (the warning) name joint 0; every pose is "
+        "kept. Weighted out-of-range indices are left for the DCC tool."
+    ),
 )
+
+
+def influences_beyond(weights: np.ndarray, limit: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(used (N,) int64, left_out (N,) float64)``: each vertex's weighted influences and the weight beyond its
+    ``limit`` largest, for ``weights (N, K)``."""
+    used = (weights > 0).sum(axis=1)
+    ranked = -np.sort(-weights, axis=1)
+    return used, ranked[:, limit:].sum(axis=1)
 
 
 def check_influence_count(context: ValidationContext) -> Iterator[Finding]:
     """DQ009: how many vertices have more influences than the compensation reads (the top 3)."""
     for item in context.weighted_primitives:
         _, weights = item.weights()
-        used = (weights > 0).sum(axis=1)
+        used, ignored = influences_beyond(weights, COMPENSATED_INFLUENCES)
         many = used > COMPENSATED_INFLUENCES
         if not many.any():
             continue
-        ranked = -np.sort(-weights, axis=1)
-        ignored = ranked[:, COMPENSATED_INFLUENCES:].sum(axis=1)
         first = int(np.argmax(ignored))
         yield Finding(
             f"{context.primitive_label(item)}: {int(many.sum())} of {len(used)} vertices ({many.mean():.0%}) have "
@@ -192,6 +209,12 @@ INFLUENCE_COUNT = Rule(
     example=(
         "`mesh 0 primitive 0: 310 of 2000 vertices (16%) have more than 3 influences (up to 6); the "
         "compensation reads the top 3 only ...`."
+    ),
+    autofix=(
+        "trailing sets of `JOINTS_n`/`WEIGHTS_n` that hold only zero weights are removed (the weighted "
+        "influences move forward, in their order); every pose is kept. With `--max-influences N` each vertex "
+        "keeps its N largest weights (ties: the earlier slot), renormalised: that changes poses, and `--fix` "
+        "reports the largest change per method (lbs, dqs, dqs-bc; rest and every key time)."
     ),
 )
 
