@@ -156,10 +156,13 @@ def _read(path: Path, options: ReadOptions, gate: Gate) -> Asset:
     instances = _read_instances(doc)
     if not gate.leaves_to_rules:  # DQ008 reports them on the model
         _check_joint_indices(doc, instances, skins, read, path)
-    animations = [
-        _read_animation_or_skip(animation, i, read, doc, meshes, checks, path, gate)
-        for i, animation in enumerate(doc.get("animations", []))
-    ]
+    animations = []
+    for i, animation in enumerate(doc.get("animations", [])):
+
+        def read_animation(own: BatchedChecks, animation=animation, i=i) -> Animation:
+            return _read_animation(animation, i, read, doc, meshes, own, path)
+
+        animations.append(_read_animation_or_skip(read_animation, animation, i, checks, gate))
     checks.run()
     with gate.checking("references", "/images", blocks_model=False):
         parts, image_bytes = _passthrough(doc, buffers, path)
@@ -209,24 +212,21 @@ def _read_mesh_or_skip(mesh: dict[str, Any], index: int, read: Callable, path: P
 
 
 def _read_animation_or_skip(
+    read_animation: Callable[[BatchedChecks], Animation],
     animation: dict[str, Any],
     index: int,
-    read: Callable,
-    doc: dict[str, Any],
-    meshes: list[Mesh],
     checks: BatchedChecks,
-    path: Path,
     gate: Gate,
 ) -> Animation:
-    """The animation; in a lenient read its values are checked on their own (not batched with the file's), and
-    one that fails is recorded and left without channels."""
+    """``read_animation(checks)``; in a lenient read the animation's values are checked on their own (not
+    batched with the file's), and one that fails is recorded and left without channels."""
     if not gate.lenient:
-        return _read_animation(animation, index, read, doc, meshes, checks, path)
+        return read_animation(checks)
     with gate.checking("values", f"/animations/{index}", blocks_model=False):
-        own = BatchedChecks(checks.repairs, path)
-        read_animation = _read_animation(animation, index, read, doc, meshes, own, path)
+        own = BatchedChecks(checks.repairs, checks.path)
+        read = read_animation(own)
         own.run()
-        return read_animation
+        return read
     return Animation(name=str(animation.get("name", "")), channels=[])
 
 
