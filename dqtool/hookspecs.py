@@ -30,6 +30,12 @@ def register_readers(register):
 
     Call ``register(suffixes, read, name=...)``: ``suffixes`` a tuple like ``(".gltf", ".glb")``, ``read(path)``
     returning a :class:`dqtool.extension.Asset` or raising :class:`dqtool.extension.InputError`.
+
+    A reader may also take, by keyword, ``options`` (a :class:`dqtool.io.options.ReadOptions`: whether references
+    may leave the asset's folder, the memory ceiling, ``lenient`` for ``validate``) and ``diagnostics`` (a
+    :class:`dqtool.io.options.Diagnostics` to ``warn(line)`` into); each is passed only to a reader whose signature
+    names it.  A reader taking only ``path`` keeps working: its ``asset.passthrough["warnings"]`` lines, if any,
+    are copied into the command's collector.
     """
 
 
@@ -39,7 +45,9 @@ def register_writers(register):
 
     Call ``register(suffixes, write, name=...)``: ``write(asset, path, **options)`` writes the asset to ``path``.
     ``options`` are what the command asks of any writer (``bake`` passes ``sparse`` and ``quantize_targets``);
-    ignore those that mean nothing to your format.  The host makes writing atomic: ``path`` carries the
+    ignore those that mean nothing to your format.  ``destination`` (the final path) and ``diagnostics`` (a
+    :class:`dqtool.io.options.Diagnostics` to ``warn(line)`` what the file cannot keep) are offered to a writer that
+    names them or takes ``**options``.  The host makes writing atomic: ``path`` carries the
     destination's name inside a temporary folder beside it, and every file the writer creates in that folder is
     renamed into place when it returns.
     """
@@ -51,7 +59,9 @@ def register_rules(register):
 
     Call ``register(rule)`` with a :class:`dqtool.extension.Rule`: a stable ``code`` (``DQ001``... for built-ins;
     use your own prefix), a ``name``, a default ``severity``, a ``summary``, a ``fix`` hint, and
-    ``check(context)`` yielding :class:`dqtool.extension.Finding` objects.
+    ``check(context)`` yielding :class:`dqtool.extension.Finding` objects.  A rule runs only when the file gave a
+    model (``context.asset``); one with ``needs_model=False`` runs on what the reader found of the file
+    (``context.problems``) even when it did not.
     """
 
 

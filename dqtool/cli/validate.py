@@ -2,6 +2,10 @@
 
 The settings come from the configuration file that applies to each asset (:mod:`dqtool.rig.config`), with the
 options given on the command line on top.
+
+The file is read leniently (:func:`dqtool.rig.validate.validate_path`): what the other commands refuse is reported
+as findings (DQ101-DQ105); only a file that cannot be checked at all is an error (exit 2), and even then ``--format
+sarif`` and ``junit`` write a report naming the failure.
 """
 
 from __future__ import annotations
@@ -10,16 +14,18 @@ import json
 
 import click
 
-from .. import plugins
+from .. import __version__, plugins
+from ..errors import InputError
 from ..io.files import load
+from ..io.options import STRICT, ReadOptions
 from ..rig.config import METHODS, TARGETS, describe_settings, resolve, settings_dict
 from ..rig.fix import fix_asset, fix_dict, fix_lines
-from ..rig.report_formats import merge_junit, merge_sarif, render, render_text
+from ..rig.report_formats import merge_junit, merge_sarif, render, render_failure, render_text
 from ..rig.rules import AXES, ORDERS
-from ..rig.validate import validate
-from . import batch
+from ..rig.validate import validate, validate_path
+from . import batch, session
 from .batch import FileResult, jobs_option
-from .common import flush_reader_warnings, format_option, load_asset, save_asset, stdout_console
+from .common import format_option, load_asset, save_asset, stdout_console
 
 
 @click.command()
@@ -121,7 +127,9 @@ def command(
     Settings come from [tool.dqtool.validate] in the nearest pyproject.toml (or [validate] in dqtool.toml) above
     each ASSET; options given here win.  Several ASSETs are checked at once (--jobs processes), one result line
     each (JSON lines with --format json).  Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET
-    or the configuration cannot be read (several: the worst).
+    or the configuration cannot be read (several: the worst).  What the other commands refuse in ASSET is
+    reported as findings, all at once (DQ101-DQ105); an ASSET that cannot be checked at all (not JSON, not a GLB,
+    not a USD layer) is exit 2.
     """
     overrides = {
         "axis": axis,
@@ -135,17 +143,25 @@ def command(
         "method": method,
     }
     settings = dict(overrides=overrides, config=config_file, isolated=isolated)
+    read_options = session.current().read_options  # a value the workers get
     if show_config:
         return _show_config(assets, settings, output_format)
     if fix or diff or output or fix_in_place:
         return _fix(assets, settings, fix, output, fix_in_place, diff, output_format)
     if len(assets) > 1:
-        results = batch.run(validate_file, list(assets), jobs, {**settings, "output_format": output_format}, _debug())
+        tasks = {**settings, "output_format": output_format, "read_options": read_options}
+        results = batch.run(validate_file, list(assets), jobs, tasks, _debug())
         if output_format in ("sarif", "junit"):
             return _merged(results, output_format)
         return batch.report(results, output_format)
     asset = assets[0]
-    report = validate_asset(asset, **settings)
+    try:
+        report = validate_asset(asset, read_options=read_options, **settings)
+    except InputError as error:  # nothing could be checked: the one-line error, and a report that says so
+        failure = render_failure(asset, error.message, output_format, __version__)
+        if failure is not None:
+            click.echo(failure)
+        raise
     rendered = render(report, output_format)
     if rendered is None:
         render_text(report, stdout_console)
@@ -187,15 +203,14 @@ def _fix(assets, settings: dict, fix: bool, output, in_place: bool, diff: bool, 
     lines = fix_lines(result, asset, "would fix" if diff else "fixed")
     if diff:
         click.echo("\n".join(lines))
-        flush_reader_warnings()
         return 1 if result.changed else 0
     click.echo("\n".join(lines), err=True)
     if in_place and not result.changed:
         written = [asset]  # nothing to repair: the input is left untouched
     else:
         written = save_asset(result.asset, asset if in_place else output, inputs=(asset,))
-    flush_reader_warnings()
-    report = validate(load(written[0]), rules=rules, **resolved.validate_options())  # the input's settings
+    read_options = session.current().read_options
+    report = validate(load(written[0], read_options), rules=rules, **resolved.validate_options())  # input's settings
     report.source = str(written[0])
     rendered = render(report, output_format)
     if rendered is None:
@@ -231,22 +246,21 @@ def _debug() -> bool:
     return bool(root.params.get("debug"))
 
 
-def validate_asset(path: str, overrides: dict, config: str | None, isolated: bool):
-    """The :class:`~dqtool.rig.validate.Report` of the file at ``path`` under the settings that apply to it."""
+def validate_asset(path: str, overrides: dict, config: str | None, isolated: bool, read_options: ReadOptions = STRICT):
+    """The :class:`~dqtool.rig.validate.Report` of the file at ``path`` under the settings that apply to it, read
+    leniently (:func:`dqtool.rig.validate.validate_path`)."""
     rules = plugins.rules()
     resolved = resolve(path, rules, overrides, config, isolated)
-    report = validate(load(path), rules=rules, **resolved.validate_options())
-    report.source = path
-    return report
+    return validate_path(path, read_options, rules=rules, **resolved.validate_options())
 
 
-def validate_file(path: str, output_format: str = "json", **settings) -> FileResult:
+def validate_file(path: str, output_format: str = "json", read_options: ReadOptions = STRICT, **settings) -> FileResult:
     """One file of a many-file ``validate``: its summary line and its JSON report (with sarif or junit, the
     file's document in ``data["document"]``, for :func:`_merged`)."""
     from ..rig.report_formats import to_json, to_junit, to_sarif
     from ..rig.rules import Severity
 
-    report = validate_asset(path, **settings)
+    report = validate_asset(path, read_options=read_options, **settings)
     counts = {str(s): report.count(s) for s in Severity}
     verdict = "problems" if report.exit_code else "ok"
     line = (

@@ -9,6 +9,7 @@ the renames themselves are not interrupted, so the outputs are all in place or n
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import inspect
 import os
 import shutil
@@ -19,17 +20,25 @@ from pathlib import Path
 import numpy as np
 
 from .. import plugins
-from ..errors import DqtoolError, InputError, UsageError
+from ..errors import DqtoolError, InputError, ModelSkipped, UnparseableError, UsageError
 from ..interrupts import held
 from ..model import Asset
+from .options import STRICT, Diagnostics, ReadOptions
 
 
 def suffix_of(path: str | Path) -> str:
     return Path(path).suffix.lower()
 
 
-def load(path: str | Path) -> Asset:
+def load(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagnostics | None = None) -> Asset:
     """Read ``path`` with the reader registered for its suffix.
+
+    Args:
+        path: the file.
+        options: the paths policy, memory ceiling and leniency (:class:`~dqtool.io.options.ReadOptions`), given
+            to a reader that takes ``options``.
+        diagnostics: where the reader's warnings go, given to a reader that takes ``diagnostics``; a reader that
+            does not take it has the warnings it left in ``passthrough["warnings"]`` copied there.
 
     Raises:
         InputError: no such file, no reader for the suffix, or the reader could not make sense of it (it said so
@@ -38,19 +47,60 @@ def load(path: str | Path) -> Asset:
             AttributeError) is the reader's own bug and goes on as it is: the CLI reports it as an internal error.
     """
     path = Path(path)
+    handler = _reader_for(path)
+    offered = accepted_options(handler.function, {"options": options, "diagnostics": diagnostics})
+    try:
+        asset = handler.function(path, **offered)
+    except DqtoolError as error:
+        error.path = error.path or str(path)
+        raise
+    except (OSError, ValueError, IndexError) as error:
+        raise InputError(f"cannot read: {error.__class__.__name__}: {error}", str(path)) from error
+    if diagnostics is not None and "diagnostics" not in offered:
+        diagnostics.warnings.extend(asset.passthrough.get("warnings", ()))
+    return asset
+
+
+def _reader_for(path: Path):
+    """The registered reader of a regular file ``path``.
+
+    Raises:
+        InputError: not a regular file, or no reader for its suffix.
+    """
     if not path.is_file():  # a FIFO or a device is never opened: it would block or never end
         raise InputError("not a regular file" if path.exists() else "no such file", str(path))
     handler = plugins.readers().get(suffix_of(path))
     if handler is None:
         known = ", ".join(sorted(plugins.readers()))
         raise InputError(f"no reader for {path.suffix or 'files without a suffix'} (readable: {known})", str(path))
+    return handler
+
+
+def load_leniently(path: str | Path, options: ReadOptions, diagnostics: Diagnostics) -> Asset | None:
+    """Read ``path`` as ``validate`` does: what the input gate would refuse is recorded as a problem in
+    ``diagnostics`` (:class:`~dqtool.io.options.Problem`) and the read goes on where it can.
+
+    A reader that does not take ``options`` (or cannot go on) refuses as usual; its refusal is then the file's one
+    problem.
+
+    Returns:
+        the asset, or None when the problems leave no model to build.
+
+    Raises:
+        InputError: nothing could be checked: not a regular file, no reader for the suffix, or a file that is not
+            of its format at all (:class:`~dqtool.errors.UnparseableError`).
+    """
+    path = Path(path)
+    _reader_for(path)
     try:
-        return handler.function(path)
-    except DqtoolError as error:
-        error.path = error.path or str(path)
+        return load(path, dataclasses.replace(options, lenient=True), diagnostics)
+    except UnparseableError:
         raise
-    except (OSError, ValueError, IndexError) as error:
-        raise InputError(f"cannot read: {error.__class__.__name__}: {error}", str(path)) from error
+    except ModelSkipped:  # its problems are in diagnostics already
+        return None
+    except InputError as error:
+        diagnostics.problem(error.kind or "structure", error)
+        return None
 
 
 def check_output(output: str | Path, inputs: tuple[str | Path, ...] = ()) -> Path:
@@ -74,7 +124,13 @@ def referenced_files(asset: Asset) -> list[Path]:
     return [Path(p) for p in asset.passthrough.get("referenced_files", [])]
 
 
-def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **options) -> list[Path]:
+def save(
+    asset: Asset,
+    path: str | Path,
+    inputs: tuple[str | Path, ...] = (),
+    diagnostics: Diagnostics | None = None,
+    **options,
+) -> list[Path]:
     """Write ``asset`` to ``path`` with the writer registered for its suffix; returns the files written, ``path``
     first.
 
@@ -83,8 +139,9 @@ def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **
         path: destination; its suffix picks the writer.
         inputs: files the command read, which must not be replaced through another name; the files they
             reference (``referenced_files``) must not be replaced at all.
+        diagnostics: where the writer says what it could not keep (offered to the writer as ``diagnostics``).
         options: passed to the writer where its signature takes them (``sparse``, ``quantize_targets`` for glTF);
-            ``destination`` (the final path) is always offered.
+            ``destination`` (the final path) and ``diagnostics`` are always offered.
     """
     path = check_output(path, inputs)
     handler = plugins.writers().get(suffix_of(path))
@@ -92,7 +149,7 @@ def save(asset: Asset, path: str | Path, inputs: tuple[str | Path, ...] = (), **
         known = ", ".join(sorted(plugins.writers()))
         raise UsageError(f"no writer for {path.suffix or 'files without a suffix'} (writable: {known})", str(path))
     check_asset_finite(asset)
-    options = accepted_options(handler.function, {"destination": path, **options})
+    options = accepted_options(handler.function, {"destination": path, "diagnostics": diagnostics, **options})
     with atomic_folder(path, protected=referenced_files(asset)) as staging:
         handler.function(asset, staging.path, **options)
     return staging.written

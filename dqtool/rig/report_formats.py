@@ -1,8 +1,11 @@
 """Render a validation :class:`~dqtool.rig.validate.Report` as text (rich), JSON, SARIF 2.1.0 or JUnit XML.
 
 The JSON and SARIF layouts are documented in ``docs/validate.md``; JUnit XML shows each rule that ran as one test
-case (failed when it found an error, skipped when ``--select``/``--ignore`` left it out), so CI systems list the
-rules like tests.
+case (failed when it found an error, skipped when ``--select``/``--ignore`` left it out or when the file left no
+model to check), so CI systems list the rules like tests.
+
+A file that could not be checked at all (not JSON, not a GLB, not a USD layer) still gets a valid SARIF log or
+JUnit file from :func:`render_failure`, naming the failure (SARIF ``invocations[].toolExecutionNotifications``).
 """
 
 from __future__ import annotations
@@ -70,6 +73,8 @@ def to_json(report: Report) -> dict[str, Any]:
             "exit_code": report.exit_code,
             "rules": [rule_dict(r) for r in report.rules],
             "skipped_rules": [r.code for r in report.skipped],
+            "not_run_rules": [r.code for r in report.not_run],
+            "notes": list(report.notes),
             "max_findings_per_rule": report.max_findings_per_rule,
             "omitted": report.omitted,
             "findings": [finding_dict(f) for f in report.findings],
@@ -108,8 +113,30 @@ def to_sarif(report: Report, root: str | Path | None = None) -> dict[str, Any]:
             "omittedResults": report.omitted,
         },
     }
+    if report.notes:
+        notifications = [{"level": "note", "message": {"text": note}} for note in report.notes]
+        run["invocations"] = [{"executionSuccessful": True, "toolExecutionNotifications": notifications}]
     if location:
         run["artifacts"] = [{"location": location}]
+    return {"$schema": SARIF_SCHEMA, "version": "2.1.0", "runs": [run]}
+
+
+def failure_sarif(source: str, message: str, tool_version: str, root: str | Path | None = None) -> dict[str, Any]:
+    """A SARIF log for a file that could not be checked: no results, one error notification naming the failure."""
+    root = Path.cwd() if root is None else Path(root)
+    location = _artifact_location(source, root)
+    notification: dict[str, Any] = {
+        "level": "error",
+        "message": {"text": message},
+        "locations": [{"physicalLocation": {"artifactLocation": {**location, "index": 0}}}],
+    }
+    run = {
+        "tool": {"driver": {"name": "dqtool", "version": tool_version, "informationUri": INFORMATION_URI, "rules": []}},
+        "originalUriBaseIds": {SRCROOT: {"uri": root.absolute().as_uri().rstrip("/") + "/"}},
+        "invocations": [{"executionSuccessful": False, "toolExecutionNotifications": [notification]}],
+        "artifacts": [{"location": location}],
+        "results": [],
+    }
     return {"$schema": SARIF_SCHEMA, "version": "2.1.0", "runs": [run]}
 
 
@@ -148,6 +175,18 @@ def merge_sarif(logs: list[dict[str, Any]]) -> dict[str, Any]:
     return {"$schema": SARIF_SCHEMA, "version": "2.1.0", "runs": [run]}
 
 
+def failure_junit(source: str, message: str) -> str:
+    """JUnit XML for a file that could not be checked: one test case, reading the file, in error."""
+    name = Path(source).name
+    suites = ET.Element("testsuites", name="dqtool validate", tests="1", failures="0", errors="1", skipped="0")
+    suite = ET.SubElement(suites, "testsuite", name=name, tests="1", failures="0", errors="1", skipped="0")
+    suite.set("file", source)
+    case = ET.SubElement(suite, "testcase", classname=f"dqtool.validate.{name}", name=f"read {name}")
+    ET.SubElement(case, "error", message=message, type="unreadable").text = message
+    ET.indent(suites)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
+
+
 def merge_junit(documents: list[str]) -> str:
     """One JUnit XML document for several assets' (:func:`to_junit` each): a ``testsuite`` per asset."""
     suites = ET.Element("testsuites", name="dqtool validate")
@@ -161,6 +200,16 @@ def merge_junit(documents: list[str]) -> str:
         suites.set(key, str(value))
     ET.indent(suites)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
+
+
+def render_failure(source: str, message: str, output_format: str, tool_version: str) -> str | None:
+    """For a file that could not be checked at all: the SARIF or JUnit report naming the failure; None for the
+    other formats (the one-line error is all they say)."""
+    if output_format == "sarif":
+        return json.dumps(failure_sarif(source, message, tool_version), indent=2)
+    if output_format == "junit":
+        return failure_junit(source, message)
+    return None
 
 
 def _sarif_rule(rule: Rule) -> dict[str, Any]:
@@ -238,24 +287,11 @@ def to_junit(report: Report) -> str:
     """
     name = Path(report.source).name if report.source else "asset"
     failed = {f.code for f in report.findings if f.severity == Severity.ERROR}
-    total = len(report.rules) + len(report.skipped)
-    suites = ET.Element(
-        "testsuites",
-        name="dqtool validate",
-        tests=str(total),
-        failures=str(len(failed)),
-        errors="0",
-        skipped=str(len(report.skipped)),
-    )
-    suite = ET.SubElement(
-        suites,
-        "testsuite",
-        name=name,
-        tests=str(total),
-        failures=str(len(failed)),
-        errors="0",
-        skipped=str(len(report.skipped)),
-    )
+    total = len(report.rules) + len(report.skipped) + len(report.not_run)
+    skipped = str(len(report.skipped) + len(report.not_run))
+    counts = dict(tests=str(total), failures=str(len(failed)), errors="0", skipped=skipped)
+    suites = ET.Element("testsuites", name="dqtool validate", **counts)
+    suite = ET.SubElement(suites, "testsuite", name=name, **counts)
     if report.source:
         suite.set("file", report.source)
     for rule in report.rules:
@@ -272,6 +308,10 @@ def to_junit(report: Report) -> str:
             ET.SubElement(case, "system-out").text = "\n".join(_line(f) for f in others)
     for rule in report.skipped:
         ET.SubElement(_testcase(suite, rule, name), "skipped", message="left out by --select/--ignore")
+    for rule in report.not_run:
+        ET.SubElement(_testcase(suite, rule, name), "skipped", message="not run: the file left no model to check")
+    if report.notes:
+        ET.SubElement(suite, "system-out").text = "\n".join(report.notes)
     ET.indent(suites)
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, encoding="unicode") + "\n"
 
@@ -303,6 +343,8 @@ def render_text(report: Report, console: Console) -> None:
         last_of_rule = index + 1 == len(report.findings) or report.findings[index + 1].code != finding.code
         for line in _more(report, finding.code) if last_of_rule else []:
             console.print(f"{escape(source)}: {finding.code} {line} (--max-findings-per-rule 0 lists all)")
+    for note in report.notes:
+        console.print(f"{escape(source)}: note: {escape(note)}")
     console.print(_summary(report))
 
 

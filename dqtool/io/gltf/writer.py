@@ -29,6 +29,7 @@ from dqtool.io.gltf.accessors import (
 )
 from dqtool.io.gltf.document import GLB_MAGIC
 from dqtool.io.gltf.meshopt_encode import COMPRESSIONS, compress_views
+from dqtool.io.options import Diagnostics
 from dqtool.mathx import quat
 from dqtool.model import TRS_PATHS, Animation, Asset, Channel, Mesh, Nodes, Primitive, Skin, hierarchy_depth
 
@@ -37,17 +38,19 @@ __all__ = ["write_gltf"]
 QUANTIZATION = "KHR_mesh_quantization"
 # Optional extensions whose data lives in accessors or bufferViews the writer rebuilds: their references would go
 # stale, so the writer drops them (compressed geometry keeps its uncompressed fallback).
-REBUILT_DATA_EXTENSIONS = {
-    "KHR_draco_mesh_compression",
-    "EXT_meshopt_compression",
-    "KHR_meshopt_compression",
-    "EXT_mesh_gpu_instancing",
-    "EXT_structural_metadata",
-}
+REBUILT_DATA_EXTENSIONS = frozenset(
+    {
+        "KHR_draco_mesh_compression",
+        "EXT_meshopt_compression",
+        "KHR_meshopt_compression",
+        "EXT_mesh_gpu_instancing",
+        "EXT_structural_metadata",
+    }
+)
 # What the writer takes back from the extras dicts: the glTF properties the model does not own.
-EXTENSIBLE_KEYS = {"extras", "extensions"}
-NODE_EXTRA_KEYS = EXTENSIBLE_KEYS | {"camera", "weights"}
-QUANTIZABLE_TARGETS = {"POSITION", "NORMAL", "TANGENT"}
+EXTENSIBLE_KEYS = frozenset({"extras", "extensions"})
+NODE_EXTRA_KEYS = EXTENSIBLE_KEYS | frozenset({"camera", "weights"})
+QUANTIZABLE_TARGETS = frozenset({"POSITION", "NORMAL", "TANGENT"})
 UINT16_INDEX_LIMIT = 65534  # 65535 is the primitive restart value, not allowed as an index
 
 
@@ -64,6 +67,7 @@ def write_gltf(
     sparse: bool = True,
     destination: str | Path | None = None,
     compress: str | None = None,
+    diagnostics: Diagnostics | None = None,
 ) -> None:
     """Write ``asset`` as ``.glb`` (one binary file) or ``.gltf`` (JSON plus ``<stem>.bin`` beside it).
 
@@ -82,6 +86,7 @@ def write_gltf(
             relative image URIs are rewritten to point from there to the images the input referred to.
         compress: ``"meshopt"`` or ``"meshopt-lossless"``: store the bufferViews with ``EXT_meshopt_compression``
             (:mod:`dqtool.io.gltf.meshopt_encode` says what ``meshopt`` rounds, and by how much); None: plain.
+        diagnostics: where what could not be kept is said (one warning line each).
 
     Raises:
         UsageError: the suffix is neither ``.gltf`` nor ``.glb``, or ``compress`` names no known compression.
@@ -109,10 +114,8 @@ def write_gltf(
     doc["scenes"], doc["scene"] = _scenes(asset, parts)
     doc["extensionsUsed"], doc["extensionsRequired"] = _extension_lists(parts, writer.quantized)
     dropped = sorted(REBUILT_DATA_EXTENSIONS.intersection(parts.get("extensionsUsed", [])))
-    if dropped:
-        asset.passthrough.setdefault("warnings", []).append(
-            f"{', '.join(dropped)} not written: its data refers to accessors that the rewrite renumbers"
-        )
+    if dropped and diagnostics is not None:
+        diagnostics.warn(f"{', '.join(dropped)} not written: its data refers to accessors that the rewrite renumbers")
     blob = builder.blob()
     doc["accessors"], doc["bufferViews"] = builder.accessors, builder.buffer_views
     fallback: list[dict[str, Any]] = []

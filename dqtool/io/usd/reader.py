@@ -52,10 +52,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import InputError
+from ...errors import InputError, UnparseableError
 from ...mathx import quat
 from ...mathx.matrices import singular_transforms
 from ...model import RADIUS_ATTRIBUTE, Asset, Instance, Mesh, Nodes, Primitive, Skin
+from ..options import STRICT, Diagnostics, ReadOptions
 from .animation import EXACT_TRS, AnimationReader
 from .layers import open_stage, tf_message, usd_diagnostics
 from .values import (
@@ -83,16 +84,19 @@ RADIUS_PRIMVAR = "dqtool:jointRadius"
 DQTOOL_PRIMVAR_NAMESPACE = "dqtool:"
 
 
-def read_usd(path: str | Path) -> Asset:
+def read_usd(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagnostics | None = None) -> Asset:
     """Read a USD stage with its UsdSkel rigs.
 
     Args:
         path: a ``.usda``, ``.usdc``, ``.usd`` or ``.usdz`` file.
+        options: the paths policy (:class:`~dqtool.io.options.ReadOptions`; default: the asset's folder only).
+        diagnostics: where what was repaired or left out is said, one warning line each.
 
     Returns:
         the Asset (``source_format="usd"``); ``passthrough["usd"]`` holds the stage metadata (``upAxis``,
         ``metersPerUnit``, ``defaultPrim``, ``timeCodesPerSecond``, ``framesPerSecond``, ``startTimeCode``,
-        ``endTimeCode``, ``source``), ``passthrough["warnings"]`` what was repaired or left out.
+        ``endTimeCode``, ``source``, ``externalPathsAllowed``), ``passthrough["warnings"]`` what was repaired or left
+        out (a tuple of lines).
 
     Raises:
         InputError: the file cannot be opened, a layer it names may not be read (:mod:`dqtool.io.usd.layers`), or a
@@ -101,14 +105,19 @@ def read_usd(path: str | Path) -> Asset:
     from pxr import Tf
 
     path = Path(path)
-    diagnostics: list[str] = []
-    with usd_diagnostics(diagnostics):
-        stage = open_stage(path)
+    said: list[str] = []
+    with usd_diagnostics(said):
+        stage = open_stage(path, options.allow_external_paths)
         try:
-            asset = _StageReader(stage, path).read()
+            reader = _StageReader(stage, path, leave_to_rules=options.lenient)
+            asset = reader.read()
         except Tf.ErrorException as error:  # a value usd-core cannot read (a corrupt crate file)
-            raise InputError(f"cannot read as USD: {tf_message(error)}", str(path)) from None
-    asset.passthrough["warnings"] += [f"usd-core: {line}" for line in dict.fromkeys(diagnostics)]
+            raise UnparseableError(f"cannot read as USD: {tf_message(error)}", str(path)) from None
+    warnings = tuple(reader.warnings + [f"usd-core: {line}" for line in dict.fromkeys(said)])
+    asset.passthrough["warnings"] = warnings
+    asset.passthrough["usd"]["externalPathsAllowed"] = options.allow_external_paths
+    if diagnostics is not None:
+        diagnostics.warnings.extend(warnings)
     return asset
 
 
@@ -172,13 +181,18 @@ class SkeletonRecord:
 
 
 class _StageReader(AnimationReader):
-    """One read of one stage: walks SkelRoots, then the remaining meshes, and assembles the Asset."""
+    """One read of one stage: walks SkelRoots, then the remaining meshes, and assembles the Asset.
 
-    def __init__(self, stage, path: Path):
+    ``leave_to_rules`` (a lenient read): points without any joint weight are let into the model (DQ004 reports
+    them); every other problem is still refused, and in lenient mode is the file's one problem.
+    """
+
+    def __init__(self, stage, path: Path, leave_to_rules: bool = False):
         from pxr import Usd, UsdGeom
 
         self.stage = stage
         self.path = path
+        self.leave_to_rules = leave_to_rules
         self.nodes = _NodeList()
         self.skins: list[Skin] = []
         self.meshes: list[Mesh] = []
@@ -213,7 +227,7 @@ class _StageReader(AnimationReader):
             scene_roots=[i for i, p in enumerate(self.nodes.parents) if p < 0],
             source_format="usd",
             source_path=str(self.path),
-            passthrough={"usd": self._metadata(), "warnings": self.warnings},
+            passthrough={"usd": self._metadata()},
         )
 
     def _metadata(self) -> dict:
@@ -521,7 +535,8 @@ class _StageReader(AnimationReader):
         bad_weight = first_unusable_row(weights)
         if bad_weight is not None:
             raise self.fail(where, f"jointWeights of point {bad_weight} is {unusable(weights[bad_weight])}")
-        self._refuse_unweighted(weights, where)
+        if not self.leave_to_rules:  # validate's DQ004 reports points without weight
+            self._refuse_unweighted(weights, where)
         weights = self._normalised_weights(weights, where)
         # a slot without weight names joint 0: USD allows any index there, glTF validators flag a used one
         return np.where(weights != 0, order[indices], 0), weights
