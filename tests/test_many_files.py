@@ -19,17 +19,17 @@ def test_validate_many_in_a_process_pool(run_cli, tmp_path):
     broken.write_bytes(b"not a glb")
     paths = [SMALL[0], broken, SMALL[1]]
     code, out, err = run_cli("validate", *paths, "--jobs", "2", "--axis", "+y")
-    lines = out.splitlines()
+    lines = dict(line.split(": ", 1) for line in out.splitlines())  # in the order they finished
     assert code == 2  # the worst: the unreadable file
-    assert [line.split(": ")[0] for line in lines] == [str(SMALL[0]), str(SMALL[1])]
-    assert lines[0].endswith("ok (0 errors, 0 warnings, 0 info)")
-    assert "problems" in lines[1]  # RiggedSimple, a +z rig, has an error finding against +y
+    assert sorted(lines) == sorted([str(SMALL[0]), str(SMALL[1])])
+    assert lines[str(SMALL[0])] == "ok (0 errors, 0 warnings, 0 info)"
+    assert "problems" in lines[str(SMALL[1])]  # RiggedSimple, a +z rig, has an error finding against +y
     assert err.count("\n") == 1 and err.startswith(str(broken))
 
 
 def test_validate_many_as_json_lines(run_cli):
     code, out, _ = run_cli("validate", SMALL[0], SMALL[1], "--format", "json", "--jobs", "1", "--axis", "+y")
-    reports = [json.loads(line) for line in out.splitlines()]
+    reports = sorted((json.loads(line) for line in out.splitlines()), key=lambda r: r["source"] != str(SMALL[0]))
     assert [r["source"] for r in reports] == [str(SMALL[0]), str(SMALL[1])]
     assert [r["exit_code"] for r in reports] == [0, 1]
     assert code == 1
@@ -41,17 +41,20 @@ def test_validate_many_refuses_single_file_formats(run_cli):
 
 
 def test_bake_many_into_a_folder(run_cli, tmp_path):
-    missing = tmp_path / "missing.glb"
+    missing = GLTF / "missing.glb"
     out_dir = tmp_path / "baked"
     code, out, err = run_cli(
         "bake", SMALL[0], missing, SMALL[2], "--out-dir", out_dir, "--format", "json", "--jobs", "2"
     )
-    results = [json.loads(line) for line in out.splitlines()]
+    order = [str(SMALL[0]), str(missing), str(SMALL[2])]
+    results = sorted((json.loads(line) for line in out.splitlines()), key=lambda r: order.index(r["source"]))
     assert code == 2
-    assert [r["source"] for r in results] == [str(SMALL[0]), str(missing), str(SMALL[2])]
+    assert [r["source"] for r in results] == order
     assert [r["exit_code"] for r in results] == [0, 2, 0]
     assert "no such file" in results[1]["error"]
-    assert (out_dir / "SimpleSkin.gltf").exists() and (out_dir / "RiggedFigure.glb").exists()
+    # each at its path under the folder the inputs share
+    assert (out_dir / "SimpleSkin" / "SimpleSkin.gltf").exists()
+    assert (out_dir / "RiggedFigure" / "RiggedFigure.glb").exists()
     assert results[2]["frames"] and results[2]["vertices"] == 370
 
 

@@ -9,28 +9,30 @@ import click
 
 from ..bake.morph import MODES, bake
 from ..bake.sampling import MAX_FPS, BakeOptions
+from ..batch import expand_inputs, plan_outputs
 from ..errors import InputError, UsageError
 from ..skinning.pipeline import default_fps
 from . import batch
-from .batch import FileResult, jobs_option
-from .common import load_asset, progress, save_asset
+from .batch import FileResult, batch_options
+from .common import load_asset, no_progress, progress, save_asset
 from .skinning_options import collect_method_options, method_options, resolve_animation
 
-USD_SUFFIXES = (".usda", ".usdc", ".usd")
+USD_SUFFIXES = (".usda", ".usdc", ".usd", ".usdz")
 
 
 @click.command()
-@click.argument("assets", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="ASSET...")
+@click.argument("assets", nargs=-1, required=True, type=click.Path(), metavar="ASSET...")
 @click.option(
     "-o",
     "--output",
     type=click.Path(dir_okay=False),
-    help="OUT.glb / OUT.gltf (morph targets) or OUT.usda / .usdc / .usd (point cache); one ASSET.",
+    help="OUT.glb / OUT.gltf (morph targets) or OUT.usda / .usdc / .usd / .usdz (point cache); one ASSET.",
 )
 @click.option(
     "--out-dir",
     type=click.Path(file_okay=False),
-    help="Write each ASSET's bake into this folder under the ASSET's own file name (several ASSETs).",
+    help="Write each ASSET's bake into this folder at its path under the folder the ASSETs share "
+    "(several ASSETs, or a folder of them).",
 )
 @method_options
 @click.option(
@@ -80,7 +82,7 @@ USD_SUFFIXES = (".usda", ".usdc", ".usd")
     show_default=True,
     help="Several ASSETs: one result line per file, as text or JSON lines.",
 )
-@jobs_option
+@batch_options
 def command(
     assets,
     output,
@@ -100,12 +102,15 @@ def command(
     batch_frames,
     output_format,
     jobs,
+    scheduler,
+    pattern,
 ):
     """Bake ASSET's animation, skinned with --method, so any viewer plays it.
 
     glTF output: one morph target per frame and a weights animation that selects it.  USD output: each skinned mesh
-    as a UsdGeomMesh with time-sampled points, normals and extent.  Several ASSETs (with --out-dir) are baked at
-    once in --jobs processes, one result line each; the exit code is the worst of them.
+    as a UsdGeomMesh with time-sampled points, normals and extent.  Several ASSETs (with --out-dir; a folder
+    stands for every glTF/USD file under it) are baked at once in --jobs processes or on the Dask --scheduler's
+    workers, one result line each as each finishes; the exit code is the worst of them.
     """
     if (output is None) == (out_dir is None):
         raise UsageError("give -o OUTPUT (one ASSET) or --out-dir DIR")
@@ -130,12 +135,17 @@ def command(
         ],
     )
     if output is not None:
+        if Path(assets[0]).is_dir():
+            raise UsageError("-o names one output for a folder of ASSETs: use --out-dir DIR", assets[0])
         written, summary, seconds = bake_file(assets[0], output, **settings)
         report(written, summary, seconds)
         return 0
-    Path(out_dir).mkdir(parents=True, exist_ok=True)
-    debug = bool(context.find_root().params.get("debug"))
-    return batch.report(batch.run(bake_into, list(assets), jobs, dict(settings, out_dir=out_dir), debug), output_format)
+    paths, roots = expand_inputs(assets, pattern, skip=[out_dir])
+    outputs = plan_outputs(paths, roots, out_dir)
+    for folder in sorted({str(Path(o).parent) for o in outputs}):
+        Path(folder).mkdir(parents=True, exist_ok=True)
+    results = batch.run(bake_into, paths, settings, jobs, scheduler, [{"output": o} for o in outputs])
+    return batch.report(results, output_format, len(paths))
 
 
 def bake_file(
@@ -152,8 +162,12 @@ def bake_file(
     batch_frames,
     morph_options=(),
     unwrap=False,
+    progress=progress,
 ):
-    """Bake one file as the command does; returns ``(files written, BakeSummary, seconds)``."""
+    """Bake one file as the command does; returns ``(files written, BakeSummary, seconds)``.
+
+    ``progress`` is :func:`dqtool.cli.common.progress` or a stand-in with its signature (a batch has its own bar).
+    """
     started = time.perf_counter()
     source = load_asset(asset)
     if unwrap:
@@ -185,12 +199,9 @@ def bake_file(
     return written, summary, time.perf_counter() - started
 
 
-def bake_into(path: str, out_dir: str, **settings) -> FileResult:
-    """One file of a many-file ``bake``: into ``out_dir`` under its own name, never over the input."""
-    output = Path(out_dir) / Path(path).name
-    if output.resolve() == Path(path).resolve():
-        raise UsageError(f"--out-dir {out_dir} holds the input itself: it would be overwritten", path)
-    written, summary, seconds = bake_file(path, output, **settings)
+def bake_into(path: str, output: str, **settings) -> FileResult:
+    """One file of a many-file ``bake`` into ``output`` (planned by :func:`dqtool.batch.plan_outputs`)."""
+    written, summary, seconds = bake_file(path, output, progress=no_progress, **settings)
     frames = sum(summary.frames.values())
     size = sum(p.stat().st_size for p in written)
     line = (

@@ -1,134 +1,74 @@
-"""Many files in one command (``validate A B C``, ``bake A B C --out-dir DIR``): a process pool, one result per file.
+"""The options and printing of the commands that take many files (``validate``, ``bake --out-dir``).
 
-Each file runs on its own in a worker process (``--jobs N``, default the cores this process may use); a file that
-fails gives exit code 2 and its one-line error as its result, and the others go on.  Results are printed in the
-order the files were given, each as soon as it and the ones before it are done; the command's exit code is the
-worst of them (0 ok, 1 a check found problems, 2 an error).
-
-A worker's skinning kernels get one thread when several workers share the cores, so the pool does not ask for
-more threads than there are cores.
+The engine is :mod:`dqtool.batch`: this module turns ``--jobs``, ``--scheduler`` and ``--glob`` into its calls and
+prints one line per file as each finishes (a progress bar below them on a terminal).  A file that fails gives
+exit code 2 and its one-line error as its result, and the others go on; the command's exit code is the worst of
+them (0 ok, 1 a check found problems, 2 an error).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import sys
-import traceback
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import click
 
-from ..interrupts import idle_worker, interruptible
+from ..batch import FileJob, FileResult, cores, make_executor, run_files
+
+__all__ = ["FileResult", "batch_options", "cores", "report", "run"]
 
 
-@dataclass
-class FileResult:
-    """What one file gave: its exit code, a text line and a JSON object for ``--format json``."""
-
-    path: str
-    exit_code: int
-    line: str
-    data: dict[str, Any] = field(default_factory=dict)
-
-
-def cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
-def jobs_option(function):
+def batch_options(function):
+    """``--jobs``, ``--scheduler`` and ``--glob``."""
+    function = click.option(
+        "--glob",
+        "pattern",
+        metavar="PATTERN",
+        default=None,
+        help="With a folder as ASSET: only the files whose path under it matches (e.g. '*.glb', '*/model.usd').",
+    )(function)
+    function = click.option(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="Send each file to the workers of this Dask scheduler (tcp://HOST:PORT; needs dqtool[distributed]).",
+    )(function)
     return click.option(
         "--jobs",
         "-j",
         type=click.IntRange(min=1),
         default=None,
-        help="Files processed at once, each in its own process [default: the number of cores].",
+        help="Files processed at once on this machine [default: the number of cores].",
     )(function)
 
 
-def guarded(task: Callable[..., FileResult], path: str, kwargs: dict[str, Any], debug: bool = False) -> FileResult:
-    """``task(path, **kwargs)``, with any failure turned into the file's result (exit code 2, one line)."""
-    from ..errors import DqtoolError
-
-    try:
-        with interruptible():
-            return task(path, **kwargs)
-    except DqtoolError as error:
-        message = str(error) if error.path else f"{path}: {error}"
-        return FileResult(path, 2, message, {"source": path, "exit_code": 2, "error": message})
-    except Exception as error:  # one file's unforeseen failure must not stop the others
-        message = f"{path}: internal error: {error.__class__.__name__}: {error}"
-        if debug:
-            message += "\n" + traceback.format_exc()
-        return FileResult(path, 2, message, {"source": path, "exit_code": 2, "error": message})
-
-
-def _worker_init(threads: int, allow_external_paths: bool, max_memory: int | None) -> None:
-    from ..io import memory, paths
-
-    os.environ["DQTOOL_THREADS"] = str(threads)
-    idle_worker()
-    paths.allow_external_paths(allow_external_paths)  # a spawned worker does not inherit the global options
-    memory.set_ceiling(max_memory)
-
-
 def run(
-    task: Callable[..., FileResult], paths: list[str], jobs: int | None, kwargs: dict[str, Any], debug: bool = False
+    task: Callable[..., FileResult],
+    paths: Sequence[str],
+    kwargs: dict[str, Any],
+    jobs: int | None = None,
+    scheduler: str | None = None,
+    per_file: Sequence[dict[str, Any]] | None = None,
 ) -> Iterator[FileResult]:
-    """Yield each file's result in the order of ``paths``, running up to ``jobs`` files at once."""
-    jobs = min(jobs or cores(), len(paths))
-    if jobs <= 1:
-        for path in paths:
-            yield guarded(task, path, kwargs, debug)
-        return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    from ..io.memory import explicit_ceiling
-    from ..io.paths import external_paths_allowed
-
-    threads = max(1, cores() // jobs)
-    # fork where there is one: a worker then starts without importing dqtool and numpy again (0.5 s each).  The
-    # kernels make a fresh thread pool in a forked child (dqtool.skinning.kernels.run), so nothing the parent
-    # started is waited on there.
-    method = "fork" if sys.platform.startswith("linux") else "spawn"
-    context = multiprocessing.get_context(method)
-    settings = (threads, external_paths_allowed(), explicit_ceiling())
-    with ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init, initargs=settings) as pool:
-        futures = [pool.submit(guarded, task, path, kwargs, debug) for path in paths]
-        try:
-            for path, future in zip(paths, futures):
-                try:
-                    yield future.result()
-                except Exception as error:  # the worker itself died (killed, out of memory)
-                    message = f"{path}: internal error: the worker stopped: {error.__class__.__name__}: {error}"
-                    yield FileResult(path, 2, message, {"source": path, "exit_code": 2, "error": message})
-        except BaseException:  # interrupted: the files not started are not, the workers clean up what they write
-            _stop_workers(pool)
-            raise
+    """Each file's ``task(path, **kwargs, **per_file[i])`` result as it finishes, on ``jobs`` local processes or
+    the Dask ``scheduler``."""
+    debug = bool(click.get_current_context().find_root().params.get("debug"))
+    job = FileJob(task, kwargs, debug=debug)
+    return run_files(job, list(paths), make_executor(jobs, scheduler), per_file)
 
 
-def _stop_workers(pool) -> None:
-    """Cancel the files not started and send SIGTERM to every worker (each removes what it was writing)."""
-    import multiprocessing
-
-    pool.shutdown(wait=False, cancel_futures=True)
-    for child in multiprocessing.active_children():
-        child.terminate()
-
-
-def report(results: Iterator[FileResult], output_format: str) -> int:
+def report(results: Iterator[FileResult], output_format: str, total: int) -> int:
     """Print one line per result (text, or one JSON object per line); returns the worst exit code."""
+    from .common import progress
+
     worst = 0
-    for result in results:
-        if output_format == "json":
-            click.echo(json.dumps(result.data, separators=(",", ":")))
-        else:
-            click.echo(result.line, err=result.exit_code == 2)  # an error stays one line on stderr
-        worst = max(worst, result.exit_code)
+    with progress("files", total) as advance:
+        for result in results:
+            if output_format == "json":
+                click.echo(json.dumps(result.data, separators=(",", ":")))
+            else:
+                click.echo(result.line, err=result.exit_code == 2)  # an error stays one line on stderr
+            worst = max(worst, result.exit_code)
+            advance()
     return worst

@@ -50,6 +50,12 @@ def progress(description: str, total: int) -> Iterator[Any]:
         yield lambda n=1: bar.advance(task, n)
 
 
+@contextmanager
+def no_progress(description: str, total: int) -> Iterator[Any]:
+    """:func:`progress`'s signature, showing nothing (a file of a batch, which has one bar for all its files)."""
+    yield lambda n=1: None
+
+
 _reader_warnings: list[str] = []
 """What readers repaired or noticed, said when the command ends well (:func:`flush_reader_warnings`): a command
 that then refuses its input says so in one line, not after a warning."""

@@ -9,12 +9,13 @@ from ..rig.report_formats import render, render_text
 from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG, ORDERS
 from ..rig.validate import validate
 from . import batch
-from .batch import FileResult, jobs_option
+from ..batch import expand_inputs
+from .batch import FileResult, batch_options
 from .common import format_option, stdout_console
 
 
 @click.command()
-@click.argument("assets", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="ASSET...")
+@click.argument("assets", nargs=-1, required=True, type=click.Path(), metavar="ASSET...")
 @click.option(
     "--axis",
     type=click.Choice(list(AXES) + ["auto"]),
@@ -42,7 +43,7 @@ from .common import format_option, stdout_console
     help="Largest angle in degrees between a joint's limb axis and its limb.",
 )
 @format_option("text", "json", "sarif", "junit")
-@jobs_option
+@batch_options
 def command(
     assets: tuple[str, ...],
     axis: str,
@@ -52,18 +53,20 @@ def command(
     tolerance_deg: float,
     output_format: str,
     jobs: int | None,
+    scheduler: str | None,
+    pattern: str | None,
 ) -> int:
     """Check ASSET against what dual quaternion skinning with bulge compensation needs.
 
-    Several ASSETs are checked at once (--jobs processes), one result line each (JSON lines with --format json).
-    Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET cannot be read (several: the worst).
+    Several ASSETs (a folder: every glTF/USD file under it) are checked at once (--jobs processes, or the Dask
+    --scheduler's workers), one result line each as each finishes (JSON lines with --format json).  Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET cannot be read (several: the worst).
     """
     options = dict(axis=axis, order=order, select=select, ignore=ignore, tolerance_deg=tolerance_deg)
-    if len(assets) > 1:
+    paths, _ = expand_inputs(assets, pattern)
+    if len(assets) > 1 or paths != list(assets) or scheduler:
         if output_format in ("sarif", "junit"):
             raise click.UsageError(f"--format {output_format} takes one ASSET; use text or json for several")
-        debug = _debug()
-        return batch.report(batch.run(validate_file, list(assets), jobs, options, debug), output_format)
+        return batch.report(batch.run(validate_file, paths, options, jobs, scheduler), output_format, len(paths))
     asset = assets[0]
     report = validate(load(asset), **options)
     report.source = asset
@@ -73,11 +76,6 @@ def command(
     else:
         click.echo(rendered)
     return report.exit_code
-
-
-def _debug() -> bool:
-    root = click.get_current_context().find_root()
-    return bool(root.params.get("debug"))
 
 
 def validate_file(path: str, **options) -> FileResult:

@@ -1,0 +1,33 @@
+"""The batch engine: many files (or subjects) in one command, on this machine's cores or a Dask cluster.
+
+- :mod:`dqtool.batch.files`: which files a command's arguments name, where each one's output goes, one
+  :class:`FileResult` per file.
+- :mod:`dqtool.batch.executors`: :class:`LocalPool` (worker processes forked once, this process working too) and
+  :class:`DaskCluster` (``--scheduler ADDRESS``) behind one method, ``map_as_completed``.
+- :mod:`dqtool.batch.policy`: the read policy every worker applies.
+
+The CLI glue (options, printing) is :mod:`dqtool.cli.batch`.
+"""
+
+from __future__ import annotations
+
+from .executors import DaskCluster, LocalPool, Lost, cores, make_executor
+from .files import FileJob, FileResult, expand_inputs, guarded, plan_outputs, run_files
+from .policy import ReadPolicy, apply_policy, current_policy
+
+__all__ = [
+    "DaskCluster",
+    "FileJob",
+    "FileResult",
+    "LocalPool",
+    "Lost",
+    "ReadPolicy",
+    "apply_policy",
+    "cores",
+    "current_policy",
+    "expand_inputs",
+    "guarded",
+    "make_executor",
+    "plan_outputs",
+    "run_files",
+]
