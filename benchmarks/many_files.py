@@ -1,9 +1,10 @@
 """Many files in one command: ``dqtool validate`` and ``dqtool bake --out-dir`` on 20 files, --jobs 1 against the
 default (one process per core), each run a new ``dqtool`` process as a user would type it.
 
-The 20 files are bent cylinders (``fixtures.rigs.bent_cylinder``, 160 x 64 = 10,306 vertices, bends from 30 to
-120 degrees, 31 frames), written as .glb.  Each configuration runs ``--repeat`` times, taking turns, and keeps its
-shortest time.
+The 20 files are mixed: bent cylinders (``fixtures.rigs.bent_cylinder``, bends from 30 to 120 degrees, 31 frames)
+of 40 to 200 rings of 64 segments (2,600 to 12,900 vertices), one in four written as .usdc (baked to a USD point
+cache), the others as .glb, each in a folder of its own under the same name (``assetNN/model.glb``), as a studio
+keeps them.  Each configuration runs ``--repeat`` times, taking turns, and keeps its shortest time.
 
 Run from the repository root::
 
@@ -29,8 +30,15 @@ DQTOOL = Path(sys.executable).with_name("dqtool")
 COMMAND = "python -m benchmarks.many_files --write"
 
 
+def mixed(count: int) -> list[tuple[float, int]]:
+    """``(bend in degrees, rings)`` of each file: sizes shuffled, so the order given is not the order of size."""
+    rings = np.linspace(40, 200, count).round().astype(int)
+    order = np.random.default_rng(0).permutation(count)
+    return [(float(bend), int(rings[j])) for bend, j in zip(np.linspace(30, 120, count), order)]
+
+
 def main(argv: list[str]) -> int:
-    from dqtool.cli.batch import cores
+    from dqtool.batch import cores
     from dqtool.io import files
     from fixtures.rigs import bent_cylinder
 
@@ -42,9 +50,10 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
         paths = []
-        for i, bend in enumerate(np.linspace(30, 120, args.files)):
-            path = scratch / f"cylinder{i:02d}.glb"
-            files.save(bent_cylinder(bend_deg=float(bend), rings=160, segments=64, frames=31), path)
+        for i, (bend, rings) in enumerate(mixed(args.files)):
+            path = scratch / "assets" / f"asset{i:02d}" / ("model.usdc" if i % 4 == 3 else "model.glb")
+            path.parent.mkdir(parents=True)
+            files.save(bent_cylinder(bend_deg=bend, rings=rings, segments=64, frames=31), path)
             paths.append(str(path))
         runs = {}
         for jobs in (1, cores()):
@@ -86,8 +95,8 @@ def main(argv: list[str]) -> int:
     if args.write:
         header = (
             f"## Many files\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()})."
-            " Each row one `dqtool` process over all the files (validate: text lines; bake: --mode full "
-            "into --out-dir); best of "
+            " Each row one `dqtool` process over all the files, given one by one (validate: text lines; bake: "
+            "--mode full into --out-dir); best of "
             f"{args.repeat} rounds, the configurations taking turns.\n\n"
         )
         write_section(header + text, "## Many files")

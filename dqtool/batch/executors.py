@@ -108,9 +108,7 @@ class _Shared:
         method = "fork" if sys.platform.startswith("linux") else "spawn"
         context = multiprocessing.get_context(method)
         while self.pending:
-            pool = ProcessPoolExecutor(
-                self.workers, mp_context=context, initializer=_worker_init
-            )
+            pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=_worker_init)
             try:
                 yield from self._until_broken(pool)
             except BaseException:  # interrupted: the items not started are not, the workers clean up what they write

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import click
 
+from ..batch import expand_inputs
 from ..io.files import load
 from ..rig.report_formats import render, render_text
 from ..rig.rules import AXES, DEFAULT_TOLERANCE_DEG, ORDERS
 from ..rig.validate import validate
 from . import batch
-from ..batch import expand_inputs
 from .batch import FileResult, batch_options
 from .common import format_option, stdout_console
 

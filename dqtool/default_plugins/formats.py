@@ -42,4 +42,4 @@ def register_readers(register):
 @hookimpl
 def register_writers(register):
     register((".gltf", ".glb"), _write_gltf, name="gltf")
-    register((".usda", ".usdc", ".usd"), _write_usd, name="usd")
+    register((".usda", ".usdc", ".usd", ".usdz"), _write_usd, name="usd")

@@ -28,6 +28,8 @@ import numpy as np
 from ...errors import UsageError
 from ...model import Asset, Primitive
 from .layers import usd_core_errors
+from .materials import MaterialWriter
+from .package import PACKAGE_SUFFIX
 from .reader import matrix_from_gf
 from .writer import (
     ROOT_NAME,
@@ -91,7 +93,7 @@ def write_point_cache(
     """Write a point cache.
 
     Args:
-        path: destination ``.usda``/``.usdc``/``.usd``.
+        path: destination ``.usda``/``.usdc``/``.usd``/``.usdz``.
         stage_info: metadata and source (``StageSettings.for_asset(asset)``).
         meshes: the posed primitives, all with the same frame count F.
         times_seconds: ``(F,)`` float increasing times in seconds.
@@ -177,8 +179,19 @@ class PointCacheWriter:
         )
         with usd_core_errors(self.diagnostics):
             settings.apply(self.stage, self.codes[0], self.codes[-1])
-        export(self.layer, Path(path))
+            textures = self._materials(Path(path))
+        export(self.layer, Path(path), textures)
         return self.warnings + [f"usd-core: {line}" for line in dict.fromkeys(self.diagnostics)]
+
+    def _materials(self, path: Path) -> dict[str, bytes]:
+        """Bind a glTF input's materials to the new meshes of a package; returns the texture files it holds."""
+        looks = self.stage_info.looks
+        if path.suffix.lower() != PACKAGE_SUFFIX or looks is None or self.from_source:
+            return {}
+        writer = MaterialWriter(self.stage, f"/{ROOT_NAME}", looks, self.warnings)
+        for target in self.targets:
+            writer.bind(target.mesh.GetPrim(), target.cached.primitive.material)
+        return writer.files
 
 
 def _check(meshes: list[CacheMesh], times: np.ndarray, fps: float, allow_empty: bool = False) -> None:

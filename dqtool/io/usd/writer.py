@@ -55,6 +55,9 @@ from ...animation import MAX_FRAMES
 from ...errors import InputError, UsageError
 from ...model import RADIUS_ATTRIBUTE, Asset, Primitive
 from .layers import open_stage, usd_core_errors, usd_diagnostics
+from .materials import Looks, MaterialWriter
+from .package import PACKAGE_SUFFIX
+from .package import export as export_package
 from .reader import DQTOOL_PRIMVAR_NAMESPACE, RADIUS_PRIMVAR, matrix_from_gf, transform_points
 
 DEFAULT_TIME_CODES_PER_SECOND = 30.0
@@ -75,7 +78,9 @@ def write_usd(
     meters_per_unit: float | None = None,
     **options: Any,
 ) -> None:
-    """Write ``asset`` as a UsdSkel stage (``.usda`` text, ``.usdc``/``.usd`` crate).
+    """Write ``asset`` as a UsdSkel stage (``.usda`` text, ``.usdc``/``.usd`` crate, ``.usdz`` package).
+
+    A ``.usdz`` of a glTF input holds its materials and their textures (:mod:`dqtool.io.usd.materials`).
 
     Args:
         asset: what to write (from any reader).
@@ -117,6 +122,7 @@ class StageSettings:
         default_prim: name of the root prim (a new stage's SkelRoot or Xform).
         source: the USD file the asset was read from, when it still exists: writers start from a flattened copy.
         custom_layer_data: entries for the root layer's customLayerData (``passthrough["usd_custom_layer_data"]``).
+        looks: a glTF input's materials, which a ``.usdz`` package gets (:mod:`dqtool.io.usd.materials`).
     """
 
     up_axis: str = "Y"
@@ -126,6 +132,7 @@ class StageSettings:
     default_prim: str = ROOT_NAME
     source: str | None = None
     custom_layer_data: dict[str, str] = field(default_factory=dict)
+    looks: Looks | None = None
 
     @classmethod
     def for_asset(
@@ -146,6 +153,7 @@ class StageSettings:
             default_prim=identifier(usd.get("defaultPrim") or ROOT_NAME),
             source=str(usd["source"]) if usd.get("source") and Path(usd["source"]).is_file() else None,
             custom_layer_data=dict(asset.passthrough.get("usd_custom_layer_data", {})),
+            looks=Looks.of(asset),
         )
         if settings.up_axis not in ("Y", "Z"):
             raise UsageError(f"up axis must be Y or Z, not {settings.up_axis!r}")
@@ -285,17 +293,9 @@ def existing_root(stage) -> str | None:
     return None
 
 
-def export(layer, path: Path) -> None:
-    """Save ``layer`` as ``path`` (the suffix picks text or crate).
-
-    Raises:
-        OSError: usd-core could not write it (a full disk makes it raise one error per failed write and print more):
-            one line, usd-core's first error, which says why; what it printed is not passed on.
-    """
-    with usd_core_errors([]):
-        written = layer.Export(str(path))
-    if not written:
-        raise OSError("usd-core could not write the file")
+def export(layer, path: Path, textures: dict[str, bytes] | None = None) -> None:
+    """Save ``layer`` as ``path`` (the suffix picks text, crate or a package): :func:`dqtool.io.usd.package.export`."""
+    export_package(layer, path, textures)
 
 
 def author_topology(mesh, primitive: Primitive, flip_winding: bool) -> None:
@@ -442,6 +442,7 @@ class _RigWriter:
         self.warnings = asset.passthrough.setdefault("warnings", [])
         self.samples: dict[int, tuple[np.ndarray, tuple]] = {}
         self.reserved: set[str] = set()
+        self.looked: list[tuple[Any, int | None]] = []  # (mesh prim, glTF material) of each mesh written
         self.rest_world = anim.rest_global_matrices(asset) if len(asset.nodes) else np.zeros((0, 4, 4))
 
     def write(self, path: Path) -> None:
@@ -464,7 +465,16 @@ class _RigWriter:
         keeps_range = self.from_source and "startTimeCode" not in self.asset.passthrough.get("usd", {})
         settings = StageSettings(**{**vars(self.settings), "default_prim": self.root.strip("/").split("/")[0]})
         settings.apply(stage, *((codes[0], codes[-1]) if len(codes) and not keeps_range else (None, None)))
-        export(layer, path)
+        export(layer, path, self._materials(path))
+
+    def _materials(self, path: Path) -> dict[str, bytes]:
+        """Bind the glTF materials of the meshes written, for a package; returns the texture files it holds."""
+        if path.suffix.lower() != PACKAGE_SUFFIX or self.settings.looks is None:
+            return {}
+        writer = MaterialWriter(self.stage, self.root, self.settings.looks, self.warnings)
+        for prim, material in self.looked:
+            writer.bind(prim, material)
+        return writer.files
 
     # ------------------------------------------------------------------------------------------------ places
 
@@ -840,6 +850,7 @@ class _RigWriter:
         """Points, topology, normals, UVs, colours and dqtool primvars; returns the normal scale (N,) or None."""
         from pxr import UsdGeom
 
+        self.looked.append((mesh.GetPrim(), primitive.material))
         points = transform_points(to_usd, primitive.positions)
         mesh.CreatePointsAttr().Set(vt_array("Vec3f", points))
         author_extent(mesh, points)

@@ -1,0 +1,67 @@
+"""USDZ: a stage and its textures as one package, packed by usd-core's own zip writer.
+
+:func:`export` writes ``.usda``/``.usdc``/``.usd`` as the layer's suffix says and ``.usdz`` by writing the layer as
+a crate file beside the textures in a temporary folder and packing them with usd-core's own zip writer
+(``Sdf.ZipFileWriter``, what ``UsdUtils.CreateNewUsdzPackage`` uses): the layer first, then the textures,
+uncompressed and 64-byte aligned, as the usdz format and AR viewers need.  The layer is a flattened copy or a new
+stage already and names its textures by package-relative paths, so nothing needs localizing (usd-core's packaging
+functions would save the layer again into a file of their own, stamping the package with the time of writing).
+Every file in the package gets one fixed modification time, so the package's bytes depend on its content only,
+not on when or where it was written.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from .layers import usd_core_errors
+
+PACKAGE_SUFFIX = ".usdz"
+FIXED_TIME = 315_532_800  # 1980-01-01, the first time a zip entry can hold
+"""The modification time of every file in a package (the zip entries carry it)."""
+
+
+def export(layer, path: Path, textures: dict[str, bytes] | None = None) -> None:
+    """Save ``layer`` as ``path``: text or crate by suffix, or a ``.usdz`` holding it and ``textures``.
+
+    Args:
+        layer: the stage's root layer (everything in it: a flattened copy or a new stage).
+        path: destination.
+        textures: ``{path relative to the layer: bytes}`` of the files its asset paths name (only a package
+            holds them; other suffixes ignore them).
+
+    Raises:
+        OSError: usd-core could not write it (a full disk makes it raise one error per failed write and print more):
+            one line, usd-core's first error, which says why; what it printed is not passed on.
+    """
+    path = Path(path)
+    if path.suffix.lower() != PACKAGE_SUFFIX:
+        _export_layer(layer, path)
+        return
+    from pxr import Sdf
+
+    with tempfile.TemporaryDirectory(prefix=".package.", dir=path.parent) as folder:
+        inner = Path(folder) / f"{path.stem}.usdc"
+        for relative, data in (textures or {}).items():
+            file = Path(folder) / relative
+            file.parent.mkdir(parents=True, exist_ok=True)
+            file.write_bytes(data)
+            os.utime(file, (FIXED_TIME, FIXED_TIME))
+        _export_layer(layer, inner)
+        os.utime(inner, (FIXED_TIME, FIXED_TIME))
+        with usd_core_errors([]):
+            package = Sdf.ZipFileWriter.CreateNew(str(path))
+            added = [package.AddFile(str(inner), inner.name)]
+            added += [package.AddFile(str(Path(folder) / relative), relative) for relative in sorted(textures or {})]
+            saved = package.Save()
+    if not saved or not all(added):
+        raise OSError("usd-core could not make the package")
+
+
+def _export_layer(layer, path: Path) -> None:
+    with usd_core_errors([]):
+        written = layer.Export(str(path))
+    if not written:
+        raise OSError("usd-core could not write the file")
