@@ -11,7 +11,7 @@ from .common import load_asset, save_asset
 @click.argument("source", type=click.Path(dir_okay=False))
 @click.argument("output", type=click.Path(dir_okay=False))
 def command(source: str, output: str) -> None:
-    """Read SOURCE and write it as OUTPUT; the suffix picks the format (.glb .gltf .usda .usdc .usd)."""
+    """Read SOURCE and write it as OUTPUT; the suffix picks the format (.glb .gltf .usda .usdc .usd .usdz)."""
     asset = load_asset(source)
     written = save_asset(asset, output, inputs=(source,))
     click.echo(

@@ -20,7 +20,7 @@ from .common import save_asset
     "--output",
     required=True,
     type=click.Path(dir_okay=False),
-    help="Output asset: .glb, .gltf, .usda, .usdc or .usd.",
+    help="Output asset: .glb, .gltf, .usda, .usdc, .usd or .usdz.",
 )
 @click.option(
     "--animation/--no-animation",
