@@ -66,3 +66,100 @@ def test_bake_many_needs_a_folder_and_never_overwrites_an_input(run_cli, tmp_pat
     code, _, err = run_cli("bake", copy, "--out-dir", tmp_path, "--jobs", "1")
     assert code == 2 and "would be overwritten" in err
     assert copy.read_bytes() == SMALL[1].read_bytes()
+
+
+def studio(tmp_path, names=("fox", "robot")) -> list:
+    """``characters/NAME/model.glb`` for each name (copies of small rigs), as a studio keeps its assets."""
+    paths = []
+    for name, source in zip(names, [SMALL[1], SMALL[2], SMALL[1]]):
+        path = tmp_path / "characters" / name / "model.glb"
+        path.parent.mkdir(parents=True)
+        path.write_bytes(source.read_bytes())
+        paths.append(path)
+    return paths
+
+
+def test_same_named_inputs_keep_their_folders_and_nothing_is_overwritten(run_cli, tmp_path):
+    fox, robot = studio(tmp_path)
+    out = tmp_path / "out"
+    code, stdout, err = run_cli("bake", fox, robot, "--out-dir", out, "--jobs", "2", "--format", "json")
+    assert code == 0, err
+    written = sorted(r["output"][0] for r in map(json.loads, stdout.splitlines()))
+    assert written == [str(out / "fox" / "model.glb"), str(out / "robot" / "model.glb")]
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()) == [
+        "fox/model.glb",
+        "robot/model.glb",
+    ]
+    for source in (fox, robot):  # each output is its own input's bake, as a bake of that file alone writes it
+        alone = tmp_path / f"{source.parent.name}-alone.glb"
+        assert run_cli("bake", source, "-o", alone)[0] == 0
+        assert (out / source.parent.name / "model.glb").read_bytes() == alone.read_bytes()
+    assert (out / "fox" / "model.glb").read_bytes() != (out / "robot" / "model.glb").read_bytes()
+
+
+def test_two_inputs_mapping_to_one_output_are_refused_before_any_work(run_cli, tmp_path):
+    (fox,) = studio(tmp_path, ("fox",))
+    out = tmp_path / "out"
+    code, stdout, err = run_cli(
+        "bake", fox, tmp_path / "characters" / ".." / "characters" / "fox" / "model.glb", "--out-dir", out
+    )
+    assert code == 2 and stdout == ""
+    assert err.count("\n") == 1 and "would both be written to" in err and err.count("model.glb") == 3
+    assert not out.exists()  # refused before any output, the folder too
+
+
+def test_a_folder_stands_for_every_asset_under_it(run_cli, tmp_path):
+    fox, robot = studio(tmp_path)
+    (fox.parent / "notes.txt").write_text("not an asset")
+    (robot.parent / "model.usda").write_bytes(
+        (SHARED_ASSETS / "usd" / "usd__usdSkel__doxygen__skinnedArm.usda").read_bytes()
+    )
+    out = tmp_path / "characters" / "baked"  # inside the folder given: its outputs are never taken as inputs
+    code, stdout, err = run_cli("bake", tmp_path / "characters", "--out-dir", out, "--format", "json")
+    assert code == 0, err
+    results = [json.loads(line) for line in stdout.splitlines()]
+    assert sorted(r["source"] for r in results) == sorted(
+        str(tmp_path / "characters" / p) for p in ("fox/model.glb", "robot/model.glb", "robot/model.usda")
+    )
+    assert (out / "robot" / "model.usda").exists() and (out / "fox" / "model.glb").exists()
+    code, stdout, err = run_cli("bake", tmp_path / "characters", "--out-dir", out, "--glob", "*.usda")
+    assert code == 0, err
+    assert len(stdout.splitlines()) == 1 and stdout.startswith(str(tmp_path / "characters" / "robot" / "model.usda"))
+
+
+def test_validate_takes_a_folder_one_line_each_as_given(run_cli, tmp_path):
+    studio(tmp_path)
+    code, stdout, _ = run_cli("validate", tmp_path / "characters", "--axis", "+z", "--jobs", "1")
+    assert sorted(line.split(": ")[0] for line in stdout.splitlines()) == [
+        str(tmp_path / "characters" / "fox" / "model.glb"),
+        str(tmp_path / "characters" / "robot" / "model.glb"),
+    ]
+    code, _, err = run_cli("validate", tmp_path / "characters", "--glob", "*.usdz")
+    assert code == 2 and "no glTF or USD file matching --glob '*.usdz' in the folder" in err
+
+
+def test_a_killed_worker_loses_no_file(tmp_path):
+    """A worker killed mid-file: its files are tried again on a new pool, and every file has its result."""
+    from dqtool.batch import FileJob, LocalPool, run_files
+
+    marker = tmp_path / "killed"
+    paths = [str(p) for p in SMALL * 3]
+    job = FileJob(die_once, {"marker": str(marker)})
+    results = list(run_files(job, paths, LocalPool(2)))
+    assert marker.exists()  # a worker did die
+    assert sorted(r.path for r in results) == sorted(paths)
+    assert all(r.exit_code == 0 for r in results), [r.line for r in results]
+
+
+def die_once(path: str, marker: str):
+    """The task of the test above: the first worker process to run it kills itself (SIGKILL, no clean-up)."""
+    import multiprocessing
+    import os
+    import signal
+
+    from dqtool.batch import FileResult
+
+    if multiprocessing.parent_process() is not None and not os.path.exists(marker):
+        open(marker, "w").close()
+        os.kill(os.getpid(), signal.SIGKILL)
+    return FileResult(path, 0, f"{path}: ok")
