@@ -218,7 +218,7 @@ def connect(address: str):
     except ImportError:
         raise UsageError("--scheduler needs Dask: pip install 'dqtool[distributed]'") from None
     try:
-        return Client(address, timeout=10, set_as_default=False)
+        return Client(address, timeout=10)
     except (OSError, TimeoutError, ValueError) as error:
         raise UsageError(f"no Dask scheduler at {address}: {error}") from None
 

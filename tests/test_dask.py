@@ -1,0 +1,139 @@
+"""``--scheduler``: files sent to a real Dask distributed cluster (a scheduler and two workers on 127.0.0.1, started
+here and stopped after): outputs byte-identical to a local run, a worker killed mid-run loses no file, a file that
+kills every worker it runs on is reported on its own line and the others go on."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("distributed", reason="Dask distributed is not installed (pip install 'dqtool[distributed]')")
+
+HERE = Path(__file__).parent
+DASK = Path(sys.executable).with_name("dask")
+DQTOOL = Path(sys.executable).with_name("dqtool")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def cluster(workers: int = 2, allowed_failures: int = 3):
+    """``(scheduler address, worker processes)``: a scheduler and ``workers`` workers (one thread each, under a
+    nanny that restarts a worker process that died), each in its own process group; all stopped at the end."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]),
+        DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=str(allowed_failures),
+    )
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+    started = [
+        subprocess.Popen(
+            [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], **quiet
+        )
+    ]
+    try:
+        for _ in range(workers):
+            command = [str(DASK), "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard"]
+            started.append(subprocess.Popen(command, **quiet))
+        from distributed import Client
+
+        with Client(address, timeout=60) as client:
+            client.wait_for_workers(workers, timeout=120)
+        yield address, started[1:]
+    finally:
+        for process in reversed(started):
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGTERM)
+        for process in reversed(started):
+            try:
+                process.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
+                process.wait()
+
+
+def twenty_files(folder: Path) -> list[Path]:
+    """20 small mixed rigs, ``assetNN/model.glb`` (one in four ``model.usdc``), of different sizes."""
+    from dqtool.io import files
+    from fixtures.rigs import bent_cylinder
+
+    paths = []
+    for i in range(20):
+        path = folder / f"asset{i:02d}" / ("model.usdc" if i % 4 == 3 else "model.glb")
+        path.parent.mkdir(parents=True)
+        files.save(bent_cylinder(bend_deg=30.0 + 4 * i, rings=12 + 2 * i, segments=16, frames=31), path)
+        paths.append(path)
+    return paths
+
+
+def bake(paths, out: Path, *flags) -> list[dict]:
+    """``dqtool bake PATHS --out-dir OUT FLAGS --format json`` as a user runs it: the JSON results."""
+    done = subprocess.run(
+        [str(DQTOOL), "bake", *map(str, paths), "--out-dir", str(out), "--format", "json", *flags],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    return [json.loads(line) for line in done.stdout.splitlines()]
+
+
+def outputs(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_a_cluster_bakes_byte_identical_to_a_local_run_and_survives_a_killed_worker(tmp_path):
+    paths = twenty_files(tmp_path / "assets")
+    bake(paths, tmp_path / "local", "--jobs", "1")
+    local = outputs(tmp_path / "local")
+    assert len(local) == 20
+    with cluster() as (address, workers):
+        results = bake(paths, tmp_path / "cluster", "--scheduler", address)
+        assert sorted(r["source"] for r in results) == sorted(map(str, paths))
+        assert outputs(tmp_path / "cluster") == local
+
+        # the same 20 again, one worker killed (SIGKILL to its whole process group) once the first file is back
+        out = tmp_path / "killed"
+        command = [str(DQTOOL), "bake", *map(str, paths), "--out-dir", str(out), "--format", "json"]
+        run = subprocess.Popen([*command, "--scheduler", address], stdout=subprocess.PIPE, text=True)
+        first = run.stdout.readline()
+        os.killpg(workers[0].pid, signal.SIGKILL)
+        rest = run.stdout.read()
+        assert run.wait(timeout=600) == 0
+    results = [json.loads(line) for line in [first, *rest.splitlines()]]
+    assert sorted(r["source"] for r in results) == sorted(map(str, paths))
+    assert all(r["exit_code"] == 0 for r in results)
+    assert outputs(out) == local
+
+
+def test_a_file_that_kills_its_workers_is_reported_and_the_others_go_on(tmp_path):
+    from dask_tasks import kill_on_poison
+
+    from dqtool.batch import DaskCluster, FileJob, run_files
+
+    paths = [str(tmp_path / f"file{i}.glb") for i in range(6)] + [str(tmp_path / "poison.glb")]
+    with cluster(allowed_failures=1) as (address, _):
+        started = time.perf_counter()
+        results = list(run_files(FileJob(kill_on_poison, {}), paths, DaskCluster(address)))
+    assert time.perf_counter() - started < 300
+    by_path = {r.path: r for r in results}
+    assert sorted(by_path) == sorted(paths)
+    poisoned = by_path.pop(str(tmp_path / "poison.glb"))
+    assert poisoned.exit_code == 2 and poisoned.line.startswith(f"{tmp_path / 'poison.glb'}: not done: ")
+    assert "died" in poisoned.line and "\n" not in poisoned.line
+    assert all(r.exit_code == 0 for r in by_path.values())
