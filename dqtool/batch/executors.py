@@ -48,25 +48,27 @@ def cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def make_executor(jobs: int | None = None, scheduler: str | None = None):
+def make_executor(jobs: int | None = None, scheduler: str | None = None, warm_up: Callable[[], None] | None = None):
     """A :class:`DaskCluster` when ``scheduler`` names one, else a :class:`LocalPool` of ``jobs`` processes."""
     if scheduler:
         return DaskCluster(scheduler)
-    return LocalPool(jobs)
+    return LocalPool(jobs, warm_up)
 
 
 class LocalPool:
     """Up to ``jobs`` items at once on this machine: this process and ``jobs - 1`` worker processes.
 
-    The last item (the smallest, as :func:`dqtool.batch.files.run_files` orders them) runs here first, and the
-    workers are forked once for the whole batch after it (on Linux), so every worker starts with what it imported
-    and loaded (numpy, the compiled kernels, usd-core) instead of paying for that again.  This process then takes
+    ``warm_up()`` (imports the items will need) and the last item (the smallest, as
+    :func:`dqtool.batch.files.run_files` orders them) run here first, and the workers are forked once for the whole
+    batch after them (on Linux), so every worker starts with what they imported and loaded (numpy, the compiled
+    kernels, usd-core: 1 s or more) instead of paying for that again.  This process then takes
     items too, so no core waits on a parent that only collects results.  Each process's skinning kernels get
     ``cores() // jobs`` threads, so the pool does not ask for more threads than there are cores.
     """
 
-    def __init__(self, jobs: int | None = None):
+    def __init__(self, jobs: int | None = None, warm_up: Callable[[], None] | None = None):
         self.jobs = jobs or cores()
+        self.warm_up = warm_up
 
     def map_as_completed(self, function, items):
         jobs = min(self.jobs, len(items))
@@ -74,7 +76,9 @@ class LocalPool:
             for index, item in enumerate(items):
                 yield index, function(item)
             return
-        yield len(items) - 1, function(items[-1])  # the warm-up, before the fork
+        if self.warm_up is not None:
+            self.warm_up()
+        yield len(items) - 1, function(items[-1])  # before the fork, so the workers start warm
         saved = os.environ.get("DQTOOL_THREADS")
         os.environ["DQTOOL_THREADS"] = str(max(1, cores() // jobs))
         try:
