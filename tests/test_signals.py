@@ -45,7 +45,7 @@ def interrupted(args: list, out: Path, signum: int) -> tuple[int, str]:
     )
     try:
         deadline = time.monotonic() + WAIT
-        while not any(out.glob(".*/*")):
+        while not any(out.glob("**/.*/*")):  # a staging folder, in out or (many files) in a folder of it
             assert process.poll() is None, f"finished before a temporary file was seen: {process.communicate()}"
             assert time.monotonic() < deadline, "no temporary file appeared"
             time.sleep(0.005)

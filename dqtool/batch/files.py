@@ -5,12 +5,14 @@
   have in common, so ``fox/model.glb`` and ``robot/model.glb`` give ``out/fox/model.glb`` and
   ``out/robot/model.glb``; two inputs mapping to one output, or an output that is an input, are refused before
   any work.
+- :func:`output_folder`: the folders an output needs, made when its file starts, gone again if it fails.
 - :func:`run_files`: ``task(path, **kwargs)`` for every file on an executor (:mod:`dqtool.batch.executors`),
   the largest files first, yielding each file's :class:`FileResult` as it finishes.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import traceback
 from collections.abc import Callable, Iterator, Sequence
@@ -116,6 +118,26 @@ def plan_outputs(files: Sequence[str], roots: Sequence[str], out_dir: str, suffi
             raise UsageError(f"--out-dir {out_dir} holds the input itself: it would be overwritten", inputs[key])
         taken[key] = spelled
     return outputs
+
+
+@contextlib.contextmanager
+def output_folder(output: str) -> Iterator[None]:
+    """Make the folders ``output`` needs; those made are removed again when the block fails (or is interrupted)
+    and left them empty, so a file that gives no output leaves no trace in ``--out-dir``."""
+    made = []
+    folder = Path(output).parent
+    while not folder.exists():
+        made.append(folder)
+        folder = folder.parent
+    for folder in reversed(made):
+        folder.mkdir(exist_ok=True)
+    try:
+        yield
+    except BaseException:
+        for folder in made:
+            with contextlib.suppress(OSError):  # not empty: another file's output is in it
+                folder.rmdir()
+        raise
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ import click
 from ..bake.morph import MODES, bake
 from ..bake.sampling import MAX_FPS, BakeOptions
 from ..batch import expand_inputs, plan_outputs
+from ..batch.files import output_folder
 from ..errors import InputError, UsageError
 from ..skinning.pipeline import default_fps
 from . import batch
@@ -142,8 +143,6 @@ def command(
         return 0
     paths, roots = expand_inputs(assets, pattern, skip=[out_dir])
     outputs = plan_outputs(paths, roots, out_dir)
-    for folder in sorted({str(Path(o).parent) for o in outputs}):
-        Path(folder).mkdir(parents=True, exist_ok=True)
     results = batch.run(bake_into, paths, settings, jobs, scheduler, [{"output": o} for o in outputs])
     return batch.report(results, output_format, len(paths))
 
@@ -201,7 +200,8 @@ def bake_file(
 
 def bake_into(path: str, output: str, **settings) -> FileResult:
     """One file of a many-file ``bake`` into ``output`` (planned by :func:`dqtool.batch.plan_outputs`)."""
-    written, summary, seconds = bake_file(path, output, progress=no_progress, **settings)
+    with output_folder(output):
+        written, summary, seconds = bake_file(path, output, progress=no_progress, **settings)
     frames = sum(summary.frames.values())
     size = sum(p.stat().st_size for p in written)
     line = (
