@@ -15,6 +15,8 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -67,28 +69,32 @@ def main(argv: list[str]) -> int:
                 "--jobs",
                 str(jobs),
             ]
-        best = {key: float("inf") for key in runs}
+        best = {key: (float("inf"), 0.0) for key in runs}
         codes = {}
         for _ in range(args.repeat):
             for key, command in runs.items():
+                shutil.rmtree(scratch / "out1", ignore_errors=True)
+                shutil.rmtree(scratch / f"out{cores()}", ignore_errors=True)
+                before = _children_cpu()
                 start = time.perf_counter()
                 done = subprocess.run(command, capture_output=True, text=True)
-                best[key] = min(best[key], time.perf_counter() - start)
+                seconds, cpu = time.perf_counter() - start, _children_cpu() - before
+                best[key] = min(best[key], (seconds, cpu))
                 codes[key] = (done.returncode, len(done.stdout.splitlines()))
     lines = [
         f"{args.files} files, {cores()} cores.",
         "",
-        "| command | --jobs | seconds | files per second | speed-up | exit code, result lines |",
-        "|---|---:|---:|---:|---:|---|",
+        "| command | --jobs | seconds | files per second | speed-up | CPU seconds | exit code, result lines |",
+        "|---|---:|---:|---:|---:|---:|---|",
     ]
     for name in ("validate", "bake"):
-        serial = best[(name, 1)]
+        serial = best[(name, 1)][0]
         for jobs in (1, cores()):
-            seconds = best[(name, jobs)]
+            seconds, cpu = best[(name, jobs)]
             code, count = codes[(name, jobs)]
             lines.append(
                 f"| `dqtool {name}` x{args.files} | {jobs} | {seconds:.2f} | {args.files / seconds:.1f} "
-                f"| {serial / seconds:.2f}x | {code}, {count} |"
+                f"| {serial / seconds:.2f}x | {cpu:.2f} | {code}, {count} |"
             )
     text = "\n".join(lines)
     print(text)
@@ -97,10 +103,17 @@ def main(argv: list[str]) -> int:
             f"## Many files\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()})."
             " Each row one `dqtool` process over all the files, given one by one (validate: text lines; bake: "
             "--mode full into --out-dir); best of "
-            f"{args.repeat} rounds, the configurations taking turns.\n\n"
+            f"{args.repeat} rounds, the configurations taking turns. CPU seconds: user + system time of that "
+            "run's processes, the work done whatever the other jobs on the machine left of the cores.\n\n"
         )
         write_section(header + text, "## Many files")
     return 0
+
+
+def _children_cpu() -> float:
+    """User + system seconds of the finished child processes (and theirs) so far."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 if __name__ == "__main__":

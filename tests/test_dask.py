@@ -106,6 +106,15 @@ def test_a_cluster_bakes_byte_identical_to_a_local_run_and_survives_a_killed_wor
         results = bake(paths, tmp_path / "cluster", "--scheduler", address)
         assert sorted(r["source"] for r in results) == sorted(map(str, paths))
         assert outputs(tmp_path / "cluster") == local
+        validated = subprocess.run(
+            [str(DQTOOL), "validate", str(tmp_path / "assets"), "--scheduler", address], capture_output=True, text=True
+        )
+        here = subprocess.run([str(DQTOOL), "validate", str(tmp_path / "assets")], capture_output=True, text=True)
+        assert validated.returncode == here.returncode
+        assert (
+            sorted(validated.stdout.splitlines()) == sorted(here.stdout.splitlines())
+            and len(here.stdout.splitlines()) == 20
+        )
 
         # the same 20 again, one worker killed (SIGKILL to its whole process group) once the first file is back
         out = tmp_path / "killed"
