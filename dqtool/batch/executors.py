@@ -14,6 +14,7 @@ Anything with a per-item plain function can use them (a cohort of subjects as we
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from collections.abc import Callable, Iterator, Sequence
@@ -48,27 +49,28 @@ def cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def make_executor(jobs: int | None = None, scheduler: str | None = None, warm_up: Callable[[], None] | None = None):
+def make_executor(jobs: int | None = None, scheduler: str | None = None):
     """A :class:`DaskCluster` when ``scheduler`` names one, else a :class:`LocalPool` of ``jobs`` processes."""
     if scheduler:
         return DaskCluster(scheduler)
-    return LocalPool(jobs, warm_up)
+    return LocalPool(jobs)
 
 
 class LocalPool:
-    """Up to ``jobs`` items at once on this machine: this process and ``jobs - 1`` worker processes.
+    """Up to ``jobs`` items at once on this machine, each in one of ``jobs`` worker processes.
 
-    ``warm_up()`` (imports the items will need) and the last item (the smallest, as
-    :func:`dqtool.batch.files.run_files` orders them) run here first, and the workers are forked once for the whole
-    batch after them (on Linux), so every worker starts with what they imported and loaded (numpy, the compiled
-    kernels, usd-core: 1 s or more) instead of paying for that again.  This process then takes
-    items too, so no core waits on a parent that only collects results.  Each process's skinning kernels get
-    ``cores() // jobs`` threads, so the pool does not ask for more threads than there are cores.
+    The workers are made once for the whole batch, forked (on Linux) as soon as it starts: each one imports what
+    its items need (usd-core for a USD file, ...) once, side by side with the others, and keeps it for every item
+    after.  Forking right away measured faster than warming this process up first (importing usd-core, doing the
+    smallest file) and forking after: the imports then ran on one core while the others waited.  Each worker holds
+    at most two items (one running, one waiting), so none idles between items and none is handed a long queue the
+    others could have shared.  Each process's skinning kernels and numpy's BLAS get ``cores() // jobs`` threads,
+    so the pool does not ask for more threads than there are cores (:func:`threads_each`).  One job runs the
+    items in this process, one after the other.
     """
 
-    def __init__(self, jobs: int | None = None, warm_up: Callable[[], None] | None = None):
+    def __init__(self, jobs: int | None = None):
         self.jobs = jobs or cores()
-        self.warm_up = warm_up
 
     def map_as_completed(self, function, items):
         jobs = min(self.jobs, len(items))
@@ -76,27 +78,35 @@ class LocalPool:
             for index, item in enumerate(items):
                 yield index, function(item)
             return
-        if self.warm_up is not None:
-            self.warm_up()
-        yield len(items) - 1, function(items[-1])  # before the fork, so the workers start warm
-        saved = os.environ.get("DQTOOL_THREADS")
-        os.environ["DQTOOL_THREADS"] = str(max(1, cores() // jobs))
-        try:
-            yield from _Shared(function, items[:-1], jobs - 1).run()
-        finally:
-            if saved is None:
-                os.environ.pop("DQTOOL_THREADS", None)
-            else:
-                os.environ["DQTOOL_THREADS"] = saved
+        with threads_each(max(1, cores() // jobs)):
+            yield from _Pool(function, items, jobs).run()
 
 
-class _Shared:
-    """One batch on a pool of worker processes and this one: items are taken in order by whichever is free.
+@contextlib.contextmanager
+def threads_each(threads: int) -> Iterator[None]:
+    """Within the block this process and the workers forked from it use ``threads`` threads for the skinning
+    kernels (``DQTOOL_THREADS``) and for numpy's BLAS (OpenBLAS keeps the count across a fork).
 
-    Each worker holds at most two items (one running, one waiting), so a worker never idles while this process
-    works on a file and no worker is handed a long queue the others could have shared.  When a worker dies, the
-    pool is broken for every item it held: those are tried again on a new pool, :data:`RETRIES` times.
+    Several processes each running a BLAS thread per core spin against each other: on 2 cores, 20 small bakes on
+    2 processes took 40% more CPU time than with one BLAS thread each.
     """
+    from threadpoolctl import threadpool_limits
+
+    saved = os.environ.get("DQTOOL_THREADS")
+    os.environ["DQTOOL_THREADS"] = str(threads)
+    try:
+        with threadpool_limits(limits=threads, user_api="blas"):
+            yield
+    finally:
+        if saved is None:
+            os.environ.pop("DQTOOL_THREADS", None)
+        else:
+            os.environ["DQTOOL_THREADS"] = saved
+
+
+class _Pool:
+    """One batch on a pool of worker processes.  When a worker dies, the pool is broken for every item it held:
+    those are tried again on a new pool, :data:`RETRIES` times."""
 
     def __init__(self, function, items, workers: int):
         self.function, self.items, self.workers = function, items, workers
@@ -107,8 +117,8 @@ class _Shared:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        # fork where there is one: a worker starts with what this process imported (numpy, the kernels: 0.5 s or
-        # more each); the kernels make a fresh thread pool in a forked child (dqtool.skinning.kernels.run)
+        # fork where there is one: a worker starts with what this process has imported (numpy, dqtool); the
+        # kernels make a fresh thread pool in a forked child (dqtool.skinning.kernels.run)
         method = "fork" if sys.platform.startswith("linux") else "spawn"
         context = multiprocessing.get_context(method)
         while self.pending:
@@ -131,12 +141,7 @@ class _Shared:
             while not broken and self.pending and len(running) < 2 * self.workers:
                 index = self.pending.pop(0)
                 running[pool.submit(self.function, self.items[index])] = index
-            if self.pending and not broken:
-                index = self.pending.pop(0)
-                yield index, self.function(self.items[index])  # this process takes its turn
-                done = [future for future in running if future.done()]
-            else:
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
                 index = running.pop(future)
                 try:

@@ -195,17 +195,6 @@ def run_files(
             yield outcome
 
 
-USD_SUFFIXES = (".usda", ".usdc", ".usd", ".usdz")
-
-
-def import_formats(paths: Sequence[str]) -> None:
-    """Import the format modules ``paths`` need (usd-core for USD files: 0.3 s), as a pool's warm-up."""
-    if any(os.path.splitext(p)[1].lower() in USD_SUFFIXES for p in paths):
-        from pxr import Sdf, Usd, UsdGeom, UsdShade, UsdSkel  # noqa: F401
-
-        from ..io import usd  # noqa: F401
-
-
 def _size(path: str) -> int:
     try:
         return os.stat(path).st_size

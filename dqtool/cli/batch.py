@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable, Iterator, Sequence
-from functools import partial
 from typing import Any
 
 import click
 
 from ..batch import FileJob, FileResult, cores, make_executor, run_files
-from ..batch.files import import_formats
 
 __all__ = ["FileResult", "batch_options", "cores", "report", "run"]
 
@@ -57,9 +55,7 @@ def run(
     the Dask ``scheduler``."""
     debug = bool(click.get_current_context().find_root().params.get("debug"))
     job = FileJob(task, kwargs, debug=debug)
-    outputs = [str(f.get("output", "")) for f in per_file or []]
-    executor = make_executor(jobs, scheduler, warm_up=partial(import_formats, [*paths, *outputs]))
-    return run_files(job, list(paths), executor, per_file)
+    return run_files(job, list(paths), make_executor(jobs, scheduler), per_file)
 
 
 def report(results: Iterator[FileResult], output_format: str, total: int) -> int:
