@@ -55,6 +55,11 @@ def run(
     the Dask ``scheduler``."""
     debug = bool(click.get_current_context().find_root().params.get("debug"))
     job = FileJob(task, kwargs, debug=debug)
+    if not scheduler:  # loaded once here, the local workers fork with them (0.05 s each otherwise)
+        from .. import plugins
+
+        for registry in (plugins.readers, plugins.writers, plugins.skinning_methods):
+            registry()
     return run_files(job, list(paths), make_executor(jobs, scheduler), per_file)
 
 
