@@ -29,7 +29,7 @@ from benchmarks import machine
 from benchmarks.results import write_section
 
 DQTOOL = Path(sys.executable).with_name("dqtool")
-COMMAND = "python -m benchmarks.many_files --write"
+COMMAND = "python -m benchmarks.many_files"
 
 
 def mixed(count: int) -> list[tuple[float, int]]:
@@ -100,7 +100,8 @@ def main(argv: list[str]) -> int:
     print(text)
     if args.write:
         header = (
-            f"## Many files\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()})."
+            f"## Many files\n\nCommand: `{' '.join([COMMAND, *argv])}` (from the repository root; machine: "
+            f"{machine.describe()}{_priority()})."
             " Each row one `dqtool` process over all the files, given one by one (validate: text lines; bake: "
             "--mode full into --out-dir); best of "
             f"{args.repeat} rounds, the configurations taking turns. CPU seconds: user + system time of that "
@@ -108,6 +109,21 @@ def main(argv: list[str]) -> int:
         )
         write_section(header + text, "## Many files")
     return 0
+
+
+def _priority() -> str:
+    """How this run's session was prioritised against the machine's other jobs (Linux autogroups), when not as
+    usual."""
+    try:
+        nice = int(Path("/proc/self/autogroup").read_text().split()[-1])
+    except (OSError, ValueError, IndexError):
+        return ""
+    if nice == 0:
+        return ""
+    return (
+        f"; run in a session of its own at autogroup nice {nice} (`setsid`, then `echo {nice} > /proc/self/autogroup`),"
+        " so that the other jobs on the shared machine left it more of the cores: --jobs 1 and --jobs 2 alike"
+    )
 
 
 def _children_cpu() -> float:
