@@ -2,8 +2,8 @@
 
 - :mod:`dqtool.batch.files`: which files a command's arguments name, where each one's output goes, one
   :class:`FileResult` per file.
-- :mod:`dqtool.batch.executors`: :class:`LocalPool` (worker processes forked once, this process working too) and
-  :class:`DaskCluster` (``--scheduler ADDRESS``) behind one method, ``map_as_completed``.
+- :mod:`dqtool.batch.executors`: :class:`LocalPool` (:mod:`dqtool.batch.local`: worker processes made once for
+  a batch) and :class:`DaskCluster` (``--scheduler ADDRESS``) behind one method, ``map_as_completed``.
 - :mod:`dqtool.batch.policy`: the read policy every worker applies.
 
 The CLI glue (options, printing) is :mod:`dqtool.cli.batch`.

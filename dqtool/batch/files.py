@@ -195,6 +195,16 @@ def run_files(
             yield outcome
 
 
+def reader_of(item: tuple[str, dict[str, Any]]) -> str:
+    """The name of the reader a ``(path, kwargs)`` item's file goes through (``usd`` for ``.usda`` and ``.usdz``
+    alike): the kind a local pool keeps on the same worker, so that fewer workers import usd-core."""
+    from .. import plugins
+
+    suffix = os.path.splitext(item[0])[1].lower()
+    handler = plugins.readers().get(suffix)
+    return handler.name if handler else suffix
+
+
 def _size(path: str) -> int:
     try:
         return os.stat(path).st_size

@@ -15,6 +15,7 @@ from typing import Any
 import click
 
 from ..batch import FileJob, FileResult, cores, make_executor, run_files
+from ..batch.files import reader_of
 
 __all__ = ["FileResult", "batch_options", "cores", "report", "run"]
 
@@ -60,7 +61,7 @@ def run(
 
         for registry in (plugins.readers, plugins.writers, plugins.skinning_methods):
             registry()
-    return run_files(job, list(paths), make_executor(jobs, scheduler), per_file)
+    return run_files(job, list(paths), make_executor(jobs, scheduler, kind=reader_of), per_file)
 
 
 def report(results: Iterator[FileResult], output_format: str, total: int) -> int:
