@@ -163,3 +163,17 @@ def die_once(path: str, marker: str):
         open(marker, "w").close()
         os.kill(os.getpid(), signal.SIGKILL)
     return FileResult(path, 0, f"{path}: ok")
+
+
+def test_a_file_that_kills_every_worker_is_reported_and_the_others_go_on(tmp_path):
+    from dask_tasks import kill_on_poison
+
+    from dqtool.batch import FileJob, LocalPool, run_files
+
+    paths = [str(tmp_path / f"file{i}.glb") for i in range(5)] + [str(tmp_path / "poison.glb")]
+    results = {r.path: r for r in run_files(FileJob(kill_on_poison, {}), paths, LocalPool(2))}
+    assert sorted(results) == sorted(paths)
+    poisoned = results.pop(str(tmp_path / "poison.glb"))
+    assert poisoned.exit_code == 2
+    assert poisoned.line == f"{tmp_path / 'poison.glb'}: not done: the worker running it stopped (killed by SIGKILL)"
+    assert all(r.exit_code == 0 for r in results.values())
