@@ -177,3 +177,8 @@ def test_a_file_that_kills_every_worker_is_reported_and_the_others_go_on(tmp_pat
     assert poisoned.exit_code == 2
     assert poisoned.line == f"{tmp_path / 'poison.glb'}: not done: the worker running it stopped (killed by SIGKILL)"
     assert all(r.exit_code == 0 for r in results.values())
+
+
+def test_jobs_and_a_scheduler_are_not_given_together(run_cli):
+    code, _, err = run_cli("validate", SMALL[0], SMALL[1], "--jobs", "2", "--scheduler", "tcp://127.0.0.1:1")
+    assert code == 2 and "--jobs counts processes on this machine" in err and err.count("\n") == 1

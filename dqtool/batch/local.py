@@ -106,7 +106,8 @@ class _Batch:
         from multiprocessing.connection import wait
 
         try:
-            self.workers = [self._start() for _ in range(self.count)]
+            for _ in range(self.count):
+                self.workers.append(self._start())  # one at a time: each closes the pipes of those before it
             while True:
                 for worker in self.workers:
                     if worker.running is None and self.pending:

@@ -16,6 +16,7 @@ import click
 
 from ..batch import FileJob, FileResult, cores, make_executor, run_files
 from ..batch.files import reader_of
+from ..errors import UsageError
 
 __all__ = ["FileResult", "batch_options", "cores", "report", "run"]
 
@@ -54,6 +55,10 @@ def run(
 ) -> Iterator[FileResult]:
     """Each file's ``task(path, **kwargs, **per_file[i])`` result as it finishes, on ``jobs`` local processes or
     the Dask ``scheduler``."""
+    if jobs is not None and scheduler:
+        raise UsageError(
+            "--jobs counts processes on this machine; with --scheduler the cluster's workers run the files"
+        )
     debug = bool(click.get_current_context().find_root().params.get("debug"))
     job = FileJob(task, kwargs, debug=debug)
     if not scheduler:  # loaded once here, the local workers fork with them (0.05 s each otherwise)
