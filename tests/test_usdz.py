@@ -149,3 +149,39 @@ def test_a_texture_outside_the_source_folder_is_not_packed(tmp_path, run_cli):
     code, _, err = run_cli("--allow-external-paths", "convert", folder / "arm.usda", out)
     assert code == 0, err
     assert zipfile.ZipFile(out).namelist() == ["arm.usdc", "textures/secret.png"]
+
+
+def test_every_gltf_texture_slot_becomes_a_valid_preview_surface_input(tmp_path):
+    from dqtool.io.files import save
+
+    asset = load(CESIUM)
+    material = asset.passthrough["gltf"]["materials"][0]
+    material["pbrMetallicRoughness"].update(metallicRoughnessTexture={"index": 0}, roughnessFactor=0.5)
+    material.update(
+        normalTexture={"index": 0, "scale": 0.5},
+        occlusionTexture={"index": 0, "strength": 0.7},
+        emissiveTexture={"index": 0},
+        alphaMode="BLEND",
+    )
+    package = tmp_path / "slots.usdz"
+    save(asset, package)
+    assert validation_errors(package) == []  # the normal map's scale and bias as the UsdShade validator wants them
+    assert any("normalTexture scale 0.5 not kept" in w for w in asset.passthrough["warnings"])
+    stage = Usd.Stage.Open(str(package))
+    (material_prim,) = [p for p in stage.Traverse() if p.IsA(UsdShade.Material)]
+    surface = UsdShade.Material(material_prim).ComputeSurfaceSource()[0]
+    sources = {
+        i.GetBaseName(): [(s.source.GetPrim().GetName(), s.sourceName) for s in i.GetConnectedSources()[0]]
+        for i in surface.GetInputs()
+    }
+    assert sources["diffuseColor"] == [("BaseColorTexture", "rgb")]
+    assert sources["opacity"] == [("BaseColorTexture", "a")]
+    assert sources["metallic"] == [("MetallicRoughnessTexture", "b")]
+    assert sources["roughness"] == [("MetallicRoughnessTexture", "g")]
+    assert sources["normal"] == [("NormalTexture", "rgb")]
+    assert sources["occlusion"] == [("OcclusionTexture", "r")]
+    assert sources["emissiveColor"] == [("EmissiveTexture", "rgb")]
+    shader = UsdShade.Shader(stage.GetPrimAtPath(f"{material_prim.GetPath()}/MetallicRoughnessTexture"))
+    assert tuple(shader.GetInput("scale").Get()) == (1.0, 0.5, 0.0, 1.0)  # glTF's factors multiply the texture
+    occlusion = UsdShade.Shader(stage.GetPrimAtPath(f"{material_prim.GetPath()}/OcclusionTexture"))
+    assert np.allclose(tuple(occlusion.GetInput("bias").Get())[:3], 0.3)

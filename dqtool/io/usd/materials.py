@@ -4,8 +4,10 @@ A glTF input written as ``.usdz`` (``convert``, or a ``bake`` point cache) keeps
 written mesh uses becomes a ``Material`` under ``/Root/Materials`` with a ``UsdPreviewSurface`` and one
 ``UsdUVTexture`` per texture (base colour, metallic-roughness, normal, occlusion, emissive), reading the primvar
 the texture's ``texCoord`` names (``st``, ``st1``..), and the image goes into the package under ``textures/``.
-What maps: the factors (base colour and alpha, metallic, roughness, emissive), alphaMode (MASK: the cutoff as
-opacityThreshold), doubleSided, the samplers' wrap modes; ``KHR_texture_transform`` and other extensions do not.
+What maps: the factors (base colour and alpha, metallic, roughness, emissive, occlusion strength: the textures'
+scale and bias), alphaMode (MASK: the cutoff as opacityThreshold), doubleSided, the samplers' wrap modes; a normal
+texture's scale (UsdPreviewSurface reads normal maps at one scale; said in a warning), ``KHR_texture_transform``
+and other extensions do not.
 PNG and JPEG images are kept (what a package may hold); another image type, or an image whose file is missing, is
 left out with a warning.
 
@@ -113,13 +115,38 @@ class MaterialWriter:
         if alpha_mode == "MASK":
             self._input(surface, "opacityThreshold", Sdf.ValueTypeNames.Float, float(spec.get("alphaCutoff", 0.5)))
         material_path = str(material.GetPath())
-        slots = [
-            ("baseColorTexture", pbr, "sRGB", (*base[:3], base[3]), {"rgb": "diffuseColor"}),
-            ("metallicRoughnessTexture", pbr, "raw", None, {"b": "metallic", "g": "roughness"}),
-            ("normalTexture", spec, "raw", None, {"rgb": "normal"}),
-            ("occlusionTexture", spec, "raw", None, {"r": "occlusion"}),
-            ("emissiveTexture", spec, "sRGB", (*spec.get("emissiveFactor", (1, 1, 1)), 1), {"rgb": "emissiveColor"}),
+        metallic, roughness = float(pbr.get("metallicFactor", 1.0)), float(pbr.get("roughnessFactor", 1.0))
+        occlusion = float(spec.get("occlusionTexture", {}).get("strength", 1.0))
+        slots = [  # (slot, the object holding it, colour space, (scale, bias) of the texture, its outputs)
+            ("baseColorTexture", pbr, "sRGB", ((*base[:3], base[3]), None), {"rgb": "diffuseColor"}),
+            (
+                "metallicRoughnessTexture",
+                pbr,
+                "raw",
+                ((1, roughness, metallic, 1), None),
+                {"b": "metallic", "g": "roughness"},
+            ),
+            ("normalTexture", spec, "raw", ((2, 2, 2, 1), (-1, -1, -1, 0)), {"rgb": "normal"}),
+            (
+                "occlusionTexture",
+                spec,
+                "raw",
+                ((occlusion,) * 3 + (1,), (1 - occlusion,) * 3 + (0,)),
+                {"r": "occlusion"},
+            ),
+            (
+                "emissiveTexture",
+                spec,
+                "sRGB",
+                ((*spec.get("emissiveFactor", (1, 1, 1)), 1), None),
+                {"rgb": "emissiveColor"},
+            ),
         ]
+        if float(spec.get("normalTexture", {}).get("scale", 1.0)) != 1.0:
+            self.warnings.append(
+                f"material {index} {spec.get('name')!r}: normalTexture scale {spec['normalTexture']['scale']:g} not "
+                "kept (UsdPreviewSurface reads a normal map at scale 1)"
+            )
         for slot, owner, color_space, scale, outputs in slots:
             if alpha_mode != "OPAQUE" and slot == "baseColorTexture":
                 outputs = {**outputs, "a": "opacity"}
@@ -146,12 +173,10 @@ class MaterialWriter:
         sampler = self._sampler(info.get("index"))
         for axis, key in (("wrapS", "wrapS"), ("wrapT", "wrapT")):
             texture.CreateInput(axis, Sdf.ValueTypeNames.Token).Set(_WRAP.get(sampler.get(key, 10497), "repeat"))
-        if slot == "normalTexture":
-            factor = float(info.get("scale", 1.0))
-            texture.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(2 * factor, 2 * factor, 2, 1))
-            texture.CreateInput("bias", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(-factor, -factor, -1, 0))
-        elif scale is not None:
-            texture.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*map(float, scale)))
+        factor, bias = scale  # the glTF factors: the texture's value times scale, plus bias
+        texture.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*map(float, factor)))
+        if bias is not None:
+            texture.CreateInput("bias", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*map(float, bias)))
         reader = self._st_reader(material_path, int(info.get("texCoord", 0)))
         texture.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(reader.ConnectableAPI(), "result")
         for output, target in outputs.items():
