@@ -1,9 +1,10 @@
 """Many files in one command: ``dqtool validate`` and ``dqtool bake --out-dir`` on 20 files, --jobs 1 against the
 default (one process per core), each run a new ``dqtool`` process as a user would type it.
 
-The 20 files are bent cylinders (``fixtures.rigs.bent_cylinder``, 160 x 64 = 10,306 vertices, bends from 30 to
-120 degrees, 31 frames), written as .glb.  Each configuration runs ``--repeat`` times, taking turns, and keeps its
-shortest time.
+The 20 files are mixed: bent cylinders (``fixtures.rigs.bent_cylinder``, bends from 30 to 120 degrees, 31 frames)
+of 40 to 200 rings of 64 segments (2,600 to 12,900 vertices), one in four written as .usdc (baked to a USD point
+cache), the others as .glb, each in a folder of its own under the same name (``assetNN/model.glb``), as a studio
+keeps them.  Each configuration runs ``--repeat`` times, taking turns, and keeps its shortest time.
 
 Run from the repository root::
 
@@ -14,6 +15,8 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -26,11 +29,18 @@ from benchmarks import machine
 from benchmarks.results import write_section
 
 DQTOOL = Path(sys.executable).with_name("dqtool")
-COMMAND = "python -m benchmarks.many_files --write"
+COMMAND = "python -m benchmarks.many_files"
+
+
+def mixed(count: int) -> list[tuple[float, int]]:
+    """``(bend in degrees, rings)`` of each file: sizes shuffled, so the order given is not the order of size."""
+    rings = np.linspace(40, 200, count).round().astype(int)
+    order = np.random.default_rng(0).permutation(count)
+    return [(float(bend), int(rings[j])) for bend, j in zip(np.linspace(30, 120, count), order)]
 
 
 def main(argv: list[str]) -> int:
-    from dqtool.cli.batch import cores
+    from dqtool.batch import cores
     from dqtool.io import files
     from fixtures.rigs import bent_cylinder
 
@@ -42,9 +52,10 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
         paths = []
-        for i, bend in enumerate(np.linspace(30, 120, args.files)):
-            path = scratch / f"cylinder{i:02d}.glb"
-            files.save(bent_cylinder(bend_deg=float(bend), rings=160, segments=64, frames=31), path)
+        for i, (bend, rings) in enumerate(mixed(args.files)):
+            path = scratch / "assets" / f"asset{i:02d}" / ("model.usdc" if i % 4 == 3 else "model.glb")
+            path.parent.mkdir(parents=True)
+            files.save(bent_cylinder(bend_deg=bend, rings=rings, segments=64, frames=31), path)
             paths.append(str(path))
         runs = {}
         for jobs in (1, cores()):
@@ -58,40 +69,67 @@ def main(argv: list[str]) -> int:
                 "--jobs",
                 str(jobs),
             ]
-        best = {key: float("inf") for key in runs}
+        best = {key: (float("inf"), 0.0) for key in runs}
         codes = {}
         for _ in range(args.repeat):
             for key, command in runs.items():
+                shutil.rmtree(scratch / "out1", ignore_errors=True)
+                shutil.rmtree(scratch / f"out{cores()}", ignore_errors=True)
+                before = _children_cpu()
                 start = time.perf_counter()
                 done = subprocess.run(command, capture_output=True, text=True)
-                best[key] = min(best[key], time.perf_counter() - start)
+                seconds, cpu = time.perf_counter() - start, _children_cpu() - before
+                best[key] = min(best[key], (seconds, cpu))
                 codes[key] = (done.returncode, len(done.stdout.splitlines()))
     lines = [
         f"{args.files} files, {cores()} cores.",
         "",
-        "| command | --jobs | seconds | files per second | speed-up | exit code, result lines |",
-        "|---|---:|---:|---:|---:|---|",
+        "| command | --jobs | seconds | files per second | speed-up | CPU seconds | exit code, result lines |",
+        "|---|---:|---:|---:|---:|---:|---|",
     ]
     for name in ("validate", "bake"):
-        serial = best[(name, 1)]
+        serial = best[(name, 1)][0]
         for jobs in (1, cores()):
-            seconds = best[(name, jobs)]
+            seconds, cpu = best[(name, jobs)]
             code, count = codes[(name, jobs)]
             lines.append(
                 f"| `dqtool {name}` x{args.files} | {jobs} | {seconds:.2f} | {args.files / seconds:.1f} "
-                f"| {serial / seconds:.2f}x | {code}, {count} |"
+                f"| {serial / seconds:.2f}x | {cpu:.2f} | {code}, {count} |"
             )
     text = "\n".join(lines)
     print(text)
     if args.write:
         header = (
-            f"## Many files\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()})."
-            " Each row one `dqtool` process over all the files (validate: text lines; bake: --mode full "
-            "into --out-dir); best of "
-            f"{args.repeat} rounds, the configurations taking turns.\n\n"
+            f"## Many files\n\nCommand: `{' '.join([COMMAND, *argv])}` (from the repository root; machine: "
+            f"{machine.describe()}{_priority()})."
+            " Each row one `dqtool` process over all the files, given one by one (validate: text lines; bake: "
+            "--mode full into --out-dir); best of "
+            f"{args.repeat} rounds, the configurations taking turns. CPU seconds: user + system time of that "
+            "run's processes, the work done whatever the other jobs on the machine left of the cores.\n\n"
         )
         write_section(header + text, "## Many files")
     return 0
+
+
+def _priority() -> str:
+    """How this run's session was prioritised against the machine's other jobs (Linux autogroups), when not as
+    usual."""
+    try:
+        nice = int(Path("/proc/self/autogroup").read_text().split()[-1])
+    except (OSError, ValueError, IndexError):
+        return ""
+    if nice == 0:
+        return ""
+    return (
+        f"; run in a session of its own at autogroup nice {nice} (`setsid`, then `echo {nice} > /proc/self/autogroup`),"
+        " so that the other jobs on the shared machine left it more of the cores: --jobs 1 and --jobs 2 alike"
+    )
+
+
+def _children_cpu() -> float:
+    """User + system seconds of the finished child processes (and theirs) so far."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 if __name__ == "__main__":

@@ -52,6 +52,12 @@ def progress(description: str, total: int) -> Iterator[Any]:
         yield lambda n=1: bar.advance(task, n)
 
 
+@contextmanager
+def no_progress(description: str, total: int) -> Iterator[Any]:
+    """:func:`progress`'s signature, showing nothing (a file of a batch, which has one bar for all its files)."""
+    yield lambda n=1: None
+
+
 def load_asset(path, read_options=None) -> Any:
     """``dqtool.io.files.load`` with the run's read options (or ``read_options``, a batch worker's); what the
     reader repaired or noticed on the way in is said on stderr when the command has finished (or dropped, when

@@ -12,7 +12,7 @@ from .common import compress_option, load_asset, save_asset
 @click.argument("output", type=click.Path(dir_okay=False))
 @compress_option
 def command(source: str, output: str, compress: str | None) -> None:
-    """Read SOURCE and write it as OUTPUT; the suffix picks the format (.glb .gltf .usda .usdc .usd)."""
+    """Read SOURCE and write it as OUTPUT; the suffix picks the format (.glb .gltf .usda .usdc .usd .usdz)."""
     asset = load_asset(source)
     written = save_asset(asset, output, inputs=(source,), compress=compress)
     click.echo(

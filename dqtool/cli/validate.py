@@ -15,6 +15,7 @@ import json
 import click
 
 from .. import __version__, plugins
+from ..batch import expand_inputs
 from ..errors import InputError
 from ..io.files import load
 from ..io.options import STRICT, ReadOptions
@@ -24,12 +25,12 @@ from ..rig.report_formats import merge_junit, merge_sarif, render, render_failur
 from ..rig.rules import AXES, ORDERS
 from ..rig.validate import validate, validate_path
 from . import batch, session
-from .batch import FileResult, jobs_option
+from .batch import FileResult, batch_options
 from .common import format_option, load_asset, save_asset, stdout_console
 
 
 @click.command()
-@click.argument("assets", nargs=-1, required=True, type=click.Path(dir_okay=False), metavar="ASSET...")
+@click.argument("assets", nargs=-1, required=True, type=click.Path(), metavar="ASSET...")
 @click.option(
     "--axis",
     type=click.Choice(list(AXES) + ["auto"]),
@@ -100,7 +101,7 @@ from .common import format_option, load_asset, save_asset, stdout_console
     help="With --fix: keep each vertex's N largest weights, renormalised (changes poses: the change is reported).",
 )
 @format_option("text", "json", "sarif", "junit")
-@jobs_option
+@batch_options
 def command(
     assets: tuple[str, ...],
     axis: str | None,
@@ -121,12 +122,15 @@ def command(
     max_influences: int | None,
     output_format: str,
     jobs: int | None,
+    scheduler: str | None,
+    pattern: str | None,
 ) -> int:
     """Check ASSET against what dual quaternion skinning with bulge compensation needs.
 
     Settings come from [tool.dqtool.validate] in the nearest pyproject.toml (or [validate] in dqtool.toml) above
-    each ASSET; options given here win.  Several ASSETs are checked at once (--jobs processes), one result line
-    each (JSON lines with --format json).  Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET
+    each ASSET; options given here win.  Several ASSETs (a folder: every glTF/USD file under it) are checked at
+    once (--jobs processes, or the Dask --scheduler's workers), one result line each as each finishes (JSON lines
+    with --format json).  Exit code 0 when no finding is an error, 1 when one is, 2 when an ASSET
     or the configuration cannot be read (several: the worst).  What the other commands refuse in ASSET is
     reported as findings, all at once (DQ101-DQ105); an ASSET that cannot be checked at all (not JSON, not a GLB,
     not a USD layer) is exit 2.
@@ -148,12 +152,13 @@ def command(
         return _show_config(assets, settings, output_format)
     if fix or diff or output or fix_in_place:
         return _fix(assets, settings, fix, output, fix_in_place, diff, output_format)
-    if len(assets) > 1:
+    paths, _ = expand_inputs(assets, pattern)
+    if len(assets) > 1 or paths != list(assets) or scheduler:
         tasks = {**settings, "output_format": output_format, "read_options": read_options}
-        results = batch.run(validate_file, list(assets), jobs, tasks, _debug())
+        results = batch.run(validate_file, paths, tasks, jobs, scheduler)
         if output_format in ("sarif", "junit"):
             return _merged(results, output_format)
-        return batch.report(results, output_format)
+        return batch.report(results, output_format, len(paths))
     asset = assets[0]
     try:
         report = validate_asset(asset, read_options=read_options, **settings)
@@ -239,11 +244,6 @@ def _merged(results, output_format: str) -> int:
     else:
         click.echo(merge_junit(documents), nl=False)
     return worst
-
-
-def _debug() -> bool:
-    root = click.get_current_context().find_root()
-    return bool(root.params.get("debug"))
 
 
 def validate_asset(path: str, overrides: dict, config: str | None, isolated: bool, read_options: ReadOptions = STRICT):
