@@ -93,14 +93,14 @@ def fit_subject(
         picture: also draw the report's PNG (matplotlib, the ``compare`` extra).
     """
     from ..io import files
+    from ..io.options import Diagnostics
 
     template = template if template is not None else files.load(template_path)
     twin, result = fit_twin(template, profile, patient, embed)
-    warnings = twin.passthrough.setdefault("warnings", [])
-    already = len(warnings)
+    diagnostics = Diagnostics()
     with tempfile.TemporaryDirectory(prefix="dqtool-twin-") as folder:
         staged = Path(folder) / f"twin{Path(output_name).suffix}"
-        files.save(twin, staged)
+        files.save(twin, staged, diagnostics=diagnostics)
         data = staged.read_bytes()
         written = files.load(staged) if picture else None  # drawn as written, as `dqtool report` reads it
     report = build_report(
@@ -123,7 +123,7 @@ def fit_subject(
         buffer = io.BytesIO()
         draw_twin(buffer, report, template, written, profile)
         png = buffer.getvalue()
-    return SubjectFit(patient.subject, data, report, warnings[already:], png)
+    return SubjectFit(patient.subject, data, report, list(diagnostics.warnings), png)
 
 
 def summary_csv(reports: list[dict[str, Any]], failed: list[tuple[str, int | None, str]] = ()) -> str:

@@ -15,7 +15,7 @@ from typing import Any
 from dqtool.io import memory
 from dqtool.io.gltf import draco_decode, meshopt_decode
 
-DECODED_EXTENSIONS = {*meshopt_decode.EXTENSIONS, draco_decode.EXTENSION}
+DECODED_EXTENSIONS = frozenset({*meshopt_decode.EXTENSIONS, draco_decode.EXTENSION})
 is_fallback = meshopt_decode.is_fallback
 
 

@@ -19,12 +19,13 @@ from __future__ import annotations
 import base64
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 from urllib.parse import unquote
 
 MATERIALS_SCOPE = "Materials"
-_WRAP = {33071: "clamp", 33648: "mirror", 10497: "repeat"}
-_MAGIC = {b"\x89PNG\r\n\x1a\n": ".png", b"\xff\xd8\xff": ".jpg"}
+_WRAP = MappingProxyType({33071: "clamp", 33648: "mirror", 10497: "repeat"})
+_MAGIC = MappingProxyType({b"\x89PNG\r\n\x1a\n": ".png", b"\xff\xd8\xff": ".jpg"})
 
 
 @dataclass
