@@ -186,12 +186,10 @@ def test_several_files_are_validated_leniently_in_the_workers(run_cli, tmp_path)
     first = build(tmp_path / "a", duplicate_joint)
     second = build(tmp_path / "b", lambda g: g.doc["nodes"][0].update(mesh=7))
     code, out, stderr = run_cli("validate", "--format", "json", "--jobs", "2", first, second)
-    reports = [json.loads(line) for line in out.splitlines()]
+    reports = {json.loads(line)["source"]: json.loads(line) for line in out.splitlines()}  # in finishing order
     assert code == 1 and stderr == ""
-    assert [{f["code"] for f in r["findings"]} >= {want} for r, want in zip(reports, ["DQ013", "DQ102"])] == [
-        True,
-        True,
-    ]
+    codes = {source: {f["code"] for f in report["findings"]} for source, report in reports.items()}
+    assert codes[str(first)] >= {"DQ013"} and codes[str(second)] >= {"DQ102"}
 
 
 @pytest.mark.parametrize(("name", "code"), [("usd-zero-weights-to-gltf", "DQ004"), ("usd-sublayer-climbing", "DQ102")])

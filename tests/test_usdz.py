@@ -17,6 +17,7 @@ from conftest import SHARED_ASSETS
 from pxr import Ar, Gf, Usd, UsdGeom, UsdShade, UsdSkel, UsdValidation
 
 from dqtool.io.files import load
+from dqtool.io.options import Diagnostics
 
 CESIUM = SHARED_ASSETS / "gltf" / "CesiumMan" / "CesiumMan.glb"
 KENNEY = SHARED_ASSETS / "gltf" / "KenneyMiniCharacterFemaleA" / "character-female-a.glb"
@@ -164,9 +165,10 @@ def test_every_gltf_texture_slot_becomes_a_valid_preview_surface_input(tmp_path)
         alphaMode="BLEND",
     )
     package = tmp_path / "slots.usdz"
-    save(asset, package)
+    diagnostics = Diagnostics()
+    save(asset, package, diagnostics=diagnostics)
     assert validation_errors(package) == []  # the normal map's scale and bias as the UsdShade validator wants them
-    assert any("normalTexture scale 0.5 not kept" in w for w in asset.passthrough["warnings"])
+    assert any("normalTexture scale 0.5 not kept" in w for w in diagnostics.warnings)
     stage = Usd.Stage.Open(str(package))
     (material_prim,) = [p for p in stage.Traverse() if p.IsA(UsdShade.Material)]
     surface = UsdShade.Material(material_prim).ComputeSurfaceSource()[0]

@@ -34,18 +34,23 @@ def batch_options(function):
         default=None,
         help="With a folder as ASSET: only the files whose path under it matches (e.g. '*.glb', '*/model.usd').",
     )(function)
+    return parallel_options(function)
+
+
+def parallel_options(function):
+    """``--jobs`` and ``--scheduler``: where a command's many items (files, a cohort's subjects) run."""
     function = click.option(
         "--scheduler",
         metavar="ADDRESS",
         default=None,
-        help="Send each file to the workers of this Dask scheduler (tcp://HOST:PORT; needs dqtool[distributed]).",
+        help="Send each item to the workers of this Dask scheduler (tcp://HOST:PORT; needs dqtool[distributed]).",
     )(function)
     return click.option(
         "--jobs",
         "-j",
         type=click.IntRange(min=1),
         default=None,
-        help="Files processed at once on this machine [default: the number of cores].",
+        help="Items (files, subjects) processed at once on this machine [default: the number of cores].",
     )(function)
 
 

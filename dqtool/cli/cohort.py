@@ -1,4 +1,5 @@
-"""``dqtool individualize TEMPLATE COHORT --out-dir DIR``: every subject of a cohort file, in a process pool."""
+"""``dqtool individualize TEMPLATE COHORT --out-dir DIR``: every subject of a cohort file, in a process pool or on
+a Dask cluster (``--scheduler``)."""
 
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ def run_cohort(
     keep_going: bool,
     jobs: int | None,
     output_format: str,
+    scheduler: str | None = None,
     pictures: bool = False,
 ) -> int:
     """Fit every readable subject; returns the exit code (2 a row could not be read or fitted, 1 a subject missed
@@ -64,7 +66,7 @@ def run_cohort(
         "picture": pictures,
     }
     reports, failed, worst = [], [], 2 if cohort.problems else 0
-    for result in batch.run(_fit_one, list(patients), jobs, kwargs):
+    for result in batch.run(_fit_one, list(patients), kwargs, jobs, scheduler):
         patient = patients[result.path]
         if result.exit_code == 2:
             click.echo(f"dqtool: {result.line}", err=True)
@@ -76,6 +78,9 @@ def run_cohort(
         if result.exit_code == 1:
             click.echo(f"dqtool: {result.line}", err=True)
             worst = max(worst, 1)
+    order = {subject: i for i, subject in enumerate(patients)}  # results come as they finish: list them as given
+    reports.sort(key=lambda report: order[report["subject"]])
+    failed.sort(key=lambda failure: order[failure[0]])
     _write_summary(folder / "summary.csv", reports, failed, (template, cohort_path))
     if pictures and reports:
         _write_contact_sheet(folder, reports)

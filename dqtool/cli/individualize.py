@@ -49,7 +49,7 @@ from .measure import announce_detection, pick_profile
     "DIR/<subject>.png and DIR/contact-sheet.png.",
 )
 @click.option("--keep-going", is_flag=True, help="For a cohort: fit the readable rows when others cannot be read.")
-@batch.jobs_option
+@batch.parallel_options
 @click.option(
     "--report",
     "report_path",
@@ -97,6 +97,7 @@ def command(
     units: str | None = None,
     keep_going: bool = False,
     jobs: int | None = None,
+    scheduler: str | None = None,
     report_png: str | None = None,
 ) -> None:
     """Fit TEMPLATE to the sizes in MEASUREMENTS (a dqtool-measurements/1 YAML file), or every subject of a
@@ -130,12 +131,14 @@ def command(
             embed=embed_measurements,
             keep_going=keep_going,
             jobs=jobs,
+            scheduler=scheduler,
             output_format=output_format,
             pictures=_cohort_pictures(report_png),
         )
-    if output is None or out_dir is not None or units is not None or keep_going or jobs is not None:
+    if output is None or out_dir is not None or units is not None or keep_going or jobs is not None or scheduler:
         raise UsageError(
-            "one subject's measurement file: give -o OUT (--out-dir, --units, --keep-going, --jobs are for cohorts)"
+            "one subject's measurement file: give -o OUT "
+            "(--out-dir, --units, --keep-going, --jobs, --scheduler are for cohorts)"
         )
     source = load_asset(template)
     profile, detected = pick_profile(source, profile_name or peek_profile(measurements), relative_to=measurements)

@@ -25,7 +25,9 @@ FIXED_TIME = 315_532_800  # 1980-01-01, the first time a zip entry can hold
 """The modification time of every file in a package (the zip entries carry it)."""
 
 
-def export(layer, path: Path, textures: dict[str, bytes] | None = None, source: str | None = None) -> None:
+def export(
+    layer, path: Path, textures: dict[str, bytes] | None = None, source: str | None = None, allow_external: bool = False
+) -> None:
     """Save ``layer`` as ``path``: text or crate by suffix, or a ``.usdz`` holding it and ``textures``.
 
     Args:
@@ -34,6 +36,7 @@ def export(layer, path: Path, textures: dict[str, bytes] | None = None, source: 
         textures: ``{path relative to the layer: bytes}`` of the files its asset paths name (only a package
             holds them; other suffixes ignore them).
         source: the USD file the layer was flattened from, whose textures a package takes in.
+        allow_external: the source was read with ``--allow-external-paths``: its textures may lie outside its folder.
 
     Raises:
         OSError: usd-core could not write it (a full disk makes it raise one error per failed write and print more):
@@ -47,7 +50,7 @@ def export(layer, path: Path, textures: dict[str, bytes] | None = None, source: 
 
     textures = dict(textures or {})
     if source:
-        textures.update(localize(layer, Path(source), set(textures)))
+        textures.update(localize(layer, Path(source), set(textures), allow_external))
     with tempfile.TemporaryDirectory(prefix=".package.", dir=path.parent) as folder:
         inner = Path(folder) / f"{path.stem}.usdc"
         for relative, data in textures.items():
@@ -73,7 +76,7 @@ def _export_layer(layer, path: Path) -> None:
         raise OSError("usd-core could not write the file")
 
 
-def localize(layer, source: Path, taken: set[str]) -> dict[str, bytes]:
+def localize(layer, source: Path, taken: set[str], allow_external: bool = False) -> dict[str, bytes]:
     """Point every asset-valued attribute of ``layer`` that names a file by an absolute path at a copy of it under
     ``textures/`` in the package; returns those copies, ``{package path: bytes}``.
 
@@ -96,21 +99,21 @@ def localize(layer, source: Path, taken: set[str]) -> dict[str, bytes]:
         if not os.path.isabs(spelled.split("[", 1)[0]):
             return
         if spelled not in copies:
-            copies[spelled] = _copy_in(spelled, source, taken | set(files), files)
+            copies[spelled] = _copy_in(spelled, source, taken | set(files), files, allow_external)
         spec.default = Sdf.AssetPath(copies[spelled])
 
     layer.Traverse(Sdf.Path.absoluteRootPath, visit)
     return files
 
 
-def _copy_in(spelled: str, source: Path, taken: set[str], files: dict[str, bytes]) -> str:
+def _copy_in(spelled: str, source: Path, taken: set[str], files: dict[str, bytes], allow_external: bool) -> str:
     from pxr import Ar
 
     from ...errors import InputError
     from .. import paths
 
     outer = spelled.split("[", 1)[0]
-    paths.inside_folder(Path(outer), "texture", source, spelled)
+    paths.inside_folder(Path(outer), "texture", source, spelled, allow_external)
     if not Path(outer).is_file():
         raise InputError(f"texture {spelled!r}: not a regular file or not there", str(source))
     found = Ar.GetResolver().OpenAsset(Ar.ResolvedPath(spelled))

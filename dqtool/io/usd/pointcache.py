@@ -180,7 +180,8 @@ class PointCacheWriter:
         with usd_core_errors(self.diagnostics):
             settings.apply(self.stage, self.codes[0], self.codes[-1])
             textures = self._materials(Path(path))
-        export(self.layer, Path(path), textures, self.stage_info.source if self.from_source else None)
+        source = self.stage_info.source if self.from_source else None
+        export(self.layer, Path(path), textures, source, self.stage_info.source_external_paths)
         return self.warnings + [f"usd-core: {line}" for line in dict.fromkeys(self.diagnostics)]
 
     def _materials(self, path: Path) -> dict[str, bytes]:

@@ -303,9 +303,11 @@ def existing_root(stage) -> str | None:
     return None
 
 
-def export(layer, path: Path, textures: dict[str, bytes] | None = None, source: str | None = None) -> None:
+def export(
+    layer, path: Path, textures: dict[str, bytes] | None = None, source: str | None = None, allow_external: bool = False
+) -> None:
     """Save ``layer`` as ``path`` (the suffix picks text, crate or a package): :func:`dqtool.io.usd.package.export`."""
-    export_package(layer, path, textures, source)
+    export_package(layer, path, textures, source, allow_external)
 
 
 def author_topology(mesh, primitive: Primitive, flip_winding: bool) -> None:
@@ -475,7 +477,7 @@ class _RigWriter:
         keeps_range = self.from_source and "startTimeCode" not in self.asset.passthrough.get("usd", {})
         settings = StageSettings(**{**vars(self.settings), "default_prim": self.root.strip("/").split("/")[0]})
         settings.apply(stage, *((codes[0], codes[-1]) if len(codes) and not keeps_range else (None, None)))
-        export(layer, path, self._materials(path), self.settings.source)
+        export(layer, path, self._materials(path), self.settings.source, self.settings.source_external_paths)
 
     def _materials(self, path: Path) -> dict[str, bytes]:
         """Bind the glTF materials of the meshes written, for a package; returns the texture files it holds."""
