@@ -16,19 +16,22 @@ vertices driven by one bone are exactly zero (linear and dual quaternion skinnin
 
 from __future__ import annotations
 
+import contextlib
 import copy
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from ..errors import UsageError
+from ..errors import InputError, UsageError
+from ..io.gltf.targets import TargetEncoding, TargetSpool
 from ..model import Animation, Asset, Channel, Instance, Primitive, model_size
 from ..posed import with_static_meshes
 from ..skinning import accel
 from ..skinning.lbs import joint_normal_matrices
 from ..skinning.pipeline import PosedPrimitive, limb_axis_notes, skinned_primitives
-from .sampling import BakeOptions, clip_name, clip_times, posed_batches, uses_kernels
+from .sampling import BATCH_VERTEX_FRAMES, BakeOptions, clip_name, clip_times, posed_batches, uses_kernels
 
 MODES = ("full", "corrective")
 INTERPOLATIONS = {"step": "STEP", "linear": "LINEAR"}
@@ -57,22 +60,63 @@ class BakeSummary:
 
 @dataclass
 class _Track:
-    """One skinned primitive's baked frames: ``positions``/``normals`` ``(F_total, N, 3)`` float32 deltas."""
+    """One skinned primitive's baked frames: ``positions``/``normals`` ``(F_total, N, 3)`` float32 deltas held in
+    memory, or (``spool``) encoded into a temporary file batch by batch, so the clip is never held at once."""
 
     instance: Instance
     primitive_index: int
-    positions: np.ndarray
-    normals: np.ndarray | None
+    vertices: int
+    positions: np.ndarray | None = None
+    normals: np.ndarray | None = None
+    spool: TargetSpool | None = None
+    has_normals: bool = False
+    source_path: str | None = None
+
+    def store(self, frames: slice, positions: np.ndarray, normals: np.ndarray | None) -> None:
+        """Keep frames ``frames`` (of the whole bake): ``(f, N, 3)`` deltas, normals None when not computed."""
+        if self.spool is None:
+            self.positions[frames] = positions
+            if self.normals is not None and normals is not None:
+                self.normals[frames] = normals
+            return
+        batch = {"POSITION": positions.astype(np.float32, copy=False)}
+        if self.has_normals:
+            batch["NORMAL"] = np.zeros_like(batch["POSITION"]) if normals is None else normals.astype(np.float32)
+        try:
+            self.spool.append(batch)
+        except ValueError as error:  # a non-finite delta: the same refusal as a save of targets held in memory
+            raise InputError(f"{error} (computed from this input); nothing written", self.source_path) from error
+
+    def nonzero_positions(self) -> int:
+        if self.spool is not None:
+            return self.spool.nonzero_positions
+        return int(np.count_nonzero(np.any(self.positions != 0, axis=-1)))
+
+    def targets(self) -> list[dict[str, np.ndarray]] | TargetSpool:
+        """What the baked primitive's ``targets`` become: one dict per frame, or the spool standing for them."""
+        if self.spool is not None:
+            return self.spool
+        targets = []
+        for k in range(self.positions.shape[0]):
+            target = {"POSITION": self.positions[k]}
+            if self.normals is not None:
+                target["NORMAL"] = self.normals[k]
+            targets.append(target)
+        return targets
 
 
-def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
+def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None, encoding: TargetEncoding | None = None):
     """Bake ``asset`` as ``options`` say; returns ``(baked Asset, BakeSummary)``. The input is not modified.
 
     Args:
         progress: optional progress-bar factory, see :func:`dqtool.bake.sampling.posed_batches`.
+        encoding: encode the targets into temporary files as each batch is computed (the baked primitives'
+            ``targets`` are then :class:`~dqtool.io.gltf.targets.TargetSpool` s, which only
+            :func:`dqtool.io.gltf.write_gltf` writes: see :func:`spooled_bake`); None: hold them in memory.
 
     Raises:
         UsageError: unknown mode or interpolation, or no skinned mesh.
+        InputError: a delta came out NaN or infinite (spooled targets; held ones are refused when saved).
     """
     if options.mode not in MODES:
         raise UsageError(f"unknown bake mode {options.mode!r} (use {' or '.join(MODES)})")
@@ -80,8 +124,8 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
         raise UsageError(f"unknown interpolation {options.interpolation!r} (use step or linear)")
     clips = clip_times(asset, options)
     total = sum(len(t) for _, t in clips)
-    tracks = _empty_tracks(asset, total)
-    summary = BakeSummary(targets=total, vertices=sum(t.positions.shape[1] for t in tracks))
+    tracks = _empty_tracks(asset, total, encoding)
+    summary = BakeSummary(targets=total, vertices=sum(t.vertices for t in tracks))
     size = model_size(asset)
     compiled = all(uses_kernels(asset, len(times), options.mode) for _, times in clips)
     offset = 0
@@ -92,10 +136,40 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None):
             frames = slice(offset + frames.start, offset + frames.stop)
             summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size, compiled)
         offset += len(times)
-    nonzero = sum(int(np.count_nonzero(np.any(t.positions != 0, axis=-1))) for t in tracks)
+    nonzero = sum(t.nonzero_positions() for t in tracks)
     summary.zero_delta_share = 1.0 - nonzero / max(total * summary.vertices, 1)
     build = _build_full if options.mode == "full" else _build_corrective
-    return build(asset, tracks, clips, options), summary
+    return build(asset, tracks, clips, options, total, encoding), summary
+
+
+@contextlib.contextmanager
+def spooled_bake(
+    asset: Asset,
+    options: BakeOptions,
+    output: str | Path,
+    *,
+    quantize: bool = False,
+    sparse: bool = True,
+    progress: Callable | None = None,
+) -> Iterator[tuple[Asset, BakeSummary]]:
+    """:func:`bake` for a glTF ``output``, its targets encoded (as ``write_gltf`` would with ``quantize_targets``
+    and ``sparse``) into temporary files beside it as each batch is computed; yields ``(baked Asset, summary)`` to
+    write with :func:`dqtool.io.files.save` (the same options), and closes the temporary files after.  Another
+    format's ``output`` gets a plain :func:`bake`."""
+    folder = Path(output).absolute().parent
+    if not folder.is_dir():
+        raise UsageError("the output folder does not exist", str(output))
+    if Path(output).suffix.lower() not in (".glb", ".gltf"):  # another format's writer reads targets held in memory
+        yield bake(asset, options, progress)
+        return
+    baked, summary = bake(asset, options, progress, TargetEncoding(folder, quantize=quantize, sparse=sparse))
+    try:
+        yield baked, summary
+    finally:
+        for mesh in baked.meshes:
+            for primitive in mesh.primitives:
+                if isinstance(primitive.targets, TargetSpool):
+                    primitive.targets.close()
 
 
 def _key_times(times: np.ndarray) -> np.ndarray:
@@ -110,15 +184,24 @@ def _key_times(times: np.ndarray) -> np.ndarray:
     return keys
 
 
-def _empty_tracks(asset: Asset, frames: int) -> list[_Track]:
+def _empty_tracks(asset: Asset, frames: int, encoding: TargetEncoding | None) -> list[_Track]:
     tracks = []
     for instance, p, primitive in skinned_primitives(asset):
-        n = primitive.vertex_count
-        normals = None if primitive.normals is None else np.zeros((frames, n, 3), np.float32)
-        tracks.append(_Track(instance, p, np.zeros((frames, n, 3), np.float32), normals))
+        n, has_normals = primitive.vertex_count, primitive.normals is not None
+        track = _Track(instance, p, n, has_normals=has_normals, source_path=asset.source_path)
+        if encoding is not None:
+            track.spool = encoding.spool(_label(asset, instance.mesh, p))
+        else:
+            track.positions = np.zeros((frames, n, 3), np.float32)
+            track.normals = np.zeros((frames, n, 3), np.float32) if has_normals else None
+        tracks.append(track)
     if not tracks:
         raise UsageError("the asset has no skinned mesh to bake", asset.source_path)
     return tracks
+
+
+def _label(asset: Asset, mesh: int, primitive: int) -> str:
+    return f"mesh {mesh} {asset.meshes[mesh].name!r} primitive {primitive}"
 
 
 def _store_batch(
@@ -131,13 +214,11 @@ def _store_batch(
         base = np.asarray(primitive.positions, np.float64)
         if mode == "full":
             positions = item.deformed.positions - base
-            normals = None if track.normals is None else item.deformed.normals - primitive.normals
+            normals = None if not track.has_normals else item.deformed.normals - primitive.normals
         else:
             positions, normals, count = corrective_deltas(primitive, item, size, compiled)
             fallbacks += count
-        track.positions[frames] = positions
-        if track.normals is not None and normals is not None:
-            track.normals[frames] = normals
+        track.store(frames, positions, normals)
     return fallbacks
 
 
@@ -278,16 +359,6 @@ def _weights_animation(node: int, times: np.ndarray, first: int, total: int, int
     )
 
 
-def _targets(track: _Track) -> list[dict[str, np.ndarray]]:
-    targets = []
-    for k in range(track.positions.shape[0]):
-        target = {"POSITION": track.positions[k]}
-        if track.normals is not None:
-            target["NORMAL"] = track.normals[k]
-        targets.append(target)
-    return targets
-
-
 def _animations_for(clips, options, node_of_track, total) -> list[tuple[int | None, list[Channel]]]:
     """Per baked clip, the weights channels that select its frames on each baked node."""
     interpolation = INTERPOLATIONS[options.interpolation]
@@ -299,12 +370,10 @@ def _animations_for(clips, options, node_of_track, total) -> list[tuple[int | No
     return result
 
 
-def _build_full(asset: Asset, tracks: list[_Track], clips, options: BakeOptions) -> Asset:
-    total = tracks[0].positions.shape[0]
-
+def _build_full(asset: Asset, tracks: list[_Track], clips, options: BakeOptions, total: int, _encoding=None) -> Asset:
     def baked_copy(track: _Track, primitive: Primitive) -> Primitive:
         primitive.tangents = None  # posed tangents are not baked; a viewer derives them
-        primitive.targets = _targets(track)
+        primitive.targets = track.targets()
         return primitive
 
     out, new_nodes = with_static_meshes(asset, tracks, baked_copy, "baked")
@@ -317,9 +386,10 @@ def _build_full(asset: Asset, tracks: list[_Track], clips, options: BakeOptions)
     return out
 
 
-def _build_corrective(asset: Asset, tracks: list[_Track], clips, options: BakeOptions) -> Asset:
+def _build_corrective(
+    asset: Asset, tracks: list[_Track], clips, options: BakeOptions, total: int, encoding: TargetEncoding | None
+) -> Asset:
     out = copy.deepcopy(asset)
-    total = tracks[0].positions.shape[0]
     nodes, seen_meshes = [], set()
     instance_of = {(i.node, i.mesh): i for i in out.instances}  # keyed before a shared mesh gets its own copy
     for track in tracks:
@@ -333,13 +403,24 @@ def _build_corrective(asset: Asset, tracks: list[_Track], clips, options: BakeOp
             mesh = out.meshes[instance.mesh]
             mesh.weights = np.zeros(total)
             mesh.target_names = _frame_names(asset, clips)
-        out.meshes[instance.mesh].primitives[track.primitive_index].targets = _targets(track)
+        out.meshes[instance.mesh].primitives[track.primitive_index].targets = track.targets()
     for mesh_index in {i.mesh for i in out.instances if i.node in nodes}:
-        for primitive in out.meshes[mesh_index].primitives:  # primitives that were not skinned still need targets
+        for p, primitive in enumerate(out.meshes[mesh_index].primitives):  # unskinned ones still need targets
             if len(primitive.targets) != total:
-                primitive.targets = [{"POSITION": np.zeros_like(primitive.positions)} for _ in range(total)]
+                primitive.targets = _zero_targets(primitive, total, encoding, _label(out, mesh_index, p))
     out.animations = _merged_animations(asset, _animations_for(clips, options, nodes, total), replaced_nodes=set(nodes))
     return out
+
+
+def _zero_targets(primitive: Primitive, total: int, encoding: TargetEncoding | None, label: str):
+    """``total`` all-zero POSITION targets for ``primitive``, held or (``encoding``) spooled a few at a time."""
+    if encoding is None:
+        return [{"POSITION": np.zeros_like(primitive.positions)} for _ in range(total)]
+    spool = encoding.spool(label)
+    step = max(1, BATCH_VERTEX_FRAMES // max(primitive.vertex_count, 1))
+    for start in range(0, total, step):
+        spool.append({"POSITION": np.zeros((min(step, total - start), primitive.vertex_count, 3), np.float32)})
+    return spool
 
 
 def _merged_animations(asset, weight_channels, replaced_nodes: set[int]) -> list[Animation]:

@@ -7,9 +7,10 @@ from pathlib import Path
 
 import click
 
-from ..bake.morph import MODES, bake
+from ..bake.morph import MODES, spooled_bake
 from ..bake.sampling import MAX_FPS, BakeOptions
 from ..errors import InputError, UsageError
+from ..io import files
 from ..skinning.pipeline import default_fps
 from . import batch
 from .batch import FileResult, jobs_option
@@ -180,8 +181,12 @@ def bake_file(
 
         written, summary = bake_point_cache(source, options, output, inputs=(asset,), progress=progress)
     else:
-        baked, summary = bake(source, options, progress=progress)
-        written = save_asset(baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize)
+        files.check_output(output, (asset,))
+        with spooled_bake(source, options, output, quantize=quantize, sparse=sparse, progress=progress) as (
+            baked,
+            summary,
+        ):
+            written = save_asset(baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize)
     return written, summary, time.perf_counter() - started
 
 

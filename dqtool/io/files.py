@@ -128,9 +128,8 @@ def _first_unusable_row(asset: Asset) -> str | None:
                 **primitive.attributes,
             }
             arrays.update({f"TEXCOORD_{i}": t for i, t in enumerate(primitive.texcoords)})
-            arrays.update(
-                {f"target {t} {key}": v for t, target in enumerate(primitive.targets) for key, v in target.items()}
-            )
+            held = primitive.targets if isinstance(primitive.targets, list) else []  # spools check as they encode
+            arrays.update({f"target {t} {key}": v for t, target in enumerate(held) for key, v in target.items()})
             for name, values in arrays.items():
                 if (
                     values is not None

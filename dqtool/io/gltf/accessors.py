@@ -9,9 +9,11 @@ accessor.
 
 from __future__ import annotations
 
+import errno
+import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -378,24 +380,45 @@ def _padded(size: int) -> int:
     return size + (-size % 4)
 
 
+@dataclass
+class FileSegment:
+    """``length`` bytes of an open binary ``file`` from ``offset``: buffer contents spooled to disk."""
+
+    file: BinaryIO
+    offset: int
+    length: int
+
+
 class BufferBuilder:
     """Packs arrays into one binary buffer and collects the matching accessor and bufferView dicts.
 
     Every accessor gets its own bufferView, 4-byte aligned; vertex attributes whose element size is not a multiple
-    of 4 get a ``byteStride`` (the only case a stride is written).
+    of 4 get a ``byteStride`` (the only case a stride is written).  The buffer is a list of chunks, bytes held in
+    memory or :class:`FileSegment` s of a spool (:meth:`add_spooled`); :meth:`write_to` streams it to a file
+    without joining it.
     """
 
     def __init__(self) -> None:
-        self.chunks: list[bytes] = []
+        self.chunks: list[bytes | FileSegment] = []
         self.size = 0
         self.buffer_views: list[dict[str, Any]] = []
         self.accessors: list[dict[str, Any]] = []
 
     def blob(self) -> bytes:
-        """The whole buffer."""
-        return b"".join(self.chunks)
+        """The whole buffer, in memory (spooled segments read back)."""
+        return b"".join(_segment_bytes(c) if isinstance(c, FileSegment) else c for c in self.chunks)
 
-    def add_view(self, data: bytes, target: int | None = None, stride: int | None = None) -> int:
+    def write_to(self, out: BinaryIO) -> None:
+        """Write the buffer to the binary file ``out`` at its current position: memory chunks as they are, spooled
+        segments copied file to file by the kernel."""
+        for chunk in self.chunks:
+            if isinstance(chunk, FileSegment):
+                out.flush()
+                copy_segment(chunk, out)
+            elif chunk:
+                write_all(out, chunk)
+
+    def add_view(self, data: bytes | memoryview, target: int | None = None, stride: int | None = None) -> int:
         """Append a bufferView holding ``data`` (padded to 4 bytes); returns its index."""
         view: dict[str, Any] = {"buffer": 0, "byteOffset": self.size, "byteLength": len(data)}
         if stride is not None:
@@ -403,10 +426,25 @@ class BufferBuilder:
         if target is not None:
             view["target"] = target
         padding = b"\0" * (-len(data) % 4)
-        self.chunks += [data, padding]
+        self._store(data, padding)
         self.size += len(data) + len(padding)
         self.buffer_views.append(view)
         return len(self.buffer_views) - 1
+
+    def _store(self, data: bytes | memoryview, padding: bytes) -> None:
+        self.chunks += [bytes(data), padding]
+
+    def add_spooled(self, spool: BufferBuilder, segment: FileSegment) -> int:
+        """Append the views and accessors ``spool`` collected, whose bytes are ``segment`` (4-byte aligned, as
+        this buffer is); returns the index the spool's first accessor gets here."""
+        view_base, accessor_base = len(self.buffer_views), len(self.accessors)
+        for view in spool.buffer_views:
+            self.buffer_views.append(dict(view, byteOffset=view["byteOffset"] + self.size))
+        for accessor in spool.accessors:
+            self.accessors.append(_rebased(accessor, view_base))
+        self.chunks.append(segment)
+        self.size += segment.length
+        return accessor_base
 
     def add_accessor(
         self,
@@ -458,15 +496,89 @@ class BufferBuilder:
             stride = element_bytes + (-element_bytes % 4)
             packed = np.zeros((len(rows), stride), dtype=np.uint8)
             packed[:, :element_bytes] = np.ascontiguousarray(little).view(np.uint8).reshape(len(rows), element_bytes)
-            return self.add_view(packed.tobytes(), target, stride)
-        return self.add_view(np.ascontiguousarray(little).tobytes(), target)
+            return self.add_view(_byte_view(packed), target, stride)
+        return self.add_view(_byte_view(little), target)
 
     def _sparse_section(self, sparse: SparseEncoding, dtype: np.dtype) -> dict[str, Any]:
         indices = np.ascontiguousarray(sparse.indices, dtype=sparse.indices.dtype.newbyteorder("<"))
         values = np.ascontiguousarray(sparse.values, dtype=np.dtype(dtype).newbyteorder("<"))
-        index_view = self.add_view(indices.tobytes())
+        index_view = self.add_view(_byte_view(indices))
         return {
             "count": int(len(indices)),
             "indices": {"bufferView": index_view, "componentType": component_type_of(indices.dtype)},
-            "values": {"bufferView": self.add_view(values.tobytes())},
+            "values": {"bufferView": self.add_view(_byte_view(values))},
         }
+
+
+def _byte_view(array: np.ndarray) -> memoryview:
+    """The bytes of ``array`` (made contiguous), as a flat byte view: nothing copied when it already is."""
+    return memoryview(np.ascontiguousarray(array)).cast("B")
+
+
+def _rebased(accessor: dict[str, Any], view_base: int) -> dict[str, Any]:
+    """A copy of ``accessor`` whose bufferView indices (dense and sparse) are shifted by ``view_base``."""
+    out = dict(accessor)
+    if "bufferView" in out:
+        out["bufferView"] += view_base
+    if "sparse" in out:
+        sparse = out["sparse"]
+        out["sparse"] = dict(
+            sparse,
+            indices=dict(sparse["indices"], bufferView=sparse["indices"]["bufferView"] + view_base),
+            values=dict(sparse["values"], bufferView=sparse["values"]["bufferView"] + view_base),
+        )
+    return out
+
+
+def write_all(out: BinaryIO, data: bytes | memoryview) -> None:
+    """Write all of ``data`` to ``out`` (an unbuffered file may take a large write in parts)."""
+    view = memoryview(data).cast("B")
+    while len(view):
+        view = view[out.write(view) :]
+
+
+COPY_CHUNK = 1 << 26
+"""Bytes one copy call moves at most (64 MiB), so an interruption is seen between calls."""
+
+
+def copy_segment(segment: FileSegment, out: BinaryIO) -> None:
+    """Copy ``segment`` to ``out`` at its current position, in the kernel (``copy_file_range``, then ``sendfile``)
+    where the platform has it, through a small buffer otherwise."""
+    src, dst = segment.file.fileno(), out.fileno()
+    segment.file.flush()
+    offset, left = segment.offset, segment.length
+    for copy in (_copy_file_range, _sendfile):
+        try:
+            while left:
+                moved = copy(src, dst, offset, min(left, COPY_CHUNK))
+                if moved <= 0:
+                    break
+                offset, left = offset + moved, left - moved
+        except (AttributeError, OSError) as error:  # not on this platform or file system: the next way
+            if isinstance(error, OSError) and error.errno not in _UNSUPPORTED:
+                raise
+        if not left:
+            return
+    out.seek(0, os.SEEK_END)
+    segment.file.seek(offset)
+    while left:
+        data = segment.file.read(min(left, 1 << 20))
+        if not data:
+            raise OSError(f"spooled buffer ended {left} bytes early")
+        write_all(out, data)
+        left -= len(data)
+
+
+_UNSUPPORTED = {errno.EXDEV, errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EBADF}
+
+
+def _copy_file_range(src: int, dst: int, offset: int, count: int) -> int:
+    return os.copy_file_range(src, dst, count, offset)
+
+
+def _sendfile(src: int, dst: int, offset: int, count: int) -> int:
+    return os.sendfile(dst, src, offset, count)
+
+
+def _segment_bytes(segment: FileSegment) -> bytes:
+    return os.pread(segment.file.fileno(), segment.length, segment.offset)

@@ -22,12 +22,12 @@ from dqtool.errors import UsageError
 from dqtool.io.gltf.accessors import (
     ARRAY_BUFFER,
     ELEMENT_ARRAY_BUFFER,
-    SHORT,
     BufferBuilder,
     encode_sparse_if_smaller,
-    quantize_normalized,
+    write_all,
 )
 from dqtool.io.gltf.document import GLB_MAGIC
+from dqtool.io.gltf.targets import TargetSpool, add_target
 from dqtool.mathx import quat
 from dqtool.model import TRS_PATHS, Animation, Asset, Channel, Mesh, Nodes, Primitive, Skin, hierarchy_depth
 
@@ -46,7 +46,6 @@ REBUILT_DATA_EXTENSIONS = {
 # What the writer takes back from the extras dicts: the glTF properties the model does not own.
 EXTENSIBLE_KEYS = {"extras", "extensions"}
 NODE_EXTRA_KEYS = EXTENSIBLE_KEYS | {"camera", "weights"}
-QUANTIZABLE_TARGETS = {"POSITION", "NORMAL", "TANGENT"}
 UINT16_INDEX_LIMIT = 65534  # 65535 is the primitive restart value, not allowed as an index
 
 
@@ -64,6 +63,11 @@ def write_gltf(
     destination: str | Path | None = None,
 ) -> None:
     """Write ``asset`` as ``.glb`` (one binary file) or ``.gltf`` (JSON plus ``<stem>.bin`` beside it).
+
+    The document is built first (accessors and bufferViews collected, the binary chunk as a list of pieces), then
+    the file is streamed: header and JSON, then each piece of the binary chunk, never joined in memory.  A
+    primitive whose ``targets`` is a :class:`~dqtool.io.gltf.targets.TargetSpool` (a bake's) keeps the encoding
+    its spool was made with, and its bytes are copied from the spool's file by the kernel.
 
     Vertex data is written as float32 (JOINTS as uint8/uint16 in sets of 4, indices as uint16/uint32), so a
     quantized input comes back as floats and ``KHR_mesh_quantization`` leaves the extension lists.
@@ -107,14 +111,14 @@ def write_gltf(
         asset.passthrough.setdefault("warnings", []).append(
             f"{', '.join(dropped)} not written: its data refers to accessors that the rewrite renumbers"
         )
-    blob = builder.blob()
     doc["accessors"], doc["bufferViews"] = builder.accessors, builder.buffer_views
-    if blob:
-        doc["buffers"] = [{"byteLength": len(blob)}]
+    if builder.size:
+        doc["buffers"] = [{"byteLength": builder.size}]
         if suffix == ".gltf":
             bin_name = path.stem + ".bin"
             doc["buffers"][0]["uri"] = quote(bin_name)
-            path.with_name(bin_name).write_bytes(blob)
+            with open(path.with_name(bin_name), "wb", buffering=0) as out:
+                builder.write_to(out)
     text = _serialize(
         {key: value for key, value in doc.items() if value not in (None, [], {})},
         indent=1 if suffix == ".gltf" else None,
@@ -122,7 +126,7 @@ def write_gltf(
     if suffix == ".gltf":
         path.write_text(text, encoding="utf-8")
     else:
-        path.write_bytes(_glb_bytes(text.encode("utf-8"), blob))
+        _write_glb(path, text.encode("utf-8"), builder)
 
 
 def _asset_info(parts: dict[str, Any]) -> dict[str, Any]:
@@ -209,7 +213,10 @@ class _DocumentWriter:
         out["mode"] = int(primitive.mode)
         if primitive.material is not None and 0 <= primitive.material < material_count:
             out["material"] = int(primitive.material)
-        if primitive.targets:
+        if isinstance(primitive.targets, TargetSpool):
+            out["targets"] = primitive.targets.add_to(self.builder)
+            self.quantized |= primitive.targets.quantized
+        elif primitive.targets:
             out["targets"] = [self.target(t) for t in primitive.targets]
         return out
 
@@ -257,17 +264,8 @@ class _DocumentWriter:
 
     def target(self, target: dict[str, np.ndarray]) -> dict[str, int]:
         """One morph target: each delta dense or sparse, float32 or (``quantize_targets``) normalized int16."""
-        out = {}
-        for name, delta in target.items():
-            values = _float32(delta)
-            normalized = self.quantize_targets and name in QUANTIZABLE_TARGETS and bool(np.all(np.abs(values) <= 1))
-            if normalized:
-                values = quantize_normalized(values, SHORT)
-                self.quantized = True
-            sparse = encode_sparse_if_smaller(values) if self.sparse else None
-            out[name] = self.builder.add_accessor(
-                values, target=ARRAY_BUFFER, normalized=normalized, min_max=name == "POSITION", sparse=sparse
-            )
+        out, quantized = add_target(self.builder, target, quantize=self.quantize_targets, sparse=self.sparse)
+        self.quantized |= quantized
         return out
 
     def skin(self, skin: Skin) -> dict[str, Any]:
@@ -393,11 +391,16 @@ def _serialize(doc: dict[str, Any], *, indent: int | None) -> str:
     return json.dumps(doc, allow_nan=False, indent=indent, separators=(",", ": ") if indent else (",", ":"))
 
 
-def _glb_bytes(json_bytes: bytes, blob: bytes) -> bytes:
-    """A GLB container: 12-byte header, JSON chunk padded with spaces, BIN chunk (if any) padded with zeros."""
+def _write_glb(path: Path, json_bytes: bytes, builder: BufferBuilder) -> None:
+    """A GLB container: 12-byte header, JSON chunk padded with spaces, BIN chunk (if any) padded with zeros; the
+    BIN chunk streamed from ``builder``."""
     json_chunk = json_bytes + b" " * (-len(json_bytes) % 4)
-    chunks = struct.pack("<I4s", len(json_chunk), b"JSON") + json_chunk
-    if blob:
-        bin_chunk = blob + b"\0" * (-len(blob) % 4)
-        chunks += struct.pack("<I4s", len(bin_chunk), b"BIN\0") + bin_chunk
-    return struct.pack("<4sII", GLB_MAGIC, 2, 12 + len(chunks)) + chunks
+    head = struct.pack("<I4s", len(json_chunk), b"JSON") + json_chunk
+    padding = b"\0" * (-builder.size % 4)
+    total = 12 + len(head) + (8 + builder.size + len(padding) if builder.size else 0)
+    with open(path, "wb", buffering=0) as out:
+        write_all(out, struct.pack("<4sII", GLB_MAGIC, 2, total) + head)
+        if builder.size:
+            write_all(out, struct.pack("<I4s", builder.size + len(padding), b"BIN\0"))
+            builder.write_to(out)
+            write_all(out, padding)
