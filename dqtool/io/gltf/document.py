@@ -64,10 +64,39 @@ def load_document(path: Path, budget: memory.Budget | None = None) -> tuple[dict
         json_bytes, bin_chunk = split_glb(data, path)
     else:
         json_bytes, bin_chunk = data, None
-    doc = parse_json(json_bytes, path)
+    return _document(parse_json(json_bytes, path), path), bin_chunk
+
+
+def load_json_only(path: Path) -> dict[str, Any]:
+    """The JSON document of ``path``, reading no more of a GLB than its header and JSON chunk (a baked file's
+    binary chunk may be gigabytes).
+
+    Raises:
+        InputError: unreadable file, a GLB whose header or JSON chunk is broken, invalid or non-finite JSON.
+    """
+    try:
+        with open(path, "rb") as file:
+            head = file.read(20)
+            if head[:4] != GLB_MAGIC and path.suffix.lower() != ".glb":
+                file.close()
+                return load_document(path)[0]
+            size = path.stat().st_size
+            if len(head) < 20:
+                raise InputError(f"truncated GLB: {len(head)} bytes, less than its 20-byte headers", str(path))
+            magic, version, length, json_length, kind = struct.unpack("<4sIII4s", head)
+            if magic != GLB_MAGIC or version != 2 or length != size or kind != GLB_JSON or 20 + json_length > size:
+                return load_document(path)[0]  # broken: the full check says what is wrong
+            memory.check(json_length * FILE_COPIES, f"reading the JSON chunk ({json_length} bytes)", str(path))
+            json_bytes = file.read(json_length)
+    except OSError as exc:
+        raise InputError(f"cannot read the file: {exc.strerror or exc}", str(path)) from exc
+    return _document(parse_json(json_bytes, path), path)
+
+
+def _document(doc: Any, path: Path) -> dict[str, Any]:
     if not isinstance(doc, dict):
         raise InputError("invalid glTF: the JSON top level is not an object", str(path))
-    return doc, bin_chunk
+    return doc
 
 
 def split_glb(data: bytes, path: Path) -> tuple[bytes, bytes | None]:

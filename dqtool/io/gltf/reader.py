@@ -19,7 +19,7 @@ import numpy as np
 from dqtool.errors import InputError
 from dqtool.io import memory, paths
 from dqtool.io.gltf.accessors import read_accessor
-from dqtool.io.gltf.document import TOO_DEEP, load_document
+from dqtool.io.gltf.document import TOO_DEEP, load_document, load_json_only
 from dqtool.io.gltf.gate import check_document, label, shown
 from dqtool.io.gltf.values import (
     KEY_UNIT_TOLERANCE,
@@ -162,12 +162,12 @@ def _fail(message: str, path: Path) -> InputError:
 
 
 def read_json(path: str | Path) -> dict[str, Any]:
-    """The JSON document of a ``.gltf`` or ``.glb`` as a plain dict (no buffers read).
+    """The JSON document of a ``.gltf`` or ``.glb`` as a plain dict (no buffers read, a GLB's binary chunk neither).
 
     Raises:
         InputError: not readable, not glTF JSON.
     """
-    return load_document(Path(path))[0]
+    return load_json_only(Path(path))
 
 
 def _check_extensions(doc: dict[str, Any], path: Path) -> None:
