@@ -115,6 +115,10 @@ class PointCacheWriter:
     ``normals`` may be None; a mesh given normals of None here gets none); ``write(frames, positions, normals)``
     authors the samples of the frames ``frames`` (a slice of the times) for every mesh; ``finish(path)`` writes the
     file and returns the warnings.  The samples themselves go into the stage as float32, as USD keeps them.
+
+    Given ``stream_to`` (the path ``finish`` will be given) of a crate file (``.usdc``, or ``.usd`` in crate), the
+    layer lives in that file from the start and each ``write`` saves it: crate appends the new samples to the file
+    and then reads them from there, so memory holds one batch, not the clip.  Text files are written at the end.
     """
 
     def __init__(
@@ -124,14 +128,22 @@ class PointCacheWriter:
         times_seconds: np.ndarray,
         fps: float,
         normals: list[bool] | None = None,
+        stream_to: str | Path | None = None,
     ):
         times = np.asarray(times_seconds, dtype=np.float64).reshape(-1)
         _check([m for m in meshes if m.positions is not None], times, fps, allow_empty=True)
         if not meshes:
             raise UsageError("nothing to cache: no posed mesh")
         self.diagnostics: list[str] = []  # what usd-core printed, reported with the warnings
+        from pxr import Usd
+
         with usd_core_errors(self.diagnostics):
             self._set_up(stage_info, meshes, times, fps, normals)
+            self.streamed = _crate_layer(self.layer, stream_to) if stream_to is not None else None
+            if self.streamed is not None:
+                self.layer = self.streamed
+                self.stage = Usd.Stage.Open(self.layer)
+                self.targets = _rebound(self.targets, self.stage)
 
     def _set_up(
         self,
@@ -165,6 +177,8 @@ class PointCacheWriter:
             for target, points, directions in zip(self.targets, positions, normals):
                 if target is not None:
                     target.write(codes, None if target.worlds is None else target.worlds[frames], points, directions)
+            if self.streamed is not None and not self.streamed.Save():
+                raise OSError("usd-core could not write the file")
 
     def finish(self, path: str | Path) -> list[str]:
         root = existing_root(self.stage) if self.from_source else f"/{ROOT_NAME}"
@@ -177,8 +191,38 @@ class PointCacheWriter:
         )
         with usd_core_errors(self.diagnostics):
             settings.apply(self.stage, self.codes[0], self.codes[-1])
+            if self.streamed is not None and Path(path).absolute() == Path(self.streamed.realPath).absolute():
+                if not self.streamed.Save():
+                    raise OSError("usd-core could not write the file")
+                return self.warnings + [f"usd-core: {line}" for line in dict.fromkeys(self.diagnostics)]
         export(self.layer, Path(path))
         return self.warnings + [f"usd-core: {line}" for line in dict.fromkeys(self.diagnostics)]
+
+
+def _crate_layer(layer, path: str | Path):
+    """A layer in the crate file ``path`` holding ``layer``'s content, or None when ``path`` is not crate."""
+    from pxr import Sdf
+
+    if Path(path).suffix.lower() not in (".usdc", ".usd"):
+        return None
+    streamed = Sdf.Layer.CreateNew(str(path))
+    if not streamed:
+        raise OSError("usd-core could not create the file")
+    file_format = streamed.GetFileFormat().formatId
+    if file_format == "usd":
+        file_format = Sdf.UsdFileFormat.GetUnderlyingFormatForLayer(streamed)
+    if file_format != "usdc":  # a .usd written as text (USD_DEFAULT_FILE_FORMAT): saved whole, at the end
+        return None
+    streamed.TransferContent(layer)
+    return streamed
+
+
+def _rebound(targets: list, stage) -> list:
+    """The targets' attributes looked up again on ``stage`` (the same prim paths, another layer)."""
+    for target in targets:
+        if target is not None:
+            target.rebind(stage)
+    return targets
 
 
 def _check(meshes: list[CacheMesh], times: np.ndarray, fps: float, allow_empty: bool = False) -> None:
@@ -301,6 +345,16 @@ class _Target:
             self.normals_attr = mesh.CreateNormalsAttr()
             self.normals_attr.Clear()
             self.per_point = None
+
+    def rebind(self, stage) -> None:
+        """Look the mesh and its attributes up again on ``stage`` (its layer now holds this one's content)."""
+        from pxr import UsdGeom
+
+        self.mesh = UsdGeom.Mesh(stage.GetPrimAtPath(self.mesh.GetPath()))
+        self.points_attr = self.mesh.GetPointsAttr()
+        self.extent_attr = self.mesh.GetExtentAttr()
+        if self.normals_attr is not None:
+            self.normals_attr = self.mesh.GetNormalsAttr()
 
     def write(self, codes: np.ndarray, worlds: np.ndarray | None, positions: np.ndarray, normals) -> None:
         """Samples at ``codes`` (f,) from world-space ``positions`` ``(f, N, 3)`` and ``normals`` (or None)."""
