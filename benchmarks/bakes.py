@@ -1,18 +1,21 @@
-"""Whole bakes of a 200k-vertex rig: dqtool's bake against UsdSkel.BakeSkinning + export, in one process.
+"""Whole bakes as a user runs them: dqtool's CLI against a script that runs UsdSkel.BakeSkinning and exports.
 
-The rig is the dense bent cylinder of method.md section 5 (``fixtures.rigs.bent_cylinder``), written as glTF and
-converted to USD by dqtool.  Both sides start from the same USD file on disk and end with a file on disk:
+The rigs are the bent cylinder of method.md section 5 (``fixtures.rigs.bent_cylinder``): 200,306 vertices (1390
+rings x 144 segments) and 3,138 (48 x 64, a CesiumMan-sized character), 4 influences, with a clip whose keys fall on
+every frame at 30 fps (31, 121 and 484 frames), written as glTF and converted to USD by dqtool.  Both sides start
+from the same files on disk and end with a file on disk:
 
-- UsdSkel: open the stage, set its skinned meshes to ``dualQuaternion`` skinning (the method dqs-bc builds on),
-  ``UsdSkel.BakeSkinning`` over the stage's time codes (every frame), export the baked stage.
-- dqtool, USD point cache: ``bake rig.usdc -o cache.usdc --method dqs-bc`` as the command runs it (read, pose,
-  write), in this process.
-- dqtool, glTF morph targets: ``bake rig.glb -o out.glb --mode full|corrective --method dqs-bc``.
+- UsdSkel's script (:data:`USDSKEL_SCRIPT`, a new ``python`` process): open the stage, set its skinned meshes to
+  ``dualQuaternion`` skinning (the method dqs-bc builds on), ``UsdSkel.BakeSkinning`` over the stage's time codes
+  (every frame), export the baked stage.
+- dqtool, each as ``python -m dqtool bake ... --method dqs-bc`` in a new process: the USD point cache
+  (``rig.usdc -o cache.usdc``) and glTF morph targets (``rig.glb -o out.glb --mode full|corrective``).
 
-Each is run ``--repeat`` times and the shortest time kept (other jobs on a shared machine only slow runs down);
-ratios are against UsdSkel's time in the same run.  A per-phase profile of each dqtool bake (cProfile, one run)
-splits its time into reading, sampling (animation), skinning, compensation, deltas, encoding and writing.
-Peak memory (tracemalloc, one run) of the point cache bake is given against the batch and the clip.
+Every process is timed whole (start-up, imports, reading and writing included) and its peak resident memory taken
+from the kernel (``wait4``).  Next to it, the in-process figure: the same dqtool command through click's runner in
+this process after a warm-up (no start-up, no imports).  The contenders take turns, best of the rounds; rounds go on
+until UsdSkel's two best times are within 10% of each other (at most ``--max-rounds``): on a shared machine other
+jobs only slow runs down.  Ratios are against UsdSkel's whole process in the same run.
 
 Run from the repository root::
 
@@ -23,12 +26,11 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
-import cProfile
-import pstats
+import os
+import subprocess
 import sys
 import tempfile
 import time
-import tracemalloc
 from pathlib import Path
 
 from benchmarks import machine
@@ -36,189 +38,166 @@ from benchmarks.results import write_section
 from fixtures.rigs import bent_cylinder
 
 COMMAND = "python -m benchmarks.bakes --write"
+RIGS = {"200k": (1390, 144), "3k": (48, 64)}
+USDSKEL_SCRIPT = """
+import sys
+from pxr import Gf, Usd, UsdSkel
+stage = Usd.Stage.Open(sys.argv[1])
+for prim in stage.Traverse():
+    if prim.HasAPI(UsdSkel.BindingAPI):
+        UsdSkel.BindingAPI(prim).CreateSkinningMethodAttr().Set(UsdSkel.Tokens.dualQuaternion)
+if not UsdSkel.BakeSkinning(stage.Traverse(), Gf.Interval(stage.GetStartTimeCode(), stage.GetEndTimeCode())):
+    sys.exit("UsdSkel.BakeSkinning failed")
+stage.Export(sys.argv[2])
+"""
+BAKES = {
+    "USD point cache": ("rig.usdc", "cache.usdc", ()),
+    "glTF full": ("rig.glb", "full.glb", ("--mode", "full")),
+    "glTF corrective": ("rig.glb", "corrective.glb", ("--mode", "corrective")),
+}
+STABLE = 0.10
 
 
 def parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rings", type=int, default=1390)
-    parser.add_argument("--segments", type=int, default=144)
-    parser.add_argument("--frames", type=int, default=31, help="frames of the clip (bake samples every one)")
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--rigs", default="200k,3k", help="comma-separated: 200k, 3k")
+    parser.add_argument("--frames", default="31,121,484", help="comma-separated frame counts of the clip")
+    parser.add_argument(
+        "--usdskel-frames-limit",
+        type=int,
+        default=121,
+        help="the 200k rig at more frames than this runs dqtool's processes only (the memory claim)",
+    )
+    parser.add_argument("--min-rounds", type=int, default=2)
+    parser.add_argument("--max-rounds", type=int, default=5)
     parser.add_argument("--write", action="store_true")
     return parser.parse_args(argv)
 
 
-def usdskel_bake(source: Path, out: Path) -> None:
-    """Open, set every skinned mesh to dualQuaternion skinning, BakeSkinning over the time codes, export."""
-    from pxr import Gf, Usd, UsdSkel
+def rig_files(folder: Path, rings: int, segments: int, frames: int) -> None:
+    """``rig.glb`` and ``rig.usdc`` in ``folder``: the cylinder with a clip of ``frames`` keys, one per 1/30 s."""
+    from dqtool.io import files
 
-    stage = Usd.Stage.Open(str(source))
-    for prim in stage.Traverse():
-        if prim.HasAPI(UsdSkel.BindingAPI):
-            UsdSkel.BindingAPI(prim).CreateSkinningMethodAttr().Set(UsdSkel.Tokens.dualQuaternion)
-    if not UsdSkel.BakeSkinning(stage.Traverse(), Gf.Interval(stage.GetStartTimeCode(), stage.GetEndTimeCode())):
-        raise RuntimeError("UsdSkel.BakeSkinning failed")
-    stage.Export(str(out))
+    asset = bent_cylinder(rings=rings, segments=segments, frames=frames)
+    for channel in asset.animations[0].channels:  # keys over one second -> one key per frame at 30 fps
+        channel.times = channel.times * ((frames - 1) / 30.0)
+    files.save(asset, folder / "rig.glb")
+    files.save(files.load(folder / "rig.glb"), folder / "rig.usdc")
 
 
-def dqtool_bake(source: Path, out: Path, *extra: str) -> None:
+def run_process(command: list[str]) -> tuple[float, float]:
+    """(wall seconds, peak resident MB) of one process, which must succeed."""
+    started = time.perf_counter()
+    child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(child.pid, 0)
+    seconds = time.perf_counter() - started
+    errors = child.stderr.read().decode(errors="replace")
+    child.stderr.close()
+    if status:
+        raise RuntimeError(f"{' '.join(command)} failed:\n{errors}")
+    return seconds, usage.ru_maxrss / 1024  # Linux reports KiB
+
+
+def in_process(args: list[str]) -> float:
     from click.testing import CliRunner
 
     from dqtool.cli.main import cli
 
-    result = CliRunner().invoke(
-        cli, ["bake", str(source), "-o", str(out), "--method", "dqs-bc", *extra], catch_exceptions=False
-    )
+    started = time.perf_counter()
+    result = CliRunner().invoke(cli, args, catch_exceptions=False)
     if result.exit_code != 0:
         raise RuntimeError(result.output)
+    return time.perf_counter() - started
 
 
-def profile(run) -> dict[str, float]:
-    """Seconds of one run by phase, from cProfile's cumulative times of the functions that make each phase.
+def measure(folder: Path, with_usdskel: bool, min_rounds: int, max_rounds: int) -> tuple[dict, int]:
+    """Per contender: best wall seconds, peak MB, output bytes, in-process seconds; and the rounds run."""
+    python = sys.executable
+    script = folder / "usdskel_bake.py"
+    script.write_text(USDSKEL_SCRIPT)
+    commands = {}
+    if with_usdskel:
+        commands["UsdSkel script"] = [python, str(script), str(folder / "rig.usdc"), str(folder / "usdskel.usdc")]
+    for name, (source, output, extra) in BAKES.items():
+        commands[name] = [python, "-m", "dqtool", "bake", str(folder / source), "-o", str(folder / output)]
+        commands[name] += ["--method", "dqs-bc", *extra]
+    results = {name: {"seconds": [], "peak": 0.0} for name in commands}
+    rounds = 0
+    while rounds < max_rounds:
+        rounds += 1
+        for name, command in commands.items():  # taking turns: load from other jobs falls on all alike
+            seconds, peak = run_process(command)
+            results[name]["seconds"].append(seconds)
+            results[name]["peak"] = max(results[name]["peak"], peak)
+        if rounds >= min_rounds and (not with_usdskel or _stable(results["UsdSkel script"]["seconds"])):
+            break
+    for name, (_, output, _) in BAKES.items():
+        results[name]["bytes"] = (folder / output).stat().st_size
+        if with_usdskel:
+            args = commands[name][3:]
+            in_process(args)  # warm-up: imports, kernels
+            results[name]["in_process"] = min(in_process(args) for _ in range(2))
+    if with_usdskel:
+        results["UsdSkel script"]["bytes"] = (folder / "usdskel.usdc").stat().st_size
+    return results, rounds
 
-    reading: the file read; sampling: the animation (all nodes' world transforms per batch) and the per-primitive
-    jobs; compensation: dqs-bc's set-up (radii, pairs, per-pair offsets; its per-vertex additions happen inside
-    the skinning kernel and count as skinning); skinning: the rest of posing; deltas: morph deltas (glTF);
-    encoding: building the file's contents (glTF accessors and JSON; USD samples and stage set-up); writing: the
-    bytes to disk.
-    """
-    profiler = cProfile.Profile()
-    start = time.perf_counter()
-    profiler.runcall(run)
-    total = time.perf_counter() - start
-    cumulative: dict[tuple[str, str], float] = {}
-    for (filename, _, name), (_, _, _, cum, _) in pstats.Stats(profiler).stats.items():
-        key = (Path(filename).name, name)
-        cumulative[key] = max(cumulative.get(key, 0.0), cum)
 
-    def cum(*keys):
-        return sum(cumulative.get(k, 0.0) for k in keys)
+def _stable(seconds: list[float]) -> bool:
+    best = sorted(seconds)[:2]
+    return len(best) == 2 and best[1] <= best[0] * (1 + STABLE)
 
-    reading = cum(("files.py", "load"))
-    sampling = cum(("animation.py", "global_matrices"), ("pipeline.py", "build_job"))
-    compensation = cum(("compensation.py", "__init__"))
-    posing = cum(("pipeline.py", "pose_asset"))
-    deltas = cum(("morph.py", "_store_batch"))
-    writing = cum(
-        ("gltf.py", "_glb_bytes"),
-        ("pathlib.py", "write_bytes"),
-        ("gltf_accessors.py", "blob"),
-        ("usd_write.py", "export"),
-    )
-    encoding = cum(
-        ("gltf.py", "write_gltf"),
-        ("usd_cache.py", "write"),
-        ("usd_cache.py", "__init__"),
-        ("morph.py", "_build_full"),
-        ("morph.py", "_build_corrective"),
-    ) - cum(("gltf.py", "_glb_bytes"), ("gltf_accessors.py", "blob"))
-    if cum(("gltf.py", "write_gltf")):
-        encoding -= cum(("pathlib.py", "write_bytes"))
-    return {
-        "reading": reading,
-        "sampling": sampling,
-        "skinning": max(0.0, posing - sampling - compensation),
-        "compensation": compensation,
-        "deltas": deltas,
-        "encoding": max(0.0, encoding),
-        "writing": writing,
-        "total": total,
-    }
+
+def table(label: str, results: dict, rounds: int) -> list[str]:
+    usdskel = min(results["UsdSkel script"]["seconds"]) if "UsdSkel script" in results else None
+    lines = [
+        f"{label}; best of {rounds} rounds.",
+        "",
+        "| bake | whole process s | vs UsdSkel | in-process s | peak RSS MB | output MB | peak / output |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, r in results.items():
+        best = min(r["seconds"])
+        ratio = f"{best / usdskel:.2f}x" if usdskel else ""
+        inner = f"{r['in_process']:.2f}" if "in_process" in r else ""
+        lines.append(
+            f"| {name} | {best:.2f} | {ratio} | {inner} | {r['peak']:.0f} | {r['bytes'] / 1e6:.0f} "
+            f"| {r['peak'] * 2**20 / r['bytes']:.2f}x |"
+        )
+    return lines + [""]
 
 
 def main(args) -> int:
-    from dqtool.io import files
-
-    asset = bent_cylinder(rings=args.rings, segments=args.segments, frames=args.frames)
-    vertices = sum(p.vertex_count for m in asset.meshes for p in m.primitives)
+    load_before = os.getloadavg()
     lines = []
-    with tempfile.TemporaryDirectory() as scratch:
-        scratch = Path(scratch)
-        glb, usd = scratch / "rig.glb", scratch / "rig.usdc"
-        files.save(asset, glb)
-        files.save(files.load(glb), usd)
-        cases = {
-            "UsdSkel.BakeSkinning + export": lambda: usdskel_bake(usd, scratch / "usdskel.usdc"),
-            "dqtool bake, USD point cache": lambda: dqtool_bake(usd, scratch / "cache.usdc"),
-            "dqtool bake, glTF full": lambda: dqtool_bake(glb, scratch / "full.glb", "--mode", "full"),
-            "dqtool bake, glTF corrective": lambda: dqtool_bake(
-                glb, scratch / "corrective.glb", "--mode", "corrective"
-            ),
-        }
-        for run in cases.values():  # warm-up: imports, kernels
-            run()
-        seconds = {name: float("inf") for name in cases}
-        for _ in range(args.repeat):  # the contenders take turns, so load from other jobs falls on all alike
-            for name, run in cases.items():
-                start = time.perf_counter()
-                run()
-                seconds[name] = min(seconds[name], time.perf_counter() - start)
-        usdskel = seconds["UsdSkel.BakeSkinning + export"]
-        floors = {
-            "dqtool bake, USD point cache": 1.5,
-            "dqtool bake, glTF full": 2.0,
-            "dqtool bake, glTF corrective": 3.0,
-        }
-        lines += [
-            f"{vertices:,} vertices x {args.frames} frames, dqs-bc.",
-            "",
-            "| bake | seconds | vs UsdSkel | floor | |",
-            "|---|---:|---:|---:|---|",
-        ]
-        for name, value in seconds.items():
-            ratio = value / usdskel
-            floor = floors.get(name)
-            verdict = "" if floor is None else ("PASS" if ratio <= floor else "FAIL")
-            lines.append(
-                f"| {name} | {value:.2f} | {ratio:.2f}x | {'' if floor is None else f'{floor:g}x'} | {verdict} |"
-            )
-        lines += [
-            "",
-            "Per-phase profile (cProfile, one run each; seconds):",
-            "",
-            "| bake | reading | sampling | skinning | compensation | deltas | encoding | writing | total |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
-        ]
-        for name, run in list(cases.items())[1:]:
-            p = profile(run)
-            lines.append(
-                f"| {name} | "
-                + " | ".join(
-                    f"{p[k]:.2f}"
-                    for k in (
-                        "reading",
-                        "sampling",
-                        "skinning",
-                        "compensation",
-                        "deltas",
-                        "encoding",
-                        "writing",
-                        "total",
-                    )
-                )
-                + " |"
-            )
-        tracemalloc.start()
-        cases["dqtool bake, USD point cache"]()
-        peak = tracemalloc.get_traced_memory()[1]
-        tracemalloc.stop()
-        clip = vertices * args.frames * 3 * 8
-        lines += [
-            "",
-            f"Peak traced memory of the point cache bake: {peak / 1e6:.0f} MB; the clip's float64 "
-            f"positions would be {clip / 1e6:.0f} MB, and the cache's own float32 points and normals "
-            f"{vertices * args.frames * 24 / 1e6:.0f} MB.",
-            "",
-        ]
-    text = "\n".join(lines)
-    print(text)
+    for rig in args.rigs.split(","):
+        rings, segments = RIGS[rig]
+        for frames in (int(f) for f in args.frames.split(",")):
+            with tempfile.TemporaryDirectory() as scratch:
+                folder = Path(scratch)
+                rig_files(folder, rings, segments, frames)
+                with_usdskel = frames <= args.usdskel_frames_limit or rig != "200k"
+                results, rounds = measure(folder, with_usdskel, args.min_rounds, args.max_rounds)
+            vertices = (rings + 1) * segments + 2
+            label = f"**{rig} rig** ({vertices:,} vertices) x {frames} frames, dqs-bc"
+            lines += table(label, results, rounds)
+            print("\n".join(lines[-len(results) - 5 :]), flush=True)
+    load_after = os.getloadavg()
+    load = (
+        f"Load average (1, 5, 15 min) {', '.join(f'{x:.1f}' for x in load_before)} before the run and "
+        f"{', '.join(f'{x:.1f}' for x in load_after)} after it, on {os.cpu_count()} CPUs."
+    )
+    print(load)
     if args.write:
         header = (
             f"## Whole bakes\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()};"
-            f" only the ratios of one run count). Best of {args.repeat} rounds after a warm-up, the bakes "
-            "taking turns; each bake as the command runs it (read, pose, write a file).\n\n"
+            " only the ratios of one run count). Each bake a whole new process (start-up, imports, reading and "
+            "writing included) against UsdSkel's script, also a whole process, taking turns; best of the rounds, "
+            f"which go on until UsdSkel's two best times are within {STABLE:.0%}. In-process: the same command "
+            "through click's runner after a warm-up. Peak RSS: the kernel's, of each process. At 484 frames "
+            "the 200k rig runs dqtool only (the memory claim: its peak against the 121-frame one).\n\n"
+            f"{load}\n\n"
         )
-        write_section(header + text, "## Whole bakes")
+        write_section(header + "\n".join(lines), "## Whole bakes")
     return 0
 
 

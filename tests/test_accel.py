@@ -128,12 +128,24 @@ def test_the_choice(monkeypatch):
     monkeypatch.setenv(accel.ENV, "auto")
     assert not accel.use_kernels(1000)
     assert accel.use_kernels(accel.AUTO_VERTEX_FRAMES)
-    assert accel.use_kernels(accel.BAKE_VERTEX_FRAMES, threshold=accel.BAKE_VERTEX_FRAMES)
+    assert accel.use_kernels(10**6, threshold=10**6)
     cache: dict = {}
     accel.decide(cache, True)  # a bake's decision holds for each of its batches
     assert accel.use_kernels(1000, cache)
     accel.decide(cache, False)
     assert not accel.use_kernels(10**9, cache)
+
+
+def test_a_bake_goes_where_it_costs_less(monkeypatch):
+    """By cost: a small bake stays on numpy while loading the kernels would cost more than it, a corrective one
+    (dearer per vertex-frame on numpy) goes over sooner, and once the kernels are loaded every bake takes them."""
+    monkeypatch.setattr(accel, "loaded", lambda: False)
+    assert not accel.cheaper_on_kernels(380_000, "corrective")  # a CesiumMan-sized rig x 121 frames
+    assert not accel.cheaper_on_kernels(2_000_000, "full")
+    assert accel.cheaper_on_kernels(2_000_000, "corrective")
+    assert accel.cheaper_on_kernels(24_000_000, "full")
+    monkeypatch.setattr(accel, "loaded", lambda: True)
+    assert accel.cheaper_on_kernels(1000, "full") and accel.cheaper_on_kernels(1000, "corrective")
 
 
 @pytest.mark.parametrize("path", [p for p in usable(GLTF_ASSETS)])

@@ -12,6 +12,7 @@ import numpy as np
 from .. import animation as anim
 from ..animation import MAX_FPS, MAX_FRAMES  # the ceilings live with the sampling they bound (readers use them too)
 from ..errors import InputError
+from ..io import memory
 from ..model import Asset
 from ..skinning import accel
 from ..skinning.pipeline import PosedPrimitive, pose_asset, skinned_primitives
@@ -50,23 +51,37 @@ COMPILED_BATCH_VERTEX_FRAMES = 1 << 20
 normals, 48 bytes a vertex-frame): fewer, larger batches, each with its fixed costs paid once."""
 
 
+BATCH_BYTES_PER_VERTEX_FRAME = {False: 400, True: 120}
+"""What one vertex-frame of a batch costs in memory on numpy (False) and on the compiled kernels (True): posed
+float64 positions and normals, the method's temporaries, the deltas (measured peaks of batches, about)."""
+BATCH_SHARE_OF_CEILING = 0.5
+"""Share of the memory ceiling (``--max-memory``) one batch may take; the asset and the output's bookkeeping
+take the rest."""
+
+
 def frames_per_batch(asset: Asset, options: BakeOptions, frames: int | None = None) -> int:
     """``options.batch_frames``, or as many frames as make ``BATCH_VERTEX_FRAMES`` for this asset's vertices
-    (``COMPILED_BATCH_VERTEX_FRAMES`` when a clip of ``frames`` frames goes to the compiled kernels)."""
+    (``COMPILED_BATCH_VERTEX_FRAMES`` when a clip of ``frames`` frames goes to the compiled kernels); never more
+    than :data:`BATCH_SHARE_OF_CEILING` of the memory ceiling holds.
+
+    Raises:
+        InputError: even one frame's batch would take more than the memory ceiling.
+    """
+    vertices = max(sum(p.vertex_count for _, _, p in skinned_primitives(asset)), 1)
+    compiled = frames is not None and uses_kernels(asset, frames, options.mode)
     if options.batch_frames is not None:
-        return options.batch_frames
-    vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
-    budget = BATCH_VERTEX_FRAMES
-    if frames is not None and uses_kernels(asset, frames, options.mode):
-        budget = COMPILED_BATCH_VERTEX_FRAMES
-    return max(1, budget // max(vertices, 1))
+        wanted = options.batch_frames
+    else:
+        wanted = max(1, (COMPILED_BATCH_VERTEX_FRAMES if compiled else BATCH_VERTEX_FRAMES) // vertices)
+    frame_bytes = vertices * BATCH_BYTES_PER_VERTEX_FRAME[compiled]
+    memory.check(frame_bytes, f"baking one frame of {vertices} vertices", asset.source_path)
+    return max(1, min(wanted, int(memory.ceiling() * BATCH_SHARE_OF_CEILING // frame_bytes)))
 
 
 def uses_kernels(asset: Asset, frames: int, mode: str = "full") -> bool:
     """Whether a bake of ``frames`` frames of ``asset`` runs on the compiled kernels (one decision per clip)."""
     vertices = sum(p.vertex_count for _, _, p in skinned_primitives(asset))
-    threshold = accel.CORRECTIVE_VERTEX_FRAMES if mode == "corrective" else accel.BAKE_VERTEX_FRAMES
-    return accel.use_kernels(vertices * frames, threshold=threshold)
+    return accel.use_kernels(vertices * frames, bake_mode=mode)
 
 
 @contextlib.contextmanager

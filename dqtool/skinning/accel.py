@@ -3,8 +3,9 @@
 ``DQTOOL_ACCELERATOR`` chooses: ``numpy`` (never compile), ``numba`` (always, when numba is installed), or ``auto``
 (the default): the kernels for a job of at least ``AUTO_VERTEX_FRAMES`` vertex-frames.  A small job (one pose
 of a small asset, the tests' rigs) so never waits for numba's import and the kernels' loading.  A bake decides
-once for its whole clip (``BAKE_VERTEX_FRAMES``: its deltas and encoding gain too, so the kernels pay sooner) and
-records the decision in each primitive's job cache (:func:`decide`), so all its batches go the same way.  Without
+once for its whole clip by cost (:func:`cheaper_on_kernels`: the measured cost per vertex-frame of each path, and
+the kernels' loading unless they are loaded already) and records the decision in each primitive's job cache
+(:func:`decide`), so all its batches go the same way.  Without
 numba everything runs on numpy.
 """
 
@@ -20,13 +21,30 @@ AUTO_VERTEX_FRAMES = 4_000_000
 """From about here numpy takes longer (about 0.5 s) than importing numba and loading the cached kernels (about
 0.75 s together, once per process) plus the kernels' own time."""
 
-BAKE_VERTEX_FRAMES = 1_000_000
-"""The same for a whole bake: posing, deltas and encoding together cost numpy about 0.7-3.6 µs a vertex-frame
-(``benchmarks/RESULTS.md``, "Scaling"), so from here the kernels' loading is paid back."""
+KERNEL_LOAD_SECONDS = 0.75
+"""What the kernels cost before their first vertex: importing numba and loading the cached kernels (once per
+process; nothing once they are loaded)."""
 
-CORRECTIVE_VERTEX_FRAMES = 250_000
-"""The same for a corrective bake, whose deltas cost numpy about 4 µs a vertex-frame (a blended matrix and its
-inverse per vertex-frame, through several (F, N, 3, 4) temporaries)."""
+BAKE_SECONDS_PER_VERTEX_FRAME = {"full": (0.3e-6, 0.15e-6), "corrective": (1.7e-6, 0.3e-6)}
+"""A whole bake's cost per vertex-frame on (numpy, the kernels), posing, deltas and encoding together, measured on
+the bent cylinder with dqs-bc (``benchmarks/RESULTS.md``, "Whole bakes"; ``full`` stands for a point cache too):
+a bake goes to the kernels where they cost less than numpy, their loading included (:func:`cheaper_on_kernels`)."""
+
+
+def cheaper_on_kernels(vertex_frames: int, mode: str = "full") -> bool:
+    """Whether a bake of ``vertex_frames`` in ``mode`` costs less on the kernels than on numpy, counting their
+    loading unless this process has loaded them already."""
+    on_numpy, on_kernels = BAKE_SECONDS_PER_VERTEX_FRAME.get(mode, BAKE_SECONDS_PER_VERTEX_FRAME["full"])
+    loading = 0.0 if loaded() else KERNEL_LOAD_SECONDS
+    return vertex_frames * on_kernels + loading < vertex_frames * on_numpy
+
+
+def loaded() -> bool:
+    """True when this process has imported the kernels (and numba) already."""
+    import sys
+
+    return __package__ + ".kernels" in sys.modules
+
 
 DECISION_KEY = ("pipeline", "kernels")
 """Key of ``SkinningJob.cache`` holding a task's decision (True: the kernels) for all its jobs."""
@@ -52,9 +70,15 @@ def kernels():
     return module
 
 
-def use_kernels(vertex_frames: int, cache: dict[Any, Any] | None = None, threshold: int = AUTO_VERTEX_FRAMES) -> bool:
+def use_kernels(
+    vertex_frames: int,
+    cache: dict[Any, Any] | None = None,
+    threshold: int = AUTO_VERTEX_FRAMES,
+    bake_mode: str | None = None,
+) -> bool:
     """Whether a job of ``vertex_frames`` (with its ``SkinningJob.cache``, which may hold its task's decision)
-    runs on the compiled kernels."""
+    runs on the compiled kernels: at ``threshold`` vertex-frames or more, or for a bake (``bake_mode``) where
+    :func:`cheaper_on_kernels` says so."""
     mode = choice()
     if mode == "numpy" or not available():
         return False
@@ -62,6 +86,8 @@ def use_kernels(vertex_frames: int, cache: dict[Any, Any] | None = None, thresho
         return True
     if cache is not None and DECISION_KEY in cache:
         wanted = bool(cache[DECISION_KEY])
+    elif bake_mode is not None:
+        wanted = cheaper_on_kernels(vertex_frames, bake_mode)
     else:
         wanted = vertex_frames >= threshold
     return wanted and loadable()
