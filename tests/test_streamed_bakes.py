@@ -54,6 +54,24 @@ def test_spooled_targets_give_the_held_file_byte_for_byte(tmp_path, mode, sparse
     assert sorted(p.name for p in streamed.parent.iterdir()) == sorted(p.name for p in held.parent.iterdir())
 
 
+@pytest.mark.parametrize("mode", ["full", "corrective"])
+def test_the_compiled_delta_pass_gives_the_held_file_byte_for_byte(tmp_path, monkeypatch, mode):
+    """On the kernels a spooled bake casts its deltas and finds their non-zero rows and extremes in one compiled
+    pass (dqtool.skinning.kernels.delta_kernel); the file is the one numpy's separate passes give."""
+    from dqtool.skinning import accel
+
+    if not (accel.available() and accel.loadable()):
+        pytest.skip("numba is not installed")
+    monkeypatch.setenv(accel.ENV, "numba")
+    asset = _two_primitive_rig()
+    options = BakeOptions(fps=24.0, animations=[0], mode=mode, batch_frames=3)
+    held, streamed = tmp_path / "held.glb", tmp_path / "streamed.glb"
+    files.save(bake(asset, options)[0], held)
+    with spooled_bake(asset, options, streamed) as (spooled, _):
+        files.save(spooled, streamed)
+    assert streamed.read_bytes() == held.read_bytes()
+
+
 def test_a_spooled_cesium_man_bake_is_validator_clean(tmp_path):
     out = tmp_path / "cesium.glb"
     asset = files.load(CESIUM)
@@ -161,6 +179,9 @@ def test_max_memory_bounds_the_batch(monkeypatch):
     from dqtool.bake import sampling
     from dqtool.errors import InputError
     from dqtool.io import memory
+    from dqtool.skinning import accel
+
+    monkeypatch.setenv(accel.ENV, "numpy")  # numpy's batch costs 400 bytes a vertex-frame
 
     asset = bent_cylinder(rings=40, segments=16, frames=9)
     options = BakeOptions(fps=24.0, animations=[0])

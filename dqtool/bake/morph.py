@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, UsageError
-from ..io.gltf.targets import TargetEncoding, TargetSpool
+from ..io.gltf.targets import FrameStats, TargetEncoding, TargetSpool
 from ..model import Animation, Asset, Channel, Instance, Primitive, model_size
 from ..posed import with_static_meshes
 from ..skinning import accel
@@ -72,8 +72,11 @@ class _Track:
     has_normals: bool = False
     source_path: str | None = None
 
-    def store(self, frames: slice, positions: np.ndarray, normals: np.ndarray | None) -> None:
-        """Keep frames ``frames`` (of the whole bake): ``(f, N, 3)`` deltas, normals None when not computed."""
+    def store(
+        self, frames: slice, positions: np.ndarray, normals: np.ndarray | None, stats: dict | None = None
+    ) -> None:
+        """Keep frames ``frames`` (of the whole bake): ``(f, N, 3)`` deltas, normals None when not computed, and
+        what is known of them already (``stats``: attribute -> :class:`~dqtool.io.gltf.targets.FrameStats`)."""
         if self.spool is None:
             self.positions[frames] = positions
             if self.normals is not None and normals is not None:
@@ -83,7 +86,7 @@ class _Track:
         if self.has_normals:
             batch["NORMAL"] = np.zeros_like(batch["POSITION"]) if normals is None else normals.astype(np.float32)
         try:
-            self.spool.append(batch)
+            self.spool.append(batch, stats)
         except ValueError as error:  # a non-finite delta: the same refusal as a save of targets held in memory
             raise InputError(f"{error} (computed from this input); nothing written", self.source_path) from error
 
@@ -211,15 +214,38 @@ def _store_batch(
     fallbacks = 0
     for track, item in zip(tracks, posed):
         primitive = asset.meshes[track.instance.mesh].primitives[track.primitive_index]
-        base = np.asarray(primitive.positions, np.float64)
+        fused = compiled and track.spool is not None and primitive.vertex_count > 0
         if mode == "full":
-            positions = item.deformed.positions - base
-            normals = None if not track.has_normals else item.deformed.normals - primitive.normals
+            pairs = [(item.deformed.positions, primitive.positions)]
+            if track.has_normals:
+                pairs.append((item.deformed.normals, primitive.normals))
         else:
             positions, normals, count = corrective_deltas(primitive, item, size, compiled)
             fallbacks += count
-        track.store(frames, positions, normals)
+            pairs = [(positions, None)] + ([(normals, None)] if normals is not None else [])
+        if fused:  # the deltas, their float32 cast and what the encoding needs of them in one compiled pass
+            done = [_compiled_deltas(values, base) for values, base in pairs]
+            stats = dict(zip(("POSITION", "NORMAL"), (s for _, s in done)))
+            track.store(frames, done[0][0], done[1][0] if len(done) > 1 else None, stats)
+            continue
+        deltas = [values if base is None else values - np.asarray(base, np.float64) for values, base in pairs]
+        track.store(frames, deltas[0], deltas[1] if len(deltas) > 1 else None)
     return fallbacks
+
+
+def _compiled_deltas(values: np.ndarray, base: np.ndarray | None) -> tuple[np.ndarray, FrameStats]:
+    """``(F, N, 3)`` float32 ``values - base`` (``values`` when ``base`` is None) and their FrameStats, from one
+    pass of :func:`dqtool.skinning.kernels.delta_kernel` (the same values as numpy's, bit for bit)."""
+    kernels = accel.kernels()
+    frames, n = values.shape[:2]
+    blocks = -(-n // kernels.BLOCK)
+    out = np.empty((frames, n, 3), np.float32)
+    nonzero = np.empty((frames, n), bool)
+    lows, highs = np.empty((frames, blocks, 3), np.float32), np.empty((frames, blocks, 3), np.float32)
+    finite = np.empty((frames, blocks), bool)
+    base = np.zeros((0, 3)) if base is None else np.ascontiguousarray(base, dtype=np.float64)
+    kernels.run(kernels.delta_kernel, n, np.ascontiguousarray(values), base, out, nonzero, lows, highs, finite)
+    return out, FrameStats(nonzero, lows.min(axis=1), highs.max(axis=1), finite.all(axis=1))
 
 
 def corrective_deltas(primitive: Primitive, posed: PosedPrimitive, size: float, compiled: bool = False):

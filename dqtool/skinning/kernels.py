@@ -668,3 +668,41 @@ def pair_offsets_kernel(start, stop, rotations, directions, first, second, rank,
             out[f, p, 0] = (bx - vx * along) * angle
             out[f, p, 1] = (by - vy * along) * angle
             out[f, p, 2] = (bz - vz * along) * angle
+
+
+@njit(nogil=True, cache=True, error_model="numpy")
+def delta_kernel(start, stop, values, base, out, nonzero, lows, highs, finite):
+    """Morph target deltas of vertices ``start:stop`` in one pass: ``out`` = float32 of ``values - base`` (or of
+    ``values`` when ``base`` has no rows), each vertex-frame's non-zero flag, per-block (BLOCK vertices) minimum
+    and maximum of the float32 values, and a per-block flag of all being finite.  Plain IEEE arithmetic: the values
+    are the numpy path's own, bit for bit.
+
+    ``values`` (F, N, 3) float, ``base`` (N, 3) float64 or (0, 3); ``out`` (F, N, 3) float32, ``nonzero`` (F, N)
+    bool, ``lows``/``highs`` (F, ceil(N / BLOCK), 3) float32, ``finite`` (F, ceil(N / BLOCK)) bool.
+    """
+    subtract = base.shape[0] > 0
+    for f in range(values.shape[0]):
+        for block_start in range(start, stop, BLOCK):
+            b = block_start // BLOCK
+            low = np.full(3, np.inf, np.float32)
+            high = np.full(3, -np.inf, np.float32)
+            ok = True
+            for v in range(block_start, min(block_start + BLOCK, stop)):
+                any_set = False
+                for c in range(3):
+                    x = values[f, v, c] - base[v, c] if subtract else values[f, v, c]
+                    y = np.float32(x)
+                    out[f, v, c] = y
+                    if y != 0:
+                        any_set = True
+                    if y - y != 0:  # NaN or infinity
+                        ok = False
+                    if y < low[c]:
+                        low[c] = y
+                    if y > high[c]:
+                        high[c] = y
+                nonzero[f, v] = any_set
+            for c in range(3):
+                lows[f, b, c] = low[c]
+                highs[f, b, c] = high[c]
+            finite[f, b] = ok

@@ -295,7 +295,9 @@ SPARSE_JSON_BYTES = 120
 """What a sparse accessor adds to the JSON (its ``sparse`` object, a second bufferView), counted against it."""
 
 
-def encode_sparse_if_smaller(array: np.ndarray, value_itemsize: int | None = None) -> SparseEncoding | None:
+def encode_sparse_if_smaller(
+    array: np.ndarray, value_itemsize: int | None = None, nonzero: np.ndarray | None = None
+) -> SparseEncoding | None:
     """A sparse encoding of ``array`` (non-zero rows over an all-zero base) when it takes fewer bytes than dense.
 
     Morph target deltas are usually zero on most vertices; bake code can call this to see whether a target will be
@@ -305,6 +307,7 @@ def encode_sparse_if_smaller(array: np.ndarray, value_itemsize: int | None = Non
     Args:
         array: ``(N,)`` or ``(N, C)`` numeric array.
         value_itemsize: bytes per component as it will be stored (default: ``array.itemsize``).
+        nonzero: ``(N,)`` bool, the rows with a non-zero value when already known (:func:`nonzero_rows`).
 
     Returns:
         :class:`SparseEncoding`, or None when the dense layout is as small or smaller.
@@ -312,7 +315,7 @@ def encode_sparse_if_smaller(array: np.ndarray, value_itemsize: int | None = Non
     rows = np.asarray(array)
     rows = rows.reshape(len(rows), -1)
     itemsize = value_itemsize or rows.itemsize
-    nonzero = np.flatnonzero(nonzero_rows(rows))
+    nonzero = np.flatnonzero(nonzero_rows(rows) if nonzero is None else nonzero)
     index_dtype = np.uint8 if len(rows) <= 256 else np.uint16 if len(rows) <= 65536 else np.uint32
     json_bytes = SPARSE_JSON_BYTES if len(nonzero) else 0  # all zero: an accessor with no data at all
     sparse_bytes = (
@@ -455,6 +458,7 @@ class BufferBuilder:
         min_max: bool = False,
         sparse: SparseEncoding | None = None,
         accessor_type: str | None = None,
+        extremes: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> int:
         """Append an accessor for ``array``; returns its index.
 
@@ -466,6 +470,7 @@ class BufferBuilder:
             min_max: write ``min`` and ``max`` (of the full array, as stored).
             sparse: store these rows over a zero base instead of ``array`` (from :func:`encode_sparse_if_smaller`).
             accessor_type: glTF type; default from the column count (1 SCALAR, 2..4 VECn, 9 MAT3, 16 MAT4).
+            extremes: the per-column minimum and maximum for ``min_max`` when already known.
         """
         rows = np.asarray(array)
         rows = rows.reshape(len(rows), -1)
@@ -478,7 +483,7 @@ class BufferBuilder:
         if normalized:
             accessor["normalized"] = True
         if min_max and len(rows):
-            low, high = column_extremes(rows)
+            low, high = column_extremes(rows) if extremes is None else extremes
             accessor["min"] = low.tolist()
             accessor["max"] = high.tolist()
         if sparse is not None:

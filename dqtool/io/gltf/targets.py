@@ -30,8 +30,30 @@ from .accessors import (
 QUANTIZABLE_TARGETS = {"POSITION", "NORMAL", "TANGENT"}
 
 
+@dataclass
+class FrameStats:
+    """What encoding F frames of one attribute needs to know of their float32 values, when their producer computed
+    it with them (a bake's compiled pass) rather than in a pass of its own.
+
+    Attributes:
+        nonzero: ``(F, N)`` bool, the vertices with a non-zero delta.
+        low, high: ``(F, C)`` per-column minimum and maximum.
+        finite: ``(F,)`` bool, every value of the frame finite.
+    """
+
+    nonzero: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    finite: np.ndarray
+
+
 def add_target(
-    builder: BufferBuilder, target: dict[str, np.ndarray], *, quantize: bool, sparse: bool
+    builder: BufferBuilder,
+    target: dict[str, np.ndarray],
+    *,
+    quantize: bool,
+    sparse: bool,
+    known: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None,
 ) -> tuple[dict[str, int], bool]:
     """Add one morph target's accessors to ``builder``.
 
@@ -39,6 +61,9 @@ def add_target(
         target: attribute name -> ``(N, C)`` delta (any float dtype; stored as float32).
         quantize: store deltas of POSITION, NORMAL or TANGENT whose values all lie in [-1, 1] as normalized int16.
         sparse: store a delta as a sparse accessor where that is smaller (:func:`encode_sparse_if_smaller`).
+        known: attribute name -> ``(nonzero (N,), low (C,) or None, high (C,) or None)`` of its float32 values,
+            already computed (unused for a delta that gets quantized; extremes at a zero are computed again, as
+            the sign of a zero minimum depends on the order of the reduction).
 
     Returns:
         ``(attribute name -> accessor index, whether any delta was quantized)``.
@@ -47,12 +72,22 @@ def add_target(
     for name, delta in target.items():
         values = np.ascontiguousarray(delta, dtype=np.float32)
         normalized = quantize and name in QUANTIZABLE_TARGETS and bool(np.all(np.abs(values) <= 1))
+        nonzero, extremes = None, None
         if normalized:
             values = quantize_normalized(values, SHORT)
             quantized = True
-        encoding = encode_sparse_if_smaller(values) if sparse else None
+        elif known and name in known:
+            nonzero, low, high = known[name]
+            if low is not None and high is not None and np.all(low != 0) and np.all(high != 0):
+                extremes = (low, high)
+        encoding = encode_sparse_if_smaller(values, nonzero=nonzero) if sparse else None
         out[name] = builder.add_accessor(
-            values, target=ARRAY_BUFFER, normalized=normalized, min_max=name == "POSITION", sparse=encoding
+            values,
+            target=ARRAY_BUFFER,
+            normalized=normalized,
+            min_max=name == "POSITION",
+            sparse=encoding,
+            extremes=extremes,
         )
     return out, quantized
 
@@ -109,25 +144,36 @@ class TargetSpool:
     def __len__(self) -> int:
         return len(self.targets)
 
-    def append(self, frames: dict[str, np.ndarray]) -> None:
-        """Encode ``frames``: attribute name -> ``(F, N, C)`` deltas, one target per frame (F of them).
+    def append(self, frames: dict[str, np.ndarray], stats: dict[str, FrameStats] | None = None) -> None:
+        """Encode ``frames``: attribute name -> ``(F, N, C)`` deltas, one target per frame (F of them), with what is
+        known of them already (``stats``: attribute name -> :class:`FrameStats`).
 
         Raises:
-            ValueError: a delta holds NaN or infinity (naming the target), before anything of it is written.
+            ValueError: a delta holds NaN or infinity (naming the target).
         """
-        names = list(frames)
+        stats = stats or {}
         for k in range(len(next(iter(frames.values())))):
-            target = {name: frames[name][k] for name in names}
-            for name, values in target.items():
-                if not np.isfinite(np.sum(values, dtype=np.float64)):
-                    raise ValueError(f"{self.label} target {len(self.targets)} {name} holds NaN or infinity")
+            target = {name: values[k] for name, values in frames.items()}
+            known = {name: self._known(name, values, stats.get(name), k) for name, values in target.items()}
             if "POSITION" in target:
-                self.nonzero_positions += int(np.count_nonzero(nonzero_rows(np.asarray(target["POSITION"]))))
+                self.nonzero_positions += int(np.count_nonzero(known["POSITION"][0]))
             indices, quantized = add_target(
-                self.builder, target, quantize=self.encoding.quantize, sparse=self.encoding.sparse
+                self.builder, target, quantize=self.encoding.quantize, sparse=self.encoding.sparse, known=known
             )
             self.targets.append(indices)
             self.quantized |= quantized
+
+    def _known(self, name: str, values: np.ndarray, stats: FrameStats | None, k: int):
+        """``(nonzero rows, low, high)`` of frame ``k``'s ``values`` (the extremes None when not computed yet),
+        after checking they are finite."""
+        finite = stats.finite[k] if stats is not None else np.isfinite(np.sum(values, dtype=np.float64))
+        if not finite:
+            raise ValueError(f"{self.label} target {len(self.targets)} {name} holds NaN or infinity")
+        if stats is not None:
+            return stats.nonzero[k], stats.low[k], stats.high[k]
+        if name != "POSITION" and not self.encoding.sparse:
+            return None, None, None
+        return nonzero_rows(np.asarray(values).reshape(len(values), -1)), None, None
 
     def add_to(self, builder: BufferBuilder) -> list[dict[str, int]]:
         """Place the spooled targets in ``builder``; returns each target's attribute -> accessor index there."""
