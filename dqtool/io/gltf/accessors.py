@@ -402,7 +402,7 @@ class BufferBuilder:
     """
 
     def __init__(self) -> None:
-        self.chunks: list[bytes | FileSegment] = []
+        self.chunks: list[bytes | memoryview | FileSegment] = []
         self.size = 0
         self.buffer_views: list[dict[str, Any]] = []
         self.accessors: list[dict[str, Any]] = []
@@ -435,7 +435,8 @@ class BufferBuilder:
         return len(self.buffer_views) - 1
 
     def _store(self, data: bytes | memoryview, padding: bytes) -> None:
-        self.chunks += [bytes(data), padding]
+        # a view of the array itself, not a copy: the writer's arrays are not changed before the buffer is written
+        self.chunks += [data, padding]
 
     def add_spooled(self, spool: BufferBuilder, segment: FileSegment) -> int:
         """Append the views and accessors ``spool`` collected, whose bytes are ``segment`` (4-byte aligned, as
