@@ -1,6 +1,7 @@
-"""Peak memory and time of ``bake`` against the size of what it produces, for several frame batch sizes.
+"""Peak memory and time of a glTF bake and its write against the size of what it produces, for several batch sizes.
 
-The claim to check (issue: bake): frames are skinned in batches, so peak memory is the output plus one batch.
+The claim to check: frames are skinned in batches and each batch's targets go to disk as they are computed
+(``dqtool.bake.morph.spooled_bake``, as the command runs it), so peak memory is one batch, not the output.
 Run from the repository root::
 
     python -m benchmarks.bake_memory            # print the table
@@ -10,14 +11,16 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 import tracemalloc
 from pathlib import Path
 
 from benchmarks import machine
 from benchmarks.results import write_section
-from dqtool.bake.morph import bake
+from dqtool.bake.morph import spooled_bake
 from dqtool.bake.sampling import BakeOptions, clip_times
+from dqtool.io import files
 from dqtool.io.gltf import read_gltf
 from dqtool.skinning.pipeline import skinned_primitives
 from fixtures.rigs import bent_cylinder
@@ -37,13 +40,16 @@ def output_bytes(asset, options: BakeOptions) -> int:
 
 
 def measure(asset, options: BakeOptions) -> tuple[int, float]:
-    """(peak traced bytes, seconds) of one bake."""
-    tracemalloc.start()
-    started = time.perf_counter()
-    bake(asset, options)
-    seconds = time.perf_counter() - started
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
+    """(peak traced bytes, seconds) of one bake and its write, as the command does them."""
+    with tempfile.TemporaryDirectory() as scratch:
+        out = Path(scratch) / "baked.glb"
+        tracemalloc.start()
+        started = time.perf_counter()
+        with spooled_bake(asset, options, out) as (baked, _):
+            files.save(baked, out)
+        seconds = time.perf_counter() - started
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
     return peak, seconds
 
 
@@ -77,11 +83,10 @@ def main() -> None:
     table = rows()
     body = [
         f"Command: `{COMMAND}` (from the repository root; machine: {machine.describe()}). dqs-bc at 60 fps over "
-        "the first animation (a bake of 250k vertex-frames or more, here the corrective ones, runs on the compiled "
-        "kernels); peak is",
-        "tracemalloc's peak during the whole bake (posing, deltas, the baked Asset) over the float32 per-frame",
-        "deltas the output must hold (positions and normals). With bounded batches the peak stays a small multiple",
-        "of the output; skinning every frame at once ('all') shows what batching saves. 'auto' is the default",
+        "the first animation (numpy or the compiled kernels, whichever costs less for the bake); peak is",
+        "tracemalloc's peak during the whole bake and its write (posing, deltas, encoding, the file) over the float32",
+        "per-frame deltas the output holds (positions and normals). The targets go to disk batch by batch, so the peak",
+        "is one batch's, below the output; skinning every frame at once ('all') shows what batching saves. 'auto' is the default",
         "(about 262,000 vertex-frames a batch: 25 frames of the cylinder, 80 of CesiumMan).",
         "",
         *table,

@@ -9,11 +9,22 @@ from contextlib import contextmanager
 from typing import Any
 
 import click
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-stdout_console = Console(soft_wrap=True)
-stderr_console = Console(stderr=True)
+
+def __getattr__(name: str) -> Any:
+    """``stdout_console`` and ``stderr_console``, rich consoles made when first used: importing rich costs a command
+    that prints no table or bar (a bake to a file) a tenth of a second."""
+    if name not in ("stdout_console", "stderr_console"):
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return _console(name)
+
+
+def _console(name: str) -> Any:
+    if name not in globals():
+        from rich.console import Console
+
+        globals()[name] = Console(soft_wrap=True) if name == "stdout_console" else Console(stderr=True)
+    return globals()[name]
 
 
 def format_option(*choices: str, default: str = "text"):
@@ -38,12 +49,14 @@ def progress(description: str, total: int) -> Iterator[Any]:
     if not sys.stderr.isatty():
         yield lambda n=1: None
         return
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
     with Progress(
         TextColumn("{task.description}"),
         BarColumn(),
         TextColumn("{task.completed}/{task.total}"),
         TimeRemainingColumn(),
-        console=stderr_console,
+        console=_console("stderr_console"),
         transient=True,
     ) as bar:
         task = bar.add_task(description, total=total)
