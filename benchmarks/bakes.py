@@ -85,17 +85,25 @@ def rig_files(folder: Path, rings: int, segments: int, frames: int) -> None:
     files.save(files.load(folder / "rig.glb"), folder / "rig.usdc")
 
 
+MEASURE = """
+import os, sys, time
+started = time.perf_counter()
+quiet = [(os.POSIX_SPAWN_OPEN, 1, os.devnull, os.O_WRONLY, 0)]
+child = os.posix_spawn(sys.argv[1], sys.argv[1:], os.environ, file_actions=quiet)
+_, status, usage = os.wait4(child, 0)
+print(time.perf_counter() - started, usage.ru_maxrss, status)
+"""
+"""Runs the command and reports its wall time and peak RSS: a process forked from this big one would inherit its
+resident size as a starting peak, one spawned by this small one does not."""
+
+
 def run_process(command: list[str]) -> tuple[float, float]:
     """(wall seconds, peak resident MB) of one process, which must succeed."""
-    started = time.perf_counter()
-    child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(child.pid, 0)
-    seconds = time.perf_counter() - started
-    errors = child.stderr.read().decode(errors="replace")
-    child.stderr.close()
-    if status:
-        raise RuntimeError(f"{' '.join(command)} failed:\n{errors}")
-    return seconds, usage.ru_maxrss / 1024  # Linux reports KiB
+    done = subprocess.run([sys.executable, "-S", "-c", MEASURE, *command], capture_output=True, text=True)
+    seconds, peak, status = done.stdout.split()
+    if int(status):
+        raise RuntimeError(f"{' '.join(command)} failed:\n{done.stderr}")
+    return float(seconds), int(peak) / 1024  # Linux reports KiB
 
 
 def in_process(args: list[str]) -> float:
