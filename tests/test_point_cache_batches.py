@@ -73,6 +73,34 @@ def test_batches_give_the_same_cache(tmp_path, source):
         np.testing.assert_array_equal(a[key], b[key])
 
 
+@pytest.mark.parametrize("source", ["glb", "usdc"])
+def test_a_crate_cache_saved_batch_by_batch_holds_the_samples_of_one_written_whole(tmp_path, source):
+    from click.testing import CliRunner
+    from pxr import Sdf
+
+    from dqtool.cli.main import cli
+    from fixtures.rigs import bent_cylinder
+
+    rig = tmp_path / f"rig.{source}"
+    files.save(bent_cylinder(rings=40, segments=16, frames=9), rig)
+    runner = CliRunner()
+    whole, batched = tmp_path / "whole.usdc", tmp_path / "batched.usdc"
+    for out, extra in ((whole, []), (batched, ["--batch-frames", "4"])):
+        result = runner.invoke(cli, ["bake", str(rig), "-o", str(out), "--fps", "24", *extra])
+        assert result.exit_code == 0, result.output
+    a, b = samples(whole), samples(batched)
+    assert a.keys() == b.keys() and len(a) >= 3 * 25
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])
+    texts = [tmp_path / "whole.usda", tmp_path / "batched.usda"]
+    for layer, text in zip((whole, batched), texts):
+        assert Sdf.Layer.FindOrOpen(str(layer)).Export(str(text))
+    assert texts[0].read_text() == texts[1].read_text()
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [rig.name, whole.name, batched.name, *(t.name for t in texts)]
+    )
+
+
 @pytest.mark.parametrize("n", [0, 1, 15, 16, 17, 1000, 4099])
 def test_batched_reductions_equal_numpys(n):
     rng = np.random.default_rng(n)

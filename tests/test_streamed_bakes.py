@@ -4,7 +4,6 @@ gives, byte for byte; crate point caches saved batch by batch hold the same samp
 from __future__ import annotations
 
 import errno
-import os
 import tracemalloc
 
 import numpy as np
@@ -14,7 +13,6 @@ from gltf_validator import errors, validate
 
 from dqtool.bake.morph import bake, spooled_bake
 from dqtool.bake.sampling import BakeOptions
-from dqtool.cli.main import cli
 from dqtool.io import files
 from dqtool.io.gltf import accessors
 from fixtures.rigs import bent_cylinder, random_rig
@@ -135,44 +133,6 @@ def test_a_spooled_bake_holds_a_batch_not_the_clip(tmp_path):
     clip = 241 * 10_306 * 24
     assert peaks[1] < clip / 4
     assert peaks[1] < peaks[0] * 1.15
-
-
-def samples(path) -> dict:
-    from pxr import Usd, UsdGeom
-
-    stage = Usd.Stage.Open(str(path))
-    out = {}
-    for prim in stage.Traverse():
-        if prim.IsA(UsdGeom.Mesh):
-            mesh = UsdGeom.Mesh(prim)
-            for attr in (mesh.GetPointsAttr(), mesh.GetExtentAttr(), mesh.GetNormalsAttr()):
-                for code in attr.GetTimeSamples():
-                    out[(str(prim.GetPath()), attr.GetName(), code)] = np.array(attr.Get(code))
-    return out
-
-
-@pytest.mark.parametrize("source", ["glb", "usdc"])
-def test_a_crate_cache_saved_batch_by_batch_holds_the_samples_of_one_written_whole(tmp_path, source):
-    pytest.importorskip("pxr")
-    from click.testing import CliRunner
-    from pxr import Sdf
-
-    rig = tmp_path / f"rig.{source}"
-    files.save(bent_cylinder(rings=40, segments=16, frames=9), rig)
-    runner = CliRunner()
-    whole, batched = tmp_path / "whole.usdc", tmp_path / "batched.usdc"
-    for out, extra in ((whole, []), (batched, ["--batch-frames", "4"])):
-        result = runner.invoke(cli, ["bake", str(rig), "-o", str(out), "--fps", "24", *extra])
-        assert result.exit_code == 0, result.output
-    a, b = samples(whole), samples(batched)
-    assert a.keys() == b.keys() and len(a) >= 3 * 25
-    for key in a:
-        np.testing.assert_array_equal(a[key], b[key])
-    texts = [tmp_path / "whole.usda", tmp_path / "batched.usda"]
-    for layer, text in zip((whole, batched), texts):
-        assert Sdf.Layer.FindOrOpen(str(layer)).Export(str(text))
-    assert texts[0].read_text() == texts[1].read_text()
-    assert sorted(os.listdir(tmp_path)) == sorted([rig.name, "whole.usdc", "batched.usdc", *(t.name for t in texts)])
 
 
 def test_max_memory_bounds_the_batch(monkeypatch):
