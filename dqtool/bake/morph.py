@@ -21,17 +21,20 @@ import copy
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError, UsageError
-from ..io.gltf.targets import FrameStats, TargetEncoding, TargetSpool
 from ..model import Animation, Asset, Channel, Instance, Primitive, model_size
 from ..posed import with_static_meshes
 from ..skinning import accel
 from ..skinning.lbs import joint_normal_matrices
 from ..skinning.pipeline import PosedPrimitive, limb_axis_notes, skinned_primitives
 from .sampling import BATCH_VERTEX_FRAMES, BakeOptions, clip_name, clip_times, posed_batches, uses_kernels
+
+if TYPE_CHECKING:  # imported where used: a point cache bake needs no glTF module
+    from ..io.gltf.targets import FrameStats, TargetEncoding, TargetSpool
 
 MODES = ("full", "corrective")
 INTERPOLATIONS = {"step": "STEP", "linear": "LINEAR"}
@@ -159,6 +162,8 @@ def spooled_bake(
     and ``sparse``) into temporary files beside it as each batch is computed; yields ``(baked Asset, summary)`` to
     write with :func:`dqtool.io.files.save` (the same options), and closes the temporary files after.  Another
     format's ``output`` gets a plain :func:`bake`."""
+    from ..io.gltf.targets import TargetEncoding, TargetSpool
+
     folder = Path(output).absolute().parent
     if not folder.is_dir():
         raise UsageError("the output folder does not exist", str(output))
@@ -236,6 +241,8 @@ def _store_batch(
 def _compiled_deltas(values: np.ndarray, base: np.ndarray | None) -> tuple[np.ndarray, FrameStats]:
     """``(F, N, 3)`` float32 ``values - base`` (``values`` when ``base`` is None) and their FrameStats, from one
     pass of :func:`dqtool.skinning.kernels.delta_kernel` (the same values as numpy's, bit for bit)."""
+    from ..io.gltf.targets import FrameStats
+
     kernels = accel.kernels()
     frames, n = values.shape[:2]
     blocks = -(-n // kernels.BLOCK)
