@@ -20,6 +20,7 @@ corner (``faceVarying``, in faceVertexIndices order).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -191,11 +192,11 @@ class PointCacheWriter:
         )
         with usd_core_errors(self.diagnostics):
             settings.apply(self.stage, self.codes[0], self.codes[-1])
-            if self.streamed is not None and Path(path).absolute() == Path(self.streamed.realPath).absolute():
-                if not self.streamed.Save():
-                    raise OSError("usd-core could not write the file")
-                return self.warnings + [f"usd-core: {line}" for line in dict.fromkeys(self.diagnostics)]
-        export(self.layer, Path(path))
+            in_place = self.streamed is not None and os.path.realpath(path) == os.path.realpath(self.streamed.realPath)
+            if in_place and not self.streamed.Save():
+                raise OSError("usd-core could not write the file")
+        if not in_place:
+            export(self.layer, Path(path))
         return self.warnings + [f"usd-core: {line}" for line in dict.fromkeys(self.diagnostics)]
 
 
