@@ -4,7 +4,9 @@ gives, byte for byte; crate point caches saved batch by batch hold the same samp
 from __future__ import annotations
 
 import errno
+import gc
 import tracemalloc
+import warnings
 
 import numpy as np
 import pytest
@@ -110,9 +112,13 @@ def test_a_non_finite_delta_is_refused_before_anything_is_written(tmp_path, monk
 
     monkeypatch.setattr(morph, "corrective_deltas", poisoned)
     out = tmp_path / "out.glb"
-    with pytest.raises(morph.InputError, match="target 0 POSITION holds NaN or infinity"):
-        with spooled_bake(asset, BakeOptions(fps=24.0, animations=[0], mode="corrective"), out) as (baked, _):
-            files.save(baked, out)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(morph.InputError, match="target 0 POSITION holds NaN or infinity"):
+            with spooled_bake(asset, BakeOptions(fps=24.0, animations=[0], mode="corrective"), out) as (baked, _):
+                files.save(baked, out)
+        gc.collect()
+    assert not [w for w in caught if issubclass(w.category, ResourceWarning)]  # the spools were closed
     assert list(tmp_path.iterdir()) == []  # the spool has no name; nothing is left
 
 

@@ -132,6 +132,21 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None, e
     total = sum(len(t) for _, t in clips)
     tracks = _empty_tracks(asset, total, encoding)
     summary = BakeSummary(targets=total, vertices=sum(t.vertices for t in tracks))
+    try:
+        _bake_clips(asset, options, clips, tracks, summary, progress)
+    except BaseException:  # a refusal or an interruption: the spools go now, not when collected
+        for track in tracks:
+            if track.spool is not None:
+                track.spool.close()
+        raise
+    nonzero = sum(t.nonzero_positions() for t in tracks)
+    summary.zero_delta_share = 1.0 - nonzero / max(total * summary.vertices, 1)
+    build = _build_full if options.mode == "full" else _build_corrective
+    return build(asset, tracks, clips, options, total, encoding), summary
+
+
+def _bake_clips(asset: Asset, options: BakeOptions, clips, tracks: list[_Track], summary: BakeSummary, progress):
+    """Pose every clip batch by batch and store each batch's deltas in the tracks."""
     size = model_size(asset)
     compiled = all(uses_kernels(asset, len(times), options.mode) for _, times in clips)
     offset = 0
@@ -142,10 +157,6 @@ def bake(asset: Asset, options: BakeOptions, progress: Callable | None = None, e
             frames = slice(offset + frames.start, offset + frames.stop)
             summary.fallback_vertex_frames += _store_batch(asset, options.mode, posed, tracks, frames, size, compiled)
         offset += len(times)
-    nonzero = sum(t.nonzero_positions() for t in tracks)
-    summary.zero_delta_share = 1.0 - nonzero / max(total * summary.vertices, 1)
-    build = _build_full if options.mode == "full" else _build_corrective
-    return build(asset, tracks, clips, options, total, encoding), summary
 
 
 @contextlib.contextmanager
