@@ -389,7 +389,9 @@ def _inverse_or_pseudo_inverse(matrices: np.ndarray) -> tuple[np.ndarray, np.nda
     per-matrix call is five times slower on millions of 3x3 matrices).
     """
     r0, r1, r2 = matrices[..., 0, :], matrices[..., 1, :], matrices[..., 2, :]
-    adjugate = np.stack([np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)], axis=-1)
+    adjugate = np.empty_like(matrices)
+    for column, (a, b) in enumerate(((r1, r2), (r2, r0), (r0, r1))):
+        _cross_into(a, b, adjugate[..., column])
     det = np.sum(r0 * adjugate[..., 0], axis=-1)
     scale = np.linalg.norm(matrices, axis=(-2, -1)) / np.sqrt(3.0)
     bad = np.abs(det) < _ILL_CONDITIONED * scale**3
@@ -397,6 +399,15 @@ def _inverse_or_pseudo_inverse(matrices: np.ndarray) -> tuple[np.ndarray, np.nda
     if bad.any():
         inverse[bad] = np.linalg.pinv(matrices[bad])
     return inverse, bad
+
+
+def _cross_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``(..., 3)`` cross products of ``a`` and ``b`` into ``out``: numpy's own formula and order (``np.cross``
+    gives the same bits), without its reshuffling of the operands, which costs three times the arithmetic."""
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        np.multiply(a[..., j], b[..., k], out=out[..., i])
+        out[..., i] -= a[..., k] * b[..., j]
 
 
 def _weights_animation(node: int, times: np.ndarray, first: int, total: int, interpolation: str):
