@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..io.gltf.accessors import COMPONENT_DTYPES, TYPE_COMPONENTS
-
 
 def accessor_bytes(accessor: dict[str, Any]) -> int:
     """Bytes an accessor's data takes: dense elements, plus sparse indices and values."""
+    from ..io.gltf.accessors import COMPONENT_DTYPES, TYPE_COMPONENTS
+
     element = COMPONENT_DTYPES[accessor["componentType"]].itemsize * TYPE_COMPONENTS[accessor["type"]]
     size = element * accessor["count"] if "bufferView" in accessor else 0
     sparse = accessor.get("sparse")
@@ -45,11 +45,11 @@ def accessor_owners(document: dict[str, Any]) -> dict[int, str]:
 def size_breakdown(path: str | Path) -> dict[str, int]:
     """Bytes by part (``morph targets``, ``weights animation``, ``skeletal animation``, ``mesh``, ``skins``,
     ``images``) and ``file`` (the file(s) on disk, JSON and padding included). glTF only; {} otherwise."""
-    from ..io.gltf import read_json
-
     path = Path(path)
     if path.suffix.lower() not in (".gltf", ".glb"):
         return {}
+    from ..io.gltf import read_json  # here: a point cache's report needs no glTF module
+
     document = read_json(path)
     owner = accessor_owners(document)
     parts: dict[str, int] = {}
