@@ -126,7 +126,9 @@ class Primitive:
         weights: ``(N, K)`` float32 weights matching ``joints``, or None.
         indices: ``(M,)`` int64 vertex indices or None (non-indexed).
         mode: glTF primitive mode (4 = triangles).
-        targets: morph targets, each a dict ``{"POSITION"|"NORMAL"|"TANGENT": (N, 3) float32 delta}``.
+        targets: morph targets, each a dict ``{"POSITION"|"NORMAL"|"TANGENT": (N, 3) float32 delta}`` (in a glTF
+            bake's output, a ``dqtool.io.gltf.targets.TargetSpool`` stands in for the list: the targets already
+            encoded on disk, for the glTF writer alone).
         attributes: other vertex attributes by name (``_DQ_RADIUS`` and any custom ``_FOO``), ``(N,)`` or ``(N, C)``.
         material: material index or None.
         extras: the format's data the model does not interpret (glTF primitive extras/extensions).
