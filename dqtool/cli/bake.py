@@ -7,11 +7,12 @@ from pathlib import Path
 
 import click
 
-from ..bake.morph import MODES, bake
+from ..bake.morph import MODES, spooled_bake
 from ..bake.sampling import MAX_FPS, BakeOptions
 from ..batch import expand_inputs, plan_outputs
 from ..batch.files import output_folder
 from ..errors import InputError, UsageError
+from ..io import files
 from ..skinning.pipeline import default_fps
 from . import batch, session
 from .batch import FileResult, batch_options
@@ -190,6 +191,7 @@ def bake_file(
         mode=mode,
         interpolation=interpolation,
         batch_frames=batch_frames,
+        memory_ceiling=(read_options or session.current().read_options).memory_ceiling,
     )
     output = Path(output)
     if output.suffix.lower() in USD_SUFFIXES:
@@ -201,10 +203,14 @@ def bake_file(
 
         written, summary = bake_point_cache(source, options, output, inputs=(asset,), progress=progress)
     else:
-        baked, summary = bake(source, options, progress=progress)
-        written = save_asset(
-            baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize, compress=compress
-        )
+        files.check_output(output, (asset,))
+        with spooled_bake(source, options, output, quantize=quantize, sparse=sparse, progress=progress) as (
+            baked,
+            summary,
+        ):
+            written = save_asset(
+                baked, output, inputs=(asset,), sparse=sparse, quantize_targets=quantize, compress=compress
+            )
     return written, summary, time.perf_counter() - started
 
 
