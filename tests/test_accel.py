@@ -231,19 +231,21 @@ def test_a_bakes_batches_write_into_the_memory_the_previous_batch_gave_back(monk
     from fixtures.rigs import bent_cylinder
 
     monkeypatch.setattr(base, "REUSE_BYTES", 0)  # every output through the pool, whatever its size
+    monkeypatch.setenv(accel.ENV, "numpy")  # the bake and the reference pose on one path (a clip may take the kernels)
     base.release_buffers()
     asset = bent_cylinder(rings=8, segments=8, frames=13)
     options = BakeOptions(fps=30.0, animations=[0], batch_frames=4)
     ((animation, times),) = clip_times(asset, options)
-    addresses, copies = [], []
-    for _, posed in posed_batches(asset, options, animation, times):
+    addresses, copies, batches = [], [], []
+    for frames, posed in posed_batches(asset, options, animation, times):
         positions = posed[0].deformed.positions
         if positions.shape[0] == 4:
             addresses.append(positions.__array_interface__["data"][0])
         copies.append(positions.copy())
+        batches.append(times[frames])
     assert len(addresses) >= 2 and len(set(addresses)) == 1
-    expected = pose_asset(asset, "dqs-bc", animation, times)[0].deformed.positions
-    np.testing.assert_array_equal(np.concatenate(copies), expected)  # reuse changes no value
+    for batch_times, got in zip(batches, copies):  # reuse changes no value (each batch posed afresh, same shape)
+        np.testing.assert_array_equal(got, pose_asset(asset, "dqs-bc", animation, batch_times)[0].deformed.positions)
     base.release_buffers()
 
 

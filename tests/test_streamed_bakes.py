@@ -142,9 +142,10 @@ def test_a_spooled_bake_holds_a_batch_not_the_clip(tmp_path):
 
 
 def test_max_memory_bounds_the_batch(monkeypatch):
+    import dataclasses
+
     from dqtool.bake import sampling
     from dqtool.errors import InputError
-    from dqtool.io import memory
     from dqtool.skinning import accel
 
     monkeypatch.setenv(accel.ENV, "numpy")  # numpy's batch costs 400 bytes a vertex-frame
@@ -153,8 +154,7 @@ def test_max_memory_bounds_the_batch(monkeypatch):
     options = BakeOptions(fps=24.0, animations=[0])
     free = sampling.frames_per_batch(asset, options, 25)
     vertices = 41 * 16 + 2
-    monkeypatch.setattr(memory, "_settings", {"ceiling": 8 * vertices * 400})
-    assert sampling.frames_per_batch(asset, options, 25) == 4 < free
-    monkeypatch.setattr(memory, "_settings", {"ceiling": vertices * 100})
+    bounded = dataclasses.replace(options, memory_ceiling=8 * vertices * 400)
+    assert sampling.frames_per_batch(asset, bounded, 25) == 4 < free
     with pytest.raises(InputError, match="baking one frame of 658 vertices needs about"):
-        sampling.frames_per_batch(asset, options, 25)
+        sampling.frames_per_batch(asset, dataclasses.replace(options, memory_ceiling=vertices * 100), 25)

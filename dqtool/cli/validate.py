@@ -157,7 +157,7 @@ def command(
         tasks = {**settings, "output_format": output_format, "read_options": read_options}
         results = batch.run(validate_file, paths, tasks, jobs, scheduler)
         if output_format in ("sarif", "junit"):
-            return _merged(results, output_format)
+            return _merged(results, output_format, paths)
         return batch.report(results, output_format, len(paths))
     asset = assets[0]
     try:
@@ -229,16 +229,18 @@ def _fix(assets, settings: dict, fix: bool, output, in_place: bool, diff: bool, 
     return report.exit_code
 
 
-def _merged(results, output_format: str) -> int:
-    """Several assets' SARIF logs as one run (JUnit documents as one, a suite per asset); unreadable files get
-    their one line on stderr.  Returns the worst exit code."""
-    worst, documents = 0, []
+def _merged(results, output_format: str, paths: list[str]) -> int:
+    """Several assets' SARIF logs as one run (JUnit documents as one, a suite per asset), in the order the assets
+    were given whatever order they finished in; unreadable files get their one line on stderr.  Returns the worst
+    exit code."""
+    worst, documents = 0, {}
     for result in results:
         worst = max(worst, result.exit_code)
         if result.exit_code == 2:
             click.echo(result.line, err=True)
         else:
-            documents.append(result.data["document"])
+            documents[result.path] = result.data["document"]
+    documents = [documents[path] for path in paths if path in documents]
     if output_format == "sarif":
         click.echo(json.dumps(merge_sarif(documents), indent=2))
     else:

@@ -598,7 +598,7 @@ def copy_segment(segment: FileSegment, out: BinaryIO) -> None:
         left -= len(data)
 
 
-_UNSUPPORTED = {errno.EXDEV, errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EBADF}
+_UNSUPPORTED = frozenset({errno.EXDEV, errno.EINVAL, errno.ENOSYS, errno.EOPNOTSUPP, errno.EBADF})
 
 
 def _copy_file_range(src: int, dst: int, offset: int, count: int) -> int:

@@ -27,7 +27,7 @@ from .accessors import (
     quantize_normalized,
 )
 
-QUANTIZABLE_TARGETS = {"POSITION", "NORMAL", "TANGENT"}
+QUANTIZABLE_TARGETS = frozenset({"POSITION", "NORMAL", "TANGENT"})
 
 
 @dataclass
