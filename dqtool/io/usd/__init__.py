@@ -3,7 +3,10 @@
 - :func:`read_usd` (:mod:`dqtool.io.usd.reader`): a stage's SkelRoots, Skeletons, SkelAnimations, skinned and rigid
   meshes and blend shapes into the rig model.  How USD's spaces map onto the model's glTF conventions, and what
   is repaired or left out, is documented there.
-- :func:`write_usd` (:mod:`dqtool.io.usd.writer`): the rig model as a UsdSkel stage.
+- :func:`write_usd` (:mod:`dqtool.io.usd.writer`): the rig model as a UsdSkel stage, its prims authored by
+  :mod:`~dqtool.io.usd.skeleton`, :mod:`~dqtool.io.usd.skelanimation`, :mod:`~dqtool.io.usd.meshes` and
+  :mod:`~dqtool.io.usd.blendshapes`; the stage metadata and start (:class:`StageSettings`) in
+  :mod:`dqtool.io.usd.stage`, which the point cache writer shares.
 - :func:`write_point_cache` (:mod:`dqtool.io.usd.pointcache`): posed meshes as time-sampled UsdGeom meshes
   (:class:`PointCacheWriter` takes them a batch of frames at a time).
 

@@ -23,6 +23,8 @@ from types import MappingProxyType
 from typing import Any
 from urllib.parse import unquote
 
+from .values import identifier, unique_names
+
 MATERIALS_SCOPE = "Materials"
 _WRAP = MappingProxyType({33071: "clamp", 33648: "mirror", 10497: "repeat"})
 _MAGIC = MappingProxyType({b"\x89PNG\r\n\x1a\n": ".png", b"\xff\xd8\xff": ".jpg"})
@@ -94,8 +96,6 @@ class MaterialWriter:
 
     def _material(self, index: int):
         from pxr import Sdf, UsdShade
-
-        from .writer import identifier, unique_names
 
         spec = self.looks.materials[index]
         (name,) = unique_names([identifier(spec.get("name") or f"material{index}", "material")], self._names)

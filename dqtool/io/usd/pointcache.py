@@ -30,20 +30,11 @@ from ...errors import UsageError
 from ...model import Asset, Primitive
 from .layers import usd_core_errors
 from .materials import MaterialWriter
+from .meshes import author_texcoords, author_topology
 from .package import PACKAGE_SUFFIX
 from .reader import matrix_from_gf
-from .writer import (
-    ROOT_NAME,
-    StageSettings,
-    author_texcoords,
-    author_topology,
-    existing_root,
-    export,
-    identifier,
-    open_base,
-    snap_time_codes,
-    unique_names,
-)
+from .stage import ROOT_NAME, StageSettings, existing_root, export, open_base
+from .values import identifier, snap_time_codes, unique_names
 
 REMOVED_TYPES = ("Skeleton", "SkelAnimation", "BlendShape")
 

@@ -1,7 +1,7 @@
-"""How USD values become model arrays: pxr <-> numpy conversions, prim names, polygons and per-point primvars.
+"""USD values to model arrays and back: pxr <-> numpy conversions, prim names, polygons and per-point primvars.
 
-Everything here is a pure function of its arguments (pxr objects or numpy arrays); the stage reader
-(:mod:`dqtool.io.usd.reader`) and the writers share it.  The input gate's checks on what usd-core hands over (finite
+Everything here works on its arguments alone (pxr objects or numpy arrays; the prim-name helpers author on the prim
+they are given); the stage reader (:mod:`dqtool.io.usd.reader`) and the writers share it.  The input gate's checks on what usd-core hands over (finite
 numbers, unit-able quaternions) are here too, so each reader part states its check in one call.
 """
 
@@ -47,6 +47,28 @@ def transform_normals(matrix: np.ndarray, normals: np.ndarray) -> tuple[np.ndarr
     return mapped * scale[:, None], scale
 
 
+def gf_matrix(matrix: np.ndarray):
+    """``(4, 4)`` column-vector matrix -> ``Gf.Matrix4d`` (row-vector convention)."""
+    from pxr import Gf
+
+    return Gf.Matrix4d(*np.asarray(matrix, np.float64).T.reshape(-1).tolist())
+
+
+def vt_matrices(matrices: np.ndarray):
+    """``(J, 4, 4)`` column-vector matrices -> ``Vt.Matrix4dArray``."""
+    from pxr import Vt
+
+    return Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(np.swapaxes(np.asarray(matrices, np.float64), -1, -2)))
+
+
+def vt_array(kind: str, values: np.ndarray):
+    """A numpy array as the Vt array type ``kind`` (``Vec3f``, ``Int``, ``Float``, ``Quatf``, ``Vec3h``...)."""
+    from pxr import Vt
+
+    dtype = {"Int": np.int32, "Vec3h": np.float16}.get(kind, np.float32)
+    return getattr(Vt, f"{kind}Array").FromNumpy(np.ascontiguousarray(np.asarray(values), dtype=dtype))
+
+
 # ---------------------------------------------------------------------------------------------------- prim names
 
 
@@ -66,6 +88,44 @@ def descendants(prim, predicate):
     from pxr import Usd
 
     return iter(Usd.PrimRange(prim, predicate))
+
+
+def identifier(name: str, fallback: str = "prim") -> str:
+    """``name`` as a valid prim name (``fallback`` when nothing of it is left)."""
+    from pxr import Tf
+
+    name = Tf.MakeValidIdentifier(str(name)) if name else ""
+    return name if name and name != "_" else fallback
+
+
+def remember_name(prim, original: str) -> None:
+    """Keep ``original`` (``customData["dqtool:name"]``, and as displayName unless empty) when the prim name had
+    to differ from it."""
+    if original != prim.GetName():
+        prim.SetCustomDataByKey("dqtool:name", str(original))
+        if original:
+            prim.SetDisplayName(str(original))
+
+
+def remember_names(prim, key: str, originals: list[str], used: list[str]) -> None:
+    """Keep ``originals`` in ``customData[key]`` when the identifiers ``used`` differ from them."""
+    from pxr import Vt
+
+    if [str(o) for o in originals] != list(used):
+        prim.SetCustomDataByKey(key, Vt.StringArray([str(o) for o in originals]))
+
+
+def unique_names(names: list[str], taken: set[str] | None = None) -> list[str]:
+    """Valid, distinct prim names for ``names`` (``_1``, ``_2``.. appended to repeats and to ``taken`` ones)."""
+    taken = set(taken or ())
+    out = []
+    for name in names:
+        candidate, number = name, 1
+        while candidate in taken:
+            candidate, number = f"{name}_{number}", number + 1
+        taken.add(candidate)
+        out.append(candidate)
+    return out
 
 
 # ------------------------------------------------------------------------------------------- arrays and meshes
@@ -169,3 +229,11 @@ def unusable(row: np.ndarray) -> str:
     if not np.isfinite(row).all():
         return "not finite (NaN or infinity)"
     return f"{row[np.argmax(np.abs(row))]:g}, beyond the {MAX_MAGNITUDE:g} dqtool computes with"
+
+
+def snap_time_codes(codes: np.ndarray) -> np.ndarray:
+    """``(T,)`` float64 time codes with values within 1e-6 of an integer snapped to it, sorted and unique."""
+    codes = np.asarray(codes, dtype=np.float64)
+    nearest = np.round(codes)
+    codes = np.where(np.abs(codes - nearest) < 1e-6, nearest, np.round(codes, 9))
+    return np.unique(codes) + 0.0  # no negative zero
