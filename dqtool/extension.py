@@ -3,7 +3,9 @@
 A plugin implements the hooks of :mod:`dqtool.hookspecs` with ``@dqtool.hookimpl`` and imports the rest from
 here, and only from here: these names keep their meaning across releases, while the modules they live in are
 dqtool's own to rearrange (``tests/test_plugin_imports.py`` fails when a plugin in this repository imports any
-other module of dqtool).  The implementations stay in their modules; this module only names them.
+other module of dqtool).  The implementations stay in their modules; this module only names them, and imports each name's module when
+the name is first asked for: a plugin that takes only the errors and the job types does not pay at start-up
+for the rules, the readers or the skinning pipeline.
 
 - Errors: raise :class:`InputError` for a bad file, :class:`UsageError` for bad options; the CLI prints one line.
 - The model: :class:`Asset` and its parts, what a reader returns and a writer receives.
@@ -22,101 +24,73 @@ docs/plugins.md describes each with an example.
 
 from __future__ import annotations
 
-from .animation import model_size
-from .errors import DqtoolError, InputError, InputErrors, PluginError, UsageError
-from .io.files import load, save
-from .model import (
-    AXES,
-    RADIUS_ATTRIBUTE,
-    Animation,
-    Asset,
-    Channel,
-    Instance,
-    Mesh,
-    Nodes,
-    Primitive,
-    Skin,
-    hierarchy_depth,
-)
-from .rig.rules import Finding, Rule, Severity, ValidationContext
-from .skinning.base import (
-    OUTPUTS,
-    Deformed,
-    OutputPool,
-    Param,
-    SkinningJob,
-    SkinningMethod,
-    check_job,
-    check_options,
-    empty_outputs,
-    give_back,
-    job_influences,
-    output_array,
-    top_joint,
-)
-from .skinning.dqs import dqs, joint_dual_quaternions
-from .skinning.lbs import lbs
-from .skinning.limbs import (
-    AUTO,
-    UnknownAxis,
-    axis_name,
-    check_axis,
-    detect_asset_axis,
-    detect_skin_axis,
-    parse_axis,
-    resolve_axis,
-)
-from .skinning.pipeline import skinned_primitives
-from .skinning.radii import bone_segments
+import importlib
+from typing import Any
 
-__all__ = [
-    "AUTO",
-    "AXES",
-    "OUTPUTS",
-    "RADIUS_ATTRIBUTE",
-    "Animation",
-    "Asset",
-    "Channel",
-    "Deformed",
-    "DqtoolError",
-    "Finding",
-    "InputError",
-    "InputErrors",
-    "Instance",
-    "Mesh",
-    "Nodes",
-    "OutputPool",
-    "Param",
-    "PluginError",
-    "Primitive",
-    "Rule",
-    "Severity",
-    "Skin",
-    "SkinningJob",
-    "SkinningMethod",
-    "UnknownAxis",
-    "UsageError",
-    "ValidationContext",
-    "axis_name",
-    "bone_segments",
-    "check_axis",
-    "check_job",
-    "check_options",
-    "detect_asset_axis",
-    "detect_skin_axis",
-    "dqs",
-    "empty_outputs",
-    "give_back",
-    "hierarchy_depth",
-    "job_influences",
-    "joint_dual_quaternions",
-    "lbs",
-    "load",
-    "model_size",
-    "output_array",
-    "parse_axis",
-    "resolve_axis",
-    "save",
-    "skinned_primitives",
-    "top_joint",
-]
+_MODULES = {
+    "dqtool.animation": ("model_size",),
+    "dqtool.errors": ("DqtoolError", "InputError", "InputErrors", "PluginError", "UsageError"),
+    "dqtool.io.files": ("load", "save"),
+    "dqtool.model": (
+        "AXES",
+        "RADIUS_ATTRIBUTE",
+        "Animation",
+        "Asset",
+        "Channel",
+        "Instance",
+        "Mesh",
+        "Nodes",
+        "Primitive",
+        "Skin",
+        "hierarchy_depth",
+    ),
+    "dqtool.rig.rules": ("Finding", "Rule", "Severity", "ValidationContext"),
+    "dqtool.skinning.base": (
+        "OUTPUTS",
+        "Deformed",
+        "OutputPool",
+        "Param",
+        "SkinningJob",
+        "SkinningMethod",
+        "check_job",
+        "check_options",
+        "empty_outputs",
+        "give_back",
+        "job_influences",
+        "output_array",
+        "top_joint",
+    ),
+    "dqtool.skinning.dqs": ("dqs", "joint_dual_quaternions"),
+    "dqtool.skinning.lbs": ("lbs",),
+    "dqtool.skinning.limbs": (
+        "AUTO",
+        "UnknownAxis",
+        "axis_name",
+        "check_axis",
+        "detect_asset_axis",
+        "detect_skin_axis",
+        "parse_axis",
+        "resolve_axis",
+    ),
+    "dqtool.skinning.pipeline": ("skinned_primitives",),
+    "dqtool.skinning.radii": ("bone_segments",),
+}
+"""Where each name lives: module -> the names of it this API offers."""
+
+_MODULE_OF = {name: module for module, names in _MODULES.items() for name in names}
+
+__all__ = sorted(_MODULE_OF)
+
+
+def __getattr__(name: str) -> Any:
+    """A name of the API, imported from its module on first use and kept here (PEP 562)."""
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
