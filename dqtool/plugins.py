@@ -74,7 +74,7 @@ def load_entry_point(entry_point) -> bool:
 
 def _allowed_entry_points() -> list:
     """Entry points of group ``dqtool`` not yet registered, filtered by ``DQTOOL_LOAD_PLUGINS`` when it is set."""
-    from importlib.metadata import entry_points
+    from .discovery import entry_points
 
     allow = os.environ.get("DQTOOL_LOAD_PLUGINS")
     wanted = None if allow is None else {n.strip() for n in allow.split(",") if n.strip()}
