@@ -11,7 +11,9 @@ from the same files on disk and end with a file on disk:
 - dqtool, each as ``python -m dqtool bake ... --method dqs-bc`` in a new process: the USD point cache
   (``rig.usdc -o cache.usdc``) and glTF morph targets (``rig.glb -o out.glb --mode full|corrective``).
 
-Every process is timed whole (start-up, imports, reading and writing included) and its peak resident memory taken
+Every process is timed whole (start-up, imports, reading and writing included; dqtool and the installed plugins
+compiled to bytecode first, as ``pip install`` leaves a package and usd-core is: with ``PYTHONDONTWRITEBYTECODE``
+set, an editable checkout would otherwise compile its modules from source in every process) and its peak resident memory taken
 from the kernel (``wait4``).  Next to it, the in-process figure: the same dqtool command through click's runner in
 this process after a warm-up (no start-up, no imports).  The contenders take turns, best of the rounds; rounds go on
 until UsdSkel's two best times are within 10% of each other (at most ``--max-rounds``): on a shared machine other
@@ -118,6 +120,22 @@ def in_process(args: list[str]) -> float:
     return time.perf_counter() - started
 
 
+def compile_packages() -> None:
+    """Bytecode for dqtool and every installed plugin, written next to their sources (``__pycache__``) where it is
+    missing or stale: what an installed package has, whatever ``PYTHONDONTWRITEBYTECODE`` says."""
+    import compileall
+    import importlib.util
+
+    from dqtool.discovery import entry_points
+
+    names = ["dqtool"] + [ep.value.partition(":")[0].partition(".")[0] for ep in entry_points("dqtool")]
+    for name in names:
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.submodule_search_locations:
+            for folder in spec.submodule_search_locations:
+                compileall.compile_dir(folder, quiet=1)
+
+
 def measure(folder: Path, with_usdskel: bool, min_rounds: int, max_rounds: int) -> tuple[dict, int]:
     """Per contender: best wall seconds, peak MB, output bytes, in-process seconds; and the rounds run."""
     python = sys.executable
@@ -175,6 +193,7 @@ def table(label: str, results: dict, rounds: int) -> list[str]:
 
 
 def main(args) -> int:
+    compile_packages()
     load_before = os.getloadavg()
     lines = []
     for rig in args.rigs.split(","):
@@ -199,7 +218,7 @@ def main(args) -> int:
         header = (
             f"## Whole bakes\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()};"
             " only the ratios of one run count). Each bake a whole new process (start-up, imports, reading and "
-            "writing included) against UsdSkel's script, also a whole process, taking turns; best of the rounds, "
+            "writing included; dqtool and the plugins compiled to bytecode first, as an installed package is) against UsdSkel's script, also a whole process, taking turns; best of the rounds, "
             f"which go on until UsdSkel's two best times are within {STABLE:.0%}. In-process: the same command "
             "through click's runner after a warm-up. Peak RSS: the kernel's, of each process. At 484 frames "
             "the 200k rig runs dqtool only (the memory claim: its peak against the 121-frame one).\n\n"

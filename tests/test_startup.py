@@ -1,5 +1,6 @@
 """Start-up: what each short command imports (--version needs none of the libraries; inspect and
-validate on a small glTF import neither usd-core nor the skinning accelerator)."""
+validate on a small glTF import neither usd-core nor the skinning accelerator; a small glTF bake, with the
+repository's plugins installed, imports none of the libraries it does not use, nor importlib.metadata)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import sys
 
 import pytest
 from conftest import SHARED_ASSETS
+
+from dqtool import discovery
 
 SMALL = SHARED_ASSETS / "gltf" / "SimpleSkin" / "SimpleSkin.gltf"
 HEAVY = ("pxr", "numba", "llvmlite")
@@ -24,10 +27,17 @@ print(json.dumps({"code": code, "modules": sorted(sys.modules)}), file=sys.stder
 """
 
 
-def imported(*args: str) -> tuple[int, set[str]]:
+def imported_modules(*args: str) -> tuple[int, set[str]]:
+    """The exit code of ``dqtool ARGS`` run in a new process, and every module it imported (full names)."""
     result = subprocess.run([sys.executable, "-c", PROBE, *map(str, args)], capture_output=True, text=True, timeout=120)
     report = json.loads(result.stderr.strip().splitlines()[-1])
-    return report["code"], {name.split(".")[0] for name in report["modules"]}
+    return report["code"], set(report["modules"])
+
+
+def imported(*args: str) -> tuple[int, set[str]]:
+    """The exit code and the top-level packages imported."""
+    code, modules = imported_modules(*args)
+    return code, {name.split(".")[0] for name in modules}
 
 
 def test_version_imports_no_library():
@@ -42,3 +52,20 @@ def test_small_gltf_commands_import_neither_usd_nor_the_accelerator(command):
     assert code in (0, 1)
     assert "numpy" in modules  # the command did run
     assert not modules & set(HEAVY)
+
+
+UNUSED_BY_A_SMALL_GLTF_BAKE = {"rich", "pygltflib", "matplotlib", "xatlas", "scipy", "DracoPy", "email", *HEAVY}
+
+
+def test_small_gltf_bake_imports_only_what_it_uses(tmp_path):
+    code, modules = imported_modules("bake", SMALL, "-o", tmp_path / "out.glb", "--method", "dqs-bc")
+    assert code == 0 and (tmp_path / "out.glb").stat().st_size > 0
+    top_level = {name.split(".")[0] for name in modules}
+    assert not top_level & UNUSED_BY_A_SMALL_GLTF_BAKE
+    assert "importlib.metadata" not in modules  # the plugins' entry points are read without it
+    assert "dqtool.skinning.kernels" not in modules  # a small bake is cheaper on numpy (accel.cheaper_on_kernels)
+    installed = {"dqtool_cor", "dqtool_example", "dqtool_bulgefree"} & {
+        ep.value.partition(":")[0] for ep in discovery.entry_points("dqtool")
+    }
+    assert installed <= top_level  # the installed plugins did load
+    assert "dqtool.io.usd" not in modules and "dqtool.cli.compare" not in modules
