@@ -8,10 +8,8 @@ sees half a file, and a file that cannot be read as ``(N, 3)`` float64 is ignore
 
 from __future__ import annotations
 
-import hashlib
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +37,8 @@ def content_key(positions, triangles, joints, weights, sigma: float, epsilon: fl
         positions: the bind mesh ``(N, 3)``, or a list of arrays that identify it (see
             :func:`dqtool_cor.deform.bind_mesh`).
     """
+    import hashlib  # the imports of the cache's work are here: loading the plugin does not pay for them
+
     digest = hashlib.sha256(ALGORITHM.encode())
     mesh = [positions] if isinstance(positions, np.ndarray) else list(positions)
     for name, array, dtype in (
@@ -76,6 +76,8 @@ def save(key: str, centres: np.ndarray) -> Path | None:
     temporary = None
     try:
         folder.mkdir(parents=True, exist_ok=True)
+        import tempfile
+
         handle, temporary = tempfile.mkstemp(prefix=f".{key[:16]}.", suffix=".tmp", dir=folder)
         with os.fdopen(handle, "wb") as out:
             np.save(out, np.ascontiguousarray(centres, dtype=np.float64), allow_pickle=False)

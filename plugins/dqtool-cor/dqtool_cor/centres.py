@@ -35,7 +35,6 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -303,6 +302,8 @@ def optimized_centres(
                 cols = slice(s0, s0 + sample_chunk)
                 out += kernel(pj, pk, vj[cols], vk[cols], mass[cols])
         return out
+
+    from concurrent.futures import ThreadPoolExecutor  # here: a command that never precomputes skips its import
 
     pool = ThreadPoolExecutor(workers) if workers > 1 else None
     try:
