@@ -12,6 +12,7 @@ import pytest
 from conftest import SHARED_ASSETS
 
 from dqtool import discovery
+from dqtool.default_plugins.commands import COMMANDS
 
 SMALL = SHARED_ASSETS / "gltf" / "SimpleSkin" / "SimpleSkin.gltf"
 HEAVY = ("pxr", "numba", "llvmlite")
@@ -68,4 +69,6 @@ def test_small_gltf_bake_imports_only_what_it_uses(tmp_path):
         ep.value.partition(":")[0] for ep in discovery.entry_points("dqtool")
     }
     assert installed <= top_level  # the installed plugins did load
-    assert "dqtool.io.usd" not in modules and "dqtool.cli.compare" not in modules
+    assert "dqtool.io.usd" not in modules
+    other_commands = {f"dqtool.cli.{name}" for name in COMMANDS} - {"dqtool.cli.bake"}
+    assert not modules & other_commands  # each command's module loads only when it runs
