@@ -30,17 +30,19 @@ def free_port() -> int:
 
 
 @contextmanager
-def cluster(workers: int = 2, allowed_failures: int = 3):
+def cluster(workers: int = 2, allowed_failures: int = 3, cwd: Path | None = None, **environment: str):
     """``(scheduler address, worker processes)``: a scheduler and ``workers`` workers (one thread each, under a
-    nanny that restarts a worker process that died), each in its own process group; all stopped at the end."""
+    nanny that restarts a worker process that died), each in its own process group, in the folder ``cwd`` with
+    ``environment`` besides this process's (and the :mod:`upload_watch` preload); all stopped at the end."""
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
     env = dict(
         os.environ,
         PYTHONPATH=os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]),
         DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=str(allowed_failures),
+        **environment,
     )
-    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True)
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, start_new_session=True, cwd=cwd)
     started = [
         subprocess.Popen(
             [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], **quiet
@@ -49,6 +51,7 @@ def cluster(workers: int = 2, allowed_failures: int = 3):
     try:
         for _ in range(workers):
             command = [str(DASK), "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard"]
+            command += ["--preload", "upload_watch"]
             started.append(subprocess.Popen(command, **quiet))
         from distributed import Client
 
@@ -146,3 +149,82 @@ def test_a_file_that_kills_its_workers_is_reported_and_the_others_go_on(tmp_path
     assert poisoned.exit_code == 2 and poisoned.line.startswith(f"{tmp_path / 'poison.glb'}: not done: ")
     assert "died" in poisoned.line and "\n" not in poisoned.line
     assert all(r.exit_code == 0 for r in by_path.values())
+
+
+PNG = bytes.fromhex(
+    "89504e470d0a1a0a0000000d4948445200000001000000010806000000"
+    "1f15c4890000000d49444154789c6360000002000154a24f5d0000000049454e44ae426082"
+)
+
+
+def textured_gltf(folder: Path) -> Path:
+    """``folder/asset90/rig.gltf``: its buffer in ``data.bin`` and its texture in ``../textures/tex.png``."""
+    from dqtool.io.gltf import write_gltf
+    from fixtures.rigs import bent_cylinder
+
+    asset = bent_cylinder(rings=10, segments=6, frames=11)
+    asset.passthrough["gltf"] = {
+        "images": [{"uri": "../textures/tex.png"}],
+        "textures": [{"source": 0}],
+        "materials": [{"pbrMetallicRoughness": {"baseColorTexture": {"index": 0}}}],
+    }
+    asset.meshes[0].primitives[0].material = 0
+    (folder / "textures").mkdir(parents=True)
+    (folder / "textures" / "tex.png").write_bytes(PNG)
+    (folder / "asset90").mkdir()
+    path = folder / "asset90" / "rig.gltf"
+    write_gltf(asset, path)
+    document = json.loads(path.read_text())
+    (folder / "asset90" / "rig.bin").rename(folder / "asset90" / "data.bin")
+    document["buffers"][0]["uri"] = "data.bin"
+    path.write_text(json.dumps(document))
+    return path
+
+
+def dqtool_in(folder: Path, *arguments: str) -> subprocess.CompletedProcess:
+    """``dqtool --allow-external-paths ARGUMENTS`` run in ``folder``."""
+    command = [str(DQTOOL), "--allow-external-paths", *arguments]
+    return subprocess.run(command, capture_output=True, text=True, timeout=600, cwd=folder)
+
+
+def test_uploaded_files_bake_byte_identical_on_workers_that_cannot_see_them(tmp_path):
+    client, elsewhere = tmp_path / "client", tmp_path / "workers"
+    elsewhere.mkdir()
+    from dqtool.io import files
+    from fixtures.rigs import bent_cylinder
+
+    for path in twenty_files(client / "assets")[8:]:
+        path.unlink()
+    textured_gltf(client / "assets")
+    (client / "assets" / "asset91").mkdir()
+    files.save(bent_cylinder(rings=8, segments=8, frames=11), client / "assets" / "asset91" / "model.usda")
+    (client / "assets" / "layered").mkdir()
+    (client / "assets" / "layered" / "shot.usda").write_text("#usda 1.0\n(\n    subLayers = [@base.usda@]\n)\n")
+    (client / "dqtool.toml").write_text('[validate]\nignore = ["DQ0"]\n', encoding="utf-8")
+    good = ["--glob", "asset*/*"]  # every file but the layered shot.usda
+    here = dqtool_in(client, "bake", "assets", "--out-dir", "local", "--jobs", "1", *good)
+    assert here.returncode == 0, here.stderr
+    opens = tmp_path / "opens.txt"
+    with cluster(cwd=elsewhere, DQTOOL_WATCHED=str(client), DQTOOL_OPENS=str(opens)) as (address, _):
+        baked = dqtool_in(client, "bake", "assets", "--out-dir", "baked", "--scheduler", address, "--upload")
+        validated = dqtool_in(client, "validate", "assets", "--scheduler", address, "--upload", *good)
+        shared = dqtool_in(client, "validate", "assets", "--scheduler", address, *good)
+        opened = opens.read_text() if opens.exists() else ""
+        one = client / "assets" / "asset00" / "model.glb"
+        assert dqtool_in(client, "validate", str(one), "--scheduler", address).returncode == 0
+    assert opened == "", "a worker opened the client's files"
+    assert str(one) in opens.read_text(), "the watch sees a worker open a file it was given by path"
+    assert baked.returncode == 2
+    refused = [line for line in baked.stderr.splitlines() if "shot.usda" in line]
+    assert refused == [refused[0]] and refused[0].startswith("assets/layered/shot.usda: refers to 'base.usda'")
+    assert "--upload" in refused[0]
+    assert outputs(client / "baked") == outputs(client / "local") and len(outputs(client / "local")) == 11
+    lines = sorted(baked.stdout.splitlines())
+    assert len(lines) == 10 and all(" -> baked/" in line and "dqtool-upload" not in line for line in lines)
+    here = dqtool_in(client, "validate", "assets", *good)
+    assert validated.returncode == here.returncode
+    assert (
+        sorted(validated.stdout.splitlines()) == sorted(here.stdout.splitlines())
+        and len(here.stdout.splitlines()) == 10
+    )
+    assert shared.stdout != here.stdout, "the workers, in another folder, cannot read the files without --upload"

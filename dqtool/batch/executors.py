@@ -53,27 +53,42 @@ class DaskCluster:
     The scheduler reschedules the task of a worker that died on another worker (Dask's
     ``distributed.scheduler.allowed-failures`` times); a task that still fails is reported as :class:`Lost`.
     The workers must be able to import dqtool (and the plugins the items use) and to read and write the paths
-    the items name: docs/batch.md says how.
+    the items name (or the items carry the files' bytes: :mod:`dqtool.batch.upload`): docs/batch.md says how.
     """
 
-    def __init__(self, address: str):
+    def __init__(self, address: str, per_worker: int = 2):
         self.address = address
+        self.per_worker = per_worker
 
     def map_as_completed(self, function, items):
+        """Items are taken from ``items`` (indexed, in order) only as earlier ones finish: at most ``per_worker``
+        per worker are on the cluster at once (an item holding a file's bytes is read when it is sent)."""
         client = connect(self.address)
         try:
             from distributed import as_completed
 
-            futures = {
-                client.submit(function, item, pure=False, retries=RETRIES): index for index, item in enumerate(items)
-            }
+            futures: dict[Any, int] = {}  # on the cluster now -> index
+            running, done = as_completed(), 0
+
+            def fill() -> None:  # up to per_worker items for each worker the scheduler has now
+                window = max(1, self.per_worker * len(client.scheduler_info(n_workers=-1).get("workers", {})))
+                while len(futures) < window and len(futures) + done < len(items):
+                    index = len(futures) + done  # the items sent so far
+                    future = client.submit(function, items[index], pure=False, retries=RETRIES)
+                    futures[future] = index
+                    running.add(future)
+
+            fill()
             try:
-                for future in as_completed(futures):
-                    index = futures[future]
+                for future in running:
+                    index = futures.pop(future)
+                    done += 1
                     try:
                         yield index, future.result()
                     except Exception as error:  # KilledWorker, or the function raised on every try
                         yield index, Lost(_dask_failure(error))
+                    future.release()
+                    fill()
             except BaseException:
                 client.cancel(list(futures))
                 raise

@@ -106,6 +106,7 @@ def command(
     output_format,
     jobs,
     scheduler,
+    upload,
     pattern,
     compress,
 ):
@@ -148,7 +149,7 @@ def command(
     paths, roots = expand_inputs(assets, pattern, skip=[out_dir])
     outputs = plan_outputs(paths, roots, out_dir)
     settings.update(read_options=session.current().read_options)  # a value the workers get
-    results = batch.run(bake_into, paths, settings, jobs, scheduler, [{"output": o} for o in outputs])
+    results = batch.run(bake_into, paths, settings, jobs, scheduler, [{"output": o} for o in outputs], upload)
     return batch.report(results, output_format, len(paths))
 
 

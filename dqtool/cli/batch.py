@@ -26,7 +26,13 @@ __all__ = ["FileResult", "batch_options", "cores", "report", "run"]
 
 
 def batch_options(function):
-    """``--jobs``, ``--scheduler`` and ``--glob``."""
+    """``--jobs``, ``--scheduler``, ``--upload`` and ``--glob``."""
+    function = click.option(
+        "--upload",
+        is_flag=True,
+        help="With --scheduler, for workers that do not share this machine's storage: send each file's bytes "
+        "(and the files it refers to) and write the outputs here.",
+    )(function)
     function = click.option(
         "--glob",
         "pattern",
@@ -61,13 +67,18 @@ def run(
     jobs: int | None = None,
     scheduler: str | None = None,
     per_file: Sequence[dict[str, Any]] | None = None,
+    upload: bool = False,
+    companions: Callable[[str], list[str]] | None = None,
 ) -> Iterator[FileResult]:
     """Each file's ``task(path, **kwargs, **per_file[i])`` result as it finishes, on ``jobs`` local processes or
-    the Dask ``scheduler``."""
+    the Dask ``scheduler`` (``upload``: the files travel as bytes, with ``companions(path)`` besides each
+    file's own references, :mod:`dqtool.batch.upload`)."""
     if jobs is not None and scheduler:
         raise UsageError(
             "--jobs counts processes on this machine; with --scheduler the cluster's workers run the files"
         )
+    if upload and not scheduler:
+        raise UsageError("--upload sends the files to the workers of a Dask cluster: give --scheduler ADDRESS too")
     debug = bool(click.get_current_context().find_root().params.get("debug"))
     job = FileJob(task, kwargs, debug=debug)
     if not scheduler:  # loaded once here, the local workers fork with them (0.05 s each otherwise)
@@ -75,7 +86,14 @@ def run(
 
         for registry in (plugins.readers, plugins.writers, plugins.skinning_methods):
             registry()
-    return run_files(job, list(paths), make_executor(jobs, scheduler, kind=reader_of), per_file)
+    executor = make_executor(jobs, scheduler, kind=reader_of)
+    if upload:
+        from ..batch.upload import Uploading
+        from . import session
+
+        allow_external = session.current().read_options.allow_external_paths
+        executor = Uploading(executor, allow_external, companions)
+    return run_files(job, list(paths), executor, per_file)
 
 
 def report(results: Iterator[FileResult], output_format: str, total: int) -> int:

@@ -16,10 +16,10 @@ import click
 
 from .. import __version__, plugins
 from ..batch import expand_inputs
-from ..errors import InputError
+from ..errors import InputError, UsageError
 from ..io.files import load
 from ..io.options import STRICT, ReadOptions
-from ..rig.config import METHODS, TARGETS, describe_settings, resolve, settings_dict
+from ..rig.config import METHODS, TARGETS, describe_settings, find_config, resolve, settings_dict
 from ..rig.fix import fix_asset, fix_dict, fix_lines
 from ..rig.report_formats import merge_junit, merge_sarif, render, render_failure, render_text
 from ..rig.rules import AXES, ORDERS
@@ -123,6 +123,7 @@ def command(
     output_format: str,
     jobs: int | None,
     scheduler: str | None,
+    upload: bool,
     pattern: str | None,
 ) -> int:
     """Check ASSET against what dual quaternion skinning with bulge compensation needs.
@@ -155,7 +156,13 @@ def command(
     paths, _ = expand_inputs(assets, pattern)
     if len(assets) > 1 or paths != list(assets) or scheduler:
         tasks = {**settings, "output_format": output_format, "read_options": read_options}
-        results = batch.run(validate_file, paths, tasks, jobs, scheduler)
+        if upload and config_file:
+            raise UsageError(
+                "--config names a file on this machine the workers cannot see: with --upload, put "
+                "the settings in a dqtool.toml above the ASSETs (it is uploaded with each)"
+            )
+        companions = None if isolated else _config_of
+        results = batch.run(validate_file, paths, tasks, jobs, scheduler, upload=upload, companions=companions)
         if output_format in ("sarif", "junit"):
             return _merged(results, output_format)
         return batch.report(results, output_format, len(paths))
@@ -173,6 +180,12 @@ def command(
     else:
         click.echo(rendered)
     return report.exit_code
+
+
+def _config_of(asset: str) -> list[str]:
+    """The configuration file that applies to ``asset``, as a list (what ``--upload`` sends with it)."""
+    found = find_config(asset)
+    return [str(found)] if found else []
 
 
 def _show_config(assets: tuple[str, ...], settings: dict, output_format: str) -> int:

@@ -280,13 +280,17 @@ def open_base(settings: StageSettings):
     stage.
 
     The source is opened with the reader's checks (:func:`dqtool.io.usd.layers.open_stage`), under the paths policy
-    it was read with; what usd-core says about it was reported when it was read, so it is not said again.
+    it was read with; what usd-core says about it was reported when it was read, so it is not said again.  The
+    flattened layer keeps the source's own documentation, not usd-core's "Generated from Composed Stage of root
+    layer /absolute/path", so that the output does not depend on the folder the source was read from.
     """
     from pxr import Sdf, Usd
 
     if settings.source:
         with usd_diagnostics([]):
-            layer = open_stage(Path(settings.source), settings.source_external_paths).Flatten()
+            source = open_stage(Path(settings.source), settings.source_external_paths)
+            layer = source.Flatten()
+        layer.documentation = source.GetRootLayer().documentation
         return Usd.Stage.Open(layer), layer, True
     layer = Sdf.Layer.CreateAnonymous("dqtool.usda")
     return Usd.Stage.Open(layer), layer, False
