@@ -14,3 +14,8 @@ def kill_on_poison(path: str) -> FileResult:
     if os.path.basename(path).startswith("poison"):
         os.kill(os.getpid(), signal.SIGKILL)
     return FileResult(path, 0, f"{path}: ok")
+
+
+def kill_on_poison_item(item: tuple[str, dict]) -> FileResult:
+    """:func:`kill_on_poison` of a ``(path, kwargs)`` item."""
+    return kill_on_poison(item[0])

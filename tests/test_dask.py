@@ -217,7 +217,7 @@ def test_uploaded_files_bake_byte_identical_on_workers_that_cannot_see_them(tmp_
     assert baked.returncode == 2
     refused = [line for line in baked.stderr.splitlines() if "shot.usda" in line]
     assert refused == [refused[0]] and refused[0].startswith("assets/layered/shot.usda: refers to 'base.usda'")
-    assert "--upload" in refused[0]
+    assert "--upload" in refused[0] and baked.stderr.splitlines() == refused, "nothing else on stderr"
     assert outputs(client / "baked") == outputs(client / "local") and len(outputs(client / "local")) == 11
     lines = sorted(baked.stdout.splitlines())
     assert len(lines) == 10 and all(" -> baked/" in line and "dqtool-upload" not in line for line in lines)
@@ -228,3 +228,34 @@ def test_uploaded_files_bake_byte_identical_on_workers_that_cannot_see_them(tmp_
         and len(here.stdout.splitlines()) == 10
     )
     assert shared.stdout != here.stdout, "the workers, in another folder, cannot read the files without --upload"
+
+
+class Counted(list):
+    """Items that record how many of them the executor has taken."""
+
+    taken = 0
+
+    def __getitem__(self, index):
+        self.taken = max(self.taken, index + 1)
+        return super().__getitem__(index)
+
+
+def test_uploads_go_out_a_window_at_a_time_and_a_file_that_kills_its_workers_is_reported(tmp_path):
+    from dask_tasks import kill_on_poison, kill_on_poison_item
+
+    from dqtool.batch import DaskCluster, FileJob, run_files
+    from dqtool.batch.upload import Uploading
+
+    paths = [tmp_path / f"file{i}.glb" for i in range(6)] + [tmp_path / "poison.glb"]
+    for path in paths:
+        path.write_bytes(b"not read by the task")
+    with cluster(allowed_failures=1) as (address, _):
+        items = Counted((str(p), {}) for p in paths)
+        first = next(DaskCluster(address, per_worker=2).map_as_completed(kill_on_poison_item, items))
+        assert first[1].exit_code == 0 and items.taken <= 2 * 2, "two items per worker at most"
+        results = list(run_files(FileJob(kill_on_poison, {}), list(map(str, paths)), Uploading(DaskCluster(address))))
+    by_path = {r.path: r for r in results}
+    assert sorted(by_path) == sorted(map(str, paths)), "each result names the client's path"
+    poisoned = by_path.pop(str(tmp_path / "poison.glb"))
+    assert poisoned.exit_code == 2 and "died" in poisoned.line and "\n" not in poisoned.line
+    assert all(r.exit_code == 0 and r.line == f"{r.path}: ok" for r in by_path.values())
