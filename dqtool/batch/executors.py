@@ -14,6 +14,7 @@ Anything with a per-item plain function can use them (a cohort of subjects as we
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -62,7 +63,11 @@ class DaskCluster:
 
     def map_as_completed(self, function, items):
         """Items are taken from ``items`` (indexed, in order) only as earlier ones finish: at most ``per_worker``
-        per worker are on the cluster at once (an item holding a file's bytes is read when it is sent)."""
+        per worker are on the cluster at once (an item holding a file's bytes is read when it is sent).
+
+        An item travels inside its task rather than scattered to a worker first: the scheduler keeps it, so when
+        the worker running it dies the task can run again elsewhere (scattered data would die with its worker).
+        """
         client = connect(self.address)
         try:
             from distributed import as_completed
@@ -74,7 +79,9 @@ class DaskCluster:
                 window = max(1, self.per_worker * len(client.scheduler_info(n_workers=-1).get("workers", {})))
                 while len(futures) < window and len(futures) + done < len(items):
                     index = len(futures) + done  # the items sent so far
-                    future = client.submit(function, items[index], pure=False, retries=RETRIES)
+                    with warnings.catch_warnings():  # an uploaded file travels in its task, on purpose (see below)
+                        warnings.filterwarnings("ignore", message="Sending large graph")
+                        future = client.submit(function, items[index], pure=False, retries=RETRIES)
                     futures[future] = index
                     running.add(future)
 
