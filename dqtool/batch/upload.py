@@ -108,11 +108,18 @@ def _gltf_references(path: Path, allow_external: bool) -> list[str]:
 
 
 def _refuse_usd_dependencies(path: str) -> None:
-    from pxr import UsdUtils
+    """Refuse a USD layer that names other files; usd-core reads it in a forked child (a corrupt crate file may
+    crash it), and one it cannot read is sent as it is, for the worker's read to say what is wrong."""
+    from pxr import UsdUtils  # here, once: the children inherit it
+
+    from ..io.forked import ChildFailed, run_in_child
+
+    def named_files() -> tuple[list[str], list[str], list[str]]:
+        return tuple(list(found) for found in UsdUtils.ExtractExternalReferences(path))
 
     try:
-        sublayers, references, payloads = UsdUtils.ExtractExternalReferences(path)
-    except Exception:  # usd-core could not open it: the worker's read says why
+        sublayers, references, payloads = run_in_child(named_files, f"listing the files {path} refers to")
+    except ChildFailed:
         return
     named = [*sublayers, *references, *payloads]
     if named:
