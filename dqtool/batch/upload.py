@@ -139,9 +139,12 @@ def bundle_of(spelled: str, output: str | None, allow_external: bool = False, co
         InputError: the input cannot be read, or it is a USD layer that refers to other files.
     """
     absolute = os.path.abspath(spelled)
-    if not os.path.isfile(absolute):  # the worker's read says "no such file" as a local read does
-        return Bundle(spelled, os.path.basename(absolute), None, output, os.path.dirname(absolute), {})
-    paths = [absolute, *referenced_paths(spelled, allow_external), *map(os.path.abspath, companions)]
+    exists = os.path.isfile(absolute)  # else nothing is sent: the worker's read says "no such file" as here
+    paths = (
+        [absolute, *referenced_paths(spelled, allow_external), *map(os.path.abspath, companions)]
+        if exists
+        else [absolute]
+    )
     folders = [os.path.dirname(p) for p in paths] + ([os.path.dirname(os.path.abspath(output))] if output else [])
     root = os.path.commonpath(folders)
 
@@ -149,7 +152,7 @@ def bundle_of(spelled: str, output: str | None, allow_external: bool = False, co
         return Path(os.path.relpath(path, root)).as_posix()
 
     try:
-        files = {relative(p): Path(p).read_bytes() for p in paths}
+        files = {relative(p): Path(p).read_bytes() for p in paths} if exists else {}
     except OSError as error:
         raise InputError(f"cannot read: {error.strerror or error}", error.filename or spelled) from None
     planned = relative(os.path.abspath(output)) if output else None
@@ -195,7 +198,7 @@ def _written_beside(folder: Path, bundle: Bundle) -> dict[str, bytes]:
 
 def spelled_back(value: Any, pairs: list[tuple[str, str]]) -> Any:
     """``value`` (a FileResult, or what its JSON holds) with each temporary path of ``pairs`` spelled as on the
-    client, the first pair that matches winning."""
+    client, the pairs replaced in order (the input and the output, then the folder for any other file)."""
     if isinstance(value, FileResult):
         return replace(
             value,
