@@ -249,7 +249,9 @@ def test_uploads_go_out_a_window_at_a_time_and_a_file_that_kills_its_workers_is_
     paths = [tmp_path / f"file{i}.glb" for i in range(6)] + [tmp_path / "poison.glb"]
     for path in paths:
         path.write_bytes(b"not read by the task")
-    with cluster(allowed_failures=1) as (address, _):
+    # two failures allowed: Dask counts a worker's death against every file assigned to it, and a file queued
+    # behind the poison on both workers it tried would be lost with one
+    with cluster(allowed_failures=2) as (address, _):
         items = Counted((str(p), {}) for p in paths)
         first = next(DaskCluster(address, per_worker=2).map_as_completed(kill_on_poison_item, items))
         assert first[1].exit_code == 0 and items.taken <= 2 * 2, "two items per worker at most"

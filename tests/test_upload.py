@@ -5,12 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
 from dqtool.batch import FileJob
-from dqtool.batch.upload import Refused, UploadedJob, Uploading, bundle_of
+from dqtool.batch.upload import UploadedJob, Uploading, bundle_of
 from dqtool.cli.bake import bake_into
-from dqtool.errors import InputError
 from fixtures.rigs import bent_cylinder
 
 SETTINGS = dict(
@@ -56,8 +53,9 @@ def test_a_file_baked_through_a_bundle_is_the_local_bake_and_its_lines_name_the_
 def test_a_usd_layer_that_names_other_files_is_refused_in_one_line(tmp_path):
     shot = tmp_path / "shot.usda"
     shot.write_text("#usda 1.0\n(\n    subLayers = [@base.usda@, @more.usda@]\n)\n")
-    with pytest.raises(InputError) as refused:
-        bundle_of(str(shot), None)
-    assert str(refused.value).startswith(f"{shot}: refers to 'base.usda' and 1 more: --upload sends only USD")
-    result = UploadedJob(FileJob(bake_into, SETTINGS))((Refused(str(shot), str(refused.value)), {})).result
-    assert result.exit_code == 2 and result.line == str(refused.value) and "\n" not in result.line
+    bundle = bundle_of(str(shot), str(tmp_path / "out" / "shot.usda"))
+    assert list(bundle.files) == ["shot.usda"], "a layer is sent alone"
+    result = UploadedJob(FileJob(bake_into, SETTINGS))((bundle, {})).result
+    assert result.exit_code == 2 and "\n" not in result.line
+    assert result.line.startswith(f"{shot}: refers to 'base.usda' and 1 more: --upload sends only USD layers")
+    assert not (tmp_path / "out").exists()

@@ -2,8 +2,8 @@
 
 :class:`Uploading` wraps an executor (a :class:`~dqtool.batch.executors.DaskCluster`) and keeps its one method,
 ``map_as_completed``.  For each ``(path, kwargs)`` item the client reads the input and the files it refers to
-(:func:`bundle_of`: a ``.gltf``'s or ``.glb``'s external buffers and images; a USD file only when it stands alone,
-a ``.usdz`` as it is) just as the item is handed out (the executor reads its items one window at a time, so a
+(:func:`bundle_of`: a ``.gltf``'s or ``.glb``'s external buffers and images; a USD layer alone, refused by the
+worker when it names other files; a ``.usdz`` as it is) just as the item is handed out (the executor reads its items one window at a time, so a
 batch of thousands holds a few bundles in memory, not all).  The worker (:class:`UploadedJob`) writes them into a
 private temporary folder at their paths relative to the folder the input, its references and its output share,
 runs the same task there, and sends back the result and the bytes of the files it wrote beside the output; the
@@ -75,15 +75,11 @@ def referenced_paths(path: str, allow_external: bool = False) -> list[str]:
     folder (symlinks followed) unless ``allow_external``.  A reference the read refuses (a URL, a file outside
     the folder) or misses is not uploaded, and the worker's read reports it as the local one would.
 
-    Raises:
-        InputError: a USD layer that refers to other files (sublayers, references, payloads, textures): only a
-            layer that stands alone, or a ``.usdz``, is uploaded.
+    A USD layer is sent alone (a ``.usdz`` holds its files): the worker refuses one that refers to other files
+    (:func:`refuse_usd_dependencies`), where usd-core is imported once for many files, not in this process.
     """
-    suffix = Path(path).suffix.lower()
-    if suffix in GLTF:
+    if Path(path).suffix.lower() in GLTF:
         return _gltf_references(Path(path), allow_external)
-    if suffix in USD_LAYERS:
-        _refuse_usd_dependencies(path)
     return []
 
 
@@ -107,9 +103,16 @@ def _gltf_references(path: Path, allow_external: bool) -> list[str]:
     return sorted(set(found))
 
 
-def _refuse_usd_dependencies(path: str) -> None:
-    """Refuse a USD layer that names other files; usd-core reads it in a forked child (a corrupt crate file may
-    crash it), and one it cannot read is sent as it is, for the worker's read to say what is wrong."""
+def refuse_usd_dependencies(path: str, shown: str) -> None:
+    """Refuse the USD layer ``path`` (``shown`` as the client spells it) when it names other files: sublayers,
+    references, payloads, asset paths (textures).  usd-core lists them in a forked child (a corrupt crate file
+    may crash it); a layer it cannot list goes on to the read, which says what is wrong with it.
+
+    Raises:
+        InputError: the layer refers to other files, naming the first.
+    """
+    if Path(path).suffix.lower() not in USD_LAYERS:
+        return
     from pxr import UsdUtils  # here, once: the children inherit it
 
     from ..io.forked import ChildFailed, run_in_child
@@ -127,7 +130,7 @@ def _refuse_usd_dependencies(path: str) -> None:
             f"refers to {named[0]!r}{f' and {len(named) - 1} more' if len(named) > 1 else ''}: --upload sends "
             "only USD layers that stand alone (or a .usdz); pack it with `dqtool bake -o OUT.usdz` or use shared "
             "storage",
-            path,
+            shown,
         )
 
 
@@ -136,7 +139,7 @@ def bundle_of(spelled: str, output: str | None, allow_external: bool = False, co
     applies to it, say), laid out relative to the folder they and the output's folder share.
 
     Raises:
-        InputError: the input cannot be read, or it is a USD layer that refers to other files.
+        InputError: the input or a file it refers to cannot be read.
     """
     absolute = os.path.abspath(spelled)
     exists = os.path.isfile(absolute)  # else nothing is sent: the worker's read says "no such file" as here
@@ -169,12 +172,20 @@ class UploadedJob:
         bundle, own = item
         if isinstance(bundle, Refused):
             return Downloaded(FileResult.failed(bundle.spelled, bundle.message), {})
+        try:
+            return self._run(bundle, own)
+        except InputError as refused:  # a USD layer that needs other files
+            return Downloaded(FileResult.failed(bundle.spelled, str(refused)), {})
+
+    def _run(self, bundle: Bundle, own: dict[str, Any]) -> Downloaded:
         folder = Path(tempfile.mkdtemp(prefix="dqtool-upload-"))
         try:
             for relative, data in bundle.files.items():
                 (folder / relative).parent.mkdir(parents=True, exist_ok=True)
                 (folder / relative).write_bytes(data)
             here = str(folder / bundle.input)
+            if bundle.files:
+                refuse_usd_dependencies(here, bundle.spelled)
             if bundle.output is not None:
                 own = {**own, "output": str(folder / bundle.output)}
             result = self.function((here, own))
