@@ -202,13 +202,14 @@ def test_uploaded_files_bake_byte_identical_on_workers_that_cannot_see_them(tmp_
     (client / "assets" / "layered" / "shot.usda").write_text("#usda 1.0\n(\n    subLayers = [@base.usda@]\n)\n")
     (client / "dqtool.toml").write_text('[validate]\nignore = ["DQ0"]\n', encoding="utf-8")
     good = ["--glob", "asset*/*"]  # every file but the layered shot.usda
+    as_json = ["--format", "json"]
     here = dqtool_in(client, "bake", "assets", "--out-dir", "local", "--jobs", "1", *good)
     assert here.returncode == 0, here.stderr
     opens = tmp_path / "opens.txt"
     with cluster(cwd=elsewhere, DQTOOL_WATCHED=str(client), DQTOOL_OPENS=str(opens)) as (address, _):
         baked = dqtool_in(client, "bake", "assets", "--out-dir", "baked", "--scheduler", address, "--upload")
-        validated = dqtool_in(client, "validate", "assets", "--scheduler", address, "--upload", *good)
-        shared = dqtool_in(client, "validate", "assets", "--scheduler", address, *good)
+        validated = dqtool_in(client, "validate", "assets", "--scheduler", address, "--upload", *good, *as_json)
+        shared = dqtool_in(client, "validate", "assets", "--scheduler", address, *good, *as_json)
         opened = opens.read_text() if opens.exists() else ""
         one = client / "assets" / "asset00" / "model.glb"
         assert dqtool_in(client, "validate", str(one), "--scheduler", address).returncode == 0
@@ -221,8 +222,11 @@ def test_uploaded_files_bake_byte_identical_on_workers_that_cannot_see_them(tmp_
     assert outputs(client / "baked") == outputs(client / "local") and len(outputs(client / "local")) == 11
     lines = sorted(baked.stdout.splitlines())
     assert len(lines) == 10 and all(" -> baked/" in line and "dqtool-upload" not in line for line in lines)
-    here = dqtool_in(client, "validate", "assets", *good)
+    here = dqtool_in(client, "validate", "assets", *good, *as_json)
     assert validated.returncode == here.returncode
+    rules = {len(json.loads(line)["rules"]) for line in validated.stdout.splitlines()}
+    isolated = json.loads(dqtool_in(client, "validate", "assets/asset00/model.glb", "--isolated", *as_json).stdout)
+    assert len(rules) == 1 and rules.pop() < len(isolated["rules"]), "dqtool.toml (ignore DQ0) went with every file"
     assert (
         sorted(validated.stdout.splitlines()) == sorted(here.stdout.splitlines())
         and len(here.stdout.splitlines()) == 10
