@@ -4,6 +4,8 @@
   :class:`FileResult` per file.
 - :mod:`dqtool.batch.executors`: :class:`LocalPool` (:mod:`dqtool.batch.local`: worker processes made once for
   a batch) and :class:`DaskCluster` (``--scheduler ADDRESS``) behind one method, ``map_as_completed``.
+- :mod:`dqtool.batch.upload`: :class:`~dqtool.batch.upload.Uploading` wraps an executor whose workers do not share
+  this machine's storage (``--upload``): each file's bytes go with its task and the outputs come back.
 
 The CLI glue (options, printing) is :mod:`dqtool.cli.batch`.
 """
