@@ -199,12 +199,14 @@ class UploadedJob:
 
 
 def _written_beside(folder: Path, bundle: Bundle) -> dict[str, bytes]:
-    """The files in the output's folder that were not uploaded: what the task wrote (a .gltf and its .bin)."""
+    """The files under the output's folder that were not uploaded, by their POSIX paths relative to it: what the
+    task wrote (a .gltf and its .bin)."""
     if bundle.output is None:
         return {}
     there = (folder / bundle.output).parent
     uploaded = {folder / relative for relative in bundle.files}
-    return {p.name: p.read_bytes() for p in sorted(there.iterdir()) if p.is_file() and p not in uploaded}
+    written = [p for p in sorted(there.rglob("*")) if p.is_file() and p not in uploaded]
+    return {p.relative_to(there).as_posix(): p.read_bytes() for p in written}
 
 
 def spelled_back(value: Any, pairs: list[tuple[str, str]]) -> Any:
@@ -229,13 +231,15 @@ def spelled_back(value: Any, pairs: list[tuple[str, str]]) -> Any:
 
 
 def write_outputs(output: str, files: dict[str, bytes]) -> None:
-    """Write a worker's ``files`` (names in ``output``'s folder) atomically: all in place, ``output`` last, or
-    none (:func:`dqtool.io.files.atomic_folder`)."""
+    """Write a worker's ``files`` (paths relative to ``output``'s folder) atomically: all in place, ``output``
+    last, or none (:func:`dqtool.io.files.atomic_folder`)."""
     from ..io.files import atomic_folder
 
     with output_folder(output), atomic_folder(Path(output)) as staging:
         for name, data in files.items():
-            (staging.path.parent / name).write_bytes(data)
+            file = staging.path.parent / name
+            file.parent.mkdir(parents=True, exist_ok=True)
+            file.write_bytes(data)
 
 
 class _Bundles(Sequence):
