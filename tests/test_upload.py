@@ -59,3 +59,19 @@ def test_a_usd_layer_that_names_other_files_is_refused_in_one_line(tmp_path):
     assert result.exit_code == 2 and "\n" not in result.line
     assert result.line.startswith(f"{shot}: refers to 'base.usda' and 1 more: --upload sends only USD layers")
     assert not (tmp_path / "out").exists()
+
+
+def test_upload_without_a_scheduler_and_a_config_file_it_cannot_send_are_refused_in_one_line(tmp_path, run_cli):
+    from dqtool.io import files
+
+    source = tmp_path / "rig.glb"
+    files.save(bent_cylinder(rings=8, segments=8, frames=11), source)
+    for command in (["validate", source], ["bake", source, "-o", tmp_path / "out.glb"]):
+        code, _, err = run_cli(*command, "--upload")
+        assert code == 2 and err.strip().endswith("give --scheduler ADDRESS too") and err.count("\n") == 1
+    (tmp_path / "dqtool.toml").write_text("[validate]\n")
+    code, _, err = run_cli(
+        "validate", source, "--config", tmp_path / "dqtool.toml", "--upload", "--scheduler", "tcp://127.0.0.1:1"
+    )
+    assert code == 2 and "--config names a file on this machine" in err and err.count("\n") == 1
+    assert not (tmp_path / "out.glb").exists()

@@ -119,6 +119,7 @@ def command(
     """
     if (output is None) == (out_dir is None):
         raise UsageError("give -o OUTPUT (one ASSET) or --out-dir DIR")
+    batch.check_upload(upload, scheduler)
     if output is not None and len(assets) > 1:
         raise UsageError(f"-o names one output for {len(assets)} ASSETs: use --out-dir DIR")
     context = click.get_current_context()

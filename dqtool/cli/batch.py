@@ -77,8 +77,7 @@ def run(
         raise UsageError(
             "--jobs counts processes on this machine; with --scheduler the cluster's workers run the files"
         )
-    if upload and not scheduler:
-        raise UsageError("--upload sends the files to the workers of a Dask cluster: give --scheduler ADDRESS too")
+    check_upload(upload, scheduler)
     debug = bool(click.get_current_context().find_root().params.get("debug"))
     job = FileJob(task, kwargs, debug=debug)
     if not scheduler:  # loaded once here, the local workers fork with them (0.05 s each otherwise)
@@ -94,6 +93,12 @@ def run(
         allow_external = session.current().read_options.allow_external_paths
         executor = Uploading(executor, allow_external, companions)
     return run_files(job, list(paths), executor, per_file)
+
+
+def check_upload(upload: bool, scheduler: str | None) -> None:
+    """Refuse ``--upload`` without ``--scheduler`` (one line)."""
+    if upload and not scheduler:
+        raise UsageError("--upload sends the files to the workers of a Dask cluster: give --scheduler ADDRESS too")
 
 
 def report(results: Iterator[FileResult], output_format: str, total: int) -> int:

@@ -148,6 +148,7 @@ def command(
         "method": method,
     }
     settings = dict(overrides=overrides, config=config_file, isolated=isolated)
+    batch.check_upload(upload, scheduler)
     read_options = session.current().read_options  # a value the workers get
     if show_config:
         return _show_config(assets, settings, output_format)
