@@ -64,7 +64,8 @@ class Refused:
 
 @dataclass(frozen=True)
 class Downloaded:
-    """What a worker sends back: the file's result and the files it wrote beside the output (name -> bytes)."""
+    """What a worker sends back: the file's result and the files it wrote beside the output (their paths relative
+    to the output's folder -> bytes)."""
 
     result: FileResult
     files: dict[str, bytes]
@@ -128,8 +129,8 @@ def refuse_usd_dependencies(path: str, shown: str) -> None:
     if named:
         raise InputError(
             f"refers to {named[0]!r}{f' and {len(named) - 1} more' if len(named) > 1 else ''}: --upload sends "
-            "only USD layers that stand alone (or a .usdz); pack it with `dqtool bake -o OUT.usdz` or use shared "
-            "storage",
+            "only USD layers that stand alone (or a .usdz); pack it with `dqtool convert FILE OUT.usdz` or use "
+            "shared storage",
             shown,
         )
 
