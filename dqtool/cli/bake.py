@@ -106,6 +106,7 @@ def command(
     output_format,
     jobs,
     scheduler,
+    upload,
     pattern,
     compress,
 ):
@@ -118,6 +119,7 @@ def command(
     """
     if (output is None) == (out_dir is None):
         raise UsageError("give -o OUTPUT (one ASSET) or --out-dir DIR")
+    batch.check_upload(upload, scheduler)
     if output is not None and len(assets) > 1:
         raise UsageError(f"-o names one output for {len(assets)} ASSETs: use --out-dir DIR")
     context = click.get_current_context()
@@ -148,7 +150,7 @@ def command(
     paths, roots = expand_inputs(assets, pattern, skip=[out_dir])
     outputs = plan_outputs(paths, roots, out_dir)
     settings.update(read_options=session.current().read_options)  # a value the workers get
-    results = batch.run(bake_into, paths, settings, jobs, scheduler, [{"output": o} for o in outputs])
+    results = batch.run(bake_into, paths, settings, jobs, scheduler, [{"output": o} for o in outputs], upload)
     return batch.report(results, output_format, len(paths))
 
 
