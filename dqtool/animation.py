@@ -169,11 +169,11 @@ def with_ancestors(parents: np.ndarray, nodes: np.ndarray) -> np.ndarray:
     visited once)."""
     parents = np.asarray(parents, dtype=np.int64)
     needed = np.zeros(len(parents), dtype=bool)
-    frontier = np.unique(np.asarray(nodes, dtype=np.int64))
+    frontier = np.asarray(nodes, dtype=np.int64)  # repeats are harmless: a round never grows the frontier
     while len(frontier):
         needed[frontier] = True
         up = parents[frontier]
-        up = np.unique(up[up >= 0])
+        up = up[up >= 0]
         frontier = up[~needed[up]]
     return np.flatnonzero(needed)
 

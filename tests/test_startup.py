@@ -70,5 +70,6 @@ def test_small_gltf_bake_imports_only_what_it_uses(tmp_path):
     }
     assert installed <= top_level  # the installed plugins did load
     assert "dqtool.io.usd" not in modules
+    assert "numpy.ma" not in modules  # np.unique imports it: 6 ms, kept off the bake's path
     other_commands = {f"dqtool.cli.{name}" for name in COMMANDS} - {"dqtool.cli.bake"}
     assert not modules & other_commands  # each command's module loads only when it runs

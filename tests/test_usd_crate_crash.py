@@ -169,3 +169,26 @@ def test_a_usdz_package_holding_a_corrupt_crate_file_is_refused(tmp_path, out, c
     assert UsdUtils.CreateNewUsdzPackage(str(tmp_path / "bad.usdc"), str(package))
     line = refusal("inspect", str(package), out=out)
     assert line == f"dqtool: {package}: usd-core crashed reading the layer's values (a corrupt crate file?)"
+
+
+def test_a_writer_starting_from_the_source_probes_only_what_changed_since_reading(tmp_path, arm_crate, monkeypatch):
+    from dqtool.io.files import load
+    from dqtool.io.usd import probe as usd_probe
+    from dqtool.io.usd.stage import StageSettings, open_base
+
+    path = tmp_path / "arm.usdc"
+    path.write_bytes(arm_crate)
+    probed = []
+    real_probe = usd_probe._probe
+    monkeypatch.setattr(
+        usd_probe, "_probe", lambda layers, timeout: probed.append(len(layers)) or real_probe(layers, timeout)
+    )
+    asset = load(path)
+    assert probed == [1]
+    settings = StageSettings.for_asset(asset)
+    assert settings.source == str(path.resolve()) and len(settings.source_clean_files) == 1
+    open_base(settings)
+    assert probed == [1]  # read cleanly a moment ago: not forked for again
+    os.utime(path, ns=(0, 0))  # the file changed since (here only its time): probed again
+    open_base(settings)
+    assert probed == [1, 1]

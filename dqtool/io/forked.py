@@ -2,8 +2,9 @@
 
 :func:`run_in_child` forks; the child runs the function and sends its result back pickled through a pipe, then
 leaves with ``os._exit`` (no ``atexit`` handler, no buffer flushed twice); the parent reads the pipe, waits, and
-turns a child killed by a signal, one that raised, or one still running after the timeout (it is then killed) into
-:class:`ChildFailed`.  What the child runs must take no lock another thread of the parent could hold (see
+turns a child killed by a signal (:class:`ChildCrashed`), one that raised (:class:`ChildFailed`), or one still
+running after the timeout (it is then killed; :class:`ChildTimedOut`) into an exception.  The parent wakes the
+moment the child closes the pipe: a child that takes a millisecond costs a millisecond.  What the child runs must take no lock another thread of the parent could hold (see
 :mod:`dqtool.io.usd.probe`, which forks for the same reason): a decoder working on bytes it was given does not.
 Where there is no ``os.fork`` (Windows) the function runs in this process.
 """
@@ -29,6 +30,14 @@ class ChildFailed(Exception):
     """The function crashed, raised, or did not finish; ``str()`` says which, for a message."""
 
 
+class ChildCrashed(ChildFailed):
+    """The child was killed by a signal (a crash in native code) or left without sending a result."""
+
+
+class ChildTimedOut(ChildFailed):
+    """The child was still running at the timeout, and was killed."""
+
+
 def run_in_child(function: Callable[[], Any], what: str, timeout: float = TIMEOUT) -> Any:
     """``function()``'s result, computed in a forked child.
 
@@ -38,7 +47,9 @@ def run_in_child(function: Callable[[], Any], what: str, timeout: float = TIMEOU
         timeout: seconds before the child is killed.
 
     Raises:
-        ChildFailed: the child was killed by a signal, raised (its message), or ran past ``timeout``.
+        ChildCrashed: the child was killed by a signal.
+        ChildTimedOut: it ran past ``timeout``.
+        ChildFailed: it raised (its message).
     """
     if not hasattr(os, "fork"):
         try:
@@ -59,9 +70,9 @@ def run_in_child(function: Callable[[], Any], what: str, timeout: float = TIMEOU
         os.close(read_end)
     status = _reap(pid, payload is None)
     if payload is None:
-        raise ChildFailed(f"{what} did not finish in {timeout:.3g} s")
+        raise ChildTimedOut(f"{what} did not finish in {timeout:.3g} s")
     if os.WIFSIGNALED(status) or not payload:
-        raise ChildFailed("the decoder crashed")
+        raise ChildCrashed("the decoder crashed")
     ok, result = pickle.loads(payload)
     if not ok:
         raise ChildFailed(result)
@@ -72,7 +83,8 @@ def _child(function: Callable[[], Any], write_end: int) -> None:
     """The forked child: compute, send ``(ok, result or message)``, leave (never returns)."""
     try:
         faulthandler.disable()  # a crash here is the parent's to report, in one line
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent acts on a Ctrl-C and kills the child
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
         quiet = os.open(os.devnull, os.O_WRONLY)
         os.dup2(quiet, 1)
         os.dup2(quiet, 2)

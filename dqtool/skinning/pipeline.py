@@ -215,8 +215,10 @@ def pose_asset(
 def skinning_joints(asset: Asset) -> np.ndarray:
     """``(M,)`` int64 sorted node indices of the joints of every skin a skinned primitive uses."""
     skins = {instance.skin for instance, _, _ in skinned_primitives(asset)}
-    joints = [np.asarray(asset.skins[s].joints, dtype=np.int64) for s in sorted(skins)]
-    return np.unique(np.concatenate(joints)) if joints else np.zeros(0, dtype=np.int64)
+    used = np.zeros(len(asset.nodes), dtype=bool)  # not np.unique: it imports numpy.ma, 6 ms of a short command
+    for s in skins:
+        used[np.asarray(asset.skins[s].joints, dtype=np.int64)] = True
+    return np.flatnonzero(used)
 
 
 def default_fps(asset: Asset) -> float:

@@ -49,7 +49,9 @@ def bone_segments(
     children = np.flatnonzero(parents >= 0)
     starts, ends, owners = [heads[parents[children]]], [heads[children]], [parents[children]]
 
-    leaves = np.setdiff1d(np.arange(len(heads)), parents[children])
+    has_child = np.zeros(len(heads), dtype=bool)
+    has_child[parents[children]] = True
+    leaves = np.flatnonzero(~has_child)
     if len(leaves):
         direction = np.einsum("jab,b->ja", rest_globals[leaves, :3, :3], parse_axis(axis))
         direction /= np.maximum(np.linalg.norm(direction, axis=1, keepdims=True), 1e-300)

@@ -26,12 +26,12 @@ import re
 import sys
 import tempfile
 import warnings
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from pathlib import Path
 
 from ...errors import InputError, UnparseableError
 from .. import paths
-from .probe import refuse_crashing_layers
+from .probe import Fingerprint, refuse_crashing_layers
 
 # "Warning: in _Init at line 109 of /opt/USD/pxr/usd/usdSkel/x.cpp -- " before usd-core's message
 _DIAGNOSTIC = re.compile(r"^[A-Za-z ]+: in \S+ at line \d+ of \S+ -- ")
@@ -40,9 +40,10 @@ _TF_ERROR = re.compile(r"^\s*Error in '[^']*' at line \d+ in file \S+ : '(.*?)'?
 _CPP_NAMESPACE = re.compile(r"pxrInternal_v\w+?__pxrReserved__::")
 
 
-def open_stage(path: Path, allow_external: bool = False):
+def open_stage(path: Path, allow_external: bool = False, known_clean: Collection[Fingerprint] = ()):
     """The composed ``Usd.Stage`` of ``path``, every layer it names checked before usd-core opens it (layers outside
-    the asset's folder allowed when ``allow_external``: ``ReadOptions.allow_external_paths``).
+    the asset's folder allowed when ``allow_external``: ``ReadOptions.allow_external_paths``); crate files with a
+    fingerprint in ``known_clean`` are not probed again (:func:`dqtool.io.usd.probe.refuse_crashing_layers`).
 
     Raises:
         InputError: a layer names a file outside the asset's folder (unless allowed) or anything but a regular file,
@@ -52,7 +53,7 @@ def open_stage(path: Path, allow_external: bool = False):
     from pxr import Tf, Usd
 
     try:
-        layers = checked_layers(path, allow_external)
+        layers = checked_layers(path, allow_external, known_clean)
         stage = Usd.Stage.Open(layers[0])
     except Tf.ErrorException as error:
         raise UnparseableError(f"cannot open as USD: {tf_message(error)}", str(path)) from None
@@ -60,11 +61,12 @@ def open_stage(path: Path, allow_external: bool = False):
         raise UnparseableError("cannot open as USD", str(path))
     check_layer_paths(stage, path, allow_external)
     walked = {layer.identifier for layer in layers}
-    refuse_crashing_layers([layer for layer in stage.GetUsedLayers() if layer.identifier not in walked], path)
+    unwalked = [layer for layer in stage.GetUsedLayers() if layer.identifier not in walked]
+    refuse_crashing_layers(unwalked, path, known_clean)
     return stage
 
 
-def checked_layers(path: Path, allow_external: bool = False) -> list:
+def checked_layers(path: Path, allow_external: bool = False, known_clean: Collection[Fingerprint] = ()) -> list:
     """The root layer of ``path`` and every layer it composes, each dependency checked before it is opened.
 
     Every crate layer is probed (:mod:`dqtool.io.usd.probe`) as soon as it is opened, before its fields are read.
@@ -77,7 +79,7 @@ def checked_layers(path: Path, allow_external: bool = False) -> list:
     root = Sdf.Layer.FindOrOpen(str(path))
     if root is None:
         raise UnparseableError("cannot open as USD", str(path))
-    refuse_crashing_layers([root], path)
+    refuse_crashing_layers([root], path, known_clean)
     opened, pending, seen = [root], [root], {root.identifier}
     while pending:
         layer = pending.pop()
@@ -91,7 +93,7 @@ def checked_layers(path: Path, allow_external: bool = False) -> list:
             child = Sdf.Layer.FindOrOpen(identifier)
             if child is not None:  # a missing or unreadable one is usd-core's warning when composing
                 found.append(child)
-        refuse_crashing_layers(found, path)  # before anything reads their fields
+        refuse_crashing_layers(found, path, known_clean)  # before anything reads their fields
         opened += found
         pending += found
     return opened

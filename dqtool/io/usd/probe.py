@@ -1,17 +1,18 @@
 """Reading a crate layer's values in a forked child first, so that a corrupt crate file is refused, not a crash.
 
 usd-core unpacks a crate (``.usdc``) value only when it is asked for, and some corrupt files make that unpacking
-crash the process (SIGSEGV in C++: no exception, no message).  :func:`refuse_crashing_layers` forks a child that
-reads every field of every spec of the crate layers dqtool has opened (their ``default`` values, time samples,
-metadata, list ops, one byte of every page of an array so that a zero-copy array mapped past the file is touched
-too), then leaves with ``os._exit(0)``; the parent waits.  A child killed by a signal, or still reading after
-:func:`_timeout` seconds (it is then killed), means the layer is refused in one line.
+crash the process (SIGSEGV in C++: no exception, no message).  :func:`refuse_crashing_layers` forks a child
+(:func:`dqtool.io.forked.run_in_child`) that reads every field of every spec of the crate layers dqtool has opened
+(their ``default`` values, time samples, metadata, list ops, one byte of every page of an array so that a zero-copy
+array mapped past the file is touched too), then leaves with ``os._exit(0)``; the parent waits.  A child killed by a
+signal, or still reading after :func:`_timeout` seconds (it is then killed), means the layer is refused in one line.
 
 Forking a process that runs threads is safe here because the child only runs code that takes no lock another
 thread could hold: dqtool's own threads start later (the skinning kernels), usd-core's worker threads are idle
 between calls, and usd-core's concurrency is 1 while the child is forked, so what the child calls runs serially in
-its one thread.  The child writes nothing: its stdout and stderr go to ``/dev/null``, it ignores SIGINT (the
-parent acts on a Ctrl-C and kills it), and ``os._exit`` runs no ``atexit`` handler and flushes no buffer.
+its one thread.  The child writes nothing but its result to the parent: its stdout and stderr go to
+``/dev/null``, it ignores SIGINT (the parent acts on a Ctrl-C and kills it), and ``os._exit`` runs no ``atexit``
+handler and flushes no buffer.
 
 Text layers (``.usda``) are not probed: their values were parsed when the layer was opened.  Where there is no
 ``os.fork`` (Windows) nothing is probed.
@@ -21,21 +22,25 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
-import time
-import warnings
+from collections.abc import Collection
 from pathlib import Path
 
 from ...errors import InputError
+from .. import forked
 
 CRATE_MAGIC = b"PXR-USDC"
+Fingerprint = tuple[str, int, int]
 _PAGE = 4096
 
 
-def refuse_crashing_layers(layers: list, asset: Path) -> None:
+def refuse_crashing_layers(layers: list, asset: Path, known_clean: Collection[Fingerprint] = ()) -> None:
     """Refuse ``asset`` when reading the values of one of its crate ``layers`` (``Sdf.Layer``) crashes or hangs
-    usd-core; a layer that reads cleanly costs one fork and one more unpacking of its values."""
-    crate = [layer for layer in layers if _is_crate(layer)]
+    usd-core; a layer that reads cleanly costs one fork and one more unpacking of its values.
+
+    A layer whose file still has a fingerprint in ``known_clean`` (read cleanly before, by this process: the reader's
+    :func:`clean_fingerprints`, handed to a writer that starts from the same file) is not read again.
+    """
+    crate = [layer for layer in layers if _is_crate(layer) and fingerprint(layer) not in known_clean]
     if not crate or not hasattr(os, "fork"):
         return
     if _probe(crate, _timeout(crate)) is None:
@@ -45,6 +50,24 @@ def refuse_crashing_layers(layers: list, asset: Path) -> None:
         if problem is not None:
             raise InputError(_layer_name(layer, asset) + problem, str(asset))
     raise InputError("usd-core crashed reading the layers' values (a corrupt crate file?)", str(asset))
+
+
+def clean_fingerprints(layers: list) -> list[Fingerprint]:
+    """The fingerprints of the crate files among ``layers``, once they have been read cleanly (files that cannot
+    be stat'ed have none)."""
+    found = (fingerprint(layer) for layer in layers if _is_crate(layer))
+    return [each for each in found if each is not None]
+
+
+def fingerprint(layer) -> Fingerprint | None:
+    """``(real path, size, modification time in ns)`` of the file behind ``layer`` (a package's, for a file inside
+    one), or None when it cannot be stat'ed: a file changed since it was probed gets another fingerprint."""
+    real = (layer.realPath or "").split("[", 1)[0]
+    try:
+        status = os.stat(real)
+    except OSError:
+        return None
+    return (real, status.st_size, status.st_mtime_ns)
 
 
 def _is_crate(layer) -> bool:
@@ -90,54 +113,22 @@ def _probe(layers: list, timeout: float) -> str | None:
     limit = Work.GetConcurrencyLimit()
     Work.SetConcurrencyLimit(1)
     try:
-        with warnings.catch_warnings():  # Python 3.12+ warns of fork in a process with threads (see the docstring)
-            warnings.simplefilter("ignore", DeprecationWarning)
-            pid = os.fork()
-        if pid == 0:
-            _child(layers)
+        forked.run_in_child(lambda: _read_layers(layers), "reading the layers' values", timeout)
+    except forked.ChildTimedOut:
+        return f"usd-core did not finish reading the layer's values in {timeout:.3g} s (a corrupt crate file?)"
+    except forked.ChildCrashed:
+        return "usd-core crashed reading the layer's values (a corrupt crate file?)"
+    except forked.ChildFailed:  # usd-core raised: an error for the reader to say, not a crash
+        return None
     finally:
         if Work.GetConcurrencyLimit() != limit:
             Work.SetConcurrencyLimit(limit)
-    return _verdict(pid, timeout)
-
-
-def _child(layers: list) -> None:
-    """The forked child: read, then leave without running anything of the parent's (never returns)."""
-    try:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-        quiet = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(quiet, 1)
-        os.dup2(quiet, 2)
-        for layer in layers:
-            _read_every_value(layer)
-    finally:
-        os._exit(0)
-
-
-def _verdict(pid: int, timeout: float) -> str | None:
-    """Wait for the child ``pid`` (polling, so that a signal to the parent still stops it); kill it if it hangs."""
-    deadline, pause, status = time.monotonic() + timeout, 0.0005, None
-    try:
-        while status is None:
-            done, code = os.waitpid(pid, os.WNOHANG)
-            if done:
-                status = code
-            elif time.monotonic() > deadline:
-                break
-            else:
-                time.sleep(pause)
-                pause = min(pause * 2, 0.05)
-    finally:
-        if status is None:
-            with contextlib.suppress(OSError):
-                os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
-    if status is None:
-        return f"usd-core did not finish reading the layer's values in {timeout:.3g} s (a corrupt crate file?)"
-    if os.WIFSIGNALED(status):
-        return "usd-core crashed reading the layer's values (a corrupt crate file?)"
     return None
+
+
+def _read_layers(layers: list) -> None:
+    for layer in layers:
+        _read_every_value(layer)
 
 
 def _read_every_value(layer) -> None:

@@ -59,6 +59,7 @@ from ...model import RADIUS_ATTRIBUTE, Asset, Instance, Mesh, Nodes, Primitive, 
 from ..options import STRICT, Diagnostics, ReadOptions
 from .animation import EXACT_TRS, AnimationReader
 from .layers import open_stage, tf_message, usd_diagnostics
+from .probe import clean_fingerprints
 from .values import (
     descendants,
     display_name,
@@ -95,8 +96,9 @@ def read_usd(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagn
     Returns:
         the Asset (``source_format="usd"``); ``passthrough["usd"]`` holds the stage metadata (``upAxis``,
         ``metersPerUnit``, ``defaultPrim``, ``timeCodesPerSecond``, ``framesPerSecond``, ``startTimeCode``,
-        ``endTimeCode``, ``source``, ``externalPathsAllowed``), ``passthrough["warnings"]`` what was repaired or left
-        out (a tuple of lines).
+        ``endTimeCode``, ``source``, ``externalPathsAllowed``, ``cleanCrateFiles``: the fingerprints of the crate
+        files read cleanly, so that a writer starting from the source does not probe them again),
+        ``passthrough["warnings"]`` what was repaired or left out (a tuple of lines).
 
     Raises:
         InputError: the file cannot be opened, a layer it names may not be read (:mod:`dqtool.io.usd.layers`), or a
@@ -116,6 +118,7 @@ def read_usd(path: str | Path, options: ReadOptions = STRICT, diagnostics: Diagn
     warnings = tuple(reader.warnings + [f"usd-core: {line}" for line in dict.fromkeys(said)])
     asset.passthrough["warnings"] = warnings
     asset.passthrough["usd"]["externalPathsAllowed"] = options.allow_external_paths
+    asset.passthrough["usd"]["cleanCrateFiles"] = clean_fingerprints(stage.GetUsedLayers())
     if diagnostics is not None:
         diagnostics.warnings.extend(warnings)
     return asset

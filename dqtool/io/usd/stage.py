@@ -38,6 +38,8 @@ class StageSettings:
         custom_layer_data: entries for the root layer's customLayerData (``passthrough["usd_custom_layer_data"]``).
         source_external_paths: the source was read with external paths allowed (``passthrough["usd"]
             ["externalPathsAllowed"]``), so it is opened again so.
+        source_clean_files: fingerprints of the source's crate files that reading found clean
+            (``passthrough["usd"]["cleanCrateFiles"]``): not probed again when the writer opens the source.
         looks: a glTF input's materials, which a ``.usdz`` package gets (:mod:`dqtool.io.usd.materials`).
     """
 
@@ -49,6 +51,7 @@ class StageSettings:
     source: str | None = None
     custom_layer_data: dict[str, str] = field(default_factory=dict)
     source_external_paths: bool = False
+    source_clean_files: frozenset = frozenset()
     looks: Looks | None = None
 
     @classmethod
@@ -71,6 +74,7 @@ class StageSettings:
             source=str(usd["source"]) if usd.get("source") and Path(usd["source"]).is_file() else None,
             custom_layer_data=dict(asset.passthrough.get("usd_custom_layer_data", {})),
             source_external_paths=bool(usd.get("externalPathsAllowed", False)),
+            source_clean_files=frozenset(tuple(each) for each in usd.get("cleanCrateFiles", ())),
             looks=Looks.of(asset),
         )
         if settings.up_axis not in ("Y", "Z"):
@@ -116,7 +120,7 @@ def open_base(settings: StageSettings):
 
     if settings.source:
         with usd_diagnostics([]):
-            source = open_stage(Path(settings.source), settings.source_external_paths)
+            source = open_stage(Path(settings.source), settings.source_external_paths, settings.source_clean_files)
             layer = source.Flatten()
         layer.documentation = source.GetRootLayer().documentation
         return Usd.Stage.Open(layer), layer, True

@@ -235,5 +235,6 @@ def snap_time_codes(codes: np.ndarray) -> np.ndarray:
     """``(T,)`` float64 time codes with values within 1e-6 of an integer snapped to it, sorted and unique."""
     codes = np.asarray(codes, dtype=np.float64)
     nearest = np.round(codes)
-    codes = np.where(np.abs(codes - nearest) < 1e-6, nearest, np.round(codes, 9))
-    return np.unique(codes) + 0.0  # no negative zero
+    codes = np.sort(np.where(np.abs(codes - nearest) < 1e-6, nearest, np.round(codes, 9)))
+    distinct = np.concatenate(([True], codes[1:] != codes[:-1]))  # np.unique would import numpy.ma (6 ms)
+    return codes[distinct] + 0.0  # no negative zero
