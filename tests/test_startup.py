@@ -5,6 +5,7 @@ repository's plugins installed, imports none of the libraries it does not use, n
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -73,3 +74,28 @@ def test_small_gltf_bake_imports_only_what_it_uses(tmp_path):
     assert "numpy.ma" not in modules  # np.unique imports it: 6 ms, kept off the bake's path
     other_commands = {f"dqtool.cli.{name}" for name in COMMANDS} - {"dqtool.cli.bake"}
     assert not modules & other_commands  # each command's module loads only when it runs
+
+
+BLAS_THREADS = """
+import json, sys
+from dqtool.cli.main import cli
+try:
+    cli.main(sys.argv[1:], prog_name="dqtool")
+except SystemExit:
+    pass
+from threadpoolctl import threadpool_info
+print(json.dumps([pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]), file=sys.stderr)
+"""
+
+
+@pytest.mark.parametrize("chosen", [None, "2"])
+def test_a_command_runs_numpy_blas_on_one_thread_unless_the_user_chose(tmp_path, chosen):
+    env = {key: value for key, value in os.environ.items() if key != "OPENBLAS_NUM_THREADS"}
+    if chosen is not None:
+        env["OPENBLAS_NUM_THREADS"] = chosen
+    args = ["bake", SMALL, "-o", tmp_path / "out.glb", "--method", "dqs"]
+    done = subprocess.run(
+        [sys.executable, "-c", BLAS_THREADS, *map(str, args)], capture_output=True, text=True, env=env
+    )
+    threads = json.loads(done.stderr.strip().splitlines()[-1])
+    assert threads and set(threads) == {int(chosen or 1)}

@@ -59,17 +59,19 @@ class LocalPool:
 @contextlib.contextmanager
 def threads_each(threads: int) -> Iterator[None]:
     """Within the block this process and the workers forked from it use ``threads`` threads for the skinning
-    kernels (``DQTOOL_THREADS``) and for numpy's BLAS (OpenBLAS keeps the count across a fork).
+    kernels (``DQTOOL_THREADS``) and at most that many for numpy's BLAS (OpenBLAS keeps the count across a fork;
+    a command starts it on one, :data:`dqtool.cli.main.BLAS_THREADS`, which this does not raise).
 
     Several processes each running a BLAS thread per core spin against each other: on 2 cores, 20 small bakes on
     2 processes took 40% more CPU time than with one BLAS thread each.
     """
-    from threadpoolctl import threadpool_limits
+    from threadpoolctl import threadpool_info, threadpool_limits
 
+    blas = min([threads] + [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"])
     saved = os.environ.get("DQTOOL_THREADS")
     os.environ["DQTOOL_THREADS"] = str(threads)
     try:
-        with threadpool_limits(limits=threads, user_api="blas"):
+        with threadpool_limits(limits=blas, user_api="blas"):
             yield
     finally:
         if saved is None:

@@ -8,6 +8,7 @@ line and exit 130 and 143 (:mod:`dqtool.interrupts`).
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 import traceback
@@ -19,6 +20,10 @@ from ..errors import DqtoolError
 from ..interrupts import Interrupted, interruptible
 
 EXIT_OK, EXIT_INPUT = 0, 2  # 1 (a check found problems) is validate's to return
+BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
+"""Set for a command unless the user set them, before numpy loads: the matrix products on dqtool's numpy path are
+small blocks, where OpenBLAS's second thread only spins beside the work (a 3,138-vertex bake: 0.51 CPU seconds
+against 0.34 with one thread, and slower on the clock), and the compiled kernels run threads of their own."""
 
 
 class DqtoolGroup(click.Group):
@@ -55,6 +60,8 @@ class DqtoolGroup(click.Group):
     def main(self, args=None, **kwargs):
         from .session import Session
 
+        for name, value in BLAS_THREADS.items():
+            os.environ.setdefault(name, value)
         args = list(sys.argv[1:] if args is None else args)
         kwargs["standalone_mode"] = False
         session = kwargs.setdefault("obj", Session())
