@@ -141,8 +141,9 @@ def test_a_bake_goes_where_it_costs_less(monkeypatch):
     (dearer per vertex-frame on numpy) goes over sooner, and once the kernels are loaded every bake takes them."""
     monkeypatch.setattr(accel, "loaded", lambda: False)
     assert not accel.cheaper_on_kernels(380_000, "corrective")  # a CesiumMan-sized rig x 121 frames
-    assert not accel.cheaper_on_kernels(2_000_000, "full")
-    assert accel.cheaper_on_kernels(2_000_000, "corrective")
+    assert not accel.cheaper_on_kernels(2_000_000, "corrective")
+    assert not accel.cheaper_on_kernels(4_000_000, "full")
+    assert accel.cheaper_on_kernels(4_000_000, "corrective")
     assert accel.cheaper_on_kernels(24_000_000, "full")
     monkeypatch.setattr(accel, "loaded", lambda: True)
     assert accel.cheaper_on_kernels(1000, "full") and accel.cheaper_on_kernels(1000, "corrective")

@@ -238,15 +238,3 @@ def test_all_animations_bake_into_one_target_list_with_a_clip_each(cylinder, tmp
     instance = reread.instances[-1]
     shown, _, _ = morphed_attributes(reread, instance, reread.meshes[instance.mesh].primitives[0], 1, times)
     assert np.abs(shown - expected).max() < 1e-5 * model_size(two)
-
-
-def test_corrective_inverse_is_exact_and_falls_back_to_the_pseudo_inverse_on_singular_matrices():
-    from dqtool.bake.morph import _inverse_or_pseudo_inverse
-
-    rng = np.random.default_rng(5)
-    matrices = rng.normal(size=(4, 50, 3, 3))
-    matrices[0, 0] = np.diag([1.0, 1.0, 0.0])  # a vertex whose blended skinning collapses a direction
-    inverse, bad = _inverse_or_pseudo_inverse(matrices)
-    assert bad.sum() == 1 and bad[0, 0]
-    np.testing.assert_allclose(inverse[~bad], np.linalg.inv(matrices[~bad]), rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(inverse[0, 0], np.diag([1.0, 1.0, 0.0]))

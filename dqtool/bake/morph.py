@@ -7,11 +7,12 @@ Two modes, each a plain function over the Asset with its options in :class:`Bake
 - ``corrective``: the skin, skeleton and original animation stay; each frame's target holds bind-space deltas chosen
   so that the viewer's own linear skinning of ``base + delta`` gives the chosen method's pose at that frame.
 
-Corrective deltas invert each vertex's blended linear-skinning matrix ``A = sum_k w_k M_k``.  Where ``A``'s 3x3 part
-is singular or ill-conditioned (``|det A| < 1e-9 * (|A|_F / sqrt 3)^3``), the fallback is the least-squares solution
-through the pseudo-inverse; those vertex-frames are counted in ``BakeSummary.fallback_vertex_frames``.  Deltas of
-vertices driven by one bone are exactly zero (linear and dual quaternion skinning agree there), and deltas below
-``1e-7`` of the model size are set to zero, so sparse storage pays off.
+Corrective deltas invert each vertex's blended linear-skinning matrix ``A = sum_k w_k M_k``
+(:mod:`dqtool.bake.corrective`).  Where ``A``'s 3x3 part is singular or ill-conditioned (``|det A| < 1e-9 * (|A|_F /
+sqrt 3)^3``), the fallback is the least-squares solution through the pseudo-inverse; those vertex-frames are counted
+in ``BakeSummary.fallback_vertex_frames``.  Deltas of vertices driven by one bone are exactly zero (linear and dual
+quaternion skinning agree there), and deltas below ``1e-7`` of the model size are set to zero, so sparse storage
+pays off.
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ from ..errors import InputError, UsageError
 from ..model import Animation, Asset, Channel, Instance, Primitive
 from ..posed import with_static_meshes
 from ..skinning import accel
-from ..skinning.lbs import joint_normal_matrices
 from ..skinning.pipeline import PosedPrimitive, limb_axis_notes, skinned_primitives
+from .corrective import corrective_deltas
 from .sampling import BATCH_VERTEX_FRAMES, BakeOptions, clip_name, clip_times, posed_batches, uses_kernels
 
 if TYPE_CHECKING:  # imported where used: a point cache bake needs no glTF module
@@ -41,8 +42,6 @@ MODES = ("full", "corrective")
 BAKED_INTERPOLATION = {"step": "STEP", "linear": "LINEAR"}
 """The glTF sampler interpolation of the baked weight keys, per ``--interpolation`` choice (the glTF names are
 :data:`dqtool.model.INTERPOLATIONS`)."""
-_ZERO_DELTA = 1e-7  # of the model size
-_ILL_CONDITIONED = 1e-9
 
 
 @dataclass
@@ -267,150 +266,6 @@ def _compiled_deltas(values: np.ndarray, base: np.ndarray | None) -> tuple[np.nd
     base = np.zeros((0, 3)) if base is None else np.ascontiguousarray(base, dtype=np.float64)
     kernels.run(kernels.delta_kernel, n, np.ascontiguousarray(values), base, out, nonzero, lows, highs, finite)
     return out, FrameStats(nonzero, lows.min(axis=1), highs.max(axis=1), finite.all(axis=1))
-
-
-def corrective_deltas(primitive: Primitive, posed: PosedPrimitive, size: float, compiled: bool = False):
-    """Bind-space deltas that make linear skinning of ``base + delta`` reproduce ``posed`` (F frames).
-
-    Positions: ``delta = A^-1 (p* - b) - p`` with ``[A | b] = sum_k w_k M_k``.  Normals: a viewer moves
-    ``n + delta_n`` by ``B = sum_k w_k M_k^-T`` (see :func:`dqtool.skinning.lbs.lbs`), so
-    ``delta_n = normalize(B^-1 n*) - n``.
-
-    Args:
-        compiled: on the compiled kernel (:mod:`dqtool.skinning.accel`; float32 results, the same to rounding).
-
-    Returns:
-        ``(positions (F, N, 3), normals (F, N, 3) | None, fallback count)``.
-    """
-    if compiled:
-        return _corrective_compiled(primitive, posed, size)
-    joints = np.asarray(primitive.joints, np.int64)
-    weights = np.asarray(primitive.weights, np.float64)
-    skin_mats = posed.skin_matrices  # (F, J, 4, 4)
-    blended = _blend(skin_mats[:, :, :3, :], joints, weights)  # (F, N, 3, 4)
-    inverse, bad = _inverse_or_pseudo_inverse(blended[..., :3])
-    base = np.asarray(primitive.positions, np.float64)
-    positions = np.einsum("fnij,fnj->fni", inverse, posed.deformed.positions - blended[..., 3]) - base
-    single = (weights > 0).sum(axis=1) <= 1
-    positions[:, single] = 0.0
-    positions[np.linalg.norm(positions, axis=-1) < _ZERO_DELTA * size] = 0.0
-    normals = None
-    if primitive.normals is not None and posed.deformed.normals is not None:
-        frames, joint_count = skin_mats.shape[:2]
-        per_joint = joint_normal_matrices(skin_mats).reshape(3, 3, frames, joint_count)
-        normal_inverse, _ = _inverse_or_pseudo_inverse(_blend(np.moveaxis(per_joint, (0, 1), (2, 3)), joints, weights))
-        wanted = np.einsum("fnij,fnj->fni", normal_inverse, posed.deformed.normals)
-        wanted /= np.maximum(np.linalg.norm(wanted, axis=-1, keepdims=True), 1e-30)
-        normals = wanted - np.asarray(primitive.normals, np.float64)
-        normals[:, single] = 0.0
-        normals[np.linalg.norm(normals, axis=-1) < 1e-7] = 0.0
-    return positions, normals, int(bad.sum())
-
-
-def _corrective_compiled(primitive: Primitive, posed: PosedPrimitive, size: float):
-    """:func:`corrective_deltas` in one pass over the vertices; the few ill-conditioned vertex-frames get the
-    pseudo-inverse here, as on the numpy path."""
-    kernels = accel.kernels()
-    joints = np.ascontiguousarray(primitive.joints, dtype=np.int64)
-    weights = np.ascontiguousarray(primitive.weights, dtype=np.float64)
-    skin_mats = np.asarray(posed.skin_matrices, dtype=np.float64)
-    frames, joint_count = skin_mats.shape[:2]
-    n = len(joints)
-    with_normals = primitive.normals is not None and posed.deformed.normals is not None
-    rows = np.ascontiguousarray(skin_mats[:, :, :3, :].reshape(frames, joint_count, 12))
-    normal_rows = (
-        np.ascontiguousarray(joint_normal_matrices(skin_mats).transpose(1, 2, 0))
-        if with_normals
-        else np.zeros((0, 0, 9))
-    )
-    base = np.ascontiguousarray(primitive.positions, dtype=np.float64)
-    base_normals = np.ascontiguousarray(primitive.normals, dtype=np.float64) if with_normals else np.zeros((0, 3))
-    posed_p = np.ascontiguousarray(posed.deformed.positions, dtype=np.float64)
-    posed_n = np.ascontiguousarray(posed.deformed.normals, dtype=np.float64) if with_normals else np.zeros((0, 0, 3))
-    out_p = np.empty((frames, n, 3), np.float32)
-    out_n = np.empty((frames, n, 3), np.float32) if with_normals else np.zeros((0, 0, 3), np.float32)
-    bad = np.empty((frames, n, 2), bool)
-    kernels.run(
-        kernels.corrective_kernel,
-        n,
-        joints,
-        weights,
-        rows,
-        normal_rows,
-        base,
-        base_normals,
-        posed_p,
-        posed_n,
-        _ZERO_DELTA * size,
-        _ILL_CONDITIONED,
-        out_p,
-        out_n,
-        bad,
-    )
-    single = (weights > 0).sum(axis=1) <= 1
-    f_idx, v_idx = np.nonzero(bad[..., 0] & ~single)
-    if len(f_idx):
-        blended = np.einsum("bk,bkij->bij", weights[v_idx], skin_mats[f_idx[:, None], joints[v_idx], :3, :])
-        delta = (
-            np.einsum("bij,bj->bi", np.linalg.pinv(blended[..., :3]), posed_p[f_idx, v_idx] - blended[..., 3])
-            - base[v_idx]
-        )
-        delta[np.linalg.norm(delta, axis=-1) < _ZERO_DELTA * size] = 0.0
-        out_p[f_idx, v_idx] = delta
-    f_idx, v_idx = np.nonzero(bad[..., 1] & ~single) if with_normals else ((), ())
-    if len(f_idx):
-        per_joint = normal_rows.reshape(frames, joint_count, 3, 3)
-        blended = np.einsum("bk,bkij->bij", weights[v_idx], per_joint[f_idx[:, None], joints[v_idx]])
-        wanted = np.einsum("bij,bj->bi", np.linalg.pinv(blended), posed_n[f_idx, v_idx])
-        wanted /= np.maximum(np.linalg.norm(wanted, axis=-1, keepdims=True), 1e-30)
-        delta = wanted - base_normals[v_idx]
-        delta[np.linalg.norm(delta, axis=-1) < 1e-7] = 0.0
-        out_n[f_idx, v_idx] = delta
-    return out_p, (out_n if with_normals else None), int(bad[..., 0].sum())
-
-
-def _blend(per_joint: np.ndarray, joints: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """``(F, J, a, b)`` per-joint matrices -> ``(F, N, a, b)`` weighted by each vertex's ``(N, K)`` influences.
-
-    Gathered joint-major (one contiguous row of all frames per vertex and influence, not F x N small pieces): the
-    same products and sums in the same order, twice as fast.
-    """
-    frames, count = per_joint.shape[:2]
-    rows = np.ascontiguousarray(np.moveaxis(per_joint, 1, 0).reshape(count, frames, -1))  # (J, F, a*b)
-    out = np.zeros((len(joints), frames, rows.shape[2]))
-    for k in range(joints.shape[1]):
-        taken = rows.take(joints[:, k], axis=0)
-        taken *= weights[:, k, None, None]
-        out += taken
-    return out.transpose(1, 0, 2).reshape((frames, len(joints)) + per_joint.shape[2:])
-
-
-def _inverse_or_pseudo_inverse(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(..., 3, 3)`` -> (inverses, ``(...)`` bool ill-conditioned mask); ill-conditioned ones get the pinv.
-
-    The inverse's columns are the cross products of the rows over the determinant (closed form: LAPACK's
-    per-matrix call is five times slower on millions of 3x3 matrices).
-    """
-    r0, r1, r2 = matrices[..., 0, :], matrices[..., 1, :], matrices[..., 2, :]
-    adjugate = np.empty_like(matrices)
-    for column, (a, b) in enumerate(((r1, r2), (r2, r0), (r0, r1))):
-        _cross_into(a, b, adjugate[..., column])
-    det = np.sum(r0 * adjugate[..., 0], axis=-1)
-    scale = np.linalg.norm(matrices, axis=(-2, -1)) / np.sqrt(3.0)
-    bad = np.abs(det) < _ILL_CONDITIONED * scale**3
-    inverse = adjugate / np.where(bad, 1.0, det)[..., None, None]
-    if bad.any():
-        inverse[bad] = np.linalg.pinv(matrices[bad])
-    return inverse, bad
-
-
-def _cross_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """``(..., 3)`` cross products of ``a`` and ``b`` into ``out``: numpy's own formula and order (``np.cross``
-    gives the same bits), without its reshuffling of the operands, which costs three times the arithmetic."""
-    for i in range(3):
-        j, k = (i + 1) % 3, (i + 2) % 3
-        np.multiply(a[..., j], b[..., k], out=out[..., i])
-        out[..., i] -= a[..., k] * b[..., j]
 
 
 def _weights_animation(node: int, times: np.ndarray, first: int, total: int, interpolation: str):

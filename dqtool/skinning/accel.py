@@ -25,7 +25,7 @@ KERNEL_LOAD_SECONDS = 0.75
 """What the kernels cost before their first vertex: importing numba and loading the cached kernels (once per
 process; nothing once they are loaded)."""
 
-BAKE_SECONDS_PER_VERTEX_FRAME = {"full": (0.3e-6, 0.15e-6), "corrective": (1.7e-6, 0.3e-6)}
+BAKE_SECONDS_PER_VERTEX_FRAME = {"full": (0.3e-6, 0.15e-6), "corrective": (0.55e-6, 0.3e-6)}
 """A whole bake's cost per vertex-frame on (numpy, the kernels), posing, deltas and encoding together, measured on
 the bent cylinder with dqs-bc (``benchmarks/RESULTS.md``, "Whole bakes"; ``full`` stands for a point cache too):
 a bake goes to the kernels where they cost less than numpy, their loading included (:func:`cheaper_on_kernels`)."""
