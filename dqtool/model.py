@@ -212,7 +212,8 @@ class Channel:
         path: one of ``translation``, ``rotation``, ``scale``, ``weights``.
         times: ``(T,)`` float64 key times in seconds, strictly increasing.
         values: ``(T, C)`` float64 for STEP/LINEAR; ``(T, 3, C)`` for CUBICSPLINE (in-tangent, value, out-tangent).
-            C is 3 (translation, scale), 4 (rotation, xyzw) or the morph target count (weights).
+            C is 3 (translation, scale), 4 (rotation, xyzw) or the morph target count (weights).  A baked clip's
+            weights are a :class:`TargetSelection`, which ``np.asarray`` turns into that array.
         interpolation: ``STEP``, ``LINEAR`` or ``CUBICSPLINE``.
     """
 
@@ -226,6 +227,51 @@ class Channel:
     def key_values(self) -> np.ndarray:
         """``(T, C)`` the values at the keys (the middle element for CUBICSPLINE)."""
         return self.values[:, 1] if self.interpolation == "CUBICSPLINE" else self.values
+
+
+@dataclass(frozen=True)
+class TargetSelection:
+    """The ``(keys, targets)`` values of a weights channel whose key ``k`` shows target ``first + k`` alone (weight
+    1, every other 0), as a bake writes them, without holding the array: it grows with the square of the clip.
+
+    ``np.asarray`` gives the dense float64 array; :meth:`flat_ones` is all a writer of sparse values needs.
+    """
+
+    first: int
+    keys: int
+    targets: int
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.keys, self.targets)
+
+    @property
+    def size(self) -> int:
+        return self.keys * self.targets
+
+    ndim = 2
+    dtype = np.dtype(np.float64)
+
+    def __len__(self) -> int:
+        return self.keys
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        dense = np.zeros(self.size, dtype=dtype or np.float64)
+        dense[self.flat_ones()] = 1
+        return dense.reshape(self.shape)
+
+    def __getitem__(self, index):
+        return np.asarray(self)[index]
+
+    def flat_ones(self) -> np.ndarray:
+        """``(keys,)`` int64 positions of the ones in the row-major flattened values."""
+        keys = np.arange(self.keys, dtype=np.int64)
+        return keys * self.targets + self.first + keys
+
+
+def all_finite(values) -> bool:
+    """Whether an array (or a :class:`TargetSelection`, always finite) holds only finite numbers."""
+    return isinstance(values, TargetSelection) or bool(np.isfinite(values).all())
 
 
 @dataclass

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 
 import numpy as np
 import pytest
@@ -13,8 +14,9 @@ from dqtool import animation as anim
 from dqtool.animation import model_size
 from dqtool.bake.morph import bake
 from dqtool.bake.sampling import BakeOptions
+from dqtool.bake.sizes import accessor_views
 from dqtool.io.gltf import read_gltf, read_json, write_gltf
-from dqtool.model import Channel
+from dqtool.model import Channel, TargetSelection
 from dqtool.skinning.pipeline import morphed_attributes, pose_asset
 from fixtures.rigs import bent_cylinder
 
@@ -219,12 +221,7 @@ def test_corrective_normals_make_linear_skinning_show_the_compensated_normals(cy
 
 
 def test_all_animations_bake_into_one_target_list_with_a_clip_each(cylinder, tmp_path):
-    two = copy.deepcopy(cylinder)
-    back = copy.deepcopy(two.animations[0])
-    back.name = "unbend"
-    for channel in back.channels:
-        channel.values = channel.values[::-1].copy()
-    two.animations.append(back)
+    two = two_clips(cylinder)
     baked, summary = bake(two, BakeOptions(fps=FPS, animations=[0, 1]))
     assert summary.frames == {"bend": 11, "unbend": 11} and summary.targets == 22
     path = tmp_path / "two.glb"
@@ -238,3 +235,79 @@ def test_all_animations_bake_into_one_target_list_with_a_clip_each(cylinder, tmp
     instance = reread.instances[-1]
     shown, _, _ = morphed_attributes(reread, instance, reread.meshes[instance.mesh].primitives[0], 1, times)
     assert np.abs(shown - expected).max() < 1e-5 * model_size(two)
+
+
+def two_clips(cylinder):
+    """The cylinder with a second clip, its bend played backwards."""
+    two = copy.deepcopy(cylinder)
+    back = copy.deepcopy(two.animations[0])
+    back.name = "unbend"
+    for channel in back.channels:
+        channel.values = channel.values[::-1].copy()
+    two.animations.append(back)
+    return two
+
+
+@pytest.mark.parametrize("sparse", [True, False], ids=["sparse", "dense"])
+def test_a_baked_weights_animation_is_written_as_its_dense_array_would_be(cylinder, tmp_path, sparse):
+    baked, _ = bake(two_clips(cylinder), BakeOptions(fps=FPS, animations=[0, 1]))
+    held = copy.deepcopy(baked)
+    for clip, animation in enumerate(held.animations):
+        for channel in animation.channels:
+            if channel.path == "weights":
+                assert isinstance(channel.values, TargetSelection)
+                channel.values = np.asarray(channel.values)
+                assert channel.values.shape == (11, 22)
+                np.testing.assert_array_equal(channel.values[:, 11 * clip : 11 * clip + 11], np.eye(11))
+                assert channel.values.sum() == 11
+    write_gltf(baked, tmp_path / "selection.glb", sparse=sparse)
+    write_gltf(held, tmp_path / "array.glb", sparse=sparse)
+    assert (tmp_path / "selection.glb").read_bytes() == (tmp_path / "array.glb").read_bytes()
+
+
+def test_writing_a_bake_takes_memory_in_proportion_to_the_clip_not_its_square(tmp_path):
+    """The weights animation of F frames is F x F numbers (3,001 frames: 36 MB as float32); writing a clip
+    twice as long takes twice the memory (the targets), not four times."""
+    import tracemalloc
+
+    peaks = []
+    for seconds in (50.0, 100.0):  # 1,501 and 3,001 frames at 30 fps
+        rig = bent_cylinder(rings=4, segments=4)
+        for channel in rig.animations[0].channels:
+            channel.times = channel.times * seconds
+        baked, _ = bake(rig, BakeOptions(fps=30.0, animations=[0]))
+        tracemalloc.start()
+        try:
+            write_gltf(baked, tmp_path / "long.glb")
+            peaks.append(tracemalloc.get_traced_memory()[1])
+        finally:
+            tracemalloc.stop()
+    assert peaks[1] < 2.5 * peaks[0]
+    assert read_json(tmp_path / "long.glb")["accessors"][-1]["sparse"]["count"] == 3001
+
+
+def test_the_size_breakdown_counts_the_bytes_a_compressed_file_holds(run_cli, tmp_path):
+    source = tmp_path / "cylinder.glb"
+    write_gltf(bent_cylinder(rings=20, segments=8), source)
+    reported = {}
+    for compress in ("none", "meshopt"):
+        out = tmp_path / f"{compress}.glb"
+        extra = () if compress == "none" else ("--compress", compress)
+        code, _, err = run_cli("bake", source, "-o", out, "--fps", "10", "--mode", "corrective", *extra)
+        assert code == 0
+        reported[compress] = {part: int(size) for part, size in re.findall(r"^  ([a-z ]+): (\d+) bytes$", err, re.M)}
+    plain, packed = reported["none"], reported["meshopt"]
+    assert packed["file"] < plain["file"] and packed["morph targets"] < plain["morph targets"]
+    for parts in (plain, packed):
+        assert sum(size for part, size in parts.items() if part != "file") <= parts["file"]
+    document = read_json(tmp_path / "meshopt.glb")
+    target_views = {
+        view
+        for target in document["meshes"][0]["primitives"][0]["targets"]
+        for accessor in target.values()
+        for view in accessor_views(document["accessors"][accessor])
+    }
+    views = [document["bufferViews"][v] for v in target_views]
+    stored = [view.get("extensions", {}).get("EXT_meshopt_compression", view) for view in views]
+    assert any(s is not v for s, v in zip(stored, views))  # the codec shrank some (it leaves others plain)
+    assert packed["morph targets"] == sum(s["byteLength"] for s in stored)

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..animation import model_size
 from ..errors import InputError, UsageError
-from ..model import Animation, Asset, Channel, Instance, Primitive
+from ..model import Animation, Asset, Channel, Instance, Primitive, TargetSelection
 from ..posed import with_static_meshes
 from ..skinning import accel
 from ..skinning.pipeline import PosedPrimitive, limb_axis_notes, skinned_primitives
@@ -268,14 +268,14 @@ def _compiled_deltas(values: np.ndarray, base: np.ndarray | None) -> tuple[np.nd
     return out, FrameStats(nonzero, lows.min(axis=1), highs.max(axis=1), finite.all(axis=1))
 
 
-def _weights_animation(node: int, times: np.ndarray, first: int, total: int, interpolation: str):
-    values = np.zeros((len(times), total))
-    values[np.arange(len(times)), first + np.arange(len(times))] = 1.0
+def _weights_animation(node: int, times: np.ndarray, first: int, total: int, interpolation: str) -> Channel:
+    """The channel whose key k shows target ``first + k`` of ``total`` alone; its values are a TargetSelection,
+    not the ``(F, total)`` array (a bake of every frame of a long clip would hold F x F numbers)."""
     return Channel(
         node=node,
         path="weights",
         times=_key_times(times).astype(np.float64),
-        values=values,
+        values=TargetSelection(first, len(times), total),
         interpolation=interpolation,
     )
 

@@ -6,16 +6,25 @@ from pathlib import Path
 from typing import Any
 
 
-def accessor_bytes(accessor: dict[str, Any]) -> int:
-    """Bytes an accessor's data takes: dense elements, plus sparse indices and values."""
-    from ..io.gltf.accessors import COMPONENT_DTYPES, TYPE_COMPONENTS
+def view_bytes(view: dict[str, Any]) -> int:
+    """Bytes a bufferView takes in the file: the encoded length of a meshopt-compressed one (its ``byteLength`` is
+    the decoded size, in a fallback buffer that holds no bytes)."""
+    from ..io.gltf.meshopt_decode import EXTENSIONS
 
-    element = COMPONENT_DTYPES[accessor["componentType"]].itemsize * TYPE_COMPONENTS[accessor["type"]]
-    size = element * accessor["count"] if "bufferView" in accessor else 0
+    for name in EXTENSIONS:
+        compressed = view.get("extensions", {}).get(name)
+        if isinstance(compressed, dict) and "byteLength" in compressed:
+            return int(compressed["byteLength"])
+    return int(view["byteLength"])
+
+
+def accessor_views(accessor: dict[str, Any]) -> list[int]:
+    """The bufferViews an accessor reads: its dense data, and its sparse indices and values."""
+    views = [accessor["bufferView"]] if "bufferView" in accessor else []
     sparse = accessor.get("sparse")
     if sparse:
-        size += sparse["count"] * (COMPONENT_DTYPES[sparse["indices"]["componentType"]].itemsize + element)
-    return size
+        views += [sparse["indices"]["bufferView"], sparse["values"]["bufferView"]]
+    return views
 
 
 def accessor_owners(document: dict[str, Any]) -> dict[int, str]:
@@ -44,7 +53,8 @@ def accessor_owners(document: dict[str, Any]) -> dict[int, str]:
 
 def size_breakdown(path: str | Path) -> dict[str, int]:
     """Bytes by part (``morph targets``, ``weights animation``, ``skeletal animation``, ``mesh``, ``skins``,
-    ``images``) and ``file`` (the file(s) on disk, JSON and padding included). glTF only; {} otherwise."""
+    ``images``) as the file stores them (the bufferViews each part's accessors read; meshopt-compressed ones by
+    their encoded length), and ``file`` (the file(s) on disk, JSON and padding included). glTF only; {} otherwise."""
     path = Path(path)
     if path.suffix.lower() not in (".gltf", ".glb"):
         return {}
@@ -52,11 +62,15 @@ def size_breakdown(path: str | Path) -> dict[str, int]:
 
     document = read_json(path)
     owner = accessor_owners(document)
+    views = document.get("bufferViews", [])
     parts: dict[str, int] = {}
+    counted: set[int] = set()  # a view shared by accessors is counted once, for the first
     for index, accessor in enumerate(document.get("accessors", [])):
         kind = owner.get(index, "other")
-        parts[kind] = parts.get(kind, 0) + accessor_bytes(accessor)
-    views = document.get("bufferViews", [])
+        for view in accessor_views(accessor):
+            if view not in counted:
+                counted.add(view)
+                parts[kind] = parts.get(kind, 0) + view_bytes(views[view])
     images = sum(views[i["bufferView"]]["byteLength"] for i in document.get("images", []) if "bufferView" in i)
     if images:
         parts["images"] = images

@@ -22,7 +22,7 @@ import numpy as np
 from .. import plugins
 from ..errors import DqtoolError, InputError, ModelSkipped, UnparseableError, UsageError
 from ..interrupts import held
-from ..model import Asset
+from ..model import Asset, all_finite
 from .options import STRICT, Diagnostics, ReadOptions
 
 
@@ -199,7 +199,7 @@ def _first_unusable_row(asset: Asset) -> str | None:
                     return f"mesh {m} {mesh.name!r} primitive {p} {name}"
     for a, animation in enumerate(asset.animations):
         for c, channel in enumerate(animation.channels):
-            if not (np.isfinite(channel.times).all() and np.isfinite(channel.values).all()):
+            if not (np.isfinite(channel.times).all() and all_finite(channel.values)):
                 return f"animation {a} {animation.name!r} channel {c} (node {channel.node} {channel.path})"
     return None
 

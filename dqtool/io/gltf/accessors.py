@@ -332,17 +332,23 @@ def encode_sparse_if_smaller(
     rows = rows.reshape(len(rows), -1)
     itemsize = value_itemsize or rows.itemsize
     nonzero = np.flatnonzero(nonzero_rows(rows) if nonzero is None else nonzero)
-    index_dtype = np.uint8 if len(rows) <= 256 else np.uint16 if len(rows) <= 65536 else np.uint32
-    json_bytes = SPARSE_JSON_BYTES if len(nonzero) else 0  # all zero: an accessor with no data at all
-    sparse_bytes = (
-        json_bytes
-        + _padded(len(nonzero) * np.dtype(index_dtype).itemsize)
-        + _padded(len(nonzero) * rows.shape[1] * itemsize)
-    )
-    dense_bytes = _padded(rows.size * itemsize)
-    if sparse_bytes >= dense_bytes:
+    if not sparse_is_smaller(len(rows), len(nonzero), rows.shape[1] * itemsize):
         return None
-    return SparseEncoding(nonzero.astype(index_dtype), rows[nonzero], len(rows))
+    return SparseEncoding(nonzero.astype(sparse_index_dtype(len(rows))), rows[nonzero], len(rows))
+
+
+def sparse_index_dtype(count: int) -> type:
+    """The smallest index type of a sparse accessor of ``count`` elements."""
+    return np.uint8 if count <= 256 else np.uint16 if count <= 65536 else np.uint32
+
+
+def sparse_is_smaller(count: int, nonzero: int, element_bytes: int) -> bool:
+    """Whether ``nonzero`` of ``count`` elements of ``element_bytes`` each take fewer bytes sparse than dense,
+    counting the JSON a sparse accessor adds (none when all are zero: an accessor with no data at all)."""
+    json_bytes = SPARSE_JSON_BYTES if nonzero else 0
+    index_bytes = np.dtype(sparse_index_dtype(count)).itemsize
+    sparse_bytes = json_bytes + _padded(nonzero * index_bytes) + _padded(nonzero * element_bytes)
+    return sparse_bytes < _padded(count * element_bytes)
 
 
 def nonzero_rows(rows: np.ndarray) -> np.ndarray:
@@ -515,6 +521,20 @@ class BufferBuilder:
                 accessor["sparse"] = self._sparse_section(sparse, rows.dtype)
         else:
             accessor["bufferView"] = self._dense_view(rows, target)
+        self.accessors.append(accessor)
+        return len(self.accessors) - 1
+
+    def add_sparse_accessor(self, sparse: SparseEncoding, accessor_type: str) -> int:
+        """Append an accessor of ``sparse.count`` elements, all zero but ``sparse``'s rows, with no dense data
+        (the values' dtype is the accessor's); returns its index."""
+        values = np.asarray(sparse.values)
+        accessor: dict[str, Any] = {
+            "componentType": component_type_of(values.dtype),
+            "count": int(sparse.count),
+            "type": accessor_type,
+        }
+        if len(sparse.indices):
+            accessor["sparse"] = self._sparse_section(sparse, values.dtype)
         self.accessors.append(accessor)
         return len(self.accessors) - 1
 

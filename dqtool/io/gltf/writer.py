@@ -23,7 +23,10 @@ from dqtool.io.gltf.accessors import (
     ARRAY_BUFFER,
     ELEMENT_ARRAY_BUFFER,
     BufferBuilder,
+    SparseEncoding,
     encode_sparse_if_smaller,
+    sparse_index_dtype,
+    sparse_is_smaller,
     write_all,
 )
 from dqtool.io.gltf.document import GLB_MAGIC
@@ -31,7 +34,18 @@ from dqtool.io.gltf.meshopt_encode import COMPRESSIONS, compress_views
 from dqtool.io.gltf.targets import TargetSpool, add_target
 from dqtool.io.options import Diagnostics
 from dqtool.mathx import quat
-from dqtool.model import TRS_PATHS, Animation, Asset, Channel, Mesh, Nodes, Primitive, Skin, hierarchy_depth
+from dqtool.model import (
+    TRS_PATHS,
+    Animation,
+    Asset,
+    Channel,
+    Mesh,
+    Nodes,
+    Primitive,
+    Skin,
+    TargetSelection,
+    hierarchy_depth,
+)
 
 __all__ = ["write_gltf"]
 
@@ -306,14 +320,30 @@ class _DocumentWriter:
             key = times.tobytes()
             if key not in inputs:
                 inputs[key] = self.builder.add_accessor(times, min_max=True)
-            rows = _output_rows(channel)
-            sparse = encode_sparse_if_smaller(rows) if self.sparse and channel.path == "weights" else None
-            output = self.builder.add_accessor(rows, sparse=sparse)
+            output = self.output(channel)
             out["samplers"].append({"input": inputs[key], "output": output, "interpolation": channel.interpolation})
             out["channels"].append(
                 {"sampler": len(out["samplers"]) - 1, "target": {"node": int(channel.node), "path": channel.path}}
             )
         return out
+
+    def output(self, channel: Channel) -> int:
+        """The sampler output accessor of ``channel``: a weights animation sparse where that is smaller."""
+        if isinstance(channel.values, TargetSelection):
+            return self.selection_output(channel.values)
+        rows = _output_rows(channel)
+        sparse = encode_sparse_if_smaller(rows) if self.sparse and channel.path == "weights" else None
+        return self.builder.add_accessor(rows, sparse=sparse)
+
+    def selection_output(self, selection: TargetSelection) -> int:
+        """A baked clip's weights: the same accessor :meth:`output` writes for the dense array, made from the
+        positions of its ones (sparse: ``keys`` values; dense: the float32 array, never float64)."""
+        ones = selection.flat_ones()
+        if self.sparse and sparse_is_smaller(selection.size, len(ones), 4):
+            values = np.ones((len(ones), 1), np.float32)
+            encoding = SparseEncoding(ones.astype(sparse_index_dtype(selection.size)), values, selection.size)
+            return self.builder.add_sparse_accessor(encoding, "SCALAR")
+        return self.builder.add_accessor(np.asarray(selection, dtype=np.float32).reshape(-1))
 
 
 def _float32(values: np.ndarray) -> np.ndarray:
