@@ -65,9 +65,9 @@ def corrective_deltas(primitive: Primitive, posed: PosedPrimitive, size: float, 
     # rows 0..2 of every matrix, component-major: (12, F, J) with component index 4*row + column
     table = np.ascontiguousarray(skin_mats[:, :, :3, :].reshape(frames, -1, 12).transpose(2, 0, 1))
     normal_table = None if not with_normals or all_rotations(skin_mats) else joint_normal_matrices(skin_mats)
+    dense_weights = [block.dense_weights() for block in blocks]
     for fr in frame_ranges(frames):
-        for block in blocks:
-            dense = block.dense_weights()
+        for block, dense in zip(blocks, dense_weights):
             a = blend(np.ascontiguousarray(table[:, fr][:, :, block.columns]), dense)
             b = (
                 None
