@@ -1,8 +1,9 @@
 """Whole bakes as a user runs them: dqtool's CLI against a script that runs UsdSkel.BakeSkinning and exports.
 
 The rigs are the bent cylinder of method.md section 5 (``fixtures.rigs.bent_cylinder``): 200,306 vertices (1390
-rings x 144 segments) and 3,138 (48 x 64, a CesiumMan-sized character), 4 influences, with a clip whose keys fall on
-every frame at 30 fps (31, 121 and 484 frames), written as glTF and converted to USD by dqtool.  Both sides start
+rings x 144 segments) and 3,138 (48 x 64, a CesiumMan-sized character), 4 influences, with a clip whose keys fall
+on every frame at 30 fps (31, 121 and 484 frames), written as glTF and converted to USD by dqtool.  ``--rigs 146``
+(8 x 16) is for a long clip's memory (``--frames 4001``: a baked weights animation is F keys of F weights).  Both sides start
 from the same files on disk and end with a file on disk:
 
 - UsdSkel's script (:data:`USDSKEL_SCRIPT`, a new ``python`` process): open the stage, set its skinned meshes to
@@ -40,7 +41,7 @@ from benchmarks.results import write_section
 from fixtures.rigs import bent_cylinder
 
 COMMAND = "python -m benchmarks.bakes --write"
-RIGS = {"200k": (1390, 144), "3k": (48, 64)}
+RIGS = {"200k": (1390, 144), "3k": (48, 64), "146": (8, 16)}
 USDSKEL_SCRIPT = """
 import sys
 from pxr import Gf, Usd, UsdSkel
@@ -62,7 +63,7 @@ STABLE = 0.10
 
 def parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rigs", default="200k,3k", help="comma-separated: 200k, 3k")
+    parser.add_argument("--rigs", default="200k,3k", help="comma-separated: 200k, 3k, 146")
     parser.add_argument("--frames", default="31,121,484", help="comma-separated frame counts of the clip")
     parser.add_argument(
         "--usdskel-frames-limit",
