@@ -1,5 +1,5 @@
 """``python -m dqtool`` runs the command line."""
 
-from dqtool.cli.main import cli
+from dqtool.cli.main import run
 
-cli(prog_name="dqtool")
+run()

@@ -99,3 +99,33 @@ def test_a_command_runs_numpy_blas_on_one_thread_unless_the_user_chose(tmp_path,
     )
     threads = json.loads(done.stderr.strip().splitlines()[-1])
     assert threads and set(threads) == {int(chosen or 1)}
+
+
+FAST_EXIT = """
+import sys
+
+class Canary:
+    def __del__(self):
+        print("torn down", file=sys.stderr)
+
+canary = Canary()
+from dqtool.cli.main import run
+sys.argv = ["dqtool", *sys.argv[1:]]
+run()
+"""
+
+
+@pytest.mark.parametrize(("args", "code"), [(["--version"], 0), (["inspect", "missing.glb"], 2)])
+def test_the_program_leaves_without_the_interpreters_teardown_and_keeps_its_exit_code(args, code):
+    done = subprocess.run([sys.executable, "-c", FAST_EXIT, *args], capture_output=True, text=True, timeout=120)
+    assert done.returncode == code
+    assert "torn down" not in done.stderr  # module objects are not finalised: the process left with os._exit
+    assert (done.stdout if code == 0 else done.stderr).strip()  # what it printed was flushed first
+
+
+def test_the_whole_output_of_the_program_reaches_a_pipe():
+    asset = SHARED_ASSETS / "gltf" / "CesiumMan" / "CesiumMan.glb"
+    done = subprocess.run([sys.executable, "-m", "dqtool", "validate", "--format", "sarif", asset], capture_output=True)
+    assert done.returncode == 1  # findings
+    assert len(done.stdout) > 32_000  # several of stdout's buffers
+    assert json.loads(done.stdout)["runs"][0]["results"]  # complete: flushed before os._exit

@@ -8,6 +8,7 @@ line and exit 130 and 143 (:mod:`dqtool.interrupts`).
 
 from __future__ import annotations
 
+import atexit
 import os
 import re
 import sys
@@ -182,3 +183,34 @@ def add_plugin_commands(group: click.Group) -> None:
                 continue
             owners[name] = owner
             group.add_command(command, name=name)
+
+
+def run() -> None:
+    """The ``dqtool`` program (the console script and ``python -m dqtool``): the command, then a quick exit.
+
+    When a command has finished, its outputs are written, closed and renamed into place; what is left is the
+    interpreter's teardown of every module (numpy's, usd-core's, dqtool's) and usd-core's C++ static state, about
+    20 ms of a 0.3 s USD bake.  So the process leaves with ``os._exit`` from an ``atexit`` handler registered
+    before any other, which therefore runs after all of them and after Python has waited for non-daemon threads;
+    stdout and stderr are flushed first.  An exit with a message, an uncaught exception, or a flush that fails
+    (a closed pipe) leaves the normal way.  In-process callers (``cli.main``, click's test runner) are unaffected.
+    """
+    status: dict[str, int] = {}
+    atexit.register(_leave_now, status)
+    try:
+        cli(prog_name="dqtool")
+    except SystemExit as done:
+        if done.code is None or isinstance(done.code, int):
+            status["code"] = done.code or 0
+        raise
+
+
+def _leave_now(status: dict[str, int]) -> None:
+    if "code" not in status:
+        return
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):
+        return
+    os._exit(status["code"])
