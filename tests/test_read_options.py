@@ -22,7 +22,20 @@ from dqtool.errors import InputError
 from dqtool.io import files
 from dqtool.io.options import STRICT, Diagnostics, ReadOptions
 
-IMMUTABLE_VALUES = (int, float, complex, str, bytes, bool, type(None), tuple, frozenset, range, re.Pattern)
+IMMUTABLE_VALUES = (
+    int,
+    float,
+    complex,
+    str,
+    bytes,
+    bool,
+    type(None),
+    tuple,
+    frozenset,
+    range,
+    re.Pattern,
+    types.GenericAlias,
+)
 NAMESPACES = (types.ModuleType, type, types.FunctionType, types.BuiltinFunctionType, types.MappingProxyType)
 
 
