@@ -32,7 +32,7 @@ def cylinder_job(times, **options):
 
 def test_registered_with_its_options():
     method = plugins.skinning_methods()["dqs-tube"]
-    assert {p.name for p in method.params} == {"strength", "softness", "relax", "swell", "axis"}
+    assert {p.name for p in method.params} == {"strength", "softness", "relax", "tension", "swell", "axis"}
 
 
 def test_strength_zero_is_dqs_and_the_rest_pose_is_kept():
@@ -98,17 +98,17 @@ def test_hold_out_cylinder_targets(bend):
 
 @pytest.mark.parametrize("scene", ["crotch", "knuckles", "shoulder"])
 def test_branching_scenes_halve_the_bulge(scene):
-    """Siblings and a parent with two children: the largest bulge at most half of dqs's; volume within 1% on
-    the crotch and the knuckles (and nearer rest than dqs's on the shoulder)."""
+    """Siblings and a parent with two children: the largest bulge at most half of dqs's, volume within 1%; the
+    seam no worse than dqs's where the relaxation brings it there (the crotch and the shoulder: on the knuckles it
+    stays a little above, docs/compensation-beyond.md)."""
     asset = scenes.SCENES[scene]()
     methods = {name: plugins.skinning_methods()[name] for name in ("dqs", "dqs-tube")}
     comparison = session.compare(asset, asset.animations[0].end, 0, methods, timing=False)
     reference, tube = (r.figures for r in comparison.results)
     assert tube.bulge_max <= reference.bulge_max / 2
-    if scene == "shoulder":
-        assert abs(tube.volume_ratio - 1.0) < abs(reference.volume_ratio - 1.0)
-    else:
-        assert abs(tube.volume_ratio - 1.0) <= 0.01
+    assert abs(tube.volume_ratio - 1.0) <= 0.01
+    if scene != "knuckles":
+        assert tube.seam <= reference.seam
     assert tube.self_intersection <= reference.self_intersection + 1e-4
 
 
@@ -124,7 +124,8 @@ def test_an_open_mesh_gets_the_projection_without_the_volume_step():
     "option, message",
     [
         ({"strength": "2"}, "between 0 and 1"),
-        ({"relax": "1.5"}, "whole number"),
+        ({"relax": "1.5"}, "relax must be a whole number"),
+        ({"tension": "101"}, "tension must be a whole number"),
         ({"swell": "-1"}, ">= 0"),
         ({"softness": "0"}, "softness must be > 0"),
         ({"axis": "+w"}, "axis"),
@@ -181,3 +182,21 @@ def test_compiled_kernels_agree_with_numpy(monkeypatch):
             monkeypatch.setenv(accel.ENV, mode)
             results.append(dqs_tube(dataclasses.replace(case, cache={})).positions)
         np.testing.assert_allclose(results[1], results[0], atol=1e-12)
+
+
+def test_tension_pulls_along_stretched_edges_only():
+    """Two triangles sharing an edge, one vertex moved away (its two edges stretched) and one moved closer (its
+    edges compressed): the first is pulled back toward its neighbours, the second is not pushed."""
+    from dqtool.skinning.tube import MeshSums
+
+    rest = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0]])
+    mesh = MeshSums(np.array([[0, 1, 2], [1, 3, 2]]), rest)
+    posed = rest.copy()
+    posed[0] = [-1.0, -1.0, 0.0]  # its edges to 1 and 2 stretched to sqrt(5)
+    posed[3] = [0.9, 0.9, 0.0]  # edges to 1 and 2 compressed to about 0.9
+    pull = mesh.tension(posed[None])[0]
+    stretch = 1.0 - 1.0 / np.sqrt(5.0)
+    expected = ((posed[1] - posed[0]) + (posed[2] - posed[0])) * stretch / 2
+    np.testing.assert_allclose(pull[0], expected, atol=1e-12)
+    assert pull[0] @ (posed[1] + posed[2] - 2 * posed[0]) > 0
+    np.testing.assert_allclose(pull[3], 0.0, atol=1e-12)

@@ -73,7 +73,11 @@ RELAX = 40
 RELAX_STEP = 0.9
 """Share of the way toward the neighbours' mean displacement one relaxation round moves."""
 RELAX_REFRESH = 4
-"""Relaxation rounds between two evaluations of the tube direction."""
+"""Relaxation rounds between two evaluations of the tube direction (and two projections back onto the tube)."""
+TENSION = 20
+"""Default rounds of tension after the relaxation: stretched edges pull their ends together."""
+TENSION_STEP = 0.9
+"""Share of the mean pull of its stretched edges one tension round moves a vertex."""
 KERNEL_VERTEX_FRAMES = 20_000
 """From this many vertex-frames a job runs on the compiled kernels (:mod:`dqtool.skinning.tube_kernels`): numpy
 takes about 0.1 s per frame of 5,000 vertices here, so loading the kernels (under a second) pays back soon."""
@@ -117,10 +121,11 @@ class MeshSums:
     """Per-vertex sums over a triangle mesh's corners and edges (sorted once, summed with reduceat).
 
     Args:
-        triangles: ``(T, 3)`` int64; vertex_count: N.
+        triangles: ``(T, 3)`` int64; rest: ``(N, 3)`` float64 rest positions (the edges' rest lengths).
     """
 
-    def __init__(self, triangles: np.ndarray, vertex_count: int):
+    def __init__(self, triangles: np.ndarray, rest: np.ndarray):
+        vertex_count = len(rest)
         self.triangles = triangles
         self.vertex_count = vertex_count
         corner_vertex = triangles.reshape(-1)
@@ -135,6 +140,8 @@ class MeshSums:
         self.edge_vertices, self.edge_starts = np.unique(ends[order, 0], return_index=True)
         self.degree = np.bincount(ends[:, 0], minlength=vertex_count).astype(np.float64)
         self.offsets = np.concatenate([[0], np.cumsum(self.degree.astype(np.int64))])  # CSR rows of neighbour
+        self.row = ends[order, 0]  # the vertex each entry of neighbour belongs to
+        self.rest_length = np.linalg.norm(rest[self.neighbour] - rest[self.row], axis=1)
 
     def volume_gradient(self, x: np.ndarray) -> np.ndarray:
         """``(F, N, 3)`` positions -> ``(F, N, 3)`` ``∂V/∂x``: a sixth of the sum, over a vertex's corners, of
@@ -155,6 +162,18 @@ class MeshSums:
         """``(F, N, 3)`` -> ``(F, N, 3)`` mean over each vertex's edge neighbours (its own value without any)."""
         out = delta.copy()
         sums = np.add.reduceat(delta[:, self.neighbour], self.edge_starts, axis=1)
+        out[:, self.edge_vertices] = sums / self.degree[self.edge_vertices][None, :, None]
+        return out
+
+    def tension(self, x: np.ndarray) -> np.ndarray:
+        """``(F, N, 3)`` positions -> ``(F, N, 3)`` mean pull of each vertex's stretched edges: over its edges,
+        ``e (|e| - L) / |e|`` where ``|e| > L`` (``e`` toward the neighbour, ``L`` its rest length), else 0;
+        divided by the vertex's edge count (0 without edges)."""
+        edge = x[:, self.neighbour] - x[:, self.row]
+        length = np.linalg.norm(edge, axis=-1)
+        stretch = np.maximum(length - self.rest_length, 0.0) / np.maximum(length, TINY)
+        out = np.zeros_like(x)
+        sums = np.add.reduceat(edge * stretch[..., None], self.edge_starts, axis=1)
         out[:, self.edge_vertices] = sums / self.degree[self.edge_vertices][None, :, None]
         return out
 
@@ -339,7 +358,7 @@ def build_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
     rig.band = np.clip(BAND_SHARPNESS * (1.0 - top[:, 0]), 0.0, 1.0) * rig.radius
     triangles = np.asarray(job.triangles, dtype=np.int64).reshape(-1, 3)
     if len(triangles) and triangles.min() >= 0 and triangles.max() < len(rest):
-        rig.mesh = MeshSums(triangles, len(rest))
+        rig.mesh = MeshSums(triangles, rest)
         rig.closed = closed(triangles, len(rest))
         rig.rest_volume = float(rig.mesh.volume(rest[None])[0]) if rig.closed else 0.0
     return rig
@@ -359,17 +378,28 @@ def project(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, m
     return out
 
 
-def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: int) -> np.ndarray:
-    """``rounds`` of tangential smoothing: each moving vertex's displacement from DQS moves :data:`RELAX_STEP` of
-    the way toward its edge neighbours' mean, within the plane across the tube direction (taken again every
-    :data:`RELAX_REFRESH` rounds), so that the distance to the bones is kept to first order; ``(F, N, 3)`` in and
-    out."""
+def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: int, tension: int) -> np.ndarray:
+    """``rounds`` of tangential smoothing, then ``tension`` rounds of tangential tension; ``(F, N, 3)`` in and out.
+
+    A smoothing round moves each moving vertex's displacement from DQS :data:`RELAX_STEP` of the way toward its
+    edge neighbours' mean; a tension round moves the vertex :data:`TENSION_STEP` of the mean pull of its stretched
+    edges (:meth:`MeshSums.tension`).  Both stay within the plane across the tube direction, so that the distance
+    to the bones is kept to first order; every :data:`RELAX_REFRESH` rounds the vertices are put back on the tube
+    and the direction is taken again.  Smoothing spreads the displacement the projection made; tension then
+    shortens the edges left stretched where the surface turns, pulling the vertices bunched at a crease apart.
+    Compressed edges do not push: pushing them apart folds the surface at the crease.
+    """
     delta = x - skinned
     spare = delta.copy()  # the compiled rounds write into it, then the two swap
-    for done in range(rounds):
+    for done in range(rounds + tension):
         if done % RELAX_REFRESH == 0:
+            if done:
+                delta = project(skinned + delta, starts, ends, rig, moving) - skinned
             _, soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
             normal = soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY)
+        if done >= rounds:
+            delta[:, moving] += TENSION_STEP * tension_pull(skinned + delta, normal, moving, rig)
+            continue
         if rig.compiled:
             relax_compiled(delta, spare, normal, moving, rig.mesh)
             delta, spare = spare, delta
@@ -378,6 +408,15 @@ def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: in
         pull -= np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
         delta[:, moving] += RELAX_STEP * pull
     return skinned + delta
+
+
+def tension_pull(x: np.ndarray, normal: np.ndarray, moving: np.ndarray, rig: TubeRig) -> np.ndarray:
+    """``(F, M, 3)``: :meth:`MeshSums.tension` of the ``moving`` vertices of ``x`` ``(F, N, 3)``, its part across
+    their unit tube directions ``normal`` ``(F, M, 3)`` removed."""
+    if rig.compiled:
+        return tension_compiled(x, normal, moving, rig.mesh)
+    pull = rig.mesh.tension(x)[:, moving]
+    return pull - np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
 
 
 def relax_compiled(delta, out, normal, moving, mesh: MeshSums) -> None:
@@ -397,6 +436,25 @@ def relax_compiled(delta, out, normal, moving, mesh: MeshSums) -> None:
         mesh.neighbour,
         RELAX_STEP,
     )
+
+
+def tension_compiled(x, normal, moving, mesh: MeshSums) -> np.ndarray:
+    """:func:`tension_pull` on the compiled kernel."""
+    from . import tube_kernels
+
+    pull = np.empty(normal.shape)
+    accel.kernels().run(
+        tube_kernels.tension_kernel,
+        len(moving),
+        np.ascontiguousarray(x),
+        np.ascontiguousarray(normal),
+        moving,
+        mesh.offsets,
+        mesh.neighbour,
+        mesh.rest_length,
+        pull,
+    )
+    return pull
 
 
 def volume_direction(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, moving) -> np.ndarray:
@@ -423,15 +481,15 @@ def restore_volume(x: np.ndarray, direction: np.ndarray, rig: TubeRig, swell: fl
     return x + alpha[:, None, None] * direction, alpha
 
 
-def tube_positions(skinned, starts, ends, rig: TubeRig, relax_rounds: int, swell: float):
+def tube_positions(skinned, starts, ends, rig: TubeRig, relax_rounds: int, tension: int, swell: float):
     """One frame chunk: DQS ``(F, N, 3)`` -> (positions ``(F, N, 3)``, volume step ``α`` ``(F,)``)."""
     moving = np.flatnonzero(rig.band > 0)  # rigidly bound vertices keep their distance under DQS
     x = project(skinned, starts, ends, rig, moving)
     alpha = np.zeros(len(x))
     if rig.mesh is None:
         return x, alpha
-    if relax_rounds:
-        x = project(relax(x, skinned, starts, ends, rig, moving, relax_rounds), starts, ends, rig, moving)
+    if relax_rounds + tension:
+        x = project(relax(x, skinned, starts, ends, rig, moving, relax_rounds, tension), starts, ends, rig, moving)
     if not rig.closed:
         return x, alpha
     return restore_volume(x, volume_direction(x, starts, ends, rig, moving), rig, swell)
@@ -444,6 +502,7 @@ def dqs_tube(
     relax_rounds: int = RELAX,
     swell: float = SWELL,
     axis: str = "+y",
+    tension: int = TENSION,
 ) -> Deformed:
     """DQS, pulled onto each vertex's tube, relaxed along it, its volume restored; the result is
     ``dqs + strength · (that - dqs)``.
@@ -468,7 +527,9 @@ def dqs_tube(
     chunk = max(1, VERTEX_FRAMES_PER_CHUNK // max(1, skinned.shape[1] * rig.segment.shape[1]))
     for begin in range(0, len(skinned), chunk):
         frames = slice(begin, begin + chunk)
-        moved, alpha[frames] = tube_positions(skinned[frames], starts[frames], ends[frames], rig, relax_rounds, swell)
+        moved, alpha[frames] = tube_positions(
+            skinned[frames], starts[frames], ends[frames], rig, relax_rounds, tension, swell
+        )
         out[frames] = skinned[frames] + strength * (moved - skinned[frames])
     offset = np.linalg.norm(out - skinned, axis=-1)
     deformed.positions = out
@@ -490,11 +551,11 @@ def parse_fraction(text: str) -> float:
     return value
 
 
-def parse_rounds(text: str) -> int:
-    """Param parser: a whole number of rounds, 0 to 100."""
+def parse_rounds(text: str, name: str = "rounds") -> int:
+    """Param parser: a whole number of rounds, 0 to 100 (``name`` the option, for the message)."""
     value = float(text)
     if not value.is_integer() or not 0 <= value <= 100:
-        raise ValueError(f"relax must be a whole number from 0 to 100, got {text!r}")
+        raise ValueError(f"{name} must be a whole number from 0 to 100, got {text!r}")
     return int(value)
 
 
@@ -515,6 +576,12 @@ class TubeDqs:
             "rounds of smoothing along the tube (evens out edge strain, keeps the distance)",
             parse_rounds,
         ),
+        Param(
+            "tension",
+            TENSION,
+            "rounds of pulling stretched edges shorter along the tube, after the smoothing",
+            parse_rounds,
+        ),
         Param("swell", SWELL, "joint radii the volume step may push the blended band outward", parse_fraction),
         *(p for p in COMPENSATION_PARAMS if p.name == "axis"),
     )
@@ -524,7 +591,8 @@ class TubeDqs:
         try:
             strength = parse_fraction(values["strength"])
             softness = parse_fraction(values["softness"])
-            relax_rounds = parse_rounds(values["relax"])
+            relax_rounds = parse_rounds(values["relax"], "relax")
+            tension = parse_rounds(values["tension"], "tension")
             swell = parse_fraction(values["swell"])
             check_axis(values["axis"])
         except (TypeError, ValueError) as error:
@@ -533,4 +601,4 @@ class TubeDqs:
             raise UsageError(f"{self.name}: strength must be between 0 and 1, got {strength}")
         if softness == 0:
             raise UsageError(f"{self.name}: softness must be > 0")
-        return dqs_tube(job, strength, softness, relax_rounds, swell, values["axis"])
+        return dqs_tube(job, strength, softness, relax_rounds, swell, values["axis"], tension)

@@ -1,8 +1,8 @@
-"""Compiled kernels (numba) of ``dqs-tube``'s two inner loops: the tube distance with its soft direction, and one
-round of the tangential relaxation.
+"""Compiled kernels (numba) of ``dqs-tube``'s inner loops: the tube distance with its soft direction, one round of
+the tangential relaxation, and the tangential pull of a vertex's stretched edges.
 
 Imported only through :func:`dqtool.skinning.tube.compiled_path` when a job is worth it.  Each kernel does the
-arithmetic of its numpy counterpart in :mod:`dqtool.skinning.tube` (``tube_field``, ``relax``) in float64, vertex
+arithmetic of its numpy counterpart in :mod:`dqtool.skinning.tube` (``tube_field``, ``relax``, ``tension_pull``) in float64, vertex
 by vertex, so results agree to rounding; ranges of vertices run on a thread per core
 (:func:`dqtool.skinning.kernels.run`).
 """
@@ -76,3 +76,32 @@ def relax_kernel(start, stop, delta, out, normal, moving, offsets, neighbours, s
             out[f, v, 0] = delta[f, v, 0] + step * (px - along * nx)
             out[f, v, 1] = delta[f, v, 1] + step * (py - along * ny)
             out[f, v, 2] = delta[f, v, 2] + step * (pz - along * nz)
+
+
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
+def tension_kernel(start, stop, x, normal, moving, offsets, neighbours, rest_length, pull):
+    """``tube.tension_pull`` for moving rows ``start:stop``: x ``(F, N, 3)`` positions; normal ``(F, M, 3)`` unit
+    tube directions of the moving vertices ``moving`` ``(M,)``; offsets ``(N + 1,)``, neighbours and rest_length:
+    each vertex's edge neighbours and the edges' rest lengths (CSR); out: pull ``(F, M, 3)``."""
+    frames = x.shape[0]
+    for m in range(start, stop):
+        v = moving[m]
+        first, last = offsets[v], offsets[v + 1]
+        for f in range(frames):
+            px, py, pz = 0.0, 0.0, 0.0
+            for e in range(first, last):
+                u = neighbours[e]
+                ex, ey, ez = x[f, u, 0] - x[f, v, 0], x[f, u, 1] - x[f, v, 1], x[f, u, 2] - x[f, v, 2]
+                length = np.sqrt(ex * ex + ey * ey + ez * ez)
+                stretch = max(length - rest_length[e], 0.0) / max(length, TINY)
+                px += ex * stretch
+                py += ey * stretch
+                pz += ez * stretch
+            if last > first:
+                count = last - first
+                px, py, pz = px / count, py / count, pz / count
+            nx, ny, nz = normal[f, m, 0], normal[f, m, 1], normal[f, m, 2]
+            along = px * nx + py * ny + pz * nz
+            pull[f, m, 0] = px - along * nx
+            pull[f, m, 1] = py - along * ny
+            pull[f, m, 2] = pz - along * nz
