@@ -98,17 +98,15 @@ def test_hold_out_cylinder_targets(bend):
 
 @pytest.mark.parametrize("scene", ["crotch", "knuckles", "shoulder"])
 def test_branching_scenes_halve_the_bulge(scene):
-    """Siblings and a parent with two children: the largest bulge at most half of dqs's, volume within 1%; the
-    seam no worse than dqs's where the relaxation brings it there (the crotch and the shoulder: on the knuckles it
-    stays a little above, docs/compensation-beyond.md)."""
+    """Siblings and a parent with two children: the largest bulge at most half of dqs's, volume within 1%, the
+    seam no worse than dqs's."""
     asset = scenes.SCENES[scene]()
     methods = {name: plugins.skinning_methods()[name] for name in ("dqs", "dqs-tube")}
     comparison = session.compare(asset, asset.animations[0].end, 0, methods, timing=False)
     reference, tube = (r.figures for r in comparison.results)
     assert tube.bulge_max <= reference.bulge_max / 2
     assert abs(tube.volume_ratio - 1.0) <= 0.01
-    if scene != "knuckles":
-        assert tube.seam <= reference.seam
+    assert tube.seam <= reference.seam
     assert tube.self_intersection <= reference.self_intersection + 1e-4
 
 

@@ -74,7 +74,7 @@ RELAX_STEP = 0.9
 """Share of the way toward the neighbours' mean displacement one relaxation round moves."""
 RELAX_REFRESH = 4
 """Relaxation rounds between two evaluations of the tube direction (and two projections back onto the tube)."""
-TENSION = 20
+TENSION = 40
 """Default rounds of tension after the relaxation: stretched edges pull their ends together."""
 TENSION_STEP = 0.9
 """Share of the mean pull of its stretched edges one tension round moves a vertex."""
@@ -370,12 +370,16 @@ def project(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, m
     out = x.copy()
     p = out[:, moving]
     for _ in range(ITERATIONS):
-        phi, soft = tube_field(p, starts, ends, rig, moving)
-        along = np.maximum(np.einsum("fna,fna->fn", soft, soft), 0.5)
-        step = (rig.target[moving] - phi) * np.linalg.norm(soft, axis=-1) / along
-        p = p + step[..., None] * soft
+        p = p + newton_step(*tube_field(p, starts, ends, rig, moving), rig.target[moving])
     out[:, moving] = p
     return out
+
+
+def newton_step(phi: np.ndarray, soft: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``(F, n, 3)`` one damped Newton step toward ``φ = t`` along the soft direction: ``(t − φ) |g| g /
+    max(|g|², ½)``, from ``φ`` ``(F, n)``, ``g`` ``(F, n, 3)`` and ``t`` ``(n,)``."""
+    along = np.maximum(np.einsum("fna,fna->fn", soft, soft), 0.5)
+    return ((target - phi) * np.linalg.norm(soft, axis=-1) / along)[..., None] * soft
 
 
 def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: int, tension: int) -> np.ndarray:
@@ -384,8 +388,8 @@ def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: in
     A smoothing round moves each moving vertex's displacement from DQS :data:`RELAX_STEP` of the way toward its
     edge neighbours' mean; a tension round moves the vertex :data:`TENSION_STEP` of the mean pull of its stretched
     edges (:meth:`MeshSums.tension`).  Both stay within the plane across the tube direction, so that the distance
-    to the bones is kept to first order; every :data:`RELAX_REFRESH` rounds the vertices are put back on the tube
-    and the direction is taken again.  Smoothing spreads the displacement the projection made; tension then
+    to the bones is kept to first order; every :data:`RELAX_REFRESH` rounds the direction is taken again and the
+    vertices take one Newton step back toward the tube (:func:`project` ends the work).  Smoothing spreads the displacement the projection made; tension then
     shortens the edges left stretched where the surface turns, pulling the vertices bunched at a crease apart.
     Compressed edges do not push: pushing them apart folds the surface at the crease.
     """
@@ -393,68 +397,54 @@ def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: in
     spare = delta.copy()  # the compiled rounds write into it, then the two swap
     for done in range(rounds + tension):
         if done % RELAX_REFRESH == 0:
+            phi, soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
             if done:
-                delta = project(skinned + delta, starts, ends, rig, moving) - skinned
-            _, soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
+                delta[:, moving] += newton_step(phi, soft, rig.target[moving])
             normal = soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY)
-        if done >= rounds:
-            delta[:, moving] += TENSION_STEP * tension_pull(skinned + delta, normal, moving, rig)
-            continue
         if rig.compiled:
-            relax_compiled(delta, spare, normal, moving, rig.mesh)
+            kernel_round(done >= rounds, skinned, delta, spare, normal, moving, rig.mesh)
             delta, spare = spare, delta
-            continue
-        pull = (rig.mesh.neighbour_mean(delta) - delta)[:, moving]
-        pull -= np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
-        delta[:, moving] += RELAX_STEP * pull
+        elif done >= rounds:
+            delta[:, moving] += TENSION_STEP * tension_pull(skinned + delta, normal, moving, rig.mesh)
+        else:
+            pull = (rig.mesh.neighbour_mean(delta) - delta)[:, moving]
+            pull -= np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
+            delta[:, moving] += RELAX_STEP * pull
     return skinned + delta
 
 
-def tension_pull(x: np.ndarray, normal: np.ndarray, moving: np.ndarray, rig: TubeRig) -> np.ndarray:
-    """``(F, M, 3)``: :meth:`MeshSums.tension` of the ``moving`` vertices of ``x`` ``(F, N, 3)``, its part across
+def tension_pull(x: np.ndarray, normal: np.ndarray, moving: np.ndarray, mesh: MeshSums) -> np.ndarray:
+    """``(F, M, 3)``: :meth:`MeshSums.tension` of the ``moving`` vertices of ``x`` ``(F, N, 3)``, its part along
     their unit tube directions ``normal`` ``(F, M, 3)`` removed."""
-    if rig.compiled:
-        return tension_compiled(x, normal, moving, rig.mesh)
-    pull = rig.mesh.tension(x)[:, moving]
+    pull = mesh.tension(x)[:, moving]
     return pull - np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
 
 
-def relax_compiled(delta, out, normal, moving, mesh: MeshSums) -> None:
-    """One round of :func:`relax` on the compiled kernel, ``delta`` -> ``out`` (both ``(F, N, 3)``; the rows that
-    do not move are equal in both and stay so)."""
+def kernel_round(tension: bool, skinned, delta, out, normal, moving, mesh: MeshSums) -> None:
+    """One round of :func:`relax` on the compiled kernels, ``delta`` -> ``out`` (both ``(F, N, 3)``; the rows
+    that do not move are equal in both and stay so): a tension round when ``tension``, else a smoothing round."""
     from . import tube_kernels
 
     kernels = accel.kernels()
+    normal = np.ascontiguousarray(normal)
+    if tension:
+        kernels.run(
+            tube_kernels.tension_kernel,
+            len(moving),
+            skinned,
+            delta,
+            out,
+            normal,
+            moving,
+            mesh.offsets,
+            mesh.neighbour,
+            mesh.rest_length,
+            TENSION_STEP,
+        )
+        return
     kernels.run(
-        tube_kernels.relax_kernel,
-        len(moving),
-        delta,
-        out,
-        np.ascontiguousarray(normal),
-        moving,
-        mesh.offsets,
-        mesh.neighbour,
-        RELAX_STEP,
+        tube_kernels.relax_kernel, len(moving), delta, out, normal, moving, mesh.offsets, mesh.neighbour, RELAX_STEP
     )
-
-
-def tension_compiled(x, normal, moving, mesh: MeshSums) -> np.ndarray:
-    """:func:`tension_pull` on the compiled kernel."""
-    from . import tube_kernels
-
-    pull = np.empty(normal.shape)
-    accel.kernels().run(
-        tube_kernels.tension_kernel,
-        len(moving),
-        np.ascontiguousarray(x),
-        np.ascontiguousarray(normal),
-        moving,
-        mesh.offsets,
-        mesh.neighbour,
-        mesh.rest_length,
-        pull,
-    )
-    return pull
 
 
 def volume_direction(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, moving) -> np.ndarray:

@@ -79,19 +79,25 @@ def relax_kernel(start, stop, delta, out, normal, moving, offsets, neighbours, s
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
-def tension_kernel(start, stop, x, normal, moving, offsets, neighbours, rest_length, pull):
-    """``tube.tension_pull`` for moving rows ``start:stop``: x ``(F, N, 3)`` positions; normal ``(F, M, 3)`` unit
-    tube directions of the moving vertices ``moving`` ``(M,)``; offsets ``(N + 1,)``, neighbours and rest_length:
-    each vertex's edge neighbours and the edges' rest lengths (CSR); out: pull ``(F, M, 3)``."""
-    frames = x.shape[0]
+def tension_kernel(start, stop, skinned, delta, out, normal, moving, offsets, neighbours, rest_length, step):
+    """One tension round (``tube.tension_pull``) for moving rows ``start:stop``: the positions are ``skinned +
+    delta`` (both ``(F, N, 3)``), out ``(F, N, 3)`` gets ``delta`` plus ``step`` times the pull; normal ``(F, M,
+    3)`` unit tube directions of the moving vertices ``moving`` ``(M,)``; offsets ``(N + 1,)``, neighbours and
+    rest_length: each vertex's edge neighbours and the edges' rest lengths (CSR)."""
+    frames = delta.shape[0]
     for m in range(start, stop):
         v = moving[m]
         first, last = offsets[v], offsets[v + 1]
         for f in range(frames):
+            vx = skinned[f, v, 0] + delta[f, v, 0]
+            vy = skinned[f, v, 1] + delta[f, v, 1]
+            vz = skinned[f, v, 2] + delta[f, v, 2]
             px, py, pz = 0.0, 0.0, 0.0
             for e in range(first, last):
                 u = neighbours[e]
-                ex, ey, ez = x[f, u, 0] - x[f, v, 0], x[f, u, 1] - x[f, v, 1], x[f, u, 2] - x[f, v, 2]
+                ex = skinned[f, u, 0] + delta[f, u, 0] - vx
+                ey = skinned[f, u, 1] + delta[f, u, 1] - vy
+                ez = skinned[f, u, 2] + delta[f, u, 2] - vz
                 length = np.sqrt(ex * ex + ey * ey + ez * ez)
                 stretch = max(length - rest_length[e], 0.0) / max(length, TINY)
                 px += ex * stretch
@@ -102,6 +108,6 @@ def tension_kernel(start, stop, x, normal, moving, offsets, neighbours, rest_len
                 px, py, pz = px / count, py / count, pz / count
             nx, ny, nz = normal[f, m, 0], normal[f, m, 1], normal[f, m, 2]
             along = px * nx + py * ny + pz * nz
-            pull[f, m, 0] = px - along * nx
-            pull[f, m, 1] = py - along * ny
-            pull[f, m, 2] = pz - along * nz
+            out[f, v, 0] = delta[f, v, 0] + step * (px - along * nx)
+            out[f, v, 1] = delta[f, v, 1] + step * (py - along * ny)
+            out[f, v, 2] = delta[f, v, 2] + step * (pz - along * nz)
