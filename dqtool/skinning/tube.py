@@ -17,11 +17,14 @@ influences (siblings, a parent with two children, three bones at once):
    slot ``s``'s nearest point, ``β`` a softmax of ``-(d_s + π_s - φ) / (κ r_i)``, ``κ`` = ``softness``) move
    ``v`` by ``(t - φ) g |g| / max(|g|², ½)`` (``|g|²`` stands for the slope ``g · ∇φ``, continuously): at a crease, where two bones' directions cancel, ``|g|`` is
    small and the step with it, so the two sides meet in a rounded crease instead of folding through each other.
-3. **Relaxation** (meshes with triangles, ``relax`` rounds): the projection leaves the surface where it should be but
-   its vertices bunched where DQS squeezed them (the seam figure).  Each round moves every blended vertex's
-   displacement from DQS :data:`RELAX_STEP` of the way toward the mean of its edge neighbours' displacements,
-   within the plane across ``g`` (so the distance to the bones is kept to first order); a last projection then
-   puts the vertices back on the tube.
+3. **Relaxation** (meshes with triangles, ``relax`` then ``tension`` rounds): the projection leaves the surface
+   where it should be but its vertices bunched where DQS squeezed them and where it folds into a crease (the seam
+   figure).  A smoothing round moves every blended vertex's displacement from DQS :data:`RELAX_STEP` of the way
+   toward the mean of its edge neighbours' displacements; a tension round then moves it :data:`TENSION_STEP` of
+   the mean pull ``e (|e| - L) / |e|`` of its stretched edges (``L`` the rest length; compressed edges do not
+   push, which would fold the surface at the crease).  Both move within the plane across ``g`` (so the distance to
+   the bones is kept to first order); every :data:`RELAX_REFRESH` rounds ``g`` is taken again and the vertices
+   take one Newton step back onto the tube, and a last projection ends the work.
 4. **Volume** (closed meshes only).  The signed volume ``V(α)`` of ``v + α b_i |g|² r_i g`` (``b_i =
    clip(10 (1 - w_max), 0, 1)``, zero on rigidly bound vertices) is solved for ``V(α) = V_rest`` by Newton's method
    per frame, ``α`` clipped to ``[-VOLUME_INWARD, swell]``: the blended band grows by at most ``swell`` joint radii
