@@ -131,9 +131,6 @@ class MeshSums:
         vertex_count = len(rest)
         self.triangles = triangles
         self.vertex_count = vertex_count
-        corner_vertex = triangles.reshape(-1)
-        self.corner_order = np.argsort(corner_vertex, kind="stable")
-        self.corner_vertices, self.corner_starts = np.unique(corner_vertex[self.corner_order], return_index=True)
         edges = np.unique(
             np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), 1), axis=0
         )
@@ -146,15 +143,31 @@ class MeshSums:
         self.row = ends[order, 0]  # the vertex each entry of neighbour belongs to
         self.rest_length = np.linalg.norm(rest[self.neighbour] - rest[self.row], axis=1)
 
-    def volume_gradient(self, x: np.ndarray) -> np.ndarray:
-        """``(F, N, 3)`` positions -> ``(F, N, 3)`` ``∂V/∂x``: a sixth of the sum, over a vertex's corners, of
-        the cross product of the corner's two other vertices (taken in order)."""
+    def volume_polynomial(self, x: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """``(F, 4)`` coefficients ``c_k`` of the signed volume of ``x + α direction`` (both ``(F, N, 3)``), a
+        cubic in ``α``: ``V(α) = Σ_k c_k α^k``.  Each triangle's ``a · (b × c) / 6`` expands by the corners'
+        directions ``A, B, C`` into ``a·(b×c)``, then ``A·(b×c) + a·(B×c) + a·(b×C)``, ``A·(B×c) + A·(b×C) +
+        a·(B×C)`` and ``A·(B×C)``."""
         t = self.triangles
         a, b, c = (x[:, t[:, k]] for k in range(3))
-        corners = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=2).reshape(len(x), -1, 3)
-        out = np.zeros_like(x)
-        out[:, self.corner_vertices] = np.add.reduceat(corners[:, self.corner_order], self.corner_starts, axis=1)
-        return out / 6.0
+        da, db, dc = (direction[:, t[:, k]] for k in range(3))
+        bc, bC, Bc, BC = np.cross(b, c), np.cross(b, dc), np.cross(db, c), np.cross(db, dc)
+
+        def total(p, q):
+            return np.einsum("fti,fti->f", p, q)
+
+        return (
+            np.stack(
+                [
+                    total(a, bc),
+                    total(da, bc) + total(a, Bc + bC),
+                    total(da, Bc + bC) + total(a, BC),
+                    total(da, BC),
+                ],
+                axis=1,
+            )
+            / 6.0
+        )
 
     def volume(self, x: np.ndarray) -> np.ndarray:
         """``(F, N, 3)`` -> ``(F,)`` signed volume."""
@@ -459,16 +472,17 @@ def volume_direction(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: T
 
 
 def restore_volume(x: np.ndarray, direction: np.ndarray, rig: TubeRig, swell: float) -> tuple[np.ndarray, np.ndarray]:
-    """Solve ``V(x + α direction) = V_rest`` per frame (Newton, ``α`` clipped to ``[-VOLUME_INWARD, swell]``).
+    """Solve ``V(x + α direction) = V_rest`` per frame (Newton on the cubic :meth:`MeshSums.volume_polynomial`,
+    ``α`` clipped to ``[-VOLUME_INWARD, swell]``).
 
     Returns:
         (``(F, N, 3)`` positions, ``(F,)`` the ``α`` used).
     """
+    c0, c1, c2, c3 = rig.mesh.volume_polynomial(x, direction).T
     alpha = np.zeros(len(x))
     for _ in range(ITERATIONS):
-        moved = x + alpha[:, None, None] * direction
-        slope = np.einsum("fna,fna->f", rig.mesh.volume_gradient(moved), direction)
-        excess = rig.mesh.volume(moved) - rig.rest_volume
+        slope = c1 + alpha * (2.0 * c2 + alpha * 3.0 * c3)
+        excess = c0 + alpha * (c1 + alpha * (c2 + alpha * c3)) - rig.rest_volume
         alpha = alpha - np.where(np.abs(slope) > TINY, excess / np.where(np.abs(slope) > TINY, slope, 1.0), 0.0)
         alpha = np.clip(alpha, -VOLUME_INWARD, swell)
     return x + alpha[:, None, None] * direction, alpha
