@@ -50,6 +50,18 @@ def tube_volume_ratio(bend_deg: float, widen: float = 0.0, samples: int = SAMPLE
     return float(inside / samples * np.prod(high - low) / (8 * np.pi))
 
 
+def closed_form_ratio(bend_deg: float, widen: float = 0.0) -> float:
+    """:func:`tube_volume_ratio` in closed form (docs/compensation-beyond.md, "Why 120° cannot keep 1% of its
+    volume"): the cylinder cut along the bisector plane (a miter joint) keeps the rest volume ``8 π r³``; the tube
+    of radius r is that miter with its outer corner rounded, ``(4/3) r³ (tan(θ/2) - θ/2)`` less; widening it within
+    2 r of the joint adds about ``((1 + widen)² - 1) π r² · 2√3 r`` (the surface within 2 r of the joint runs
+    ``√3 r`` along each bone), an estimate that ignores the rounded corner."""
+    half = np.radians(bend_deg) / 2
+    corner = 4.0 / 3.0 * (np.tan(half) - half)
+    widened = ((1.0 + widen) ** 2 - 1.0) * np.pi * 2.0 * np.sqrt(3.0)
+    return float(1.0 + (widened - corner) / (8 * np.pi))
+
+
 def segment_distance(points: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
     """``(N,)`` distance of ``(N, 3)`` points to one segment."""
     span = end - start
@@ -132,8 +144,10 @@ def section(data: dict, bounds: dict) -> str:
                 shown = "" if value is None else f"{knob} {value:g}"
                 lines.append(f"| {bend} | {name} | {shown} | {bulge:.4f} | {volume:.4f} | {crossing:.4f} |")
     bound_lines = "\n".join(
-        f"- {bend}: tube of radius r {r:.4f}, widened to 1.01 r within 2 r of the joint {wide:.4f}"
+        f"- {bend}: tube of radius r {r:.4f} (closed form {closed_form_ratio(degrees):.4f}), widened to 1.01 r "
+        f"within 2 r of the joint {wide:.4f} (estimate {closed_form_ratio(degrees, BULGE_TARGET):.4f})"
         for bend, (r, wide) in bounds.items()
+        for degrees in [CASES[bend]["bend_deg"]]
     )
     return (
         "## Bulge against volume\n\n"
@@ -141,7 +155,8 @@ def section(data: dict, bounds: dict) -> str:
         "The fixture cylinder of the Quality section bent 90° and 120°, each method along its knob (dqs-bc, dqs-bcx "
         "and bulgefree: strength; dqs-tube: swell, the volume step's outward budget in r), the others at their "
         "defaults. Volume a surface can hold without crossing itself (Monte Carlo, 4M points, standard error about "
-        "0.0004):\n\n"
+        "0.0004; in brackets the closed form of `benchmarks.tradeoff.closed_form_ratio`: the miter joint keeps the "
+        "rest volume, the tube of radius r lacks its outer corner, (4/3) r³ (tan(θ/2) - θ/2)):\n\n"
         f"{bound_lines}\n\n"
         f"{chr(10).join(lines)}\n"
     )

@@ -198,3 +198,15 @@ def test_tension_pulls_along_stretched_edges_only():
     np.testing.assert_allclose(pull[0], expected, atol=1e-12)
     assert pull[0] @ (posed[1] + posed[2] - 2 * posed[0]) > 0
     np.testing.assert_allclose(pull[3], 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("bend", [90.0, 120.0])
+def test_the_tube_volume_bound_has_its_closed_form(bend):
+    """The volume a surface within r of the bent cylinder's skeleton can hold: the miter joint less its outer
+    corner, (4/3) r³ (tan(θ/2) - θ/2), agrees with the Monte Carlo estimate of benchmarks/tradeoff.py (1M points,
+    standard error about 0.0008); at 120° it is below 0.99 by far more than the 1.01 r widening can give back."""
+    from benchmarks.tradeoff import closed_form_ratio, tube_volume_ratio
+
+    assert abs(closed_form_ratio(bend) - tube_volume_ratio(bend, samples=1_000_000)) < 0.003
+    if bend > 100:
+        assert closed_form_ratio(bend, 0.01) < 0.975

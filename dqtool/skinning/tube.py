@@ -140,8 +140,9 @@ class MeshSums:
         self.edge_vertices, self.edge_starts = np.unique(ends[order, 0], return_index=True)
         self.degree = np.bincount(ends[:, 0], minlength=vertex_count).astype(np.float64)
         self.offsets = np.concatenate([[0], np.cumsum(self.degree.astype(np.int64))])  # CSR rows of neighbour
-        self.row = ends[order, 0]  # the vertex each entry of neighbour belongs to
-        self.rest_length = np.linalg.norm(rest[self.neighbour] - rest[self.row], axis=1)
+        self.edges, self.edge_order = edges, order  # entry k of neighbour is edge order[k] (reversed from E on)
+        self.edge_rest_length = np.linalg.norm(rest[edges[:, 1]] - rest[edges[:, 0]], axis=1)
+        self.rest_length = np.concatenate([self.edge_rest_length, self.edge_rest_length])[order]  # per entry
 
     def volume_polynomial(self, x: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """``(F, 4)`` coefficients ``c_k`` of the signed volume of ``x + α direction`` (both ``(F, N, 3)``), a
@@ -185,13 +186,15 @@ class MeshSums:
         """``(F, N, 3)`` positions -> ``(F, N, 3)`` mean pull of each vertex's stretched edges: over its edges,
         ``e (|e| - L) / |e|`` where ``|e| > L`` (``e`` toward the neighbour, ``L`` its rest length), else 0;
         divided by the vertex's edge count (0 without edges)."""
-        edge = x[:, self.neighbour] - x[:, self.row]
-        length = np.linalg.norm(edge, axis=-1)
-        stretch = np.maximum(length - self.rest_length, 0.0) / np.maximum(length, TINY)
-        out = np.zeros_like(x)
-        sums = np.add.reduceat(edge * stretch[..., None], self.edge_starts, axis=1)
-        out[:, self.edge_vertices] = sums / self.degree[self.edge_vertices][None, :, None]
-        return out
+        rows = np.ascontiguousarray(x.transpose(1, 0, 2))  # (N, F, 3): gathering whole rows is fast
+        edge = rows[self.edges[:, 1]] - rows[self.edges[:, 0]]  # each edge once, then signed per end
+        length = np.sqrt(np.einsum("efa,efa->ef", edge, edge))
+        stretch = np.maximum(length - self.edge_rest_length[:, None], 0.0) / np.maximum(length, TINY)
+        pull = edge * stretch[..., None]
+        sums = np.add.reduceat(np.concatenate([pull, -pull])[self.edge_order], self.edge_starts, axis=0)
+        out = np.zeros_like(rows)
+        out[self.edge_vertices] = sums / self.degree[self.edge_vertices][:, None, None]
+        return out.transpose(1, 0, 2)
 
 
 def closed(triangles: np.ndarray, vertex_count: int) -> bool:
