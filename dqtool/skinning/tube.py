@@ -386,12 +386,40 @@ def build_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
 def project(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, moving: np.ndarray) -> np.ndarray:
     """``(F, N, 3)`` positions with the ``moving`` vertices moved onto the tube (:data:`ITERATIONS` damped Newton
     steps; ``starts``, ``ends`` ``(F, S, 3)``)."""
+    if rig.compiled:
+        out, base = x.copy(), np.zeros_like(x)
+        for _ in range(ITERATIONS):
+            newton_compiled(base, out, starts, ends, rig, moving)
+        return out
     out = x.copy()
     p = out[:, moving]
     for _ in range(ITERATIONS):
         p = p + newton_step(*tube_field(p, starts, ends, rig, moving), rig.target[moving])
     out[:, moving] = p
     return out
+
+
+def newton_compiled(base, x, starts, ends, rig: TubeRig, moving: np.ndarray) -> np.ndarray:
+    """One :func:`newton_step` of the points ``base + x`` (both ``(F, N, 3)``) on the compiled kernel, ``x``
+    updated in place for the ``moving`` rows; returns ``(F, M, 3)`` the soft direction before the step."""
+    from . import tube_kernels
+
+    soft = np.empty((len(x), len(moving), 3))
+    accel.kernels().run(
+        tube_kernels.newton_kernel,
+        len(moving),
+        base,
+        x,
+        moving,
+        np.ascontiguousarray(starts),
+        np.ascontiguousarray(ends),
+        rig.segment,
+        rig.penalty,
+        rig.softness,
+        rig.target,
+        soft,
+    )
+    return soft
 
 
 def newton_step(phi: np.ndarray, soft: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -416,9 +444,12 @@ def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: in
     spare = delta.copy()  # the compiled rounds write into it, then the two swap
     for done in range(rounds + tension):
         if done % RELAX_REFRESH == 0:
-            phi, soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
-            if done:
-                delta[:, moving] += newton_step(phi, soft, rig.target[moving])
+            if rig.compiled and done:
+                soft = newton_compiled(skinned, delta, starts, ends, rig, moving)
+            else:
+                phi, soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
+                if done:
+                    delta[:, moving] += newton_step(phi, soft, rig.target[moving])
             normal = soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY)
         if rig.compiled:
             kernel_round(done >= rounds, skinned, delta, spare, normal, moving, rig.mesh)

@@ -1,10 +1,9 @@
-"""Compiled kernels (numba) of ``dqs-tube``'s inner loops: the tube distance with its soft direction, one round of
-the tangential relaxation, and the tangential pull of a vertex's stretched edges.
+"""Compiled kernels (numba) of ``dqs-tube``'s inner loops: the tube distance with its soft direction, a Newton
+step onto the tube, one round of the tangential relaxation, and the tangential pull of a vertex's stretched edges.
 
-Imported only through :func:`dqtool.skinning.tube.compiled_path` when a job is worth it.  Each kernel does the
-arithmetic of its numpy counterpart in :mod:`dqtool.skinning.tube` (``tube_field``, ``relax``, ``tension_pull``) in float64, vertex
-by vertex, so results agree to rounding; ranges of vertices run on a thread per core
-(:func:`dqtool.skinning.kernels.run`).
+Imported by :mod:`dqtool.skinning.tube` only when a job is worth it.  Each kernel does the arithmetic of its
+numpy counterpart there (``tube_field``, ``newton_step``, ``relax``, ``tension_pull``) in float64, vertex by vertex,
+so results agree to rounding; ranges of vertices run on a thread per core (:func:`dqtool.skinning.kernels.run`).
 """
 
 from __future__ import annotations
@@ -15,41 +14,75 @@ from numba import njit
 from .kernels import FLAGS, TINY
 
 
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS, inline="always")
+def field_at(px, py, pz, f, row, starts, ends, segment, penalty, softness, distance, units):
+    """``(φ, gx, gy, gz)`` of the point ``(px, py, pz)`` in frame ``f`` with the slots of row ``row`` of segment,
+    penalty ``(n, K)`` and softness ``(n,)``; distance ``(K,)`` and units ``(K, 3)`` are scratch."""
+    best = np.inf
+    for s in range(segment.shape[1]):
+        if penalty[row, s] == np.inf:  # a zero weight: no bone, and no share of the direction (exp(-inf) = 0)
+            distance[s] = np.inf
+            continue
+        g = segment[row, s]
+        ax, ay, az = starts[f, g, 0], starts[f, g, 1], starts[f, g, 2]
+        sx, sy, sz = ends[f, g, 0] - ax, ends[f, g, 1] - ay, ends[f, g, 2] - az
+        qx, qy, qz = px - ax, py - ay, pz - az
+        length_sq = sx * sx + sy * sy + sz * sz
+        t = (qx * sx + qy * sy + qz * sz) / length_sq if length_sq > 0 else 0.0
+        t = min(max(t, 0.0), 1.0)
+        ox, oy, oz = qx - t * sx, qy - t * sy, qz - t * sz
+        length = np.sqrt(ox * ox + oy * oy + oz * oz)
+        inverse = 1.0 / max(length, TINY)
+        units[s, 0], units[s, 1], units[s, 2] = ox * inverse, oy * inverse, oz * inverse
+        distance[s] = length + penalty[row, s]
+        best = min(best, distance[s])
+    finite = best if np.isfinite(best) else 0.0
+    total, gx, gy, gz = 0.0, 0.0, 0.0, 0.0
+    for s in range(segment.shape[1]):
+        if distance[s] == np.inf:
+            continue
+        share = np.exp(-(distance[s] - finite) / softness[row])
+        total += share
+        gx += share * units[s, 0]
+        gy += share * units[s, 1]
+        gz += share * units[s, 2]
+    total = max(total, TINY)
+    return best, gx / total, gy / total, gz / total
+
+
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def tube_field_kernel(start, stop, points, starts, ends, segment, penalty, softness, phi, soft):
     """``tube.tube_field`` for rows ``start:stop``: points ``(F, n, 3)``; starts, ends ``(F, S, 3)``; segment,
     penalty ``(n, K)``; softness ``(n,)``; out: phi ``(F, n)``, soft ``(F, n, 3)``."""
-    frames, slots = points.shape[0], segment.shape[1]
-    distance = np.empty(slots)
-    units = np.empty((slots, 3))
+    distance = np.empty(segment.shape[1])
+    units = np.empty((segment.shape[1], 3))
     for i in range(start, stop):
-        for f in range(frames):
-            best = np.inf
-            for s in range(slots):
-                g = segment[i, s]
-                ax, ay, az = starts[f, g, 0], starts[f, g, 1], starts[f, g, 2]
-                sx, sy, sz = ends[f, g, 0] - ax, ends[f, g, 1] - ay, ends[f, g, 2] - az
-                px, py, pz = points[f, i, 0] - ax, points[f, i, 1] - ay, points[f, i, 2] - az
-                length_sq = sx * sx + sy * sy + sz * sz
-                t = (px * sx + py * sy + pz * sz) / length_sq if length_sq > 0 else 0.0
-                t = min(max(t, 0.0), 1.0)
-                ox, oy, oz = px - t * sx, py - t * sy, pz - t * sz
-                length = np.sqrt(ox * ox + oy * oy + oz * oz)
-                inverse = 1.0 / max(length, TINY)
-                units[s, 0], units[s, 1], units[s, 2] = ox * inverse, oy * inverse, oz * inverse
-                distance[s] = length + penalty[i, s]
-                best = min(best, distance[s])
-            phi[f, i] = best
-            finite = best if np.isfinite(best) else 0.0
-            total, gx, gy, gz = 0.0, 0.0, 0.0, 0.0
-            for s in range(slots):
-                share = np.exp(-(distance[s] - finite) / softness[i])
-                total += share
-                gx += share * units[s, 0]
-                gy += share * units[s, 1]
-                gz += share * units[s, 2]
-            total = max(total, TINY)
-            soft[f, i, 0], soft[f, i, 1], soft[f, i, 2] = gx / total, gy / total, gz / total
+        for f in range(points.shape[0]):
+            p = points[f, i]
+            phi[f, i], soft[f, i, 0], soft[f, i, 1], soft[f, i, 2] = field_at(
+                p[0], p[1], p[2], f, i, starts, ends, segment, penalty, softness, distance, units
+            )
+
+
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
+def newton_kernel(start, stop, base, x, moving, starts, ends, segment, penalty, softness, target, soft):
+    """One Newton step of ``tube.project`` (``tube.newton_step``) in place for moving rows ``start:stop``: the
+    points are ``base + x`` (both ``(F, N, 3)``; ``x`` is updated); moving ``(M,)`` their rows; starts, ends
+    ``(F, S, 3)``; segment, penalty ``(N, K)``, softness, target ``(N,)``; out: soft ``(F, M, 3)`` the soft
+    direction ``g`` before the step."""
+    distance = np.empty(segment.shape[1])
+    units = np.empty((segment.shape[1], 3))
+    for m in range(start, stop):
+        i = moving[m]
+        for f in range(x.shape[0]):
+            px, py, pz = base[f, i, 0] + x[f, i, 0], base[f, i, 1] + x[f, i, 1], base[f, i, 2] + x[f, i, 2]
+            phi, gx, gy, gz = field_at(px, py, pz, f, i, starts, ends, segment, penalty, softness, distance, units)
+            soft[f, m, 0], soft[f, m, 1], soft[f, m, 2] = gx, gy, gz
+            square = gx * gx + gy * gy + gz * gz
+            step = (target[i] - phi) * np.sqrt(square) / max(square, 0.5)
+            x[f, i, 0] += step * gx
+            x[f, i, 1] += step * gy
+            x[f, i, 2] += step * gz
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
