@@ -33,8 +33,9 @@ influences (siblings, a parent with two children, three bones at once):
 At rest every step is the identity (``φ = t``, ``V = V_rest``); a rigid motion of the whole skeleton changes
 nothing; ``strength = 0`` is plain :func:`dqs`.  Normals and tangents are DQS's.  Everything is vectorised over
 frames and vertices; Python loops run over influence slots, a joint's children, frame chunks, Newton steps and
-relaxation rounds only.  From :data:`KERNEL_VERTEX_FRAMES` on, the tube distance and the relaxation rounds run on
-compiled kernels (:mod:`dqtool.skinning.tube_kernels`) that agree with the numpy path to rounding.
+relaxation rounds only.  From :data:`KERNEL_VERTEX_FRAMES` on, the tube distance, the Newton steps and the
+relaxation rounds run on compiled kernels (:mod:`dqtool.skinning.tube_kernels`) that agree with the numpy path to
+rounding.
 """
 
 from __future__ import annotations
@@ -436,9 +437,10 @@ def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: in
     edge neighbours' mean; a tension round moves the vertex :data:`TENSION_STEP` of the mean pull of its stretched
     edges (:meth:`MeshSums.tension`).  Both stay within the plane across the tube direction, so that the distance
     to the bones is kept to first order; every :data:`RELAX_REFRESH` rounds the direction is taken again and the
-    vertices take one Newton step back toward the tube (:func:`project` ends the work).  Smoothing spreads the displacement the projection made; tension then
-    shortens the edges left stretched where the surface turns, pulling the vertices bunched at a crease apart.
-    Compressed edges do not push: pushing them apart folds the surface at the crease.
+    vertices take one Newton step back toward the tube (:func:`project` ends the work).  Smoothing spreads the
+    displacement the projection made; tension then shortens the edges left stretched where the surface turns,
+    pulling the vertices bunched at a crease apart.  Compressed edges do not push: pushed apart, the surface
+    buckles and folds at the crease.
     """
     delta = x - skinned
     spare = delta.copy()  # the compiled rounds write into it, then the two swap
