@@ -15,8 +15,9 @@ influences (siblings, a parent with two children, three bones at once):
 2. **Projection.** The target is the same ``φ`` of the rest mesh on the rest skeleton, ``t_i``.  Starting from
    DQS, :data:`ITERATIONS` Newton steps along the soft direction ``g = Σ β_s u_s`` (``u_s`` the unit vector from
    slot ``s``'s nearest point, ``β`` a softmax of ``-(d_s + π_s - φ) / (κ r_i)``, ``κ`` = ``softness``) move
-   ``v`` by ``(t - φ) g |g| / max(|g|², ½)`` (``|g|²`` stands for the slope ``g · ∇φ``, continuously): at a crease, where two bones' directions cancel, ``|g|`` is
-   small and the step with it, so the two sides meet in a rounded crease instead of folding through each other.
+   ``v`` by ``(t - φ) g |g| / max(|g|², ½)`` (``|g|²`` stands for the slope ``g · ∇φ``, continuously): at a
+   crease, where two bones' directions cancel, ``|g|`` is small and the step with it, so the two sides meet in a
+   rounded crease instead of folding through each other.
 3. **Relaxation** (meshes with triangles, ``relax`` then ``tension`` rounds): the projection leaves the surface
    where it should be but its vertices bunched where DQS squeezed them and where it folds into a crease (the seam
    figure).  A smoothing round moves every blended vertex's displacement from DQS :data:`RELAX_STEP` of the way
