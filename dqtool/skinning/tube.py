@@ -515,7 +515,9 @@ def restore_volume(x: np.ndarray, direction: np.ndarray, rig: TubeRig, swell: fl
     Returns:
         (``(F, N, 3)`` positions, ``(F,)`` the ``α`` used).
     """
-    c0, c1, c2, c3 = rig.mesh.volume_polynomial(x, direction).T
+    c0, c1, c2, c3 = (
+        volume_compiled(x, direction, rig.mesh) if rig.compiled else rig.mesh.volume_polynomial(x, direction)
+    ).T
     alpha = np.zeros(len(x))
     for _ in range(ITERATIONS):
         slope = c1 + alpha * (2.0 * c2 + alpha * 3.0 * c3)
@@ -523,6 +525,22 @@ def restore_volume(x: np.ndarray, direction: np.ndarray, rig: TubeRig, swell: fl
         alpha = alpha - np.where(np.abs(slope) > TINY, excess / np.where(np.abs(slope) > TINY, slope, 1.0), 0.0)
         alpha = np.clip(alpha, -VOLUME_INWARD, swell)
     return x + alpha[:, None, None] * direction, alpha
+
+
+def volume_compiled(x: np.ndarray, direction: np.ndarray, mesh: MeshSums) -> np.ndarray:
+    """:meth:`MeshSums.volume_polynomial` on the compiled kernel (a thread per frame range)."""
+    from . import tube_kernels
+
+    coefficients = np.empty((len(x), 4))
+    accel.kernels().run(
+        tube_kernels.volume_kernel,
+        len(x),
+        np.ascontiguousarray(x),
+        np.ascontiguousarray(direction),
+        np.ascontiguousarray(mesh.triangles),
+        coefficients,
+    )
+    return coefficients
 
 
 def tube_positions(skinned, starts, ends, rig: TubeRig, relax_rounds: int, tension: int, swell: float):

@@ -1,9 +1,11 @@
 """Compiled kernels (numba) of ``dqs-tube``'s inner loops: the tube distance with its soft direction, a Newton
-step onto the tube, one round of the tangential relaxation, and the tangential pull of a vertex's stretched edges.
+step onto the tube, one round of the tangential relaxation, the tangential pull of a vertex's stretched edges, and
+the volume step's cubic.
 
 Imported by :mod:`dqtool.skinning.tube` only when a job is worth it.  Each kernel does the arithmetic of its
-numpy counterpart there (``tube_field``, ``newton_step``, ``relax``, ``tension_pull``) in float64, vertex by vertex,
-so results agree to rounding; ranges of vertices run on a thread per core (:func:`dqtool.skinning.kernels.run`).
+numpy counterpart there (``tube_field``, ``newton_step``, ``relax``, ``tension_pull``,
+``MeshSums.volume_polynomial``) in float64, vertex by vertex (triangle by triangle), so results agree to rounding;
+ranges of vertices (of frames for the volume) run on a thread per core (:func:`dqtool.skinning.kernels.run`).
 """
 
 from __future__ import annotations
@@ -144,3 +146,31 @@ def tension_kernel(start, stop, skinned, delta, out, normal, moving, offsets, ne
             out[f, v, 0] = delta[f, v, 0] + step * (px - along * nx)
             out[f, v, 1] = delta[f, v, 1] + step * (py - along * ny)
             out[f, v, 2] = delta[f, v, 2] + step * (pz - along * nz)
+
+
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
+def volume_kernel(start, stop, x, direction, triangles, coefficients):
+    """``MeshSums.volume_polynomial`` for frames ``start:stop``: x, direction ``(F, N, 3)``; triangles ``(T, 3)``;
+    out: coefficients ``(F, 4)``."""
+    for f in range(start, stop):
+        c0, c1, c2, c3 = 0.0, 0.0, 0.0, 0.0
+        for t in range(triangles.shape[0]):
+            i, j, k = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+            ax, ay, az = x[f, i, 0], x[f, i, 1], x[f, i, 2]
+            bx, by, bz = x[f, j, 0], x[f, j, 1], x[f, j, 2]
+            cx, cy, cz = x[f, k, 0], x[f, k, 1], x[f, k, 2]
+            dax, day, daz = direction[f, i, 0], direction[f, i, 1], direction[f, i, 2]
+            dbx, dby, dbz = direction[f, j, 0], direction[f, j, 1], direction[f, j, 2]
+            dcx, dcy, dcz = direction[f, k, 0], direction[f, k, 1], direction[f, k, 2]
+            # b × c, b × C + B × c, B × C
+            px, py, pz = by * cz - bz * cy, bz * cx - bx * cz, bx * cy - by * cx
+            qx = by * dcz - bz * dcy + dby * cz - dbz * cy
+            qy = bz * dcx - bx * dcz + dbz * cx - dbx * cz
+            qz = bx * dcy - by * dcx + dbx * cy - dby * cx
+            rx, ry, rz = dby * dcz - dbz * dcy, dbz * dcx - dbx * dcz, dbx * dcy - dby * dcx
+            c0 += ax * px + ay * py + az * pz
+            c1 += dax * px + day * py + daz * pz + ax * qx + ay * qy + az * qz
+            c2 += dax * qx + day * qy + daz * qz + ax * rx + ay * ry + az * rz
+            c3 += dax * rx + day * ry + daz * rz
+        coefficients[f, 0], coefficients[f, 1] = c0 / 6.0, c1 / 6.0
+        coefficients[f, 2], coefficients[f, 3] = c2 / 6.0, c3 / 6.0
