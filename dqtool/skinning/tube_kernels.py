@@ -15,6 +15,10 @@ from numba import njit
 
 from .kernels import FLAGS, TINY
 
+NEGLIGIBLE = 50.0
+"""A slot this many softness widths farther than the nearest gets no share of the soft direction: its
+``exp(-50)`` (2e-22) is below rounding against the nearest slot's share of 1."""
+
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS, inline="always")
 def field_at(px, py, pz, f, row, starts, ends, segment, penalty, softness, distance, units):
@@ -41,9 +45,10 @@ def field_at(px, py, pz, f, row, starts, ends, segment, penalty, softness, dista
     finite = best if np.isfinite(best) else 0.0
     total, gx, gy, gz = 0.0, 0.0, 0.0, 0.0
     for s in range(segment.shape[1]):
-        if distance[s] == np.inf:
+        gap = (distance[s] - finite) / softness[row]
+        if gap > NEGLIGIBLE:  # zero weight (inf), or a share below 1e-22 of the nearest slot's
             continue
-        share = np.exp(-(distance[s] - finite) / softness[row])
+        share = np.exp(-gap)
         total += share
         gx += share * units[s, 0]
         gy += share * units[s, 1]
