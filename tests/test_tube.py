@@ -192,7 +192,7 @@ def test_tension_pulls_along_stretched_edges_only():
     posed = rest.copy()
     posed[0] = [-1.0, -1.0, 0.0]  # its edges to 1 and 2 stretched to sqrt(5)
     posed[3] = [0.9, 0.9, 0.0]  # edges to 1 and 2 compressed to about 0.9
-    pull = mesh.tension(posed[None])[0]
+    pull = mesh.tension(posed[:, None])[:, 0]
     stretch = 1.0 - 1.0 / np.sqrt(5.0)
     expected = ((posed[1] - posed[0]) + (posed[2] - posed[0])) * stretch / 2
     np.testing.assert_allclose(pull[0], expected, atol=1e-12)

@@ -142,9 +142,10 @@ class MeshSums:
         self.edge_vertices, self.edge_starts = np.unique(ends[order, 0], return_index=True)
         self.degree = np.bincount(ends[:, 0], minlength=vertex_count).astype(np.float64)
         self.offsets = np.concatenate([[0], np.cumsum(self.degree.astype(np.int64))])  # CSR rows of neighbour
-        self.edges, self.edge_order = edges, order  # entry k of neighbour is edge order[k] (reversed from E on)
+        self.edges = edges
         self.edge_rest_length = np.linalg.norm(rest[edges[:, 1]] - rest[edges[:, 0]], axis=1)
-        self.rest_length = np.concatenate([self.edge_rest_length, self.edge_rest_length])[order]  # per entry
+        # entry k of neighbour is edge order[k] (reversed from E on): the kernels' rest lengths, per entry
+        self.rest_length = np.concatenate([self.edge_rest_length, self.edge_rest_length])[order]
 
     def volume_polynomial(self, x: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """``(F, 4)`` coefficients ``c_k`` of the signed volume of ``x + α direction`` (both ``(F, N, 3)``), a
@@ -177,26 +178,31 @@ class MeshSums:
         t = self.triangles
         return np.einsum("fti,fti->f", x[:, t[:, 0]], np.cross(x[:, t[:, 1]], x[:, t[:, 2]])) / 6.0
 
-    def neighbour_mean(self, delta: np.ndarray) -> np.ndarray:
-        """``(F, N, 3)`` -> ``(F, N, 3)`` mean over each vertex's edge neighbours (its own value without any)."""
-        out = delta.copy()
-        sums = np.add.reduceat(delta[:, self.neighbour], self.edge_starts, axis=1)
-        out[:, self.edge_vertices] = sums / self.degree[self.edge_vertices][None, :, None]
+    def neighbour_mean(self, rows: np.ndarray) -> np.ndarray:
+        """``(N, F, 3)`` vertex-major -> ``(N, F, 3)`` mean over each vertex's edge neighbours (its own value
+        without any)."""
+        out = rows.copy()
+        sums = np.add.reduceat(rows[self.neighbour], self.edge_starts, axis=0)
+        out[self.edge_vertices] = sums / self.degree[self.edge_vertices][:, None, None]
         return out
 
-    def tension(self, x: np.ndarray) -> np.ndarray:
-        """``(F, N, 3)`` positions -> ``(F, N, 3)`` mean pull of each vertex's stretched edges: over its edges,
-        ``e (|e| - L) / |e|`` where ``|e| > L`` (``e`` toward the neighbour, ``L`` its rest length), else 0;
-        divided by the vertex's edge count (0 without edges)."""
-        rows = np.ascontiguousarray(x.transpose(1, 0, 2))  # (N, F, 3): gathering whole rows is fast
+    def tension(self, rows: np.ndarray) -> np.ndarray:
+        """``(N, F, 3)`` vertex-major positions -> ``(N, F, 3)`` mean pull of each vertex's stretched edges: over
+        its edges, ``e (|e| - L) / |e|`` where ``|e| > L`` (``e`` toward the neighbour, ``L`` its rest length),
+        else 0; divided by the vertex's edge count (0 without edges)."""
         edge = rows[self.edges[:, 1]] - rows[self.edges[:, 0]]  # each edge once, then signed per end
         length = np.sqrt(np.einsum("efa,efa->ef", edge, edge))
         stretch = np.maximum(length - self.edge_rest_length[:, None], 0.0) / np.maximum(length, TINY)
-        pull = edge * stretch[..., None]
-        sums = np.add.reduceat(np.concatenate([pull, -pull])[self.edge_order], self.edge_starts, axis=0)
-        out = np.zeros_like(rows)
-        out[self.edge_vertices] = sums / self.degree[self.edge_vertices][:, None, None]
-        return out.transpose(1, 0, 2)
+        columns = (edge * stretch[..., None]).reshape(len(edge), -1).T.copy()  # (F * 3, E)
+        count = len(rows)
+        sums = [np.bincount(self.edges[:, 0], c, count) - np.bincount(self.edges[:, 1], c, count) for c in columns]
+        return (np.stack(sums, axis=1) / np.maximum(self.degree, 1.0)[:, None]).reshape(rows.shape)
+
+
+def swapped(a: np.ndarray) -> np.ndarray:
+    """``(A, B, 3)`` -> contiguous ``(B, A, 3)``: frame-major arrays to vertex-major and back (numpy gathers and
+    sums whole rows of the vertex-major layout fast)."""
+    return np.ascontiguousarray(a.transpose(1, 0, 2))
 
 
 def closed(triangles: np.ndarray, vertex_count: int) -> bool:
@@ -441,36 +447,40 @@ def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: in
     vertices take one Newton step back toward the tube (:func:`project` ends the work).  Smoothing spreads the
     displacement the projection made; tension then shortens the edges left stretched where the surface turns,
     pulling the vertices bunched at a crease apart.  Compressed edges do not push: pushed apart, the surface
-    buckles and folds at the crease.
+    buckles and folds at the crease.  The numpy rounds work on vertex-major arrays (:func:`swapped`).
     """
-    delta = x - skinned
-    spare = delta.copy()  # the compiled rounds write into it, then the two swap
+    if rig.compiled:
+        return relax_on_kernels(x, skinned, starts, ends, rig, moving, rounds, tension)
+    base, delta = swapped(skinned), swapped(x - skinned)  # (N, F, 3)
     for done in range(rounds + tension):
         if done % RELAX_REFRESH == 0:
-            if rig.compiled and done:
+            phi, soft = tube_field(swapped(base[moving] + delta[moving]), starts, ends, rig, moving)
+            if done:
+                delta[moving] += swapped(newton_step(phi, soft, rig.target[moving]))
+            normal = swapped(soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY))  # (M, F, 3)
+        if done >= rounds:
+            pull, step = rig.mesh.tension(base + delta)[moving], TENSION_STEP
+        else:
+            pull, step = rig.mesh.neighbour_mean(delta)[moving] - delta[moving], RELAX_STEP
+        pull -= np.einsum("mfa,mfa->mf", pull, normal)[..., None] * normal
+        delta[moving] += step * pull
+    return skinned + swapped(delta)
+
+
+def relax_on_kernels(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: int, tension: int):
+    """:func:`relax` on the compiled kernels, on frame-major ``(F, N, 3)`` arrays."""
+    delta = x - skinned
+    spare = delta.copy()  # each round writes into it, then the two swap
+    for done in range(rounds + tension):
+        if done % RELAX_REFRESH == 0:
+            if done:
                 soft = newton_compiled(skinned, delta, starts, ends, rig, moving)
             else:
-                phi, soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
-                if done:
-                    delta[:, moving] += newton_step(phi, soft, rig.target[moving])
+                soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)[1]
             normal = soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY)
-        if rig.compiled:
-            kernel_round(done >= rounds, skinned, delta, spare, normal, moving, rig.mesh)
-            delta, spare = spare, delta
-        elif done >= rounds:
-            delta[:, moving] += TENSION_STEP * tension_pull(skinned + delta, normal, moving, rig.mesh)
-        else:
-            pull = (rig.mesh.neighbour_mean(delta) - delta)[:, moving]
-            pull -= np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
-            delta[:, moving] += RELAX_STEP * pull
+        kernel_round(done >= rounds, skinned, delta, spare, normal, moving, rig.mesh)
+        delta, spare = spare, delta
     return skinned + delta
-
-
-def tension_pull(x: np.ndarray, normal: np.ndarray, moving: np.ndarray, mesh: MeshSums) -> np.ndarray:
-    """``(F, M, 3)``: :meth:`MeshSums.tension` of the ``moving`` vertices of ``x`` ``(F, N, 3)``, its part along
-    their unit tube directions ``normal`` ``(F, M, 3)`` removed."""
-    pull = mesh.tension(x)[:, moving]
-    return pull - np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
 
 
 def kernel_round(tension: bool, skinned, delta, out, normal, moving, mesh: MeshSums) -> None:

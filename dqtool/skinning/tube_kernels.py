@@ -3,7 +3,7 @@ step onto the tube, one round of the tangential relaxation, the tangential pull 
 the volume step's cubic.
 
 Imported by :mod:`dqtool.skinning.tube` only when a job is worth it.  Each kernel does the arithmetic of its
-numpy counterpart there (``tube_field``, ``newton_step``, ``relax``, ``tension_pull``,
+numpy counterpart there (``tube_field``, ``newton_step``, ``relax``, ``MeshSums.tension``,
 ``MeshSums.volume_polynomial``) in float64, vertex by vertex (triangle by triangle), so results agree to rounding;
 ranges of vertices (of frames for the volume) run on a thread per core (:func:`dqtool.skinning.kernels.run`).
 """
@@ -120,7 +120,7 @@ def relax_kernel(start, stop, delta, out, normal, moving, offsets, neighbours, s
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def tension_kernel(start, stop, skinned, delta, out, normal, moving, offsets, neighbours, rest_length, step):
-    """One tension round (``tube.tension_pull``) for moving rows ``start:stop``: the positions are ``skinned +
+    """One tension round (``tube.relax`` with ``MeshSums.tension``) for moving rows ``start:stop``: the positions are ``skinned +
     delta`` (both ``(F, N, 3)``), out ``(F, N, 3)`` gets ``delta`` plus ``step`` times the pull; normal ``(F, M,
     3)`` unit tube directions of the moving vertices ``moving`` ``(M,)``; offsets ``(N + 1,)``, neighbours and
     rest_length: each vertex's edge neighbours and the edges' rest lengths (CSR)."""
