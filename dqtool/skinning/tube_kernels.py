@@ -92,6 +92,16 @@ def newton_kernel(start, stop, base, x, moving, starts, ends, segment, penalty, 
             x[f, i, 2] += step * gz
 
 
+@njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS, inline="always")
+def step_across(out, delta, normal, f, v, m, px, py, pz, step):
+    """``out[f, v] = delta[f, v] + step ·`` the pull ``(px, py, pz)`` less its part along ``normal[f, m]``."""
+    nx, ny, nz = normal[f, m, 0], normal[f, m, 1], normal[f, m, 2]
+    along = px * nx + py * ny + pz * nz
+    out[f, v, 0] = delta[f, v, 0] + step * (px - along * nx)
+    out[f, v, 1] = delta[f, v, 1] + step * (py - along * ny)
+    out[f, v, 2] = delta[f, v, 2] + step * (pz - along * nz)
+
+
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def relax_kernel(start, stop, delta, out, normal, moving, offsets, neighbours, step):
     """One relaxation round for moving rows ``start:stop``: delta, out ``(F, N, 3)`` (read, written);
@@ -111,19 +121,15 @@ def relax_kernel(start, stop, delta, out, normal, moving, offsets, neighbours, s
                     pz += delta[f, u, 2]
                 count = last - first
                 px, py, pz = px / count - delta[f, v, 0], py / count - delta[f, v, 1], pz / count - delta[f, v, 2]
-            nx, ny, nz = normal[f, m, 0], normal[f, m, 1], normal[f, m, 2]
-            along = px * nx + py * ny + pz * nz
-            out[f, v, 0] = delta[f, v, 0] + step * (px - along * nx)
-            out[f, v, 1] = delta[f, v, 1] + step * (py - along * ny)
-            out[f, v, 2] = delta[f, v, 2] + step * (pz - along * nz)
+            step_across(out, delta, normal, f, v, m, px, py, pz, step)
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
 def tension_kernel(start, stop, skinned, delta, out, normal, moving, offsets, neighbours, rest_length, step):
-    """One tension round (``tube.relax`` with ``MeshSums.tension``) for moving rows ``start:stop``: the positions are ``skinned +
-    delta`` (both ``(F, N, 3)``), out ``(F, N, 3)`` gets ``delta`` plus ``step`` times the pull; normal ``(F, M,
-    3)`` unit tube directions of the moving vertices ``moving`` ``(M,)``; offsets ``(N + 1,)``, neighbours and
-    rest_length: each vertex's edge neighbours and the edges' rest lengths (CSR)."""
+    """One tension round (``tube.relax`` with ``MeshSums.tension``) for moving rows ``start:stop``: the positions
+    are ``skinned + delta`` (both ``(F, N, 3)``), out ``(F, N, 3)`` gets ``delta`` plus ``step`` times the pull;
+    normal ``(F, M, 3)`` unit tube directions of the moving vertices ``moving`` ``(M,)``; offsets ``(N + 1,)``,
+    neighbours and rest_length: each vertex's edge neighbours and the edges' rest lengths (CSR)."""
     frames = delta.shape[0]
     for m in range(start, stop):
         v = moving[m]
@@ -146,11 +152,7 @@ def tension_kernel(start, stop, skinned, delta, out, normal, moving, offsets, ne
             if last > first:
                 count = last - first
                 px, py, pz = px / count, py / count, pz / count
-            nx, ny, nz = normal[f, m, 0], normal[f, m, 1], normal[f, m, 2]
-            along = px * nx + py * ny + pz * nz
-            out[f, v, 0] = delta[f, v, 0] + step * (px - along * nx)
-            out[f, v, 1] = delta[f, v, 1] + step * (py - along * ny)
-            out[f, v, 2] = delta[f, v, 2] + step * (pz - along * nz)
+            step_across(out, delta, normal, f, v, m, px, py, pz, step)
 
 
 @njit(nogil=True, cache=True, error_model="numpy", fastmath=FLAGS)
