@@ -78,9 +78,10 @@ RELAX = 40
 RELAX_STEP = 0.9
 """Share of the way toward the neighbours' mean displacement one relaxation round moves."""
 RELAX_REFRESH = 4
-"""Relaxation rounds between two evaluations of the tube direction (and two projections back onto the tube)."""
+"""Relaxation rounds between two evaluations of the tube direction (each with a Newton step back toward the
+tube)."""
 TENSION = 40
-"""Default rounds of tension after the relaxation: stretched edges pull their ends together."""
+"""Default rounds of tension after the smoothing rounds: stretched edges pull their ends together."""
 TENSION_STEP = 0.9
 """Share of the mean pull of its stretched edges one tension round moves a vertex."""
 KERNEL_VERTEX_FRAMES = 20_000
@@ -123,7 +124,7 @@ class TubeRig:
 
 
 class MeshSums:
-    """Per-vertex sums over a triangle mesh's corners and edges (sorted once, summed with reduceat).
+    """Per-vertex sums over a triangle mesh's edges (sorted once), and its signed volume.
 
     Args:
         triangles: ``(T, 3)`` int64; rest: ``(N, 3)`` float64 rest positions (the edges' rest lengths).
