@@ -15,13 +15,17 @@ influences (siblings, a parent with two children, three bones at once):
 2. **Projection.** The target is the same ``φ`` of the rest mesh on the rest skeleton, ``t_i``.  Starting from
    DQS, :data:`ITERATIONS` Newton steps along the soft direction ``g = Σ β_s u_s`` (``u_s`` the unit vector from
    slot ``s``'s nearest point, ``β`` a softmax of ``-(d_s + π_s - φ) / (κ r_i)``, ``κ`` = ``softness``) move
-   ``v`` by ``(t - φ) g |g| / max(|g|², ½)`` (``|g|²`` stands for the slope ``g · ∇φ``, continuously): at a crease, where two bones' directions cancel, ``|g|`` is
-   small and the step with it, so the two sides meet in a rounded crease instead of folding through each other.
-3. **Relaxation** (meshes with triangles, ``relax`` rounds): the projection leaves the surface where it should be but
-   its vertices bunched where DQS squeezed them (the seam figure).  Each round moves every blended vertex's
-   displacement from DQS :data:`RELAX_STEP` of the way toward the mean of its edge neighbours' displacements,
-   within the plane across ``g`` (so the distance to the bones is kept to first order); a last projection then
-   puts the vertices back on the tube.
+   ``v`` by ``(t - φ) g |g| / max(|g|², ½)`` (``|g|²`` stands for the slope ``g · ∇φ``, continuously): at a
+   crease, where two bones' directions cancel, ``|g|`` is small and the step with it, so the two sides meet in a
+   rounded crease instead of folding through each other.
+3. **Relaxation** (meshes with triangles, ``relax`` then ``tension`` rounds): the projection leaves the surface
+   where it should be but its vertices bunched where DQS squeezed them and where it folds into a crease (the seam
+   figure).  A smoothing round moves every blended vertex's displacement from DQS :data:`RELAX_STEP` of the way
+   toward the mean of its edge neighbours' displacements; a tension round then moves it :data:`TENSION_STEP` of
+   the mean pull ``e (|e| - L) / |e|`` of its stretched edges (``L`` the rest length; compressed edges do not
+   push, which would fold the surface at the crease).  Both move within the plane across ``g`` (so the distance to
+   the bones is kept to first order); every :data:`RELAX_REFRESH` rounds ``g`` is taken again and the vertices
+   take one Newton step back onto the tube, and a last projection ends the work.
 4. **Volume** (closed meshes only).  The signed volume ``V(α)`` of ``v + α b_i |g|² r_i g`` (``b_i =
    clip(10 (1 - w_max), 0, 1)``, zero on rigidly bound vertices) is solved for ``V(α) = V_rest`` by Newton's method
    per frame, ``α`` clipped to ``[-VOLUME_INWARD, swell]``: the blended band grows by at most ``swell`` joint radii
@@ -30,8 +34,9 @@ influences (siblings, a parent with two children, three bones at once):
 At rest every step is the identity (``φ = t``, ``V = V_rest``); a rigid motion of the whole skeleton changes
 nothing; ``strength = 0`` is plain :func:`dqs`.  Normals and tangents are DQS's.  Everything is vectorised over
 frames and vertices; Python loops run over influence slots, a joint's children, frame chunks, Newton steps and
-relaxation rounds only.  From :data:`KERNEL_VERTEX_FRAMES` on, the tube distance and the relaxation rounds run on
-compiled kernels (:mod:`dqtool.skinning.tube_kernels`) that agree with the numpy path to rounding.
+relaxation rounds only.  From :data:`KERNEL_VERTEX_FRAMES` on, the tube distance, the Newton steps and the
+relaxation rounds run on compiled kernels (:mod:`dqtool.skinning.tube_kernels`) that agree with the numpy path to
+rounding.
 """
 
 from __future__ import annotations
@@ -73,7 +78,12 @@ RELAX = 40
 RELAX_STEP = 0.9
 """Share of the way toward the neighbours' mean displacement one relaxation round moves."""
 RELAX_REFRESH = 4
-"""Relaxation rounds between two evaluations of the tube direction."""
+"""Relaxation rounds between two evaluations of the tube direction (each with a Newton step back toward the
+tube)."""
+TENSION = 40
+"""Default rounds of tension after the smoothing rounds: stretched edges pull their ends together."""
+TENSION_STEP = 0.9
+"""Share of the mean pull of its stretched edges one tension round moves a vertex."""
 KERNEL_VERTEX_FRAMES = 20_000
 """From this many vertex-frames a job runs on the compiled kernels (:mod:`dqtool.skinning.tube_kernels`): numpy
 takes about 0.1 s per frame of 5,000 vertices here, so loading the kernels (under a second) pays back soon."""
@@ -114,18 +124,16 @@ class TubeRig:
 
 
 class MeshSums:
-    """Per-vertex sums over a triangle mesh's corners and edges (sorted once, summed with reduceat).
+    """Per-vertex sums over a triangle mesh's edges (sorted once), and its signed volume.
 
     Args:
-        triangles: ``(T, 3)`` int64; vertex_count: N.
+        triangles: ``(T, 3)`` int64; rest: ``(N, 3)`` float64 rest positions (the edges' rest lengths).
     """
 
-    def __init__(self, triangles: np.ndarray, vertex_count: int):
+    def __init__(self, triangles: np.ndarray, rest: np.ndarray):
+        vertex_count = len(rest)
         self.triangles = triangles
         self.vertex_count = vertex_count
-        corner_vertex = triangles.reshape(-1)
-        self.corner_order = np.argsort(corner_vertex, kind="stable")
-        self.corner_vertices, self.corner_starts = np.unique(corner_vertex[self.corner_order], return_index=True)
         edges = np.unique(
             np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), 1), axis=0
         )
@@ -135,28 +143,67 @@ class MeshSums:
         self.edge_vertices, self.edge_starts = np.unique(ends[order, 0], return_index=True)
         self.degree = np.bincount(ends[:, 0], minlength=vertex_count).astype(np.float64)
         self.offsets = np.concatenate([[0], np.cumsum(self.degree.astype(np.int64))])  # CSR rows of neighbour
+        self.edges = edges
+        self.edge_rest_length = np.linalg.norm(rest[edges[:, 1]] - rest[edges[:, 0]], axis=1)
+        # entry k of neighbour is edge order[k] (reversed from E on): the kernels' rest lengths, per entry
+        self.rest_length = np.concatenate([self.edge_rest_length, self.edge_rest_length])[order]
 
-    def volume_gradient(self, x: np.ndarray) -> np.ndarray:
-        """``(F, N, 3)`` positions -> ``(F, N, 3)`` ``∂V/∂x``: a sixth of the sum, over a vertex's corners, of
-        the cross product of the corner's two other vertices (taken in order)."""
+    def volume_polynomial(self, x: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        """``(F, 4)`` coefficients ``c_k`` of the signed volume of ``x + α direction`` (both ``(F, N, 3)``), a
+        cubic in ``α``: ``V(α) = Σ_k c_k α^k``.  Each triangle's ``a · (b × c) / 6`` expands by the corners'
+        directions ``A, B, C`` into ``a·(b×c)``, then ``A·(b×c) + a·(B×c) + a·(b×C)``, ``A·(B×c) + A·(b×C) +
+        a·(B×C)`` and ``A·(B×C)``."""
         t = self.triangles
         a, b, c = (x[:, t[:, k]] for k in range(3))
-        corners = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=2).reshape(len(x), -1, 3)
-        out = np.zeros_like(x)
-        out[:, self.corner_vertices] = np.add.reduceat(corners[:, self.corner_order], self.corner_starts, axis=1)
-        return out / 6.0
+        da, db, dc = (direction[:, t[:, k]] for k in range(3))
+        bc, bC, Bc, BC = np.cross(b, c), np.cross(b, dc), np.cross(db, c), np.cross(db, dc)
+
+        def total(p, q):
+            return np.einsum("fti,fti->f", p, q)
+
+        return (
+            np.stack(
+                [
+                    total(a, bc),
+                    total(da, bc) + total(a, Bc + bC),
+                    total(da, Bc + bC) + total(a, BC),
+                    total(da, BC),
+                ],
+                axis=1,
+            )
+            / 6.0
+        )
 
     def volume(self, x: np.ndarray) -> np.ndarray:
         """``(F, N, 3)`` -> ``(F,)`` signed volume."""
         t = self.triangles
         return np.einsum("fti,fti->f", x[:, t[:, 0]], np.cross(x[:, t[:, 1]], x[:, t[:, 2]])) / 6.0
 
-    def neighbour_mean(self, delta: np.ndarray) -> np.ndarray:
-        """``(F, N, 3)`` -> ``(F, N, 3)`` mean over each vertex's edge neighbours (its own value without any)."""
-        out = delta.copy()
-        sums = np.add.reduceat(delta[:, self.neighbour], self.edge_starts, axis=1)
-        out[:, self.edge_vertices] = sums / self.degree[self.edge_vertices][None, :, None]
+    def neighbour_mean(self, rows: np.ndarray) -> np.ndarray:
+        """``(N, F, 3)`` vertex-major -> ``(N, F, 3)`` mean over each vertex's edge neighbours (its own value
+        without any)."""
+        out = rows.copy()
+        sums = np.add.reduceat(rows[self.neighbour], self.edge_starts, axis=0)
+        out[self.edge_vertices] = sums / self.degree[self.edge_vertices][:, None, None]
         return out
+
+    def tension(self, rows: np.ndarray) -> np.ndarray:
+        """``(N, F, 3)`` vertex-major positions -> ``(N, F, 3)`` mean pull of each vertex's stretched edges: over
+        its edges, ``e (|e| - L) / |e|`` where ``|e| > L`` (``e`` toward the neighbour, ``L`` its rest length),
+        else 0; divided by the vertex's edge count (0 without edges)."""
+        edge = rows[self.edges[:, 1]] - rows[self.edges[:, 0]]  # each edge once, then signed per end
+        length = np.sqrt(np.einsum("efa,efa->ef", edge, edge))
+        stretch = np.maximum(length - self.edge_rest_length[:, None], 0.0) / np.maximum(length, TINY)
+        columns = (edge * stretch[..., None]).reshape(len(edge), -1).T.copy()  # (F * 3, E)
+        count = len(rows)
+        sums = [np.bincount(self.edges[:, 0], c, count) - np.bincount(self.edges[:, 1], c, count) for c in columns]
+        return (np.stack(sums, axis=1) / np.maximum(self.degree, 1.0)[:, None]).reshape(rows.shape)
+
+
+def swapped(a: np.ndarray) -> np.ndarray:
+    """``(A, B, 3)`` -> contiguous ``(B, A, 3)``: frame-major arrays to vertex-major and back (numpy gathers and
+    sums whole rows of the vertex-major layout fast)."""
+    return np.ascontiguousarray(a.transpose(1, 0, 2))
 
 
 def closed(triangles: np.ndarray, vertex_count: int) -> bool:
@@ -339,7 +386,7 @@ def build_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
     rig.band = np.clip(BAND_SHARPNESS * (1.0 - top[:, 0]), 0.0, 1.0) * rig.radius
     triangles = np.asarray(job.triangles, dtype=np.int64).reshape(-1, 3)
     if len(triangles) and triangles.min() >= 0 and triangles.max() < len(rest):
-        rig.mesh = MeshSums(triangles, len(rest))
+        rig.mesh = MeshSums(triangles, rest)
         rig.closed = closed(triangles, len(rest))
         rig.rest_volume = float(rig.mesh.volume(rest[None])[0]) if rig.closed else 0.0
     return rig
@@ -348,54 +395,119 @@ def build_rig(job: SkinningJob, axis: str, softness: float) -> TubeRig:
 def project(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: TubeRig, moving: np.ndarray) -> np.ndarray:
     """``(F, N, 3)`` positions with the ``moving`` vertices moved onto the tube (:data:`ITERATIONS` damped Newton
     steps; ``starts``, ``ends`` ``(F, S, 3)``)."""
+    if rig.compiled:
+        out, base = x.copy(), np.zeros_like(x)
+        for _ in range(ITERATIONS):
+            newton_compiled(base, out, starts, ends, rig, moving)
+        return out
     out = x.copy()
     p = out[:, moving]
     for _ in range(ITERATIONS):
-        phi, soft = tube_field(p, starts, ends, rig, moving)
-        along = np.maximum(np.einsum("fna,fna->fn", soft, soft), 0.5)
-        step = (rig.target[moving] - phi) * np.linalg.norm(soft, axis=-1) / along
-        p = p + step[..., None] * soft
+        p = p + newton_step(*tube_field(p, starts, ends, rig, moving), rig.target[moving])
     out[:, moving] = p
     return out
 
 
-def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: int) -> np.ndarray:
-    """``rounds`` of tangential smoothing: each moving vertex's displacement from DQS moves :data:`RELAX_STEP` of
-    the way toward its edge neighbours' mean, within the plane across the tube direction (taken again every
-    :data:`RELAX_REFRESH` rounds), so that the distance to the bones is kept to first order; ``(F, N, 3)`` in and
-    out."""
-    delta = x - skinned
-    spare = delta.copy()  # the compiled rounds write into it, then the two swap
-    for done in range(rounds):
+def newton_compiled(base, x, starts, ends, rig: TubeRig, moving: np.ndarray) -> np.ndarray:
+    """One :func:`newton_step` of the points ``base + x`` (both ``(F, N, 3)``) on the compiled kernel, ``x``
+    updated in place for the ``moving`` rows; returns ``(F, M, 3)`` the soft direction before the step."""
+    from . import tube_kernels
+
+    soft = np.empty((len(x), len(moving), 3))
+    accel.kernels().run(
+        tube_kernels.newton_kernel,
+        len(moving),
+        base,
+        x,
+        moving,
+        np.ascontiguousarray(starts),
+        np.ascontiguousarray(ends),
+        rig.segment,
+        rig.penalty,
+        rig.softness,
+        rig.target,
+        soft,
+    )
+    return soft
+
+
+def newton_step(phi: np.ndarray, soft: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """``(F, n, 3)`` one damped Newton step toward ``φ = t`` along the soft direction: ``(t − φ) |g| g /
+    max(|g|², ½)``, from ``φ`` ``(F, n)``, ``g`` ``(F, n, 3)`` and ``t`` ``(n,)``."""
+    along = np.maximum(np.einsum("fna,fna->fn", soft, soft), 0.5)
+    return ((target - phi) * np.linalg.norm(soft, axis=-1) / along)[..., None] * soft
+
+
+def relax(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: int, tension: int) -> np.ndarray:
+    """``rounds`` of tangential smoothing, then ``tension`` rounds of tangential tension; ``(F, N, 3)`` in and out.
+
+    A smoothing round moves each moving vertex's displacement from DQS :data:`RELAX_STEP` of the way toward its
+    edge neighbours' mean; a tension round moves the vertex :data:`TENSION_STEP` of the mean pull of its stretched
+    edges (:meth:`MeshSums.tension`).  Both stay within the plane across the tube direction, so that the distance
+    to the bones is kept to first order; every :data:`RELAX_REFRESH` rounds the direction is taken again and the
+    vertices take one Newton step back toward the tube (:func:`project` ends the work).  Smoothing spreads the
+    displacement the projection made; tension then shortens the edges left stretched where the surface turns,
+    pulling the vertices bunched at a crease apart.  Compressed edges do not push: pushed apart, the surface
+    buckles and folds at the crease.  The numpy rounds work on vertex-major arrays (:func:`swapped`).
+    """
+    if rig.compiled:
+        return relax_on_kernels(x, skinned, starts, ends, rig, moving, rounds, tension)
+    base, delta = swapped(skinned), swapped(x - skinned)  # (N, F, 3)
+    for done in range(rounds + tension):
         if done % RELAX_REFRESH == 0:
-            _, soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)
+            phi, soft = tube_field(swapped(base[moving] + delta[moving]), starts, ends, rig, moving)
+            if done:
+                delta[moving] += swapped(newton_step(phi, soft, rig.target[moving]))
+            normal = swapped(soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY))  # (M, F, 3)
+        if done >= rounds:
+            pull, step = rig.mesh.tension(base + delta)[moving], TENSION_STEP
+        else:
+            pull, step = rig.mesh.neighbour_mean(delta)[moving] - delta[moving], RELAX_STEP
+        pull -= np.einsum("mfa,mfa->mf", pull, normal)[..., None] * normal
+        delta[moving] += step * pull
+    return skinned + swapped(delta)
+
+
+def relax_on_kernels(x, skinned, starts, ends, rig: TubeRig, moving: np.ndarray, rounds: int, tension: int):
+    """:func:`relax` on the compiled kernels, on frame-major ``(F, N, 3)`` arrays."""
+    delta = x - skinned
+    spare = delta.copy()  # each round writes into it, then the two swap
+    for done in range(rounds + tension):
+        if done % RELAX_REFRESH == 0:
+            if done:
+                soft = newton_compiled(skinned, delta, starts, ends, rig, moving)
+            else:
+                soft = tube_field(skinned[:, moving] + delta[:, moving], starts, ends, rig, moving)[1]
             normal = soft / np.maximum(np.linalg.norm(soft, axis=-1, keepdims=True), TINY)
-        if rig.compiled:
-            relax_compiled(delta, spare, normal, moving, rig.mesh)
-            delta, spare = spare, delta
-            continue
-        pull = (rig.mesh.neighbour_mean(delta) - delta)[:, moving]
-        pull -= np.einsum("fna,fna->fn", pull, normal)[..., None] * normal
-        delta[:, moving] += RELAX_STEP * pull
+        kernel_round(done >= rounds, skinned, delta, spare, normal, moving, rig.mesh)
+        delta, spare = spare, delta
     return skinned + delta
 
 
-def relax_compiled(delta, out, normal, moving, mesh: MeshSums) -> None:
-    """One round of :func:`relax` on the compiled kernel, ``delta`` -> ``out`` (both ``(F, N, 3)``; the rows that
-    do not move are equal in both and stay so)."""
+def kernel_round(tension: bool, skinned, delta, out, normal, moving, mesh: MeshSums) -> None:
+    """One round of :func:`relax` on the compiled kernels, ``delta`` -> ``out`` (both ``(F, N, 3)``; the rows
+    that do not move are equal in both and stay so): a tension round when ``tension``, else a smoothing round."""
     from . import tube_kernels
 
     kernels = accel.kernels()
+    normal = np.ascontiguousarray(normal)
+    if tension:
+        kernels.run(
+            tube_kernels.tension_kernel,
+            len(moving),
+            skinned,
+            delta,
+            out,
+            normal,
+            moving,
+            mesh.offsets,
+            mesh.neighbour,
+            mesh.rest_length,
+            TENSION_STEP,
+        )
+        return
     kernels.run(
-        tube_kernels.relax_kernel,
-        len(moving),
-        delta,
-        out,
-        np.ascontiguousarray(normal),
-        moving,
-        mesh.offsets,
-        mesh.neighbour,
-        RELAX_STEP,
+        tube_kernels.relax_kernel, len(moving), delta, out, normal, moving, mesh.offsets, mesh.neighbour, RELAX_STEP
     )
 
 
@@ -408,30 +520,49 @@ def volume_direction(x: np.ndarray, starts: np.ndarray, ends: np.ndarray, rig: T
 
 
 def restore_volume(x: np.ndarray, direction: np.ndarray, rig: TubeRig, swell: float) -> tuple[np.ndarray, np.ndarray]:
-    """Solve ``V(x + α direction) = V_rest`` per frame (Newton, ``α`` clipped to ``[-VOLUME_INWARD, swell]``).
+    """Solve ``V(x + α direction) = V_rest`` per frame (Newton on the cubic :meth:`MeshSums.volume_polynomial`,
+    ``α`` clipped to ``[-VOLUME_INWARD, swell]``).
 
     Returns:
         (``(F, N, 3)`` positions, ``(F,)`` the ``α`` used).
     """
+    c0, c1, c2, c3 = (
+        volume_compiled(x, direction, rig.mesh) if rig.compiled else rig.mesh.volume_polynomial(x, direction)
+    ).T
     alpha = np.zeros(len(x))
     for _ in range(ITERATIONS):
-        moved = x + alpha[:, None, None] * direction
-        slope = np.einsum("fna,fna->f", rig.mesh.volume_gradient(moved), direction)
-        excess = rig.mesh.volume(moved) - rig.rest_volume
+        slope = c1 + alpha * (2.0 * c2 + alpha * 3.0 * c3)
+        excess = c0 + alpha * (c1 + alpha * (c2 + alpha * c3)) - rig.rest_volume
         alpha = alpha - np.where(np.abs(slope) > TINY, excess / np.where(np.abs(slope) > TINY, slope, 1.0), 0.0)
         alpha = np.clip(alpha, -VOLUME_INWARD, swell)
     return x + alpha[:, None, None] * direction, alpha
 
 
-def tube_positions(skinned, starts, ends, rig: TubeRig, relax_rounds: int, swell: float):
+def volume_compiled(x: np.ndarray, direction: np.ndarray, mesh: MeshSums) -> np.ndarray:
+    """:meth:`MeshSums.volume_polynomial` on the compiled kernel (a thread per frame range)."""
+    from . import tube_kernels
+
+    coefficients = np.empty((len(x), 4))
+    accel.kernels().run(
+        tube_kernels.volume_kernel,
+        len(x),
+        np.ascontiguousarray(x),
+        np.ascontiguousarray(direction),
+        np.ascontiguousarray(mesh.triangles),
+        coefficients,
+    )
+    return coefficients
+
+
+def tube_positions(skinned, starts, ends, rig: TubeRig, relax_rounds: int, tension: int, swell: float):
     """One frame chunk: DQS ``(F, N, 3)`` -> (positions ``(F, N, 3)``, volume step ``α`` ``(F,)``)."""
     moving = np.flatnonzero(rig.band > 0)  # rigidly bound vertices keep their distance under DQS
     x = project(skinned, starts, ends, rig, moving)
     alpha = np.zeros(len(x))
     if rig.mesh is None:
         return x, alpha
-    if relax_rounds:
-        x = project(relax(x, skinned, starts, ends, rig, moving, relax_rounds), starts, ends, rig, moving)
+    if relax_rounds + tension:
+        x = project(relax(x, skinned, starts, ends, rig, moving, relax_rounds, tension), starts, ends, rig, moving)
     if not rig.closed:
         return x, alpha
     return restore_volume(x, volume_direction(x, starts, ends, rig, moving), rig, swell)
@@ -444,6 +575,7 @@ def dqs_tube(
     relax_rounds: int = RELAX,
     swell: float = SWELL,
     axis: str = "+y",
+    tension: int = TENSION,
 ) -> Deformed:
     """DQS, pulled onto each vertex's tube, relaxed along it, its volume restored; the result is
     ``dqs + strength · (that - dqs)``.
@@ -468,7 +600,9 @@ def dqs_tube(
     chunk = max(1, VERTEX_FRAMES_PER_CHUNK // max(1, skinned.shape[1] * rig.segment.shape[1]))
     for begin in range(0, len(skinned), chunk):
         frames = slice(begin, begin + chunk)
-        moved, alpha[frames] = tube_positions(skinned[frames], starts[frames], ends[frames], rig, relax_rounds, swell)
+        moved, alpha[frames] = tube_positions(
+            skinned[frames], starts[frames], ends[frames], rig, relax_rounds, tension, swell
+        )
         out[frames] = skinned[frames] + strength * (moved - skinned[frames])
     offset = np.linalg.norm(out - skinned, axis=-1)
     deformed.positions = out
@@ -490,11 +624,11 @@ def parse_fraction(text: str) -> float:
     return value
 
 
-def parse_rounds(text: str) -> int:
-    """Param parser: a whole number of rounds, 0 to 100."""
+def parse_rounds(text: str, name: str = "rounds") -> int:
+    """Param parser: a whole number of rounds, 0 to 100 (``name`` the option, for the message)."""
     value = float(text)
     if not value.is_integer() or not 0 <= value <= 100:
-        raise ValueError(f"relax must be a whole number from 0 to 100, got {text!r}")
+        raise ValueError(f"{name} must be a whole number from 0 to 100, got {text!r}")
     return int(value)
 
 
@@ -515,6 +649,12 @@ class TubeDqs:
             "rounds of smoothing along the tube (evens out edge strain, keeps the distance)",
             parse_rounds,
         ),
+        Param(
+            "tension",
+            TENSION,
+            "rounds of pulling stretched edges shorter along the tube, after the smoothing",
+            parse_rounds,
+        ),
         Param("swell", SWELL, "joint radii the volume step may push the blended band outward", parse_fraction),
         *(p for p in COMPENSATION_PARAMS if p.name == "axis"),
     )
@@ -524,7 +664,8 @@ class TubeDqs:
         try:
             strength = parse_fraction(values["strength"])
             softness = parse_fraction(values["softness"])
-            relax_rounds = parse_rounds(values["relax"])
+            relax_rounds = parse_rounds(values["relax"], "relax")
+            tension = parse_rounds(values["tension"], "tension")
             swell = parse_fraction(values["swell"])
             check_axis(values["axis"])
         except (TypeError, ValueError) as error:
@@ -533,4 +674,4 @@ class TubeDqs:
             raise UsageError(f"{self.name}: strength must be between 0 and 1, got {strength}")
         if softness == 0:
             raise UsageError(f"{self.name}: softness must be > 0")
-        return dqs_tube(job, strength, softness, relax_rounds, swell, values["axis"])
+        return dqs_tube(job, strength, softness, relax_rounds, swell, values["axis"], tension)
