@@ -31,26 +31,14 @@ from yaml.nodes import MappingNode, SequenceNode
 
 from ..errors import InputError
 from . import plausibility
-from .measurements import (
-    DECIMAL,
-    MAX_FILE_BYTES,
-    STANDARD_NAMES,
-    UNITS,
-    MeasurementErrors,
-    MeasurementFile,
-    MeasurementReader,
-    Target,
-    compose_document,
-    decode_text,
-    did_you_mean,
-    group_by_name,
-    is_identifying,
-    reference_finding,
-    rounded_value,
-    subject_looks_identifying,
-)
+from .measured_values import DECIMAL, reference_finding
+from .measurement_model import MAX_FILE_BYTES, STANDARD_NAMES, UNITS, MeasurementErrors, MeasurementFile, Target
+from .measurement_reader import MeasurementReader
+from .measurement_writer import group_by_name, rounded_value
 from .plausibility import Given
+from .privacy import is_identifying, subject_looks_identifying
 from .reference import REFERENCE
+from .yaml_nodes import compose_document, decode_text, did_you_mean
 
 TABLE_SUFFIXES = (".csv", ".tsv", ".xlsx")
 YAML_SUFFIXES = (".yaml", ".yml")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass
 
+from .measurement_model import STANDARD_NAMES, UNSIDED_STANDARD_NAMES
 from .reference import PERCENTILES, SEXES, load_reference_table
 
 ORDERINGS = (
@@ -59,8 +60,6 @@ def check_ids(names: list[str] | None = None) -> list[str]:
 
 
 def _sided_names() -> list[str]:
-    from .measurements import STANDARD_NAMES, UNSIDED_STANDARD_NAMES
-
     return [n for n in STANDARD_NAMES if n not in UNSIDED_STANDARD_NAMES]
 
 
