@@ -110,7 +110,7 @@ def command(
     from ..individualize.cohort import fit_twin
     from ..individualize.cohort_table import is_cohort_file
     from ..individualize.measurements import peek_profile
-    from ..individualize.report import build_report, missed
+    from ..individualize.report import missed, subject_report
 
     if allow_reason is not None and not allow_reason.strip():
         raise InputError("--allow-outside-reference needs a reason")
@@ -152,17 +152,7 @@ def command(
         twin, unwrapped = unwrap_with_progress(twin)
         echo_report(output, unwrapped)
     save_asset(twin, output, inputs=(template, measurements), compress=compress)
-    report = build_report(
-        template=template,
-        measurements_file=measurements,
-        subject=patient.subject,
-        profile=profile,
-        result=result,
-        output=output,
-        allow_outside_reference=allow_reason,
-        warnings=patient.warnings,
-        suppressions=patient.suppressions,
-    )
+    report = subject_report(template, patient, profile, result, output=output, allow_outside_reference=allow_reason)
     if report_path:
         with atomic_output(report_path, inputs=(template, measurements, output)) as staged:
             staged.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")

@@ -22,7 +22,7 @@ from ..model import Asset
 from .fit import FitResult, Request, individualize
 from .measurements import MeasurementFile
 from .profiles import Profile
-from .report import build_report, embed_measurements, missed
+from .report import embed_measurements, missed, subject_report
 
 SUMMARY_COLUMNS = ("subject", "row", "pass", "misses", "warnings", "rounds")
 
@@ -34,7 +34,7 @@ class SubjectFit:
     Attributes:
         subject: the code.
         twin: the twin file's bytes (in the format of ``output_name``'s suffix).
-        report: the report (as :func:`dqtool.individualize.report.build_report` gives it).
+        report: the report (as :func:`dqtool.individualize.report.subject_report` gives it).
         writer_warnings: what the writer could not keep (one line each).
     """
 
@@ -103,17 +103,13 @@ def fit_subject(
         files.save(twin, staged, diagnostics=diagnostics)
         data = staged.read_bytes()
         written = files.load(staged) if picture else None  # drawn as written, as `dqtool report` reads it
-    report = build_report(
-        template=template_path,
-        measurements_file=patient.path,
-        subject=patient.subject,
-        profile=profile,
-        result=result,
+    report = subject_report(
+        template_path,
+        patient,
+        profile,
+        result,
         output=output_name,
         allow_outside_reference=allow_outside_reference,
-        warnings=patient.warnings,
-        suppressions=patient.suppressions,
-        row=patient.row,
         output_sha256=hashlib.sha256(data).hexdigest(),
     )
     png = None

@@ -23,6 +23,7 @@ from .. import __version__
 from ..model import Asset
 from .fit import FitResult
 from .kinds import kind_of
+from .measurement_model import MeasurementFile
 from .profiles import Profile
 from .segments import Goal
 
@@ -58,39 +59,47 @@ def _row(goal: Goal, achieved: float) -> dict[str, Any]:
     }
 
 
-def build_report(
-    *,
+def subject_report(
     template: str,
-    measurements_file: str,
-    subject: str | None,
+    patient: MeasurementFile,
     profile: Profile,
     result: FitResult,
+    *,
     output: str | None,
     allow_outside_reference: str | None,
-    warnings: list[str],
-    suppressions: list[dict[str, Any]] = (),
-    row: int | None = None,
     output_sha256: str | None = None,
 ) -> dict[str, Any]:
-    """The report as a JSON-ready dict (no timestamps: identical inputs give an identical report)."""
+    """One subject's report as a JSON-ready dict, as ``dqtool individualize`` writes it for a measurement file and
+    for each subject of a cohort (no timestamps: identical inputs give an identical report).
+
+    Args:
+        template: the template file (hashed).
+        patient: the subject's checked measurements: its file (hashed) and cohort row, subject code, warnings and
+            suppressed checks.
+        profile: the measurement definitions used.
+        result: the fit.
+        output: where the twin is written; None: no twin.
+        allow_outside_reference: the reason far-outside values were accepted, or None.
+        output_sha256: the twin's hash when it is not at ``output`` yet (else the file there is hashed).
+    """
     return {
         "tool": "dqtool",
         "version": __version__,
         "template": {"path": str(template), "sha256": sha256_of(template)},
         "measurements_file": {
-            "path": str(measurements_file),
-            "sha256": sha256_of(measurements_file),
-            **({"row": row} if row is not None else {}),
+            "path": str(patient.path),
+            "sha256": sha256_of(patient.path),
+            **({"row": patient.row} if patient.row is not None else {}),
         },
-        "subject": subject,
+        "subject": patient.subject,
         "profile": {"name": profile.name, "source": profile.source},
         "units": "mm",
         "measurements": measurement_rows(result),
         "fit": {"k": round(result.k, 6), "rounds": result.rounds},
         "allow_outside_reference": allow_outside_reference,
         "output": {"path": str(output), "sha256": output_sha256 or sha256_of(output)} if output else None,
-        "warnings": list(warnings) + list(result.warnings),
-        "suppressed_checks": list(suppressions),
+        "warnings": list(patient.warnings) + list(result.warnings),
+        "suppressed_checks": list(patient.suppressions),
     }
 
 
