@@ -30,6 +30,7 @@ from dqtool.rig.rules import Finding, Rule, Severity, all_rules
 from dqtool.rig.rules.bones import weight_change
 from dqtool.rig.validate import validate as validate_with_registry
 from fixtures.rigs import bent_cylinder, simple_arm
+from fuzz.lenient import sarif_errors
 
 CODES = [rule.code for rule in all_rules()]
 MODEL_CODES = [rule.code for rule in all_rules() if rule.needs_model]  # the input rules: tests/test_lenient_validate.py
@@ -254,6 +255,7 @@ def test_json_output(run_cli):
 def test_sarif_output(run_cli):
     code, out, _ = run_cli("validate", asset_path("CesiumMan"), "--format", "sarif", "--select", "DQ")
     assert code == 1
+    assert sarif_errors(out) == []
     log = json.loads(out)
     assert log["version"] == "2.1.0" and log["$schema"].endswith("sarif-2.1.0.json")
     (run,) = log["runs"]
