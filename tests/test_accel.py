@@ -167,6 +167,25 @@ def test_corrective_deltas_match_numpy(path, monkeypatch):
             assert np.abs(a[1] - b[1]).max() <= 1e-6
 
 
+def test_corrective_deltas_of_rotations_only_match_numpy(monkeypatch):
+    """The bent cylinder's joints are rotations: both paths give the normals the positions' inverse."""
+    from dqtool.bake.corrective import all_rotations
+    from dqtool.bake.morph import corrective_deltas
+    from fixtures.rigs import bent_cylinder
+
+    asset = bent_cylinder(rings=24, segments=16)
+    size = model_size(asset)
+    (item,) = posed(asset, "dqs-bc", "numpy", monkeypatch)
+    assert all_rotations(np.asarray(item.skin_matrices))
+    primitive = asset.meshes[item.instance.mesh].primitives[item.primitive_index]
+    a = corrective_deltas(primitive, item, size, compiled=False)
+    b = corrective_deltas(primitive, item, size, compiled=True)
+    assert a[2] == b[2]
+    assert np.abs(a[0] - b[0]).max() <= 1e-6 * size
+    assert np.abs(a[1] - b[1]).max() <= 1e-6
+    assert np.abs(a[1]).max() > 1e-3  # the normals do get deltas
+
+
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")  # numpy's path divides by det = 0
 def test_corrective_fallback_for_a_degenerate_matrix(monkeypatch):
     """A joint scaled to nothing: the kernel leaves those vertex-frames to the pseudo-inverse, as numpy does."""

@@ -210,7 +210,7 @@ class _Fallback:
 
 def _corrective_compiled(primitive: Primitive, posed: PosedPrimitive, size: float):
     """:func:`corrective_deltas` in one pass over the vertices; the few ill-conditioned vertex-frames get the
-    pseudo-inverse here, as on the numpy path."""
+    pseudo-inverse here, and with rotations only the normals share the positions' inverse, as on the numpy path."""
     kernels = accel.kernels()
     joints = np.ascontiguousarray(primitive.joints, dtype=np.int64)
     weights = np.ascontiguousarray(primitive.weights, dtype=np.float64)
@@ -219,9 +219,10 @@ def _corrective_compiled(primitive: Primitive, posed: PosedPrimitive, size: floa
     n = len(joints)
     with_normals = primitive.normals is not None and posed.deformed.normals is not None
     rows = np.ascontiguousarray(skin_mats[:, :, :3, :].reshape(frames, joint_count, 12))
+    shared_inverse = with_normals and all_rotations(skin_mats)
     normal_rows = (
         np.ascontiguousarray(joint_normal_matrices(skin_mats).transpose(1, 2, 0))
-        if with_normals
+        if with_normals and not shared_inverse
         else np.zeros((0, 0, 9))
     )
     base = np.ascontiguousarray(primitive.positions, dtype=np.float64)
@@ -244,10 +245,13 @@ def _corrective_compiled(primitive: Primitive, posed: PosedPrimitive, size: floa
         posed_n,
         ZERO_DELTA * size,
         ILL_CONDITIONED,
+        shared_inverse,
         out_p,
         out_n,
         bad,
     )
+    if not bad.any():  # the usual case: one pass over the flags instead of two searches through them
+        return out_p, (out_n if with_normals else None), 0
     single = (weights > 0).sum(axis=1) <= 1
     fallback = _Fallback(primitive, posed, skin_mats, joints, weights, size, own_normal_matrices=True)
     fallback.positions(out_p, *np.nonzero(bad[..., 0] & ~single))

@@ -482,6 +482,7 @@ def corrective_kernel(
     posed_normals,
     position_floor,
     ill_conditioned,
+    shared_inverse,
     out_p,
     out_n,
     bad,
@@ -499,6 +500,8 @@ def corrective_kernel(
         position_floor: deltas shorter than this are 0 (normals: 1e-7).
         ill_conditioned: ``|det A| < ill_conditioned · (|A|_F / sqrt 3)³`` marks ``bad`` and leaves the delta to
             the caller's pseudo-inverse.
+        shared_inverse: every joint's normal matrix is its upper 3x3 (rotations): the normals take the positions'
+            inverse, and ``normal_rows`` is not read.
         out_p, out_n: ``(F, N, 3)`` deltas (float32 or float64); bad: ``(F, N, 2)`` bool, [..., 0] positions,
             [..., 1] normals.
     """
@@ -529,7 +532,7 @@ def corrective_kernel(
                     j = np.uint64(joints[v, k])
                     for i in range(12):
                         a[i] += wk * rows[f, j, i]
-                    if has_n:
+                    if has_n and not shared_inverse:
                         for i in range(9):
                             c[i] += wk * normal_rows[f, j, i]
                 # positions: A^-1 (p* - b) - base
@@ -557,7 +560,8 @@ def corrective_kernel(
                     out_p[f, v, 1] = dy
                     out_p[f, v, 2] = dz
                 if has_n:
-                    ok = _inverse3(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], ill_conditioned, inv)
+                    if not shared_inverse:
+                        ok = _inverse3(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], ill_conditioned, inv)
                     bad[f, v, 1] = not ok
                     if ok:
                         nx = posed_normals[f, v, 0]
