@@ -21,7 +21,6 @@ from pathlib import Path, PurePath
 from typing import Any
 
 from ..errors import DqtoolError, UsageError
-from .executors import Lost
 
 
 @dataclass
@@ -182,6 +181,8 @@ def run_files(
         executor: a :class:`dqtool.batch.executors.LocalPool` or ``DaskCluster``.
         per_file: keyword arguments for each file's task besides ``job.kwargs`` (its output, say).
     """
+    from .executors import Lost  # here: a one-file command plans its output without loading the pool
+
     per_file = per_file or [{}] * len(paths)
     order = sorted(range(len(paths)), key=lambda i: -_size(paths[i]))
     items = [(paths[i], per_file[i]) for i in order]

@@ -10,21 +10,39 @@
 - :func:`write_point_cache` (:mod:`dqtool.io.usd.pointcache`): posed meshes as time-sampled UsdGeom meshes
   (:class:`PointCacheWriter` takes them a batch of frames at a time).
 
-usd-core is imported only by these modules, and only when one of these functions runs.
+usd-core is imported only by these modules, and only when one of these functions runs.  The names are imported
+from their modules on first use (PEP 562), so a point cache does not load the rig writer, nor a read the writers.
 """
 
 from __future__ import annotations
 
-from .pointcache import CacheMesh, PointCacheWriter, cache_meshes, write_point_cache
-from .reader import read_usd
-from .writer import StageSettings, write_usd
+import importlib
+from types import MappingProxyType
+from typing import Any
 
-__all__ = [
-    "CacheMesh",
-    "PointCacheWriter",
-    "StageSettings",
-    "cache_meshes",
-    "read_usd",
-    "write_point_cache",
-    "write_usd",
-]
+_MODULE_OF = MappingProxyType(
+    {
+        "CacheMesh": "pointcache",
+        "PointCacheWriter": "pointcache",
+        "cache_meshes": "pointcache",
+        "write_point_cache": "pointcache",
+        "read_usd": "reader",
+        "StageSettings": "stage",
+        "write_usd": "writer",
+    }
+)
+
+__all__ = sorted(_MODULE_OF)
+
+
+def __getattr__(name: str) -> Any:
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

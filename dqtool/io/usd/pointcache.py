@@ -387,7 +387,9 @@ class _Target:
             if worlds is not None:
                 normals = np.einsum("fna,fab->fnb", normals, worlds[:, :3, :3])
             length = np.sqrt(np.einsum("fna,fna->fn", normals, normals))[..., None]
-            normals = (normals / np.where(length > 0, length, 1.0)).astype(np.float32)
+            unit = np.empty(normals.shape, np.float32)  # divided in float64, stored rounded: astype's bits, one pass
+            np.divide(normals, np.where(length > 0, length, 1.0), out=unit, casting="same_kind")
+            normals = unit
         for f, code in enumerate(codes):
             code = float(code)
             self.points_attr.Set(Vt.Vec3fArray.FromNumpy(local[f]), code)
