@@ -17,8 +17,9 @@ compiled to bytecode first, as ``pip install`` leaves a package and usd-core is:
 set, an editable checkout would otherwise compile its modules from source in every process) and its peak resident memory taken
 from the kernel (``wait4``).  Next to it, the in-process figure: the same dqtool command through click's runner in
 this process after a warm-up (no start-up, no imports).  The contenders take turns, best of the rounds; rounds go on
-until UsdSkel's two best times are within 10% of each other (at most ``--max-rounds``): on a shared machine other
-jobs only slow runs down.  Ratios are against UsdSkel's whole process in the same run.
+until UsdSkel's two best times are within 10% of each other (at most ``--max-rounds``; a round shorter than
+:data:`CHEAP_ROUND` goes on to at least :data:`CHEAP_MIN_ROUNDS`): on a shared machine other jobs only slow runs
+down.  Ratios are against UsdSkel's whole process in the same run.
 
 Run from the repository root::
 
@@ -59,6 +60,10 @@ BAKES = {
     "glTF corrective": ("rig.glb", "corrective.glb", ("--mode", "corrective")),
 }
 STABLE = 0.10
+CHEAP_ROUND = 3.0
+"""Seconds: a round of all the contenders shorter than this is repeated at least :data:`CHEAP_MIN_ROUNDS` times; a
+sub-second process's run-to-run noise is a larger share of its time, and more rounds cost little."""
+CHEAP_MIN_ROUNDS = 9
 
 
 def parse_args(argv):
@@ -149,14 +154,17 @@ def measure(folder: Path, with_usdskel: bool, min_rounds: int, max_rounds: int) 
         commands[name] = [python, "-m", "dqtool", "bake", str(folder / source), "-o", str(folder / output)]
         commands[name] += ["--method", "dqs-bc", *extra]
     results = {name: {"seconds": [], "peak": 0.0} for name in commands}
-    rounds = 0
-    while rounds < max_rounds:
+    rounds, needed = 0, min_rounds
+    while rounds < max(max_rounds, needed):
         rounds += 1
+        started = time.perf_counter()
         for name, command in commands.items():  # taking turns: load from other jobs falls on all alike
             seconds, peak = run_process(command)
             results[name]["seconds"].append(seconds)
             results[name]["peak"] = max(results[name]["peak"], peak)
-        if rounds >= min_rounds and (not with_usdskel or _stable(results["UsdSkel script"]["seconds"])):
+        if time.perf_counter() - started < CHEAP_ROUND:
+            needed = max(min_rounds, CHEAP_MIN_ROUNDS)
+        if rounds >= needed and (not with_usdskel or _stable(results["UsdSkel script"]["seconds"])):
             break
     for name, (_, output, _) in BAKES.items():
         results[name]["bytes"] = (folder / output).stat().st_size
@@ -220,7 +228,8 @@ def main(args) -> int:
             f"## Whole bakes\n\nCommand: `{COMMAND}` (from the repository root; machine: {machine.describe()};"
             " only the ratios of one run count). Each bake a whole new process (start-up, imports, reading and "
             "writing included; dqtool and the plugins compiled to bytecode first, as an installed package is) against UsdSkel's script, also a whole process, taking turns; best of the rounds, "
-            f"which go on until UsdSkel's two best times are within {STABLE:.0%}. In-process: the same command "
+            f"which go on until UsdSkel's two best times are within {STABLE:.0%} (at least {CHEAP_MIN_ROUNDS} when "
+            f"a round takes under {CHEAP_ROUND:g} s). In-process: the same command "
             "through click's runner after a warm-up. Peak RSS: the kernel's, of each process. At 484 frames "
             "the 200k rig runs dqtool only (the memory claim: its peak against the 121-frame one).\n\n"
             f"{load}\n\n"
