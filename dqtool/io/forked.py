@@ -4,8 +4,9 @@
 leaves with ``os._exit`` (no ``atexit`` handler, no buffer flushed twice); the parent reads the pipe, waits, and
 turns a child killed by a signal (:class:`ChildCrashed`), one that raised (:class:`ChildFailed`), or one still
 running after the timeout (it is then killed; :class:`ChildTimedOut`) into an exception.  The parent wakes the
-moment the child closes the pipe: a child that takes a millisecond costs a millisecond.  What the child runs must take no lock another thread of the parent could hold (see
-:mod:`dqtool.io.usd.probe`, which forks for the same reason): a decoder working on bytes it was given does not.
+moment the child closes the pipe: a child that takes a millisecond costs a millisecond.  What the child runs must
+take no lock another thread of the parent could hold (see :mod:`dqtool.io.usd.probe`, which forks for the same
+reason): a decoder working on bytes it was given does not.
 Where there is no ``os.fork`` (Windows) the function runs in this process.
 """
 

@@ -236,5 +236,5 @@ def snap_time_codes(codes: np.ndarray) -> np.ndarray:
     codes = np.asarray(codes, dtype=np.float64)
     nearest = np.round(codes)
     codes = np.sort(np.where(np.abs(codes - nearest) < 1e-6, nearest, np.round(codes, 9)))
-    distinct = np.concatenate(([True], codes[1:] != codes[:-1]))  # np.unique would import numpy.ma (6 ms)
+    distinct = np.concatenate(([True], codes[1:] != codes[:-1]))[: len(codes)]  # np.unique imports numpy.ma
     return codes[distinct] + 0.0  # no negative zero
