@@ -24,8 +24,7 @@ docs/plugins.md describes each with an example.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from .lazy_names import lazy_names
 
 _MODULES = {
     "dqtool.animation": ("model_size",),
@@ -82,15 +81,4 @@ _MODULE_OF = {name: module for module, names in _MODULES.items() for name in nam
 __all__ = sorted(_MODULE_OF)
 
 
-def __getattr__(name: str) -> Any:
-    """A name of the API, imported from its module on first use and kept here (PEP 562)."""
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _MODULE_OF)

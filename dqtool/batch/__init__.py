@@ -12,14 +12,14 @@ The CLI glue (options, printing) is :mod:`dqtool.cli.batch`.
 
 from __future__ import annotations
 
-import importlib
 from types import MappingProxyType
-from typing import Any
+
+from ..lazy_names import lazy_names
 
 _MODULE_OF = MappingProxyType(
     {
-        **dict.fromkeys(("DaskCluster", "LocalPool", "Lost", "cores", "make_executor"), "executors"),
-        **dict.fromkeys(("FileJob", "FileResult", "expand_inputs", "guarded", "plan_outputs", "run_files"), "files"),
+        **dict.fromkeys(("DaskCluster", "LocalPool", "Lost", "cores", "make_executor"), ".executors"),
+        **dict.fromkeys(("FileJob", "FileResult", "expand_inputs", "guarded", "plan_outputs", "run_files"), ".files"),
     }
 )
 """Where each name lives; imported on first use (PEP 562): a one-file command plans its output without loading
@@ -28,14 +28,4 @@ the worker pool."""
 __all__ = sorted(_MODULE_OF)
 
 
-def __getattr__(name: str) -> Any:
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _MODULE_OF)

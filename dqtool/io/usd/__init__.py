@@ -16,33 +16,23 @@ from their modules on first use (PEP 562), so a point cache does not load the ri
 
 from __future__ import annotations
 
-import importlib
 from types import MappingProxyType
-from typing import Any
+
+from ...lazy_names import lazy_names
 
 _MODULE_OF = MappingProxyType(
     {
-        "CacheMesh": "pointcache",
-        "PointCacheWriter": "pointcache",
-        "cache_meshes": "pointcache",
-        "write_point_cache": "pointcache",
-        "read_usd": "reader",
-        "StageSettings": "stage",
-        "write_usd": "writer",
+        "CacheMesh": ".pointcache",
+        "PointCacheWriter": ".pointcache",
+        "cache_meshes": ".pointcache",
+        "write_point_cache": ".pointcache",
+        "read_usd": ".reader",
+        "StageSettings": ".stage",
+        "write_usd": ".writer",
     }
 )
 
 __all__ = sorted(_MODULE_OF)
 
 
-def __getattr__(name: str) -> Any:
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _MODULE_OF)
