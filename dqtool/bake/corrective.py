@@ -253,7 +253,7 @@ def _corrective_compiled(primitive: Primitive, posed: PosedPrimitive, size: floa
     if not bad.any():  # the usual case: one pass over the flags instead of two searches through them
         return out_p, (out_n if with_normals else None), 0
     single = (weights > 0).sum(axis=1) <= 1
-    fallback = _Fallback(primitive, posed, skin_mats, joints, weights, size, own_normal_matrices=True)
+    fallback = _Fallback(primitive, posed, skin_mats, joints, weights, size, own_normal_matrices=not shared_inverse)
     fallback.positions(out_p, *np.nonzero(bad[..., 0] & ~single))
     if with_normals:
         fallback.normals(out_n, *np.nonzero(bad[..., 1] & ~single))

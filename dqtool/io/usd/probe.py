@@ -40,7 +40,9 @@ def refuse_crashing_layers(layers: list, asset: Path, known_clean: Collection[Fi
     A layer whose file still has a fingerprint in ``known_clean`` (read cleanly before, by this process: the reader's
     :func:`clean_fingerprints`, handed to a writer that starts from the same file) is not read again.
     """
-    crate = [layer for layer in layers if _is_crate(layer) and fingerprint(layer) not in known_clean]
+    crate = [layer for layer in layers if _is_crate(layer)]
+    if known_clean:
+        crate = [layer for layer in crate if fingerprint(layer) not in known_clean]
     if not crate or not hasattr(os, "fork"):
         return
     if _probe(crate, _timeout(crate)) is None:
